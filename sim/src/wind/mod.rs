@@ -1,0 +1,469 @@
+//! Wind: what RotorS's wind plugin (`rotors_gazebo_plugins/src/gazebo_wind_plugin.cpp`) does, all of it
+//! combinable, plus a seeded random gust schedule.
+//!
+//! Two effects reach the vehicle:
+//! - the **wind velocity** at the body origin, which enters only the rotor drag and rolling moment
+//!   (and the optional body drag): from the custom static wind field where one is configured and the
+//!   vehicle is inside its grid, otherwise `wind_speed_mean_m_s * wind_direction`;
+//! - **wind forces** on the body: RotorS's constant force `wind_force_mean_n * direction`, its single gust
+//!   `force_n * direction` for `start_s <= t < start_s + duration_s`, and the random gusts.
+//!
+//! RotorS uses either the field or the constant wind and gust; here any mix is allowed (a field with
+//! gusts is the "under wind gust" scenario).
+
+pub mod field;
+
+use std::path::PathBuf;
+use std::sync::Arc;
+
+use nalgebra::Vector3;
+use rand_chacha::ChaCha8Rng;
+use rand_core::{Rng, SeedableRng};
+use serde::{Deserialize, Serialize};
+
+use crate::airframe::{finite, non_negative, positive};
+use crate::error::ConfigError;
+use field::WindField;
+
+/// Where the custom static wind field comes from.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum FieldSource {
+    /// The RotorS `hemicyl` field shipped with the crate.
+    Hemicyl,
+    /// A file in the RotorS text format.
+    File(PathBuf),
+}
+
+/// RotorS's single gust: a force on the body during a time window.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct GustConfig {
+    /// Start time, s (RotorS `windGustStart`; its example: 40).
+    pub start_s: f64,
+    /// Duration, s (RotorS `windGustDuration`; its example: 2).
+    pub duration_s: f64,
+    /// Force magnitude, N (RotorS `windGustForceMean`; its example: 5).
+    pub force_n: f64,
+    /// Direction in ENU, normalised on use (RotorS `windGustDirection`; its example: (1, 1, 0)).
+    pub direction: [f64; 3],
+}
+
+impl Default for GustConfig {
+    fn default() -> Self {
+        Self {
+            start_s: 40.0,
+            duration_s: 2.0,
+            force_n: 5.0,
+            direction: [1.0, 1.0, 0.0],
+        }
+    }
+}
+
+/// Time profile of a gust's force.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum GustShape {
+    /// Full force for the whole window (RotorS).
+    #[default]
+    Step,
+    /// `0.5 (1 - cos(2 pi t / duration))`: the classic discrete gust, smooth at both ends.
+    OneMinusCosine,
+}
+
+/// A seeded random gust schedule: gusts one after another, each with a random start, duration,
+/// magnitude and horizontal direction drawn uniformly from the ranges (`[min, max]`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RandomGustConfig {
+    /// Start of the first gust after reset, s.
+    pub first_start_s: [f64; 2],
+    /// Calm time between the end of one gust and the start of the next, s.
+    pub gap_s: [f64; 2],
+    /// Gust duration, s.
+    pub duration_s: [f64; 2],
+    /// Force magnitude, N.
+    pub force_n: [f64; 2],
+    /// Horizontal direction the gust pushes towards, degrees counter-clockwise from east (ENU +x).
+    pub azimuth_deg: [f64; 2],
+    /// Time profile of each gust.
+    pub shape: GustShape,
+}
+
+impl Default for RandomGustConfig {
+    fn default() -> Self {
+        Self {
+            first_start_s: [1.0, 10.0],
+            gap_s: [2.0, 10.0],
+            duration_s: [0.5, 3.0],
+            force_n: [1.0, 4.0],
+            azimuth_deg: [0.0, 360.0],
+            shape: GustShape::Step,
+        }
+    }
+}
+
+/// The wind configuration.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct WindConfig {
+    /// Custom static wind field (`"hemicyl"` or `{ file = "path" }`); absent: no field.
+    pub field: Option<FieldSource>,
+    /// RotorS `windSpeedMean`, m/s: the constant wind velocity without a field, and the wind outside the
+    /// field's grid with one.
+    pub wind_speed_mean_m_s: f64,
+    /// RotorS `windDirection` (ENU). Normalised for the constant wind; used as given (NOT normalised, as
+    /// RotorS does) outside the field's grid.
+    pub wind_direction: [f64; 3],
+    /// RotorS `windForceMean`, N: a constant force along the normalised `wind_direction`.
+    pub wind_force_mean_n: f64,
+    /// RotorS `xyzOffset`: where the wind forces act, body frame (FLU), m.
+    pub xyz_offset_m: [f64; 3],
+    /// RotorS's single gust; absent: none.
+    pub gust: Option<GustConfig>,
+    /// A seeded random gust schedule; absent: none.
+    pub random_gusts: Option<RandomGustConfig>,
+}
+
+impl Default for WindConfig {
+    fn default() -> Self {
+        Self {
+            field: None,
+            wind_speed_mean_m_s: 0.0,
+            wind_direction: [1.0, 0.0, 0.0],
+            wind_force_mean_n: 0.0,
+            xyz_offset_m: [0.0; 3],
+            gust: None,
+            random_gusts: None,
+        }
+    }
+}
+
+fn check_range(field: &str, r: [f64; 2]) -> Result<(), ConfigError> {
+    finite(&format!("{field}[0]"), r[0])?;
+    finite(&format!("{field}[1]"), r[1])?;
+    if r[0] > r[1] {
+        return Err(ConfigError::invalid(
+            field,
+            format!("range min {} exceeds max {}", r[0], r[1]),
+        ));
+    }
+    Ok(())
+}
+
+fn check_vec(field: &str, v: [f64; 3]) -> Result<(), ConfigError> {
+    for (i, c) in v.iter().enumerate() {
+        finite(&format!("{field}[{i}]"), *c)?;
+    }
+    Ok(())
+}
+
+fn unit_or_error(field: &str, v: [f64; 3]) -> Result<Vector3<f64>, ConfigError> {
+    let v = Vector3::from(v);
+    let n = v.norm();
+    if n > 0.0 {
+        Ok(v / n)
+    } else {
+        Err(ConfigError::invalid(field, "direction must not be zero"))
+    }
+}
+
+impl WindConfig {
+    /// Checks every field; the error names the first offending one.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        finite("wind.wind_speed_mean_m_s", self.wind_speed_mean_m_s)?;
+        check_vec("wind.wind_direction", self.wind_direction)?;
+        finite("wind.wind_force_mean_n", self.wind_force_mean_n)?;
+        check_vec("wind.xyz_offset_m", self.xyz_offset_m)?;
+        if (self.wind_speed_mean_m_s != 0.0 || self.wind_force_mean_n != 0.0)
+            && self.field.is_none()
+        {
+            unit_or_error("wind.wind_direction", self.wind_direction)?;
+        }
+        if let Some(g) = &self.gust {
+            finite("wind.gust.start_s", g.start_s)?;
+            non_negative("wind.gust.duration_s", g.duration_s)?;
+            finite("wind.gust.force_n", g.force_n)?;
+            check_vec("wind.gust.direction", g.direction)?;
+            unit_or_error("wind.gust.direction", g.direction)?;
+        }
+        if let Some(r) = &self.random_gusts {
+            check_range("wind.random_gusts.first_start_s", r.first_start_s)?;
+            check_range("wind.random_gusts.gap_s", r.gap_s)?;
+            check_range("wind.random_gusts.duration_s", r.duration_s)?;
+            check_range("wind.random_gusts.force_n", r.force_n)?;
+            check_range("wind.random_gusts.azimuth_deg", r.azimuth_deg)?;
+            non_negative("wind.random_gusts.gap_s[0]", r.gap_s[0])?;
+            positive("wind.random_gusts.duration_s[0]", r.duration_s[0])?;
+        }
+        Ok(())
+    }
+}
+
+/// One gust of the schedule, in absolute sim time.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Gust {
+    /// Start, s.
+    pub start_s: f64,
+    /// End (exclusive), s.
+    pub end_s: f64,
+    /// Peak force, world ENU, N.
+    pub force_enu: Vector3<f64>,
+}
+
+/// The random gust generator's state: the gust now running or next to come, and the RNG that draws the
+/// ones after it. Part of the simulation state, so that a reset with the same seed replays it exactly.
+#[derive(Debug, Clone)]
+pub struct GustState {
+    rng: ChaCha8Rng,
+    next: Gust,
+}
+
+fn uniform(rng: &mut ChaCha8Rng, r: [f64; 2]) -> f64 {
+    // 53 random bits in [0, 1): the same stream on every platform.
+    let u = (rng.next_u64() >> 11) as f64 * (1.0 / (1u64 << 53) as f64);
+    r[0] + (r[1] - r[0]) * u
+}
+
+impl GustState {
+    fn draw(rng: &mut ChaCha8Rng, cfg: &RandomGustConfig, start_s: f64) -> Gust {
+        let duration = uniform(rng, cfg.duration_s);
+        let force = uniform(rng, cfg.force_n);
+        let azimuth = uniform(rng, cfg.azimuth_deg).to_radians();
+        Gust {
+            start_s,
+            end_s: start_s + duration,
+            force_enu: Vector3::new(azimuth.cos(), azimuth.sin(), 0.0) * force,
+        }
+    }
+
+    fn new(cfg: &RandomGustConfig, seed: u64, t0: f64) -> Self {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let start = t0 + uniform(&mut rng, cfg.first_start_s);
+        let next = Self::draw(&mut rng, cfg, start);
+        Self { rng, next }
+    }
+
+    /// The gust now running or next to come.
+    pub fn current(&self) -> &Gust {
+        &self.next
+    }
+}
+
+/// The wind model built from a validated [`WindConfig`]: immutable, shared by every simulation.
+#[derive(Debug, Clone)]
+pub struct WindModel {
+    field: Option<Arc<WindField>>,
+    /// Wind velocity without a field (normalised direction).
+    constant_velocity: Vector3<f64>,
+    /// Wind velocity outside the field's grid (direction as given).
+    outside_velocity: Vector3<f64>,
+    constant_force: Vector3<f64>,
+    gust: Option<Gust>,
+    random: Option<RandomGustConfig>,
+    offset_flu: Vector3<f64>,
+}
+
+impl WindModel {
+    /// Builds the model, loading the field file if one is configured.
+    pub fn new(cfg: &WindConfig) -> Result<Self, ConfigError> {
+        cfg.validate()?;
+        let field = match &cfg.field {
+            None => None,
+            Some(FieldSource::Hemicyl) => Some(Arc::new(WindField::hemicyl())),
+            Some(FieldSource::File(p)) => Some(Arc::new(WindField::load(p)?)),
+        };
+        Self::with_field(cfg, field)
+    }
+
+    /// Builds the model around an already loaded field (ignores `cfg.field`), so that many simulations
+    /// can share one copy.
+    pub fn with_field(
+        cfg: &WindConfig,
+        field: Option<Arc<WindField>>,
+    ) -> Result<Self, ConfigError> {
+        cfg.validate()?;
+        let dir = Vector3::from(cfg.wind_direction);
+        let dir_unit = if dir.norm() > 0.0 {
+            dir / dir.norm()
+        } else {
+            Vector3::zeros()
+        };
+        let gust = match &cfg.gust {
+            Some(g) => Some(Gust {
+                start_s: g.start_s,
+                end_s: g.start_s + g.duration_s,
+                force_enu: unit_or_error("wind.gust.direction", g.direction)? * g.force_n,
+            }),
+            None => None,
+        };
+        Ok(Self {
+            field,
+            constant_velocity: dir_unit * cfg.wind_speed_mean_m_s,
+            outside_velocity: dir * cfg.wind_speed_mean_m_s,
+            constant_force: dir_unit * cfg.wind_force_mean_n,
+            gust,
+            random: cfg.random_gusts.clone(),
+            offset_flu: Vector3::from(cfg.xyz_offset_m),
+        })
+    }
+
+    /// The static field, if any.
+    pub fn field(&self) -> Option<&WindField> {
+        self.field.as_deref()
+    }
+
+    /// Wind velocity (ENU, m/s) at the body origin `p_enu`.
+    #[inline]
+    pub fn velocity_at(&self, p_enu: &Vector3<f64>) -> Vector3<f64> {
+        match &self.field {
+            Some(f) => f.velocity_at(p_enu).unwrap_or(self.outside_velocity),
+            None => self.constant_velocity,
+        }
+    }
+
+    /// Total wind force (ENU, N) on the body at time `t_s`.
+    #[inline]
+    pub fn force_at(&self, t_s: f64, gusts: Option<&mut GustState>) -> Vector3<f64> {
+        let mut f = self.constant_force;
+        if let Some(g) = &self.gust
+            && t_s >= g.start_s
+            && t_s < g.end_s
+        {
+            f += g.force_enu;
+        }
+        if let (Some(cfg), Some(state)) = (&self.random, gusts) {
+            while t_s >= state.next.end_s {
+                let start = state.next.end_s + uniform(&mut state.rng, cfg.gap_s);
+                state.next = GustState::draw(&mut state.rng, cfg, start);
+            }
+            let g = &state.next;
+            if t_s >= g.start_s {
+                let scale = match cfg.shape {
+                    GustShape::Step => 1.0,
+                    GustShape::OneMinusCosine => {
+                        let phase = (t_s - g.start_s) / (g.end_s - g.start_s);
+                        0.5 * (1.0 - (2.0 * std::f64::consts::PI * phase).cos())
+                    }
+                };
+                f += g.force_enu * scale;
+            }
+        }
+        f
+    }
+
+    /// Where the wind forces act, body FLU, m.
+    pub fn force_offset_flu(&self) -> &Vector3<f64> {
+        &self.offset_flu
+    }
+
+    /// A fresh random-gust state for an episode starting at `t0_s`, or None without random gusts.
+    pub fn gust_state(&self, seed: u64, t0_s: f64) -> Option<GustState> {
+        self.random.as_ref().map(|c| GustState::new(c, seed, t0_s))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn single_gust_acts_only_in_its_window() {
+        let cfg = WindConfig {
+            gust: Some(GustConfig::default()),
+            ..Default::default()
+        };
+        let m = WindModel::new(&cfg).unwrap();
+        let expect = Vector3::new(1.0, 1.0, 0.0).normalize() * 5.0;
+        assert_eq!(m.force_at(39.99, None), Vector3::zeros());
+        assert!((m.force_at(40.0, None) - expect).norm() < 1e-12);
+        assert!((m.force_at(41.99, None) - expect).norm() < 1e-12);
+        assert_eq!(m.force_at(42.0, None), Vector3::zeros());
+    }
+
+    #[test]
+    fn constant_wind_is_normalised_outside_value_is_not() {
+        let cfg = WindConfig {
+            wind_speed_mean_m_s: 2.0,
+            wind_direction: [1.0, 1.0, 0.0],
+            ..Default::default()
+        };
+        let m = WindModel::new(&cfg).unwrap();
+        let v = m.velocity_at(&Vector3::zeros());
+        assert!((v.norm() - 2.0).abs() < 1e-12);
+        let with_field = WindModel::with_field(&cfg, Some(Arc::new(WindField::hemicyl()))).unwrap();
+        // Far outside the grid: mean * direction, not normalised.
+        let v = with_field.velocity_at(&Vector3::new(1e5, 0.0, 10.0));
+        assert_eq!(v, Vector3::new(2.0, 2.0, 0.0));
+    }
+
+    #[test]
+    fn random_gusts_respect_ranges_and_replay_with_seed() {
+        let rg = RandomGustConfig::default();
+        let cfg = WindConfig {
+            random_gusts: Some(rg.clone()),
+            ..Default::default()
+        };
+        let m = WindModel::new(&cfg).unwrap();
+        let sample = |seed| {
+            let mut st = m.gust_state(seed, 0.0).unwrap();
+            let mut forces = Vec::new();
+            let mut gusts = Vec::new();
+            for k in 0..20_000 {
+                let t = k as f64 * 0.01;
+                forces.push(m.force_at(t, Some(&mut st)));
+                if gusts.last() != Some(st.current()) {
+                    gusts.push(*st.current());
+                }
+            }
+            (forces, gusts)
+        };
+        let (fa, ga) = sample(7);
+        let (fb, _) = sample(7);
+        let (fc, _) = sample(8);
+        assert_eq!(fa, fb);
+        assert_ne!(fa, fc);
+        assert!(ga.len() > 5, "200 s hold many gusts");
+        assert!(ga[0].start_s >= rg.first_start_s[0] && ga[0].start_s <= rg.first_start_s[1]);
+        for w in ga.windows(2) {
+            let gap = w[1].start_s - w[0].end_s;
+            assert!(gap >= rg.gap_s[0] - 1e-9 && gap <= rg.gap_s[1] + 1e-9);
+        }
+        for g in &ga {
+            let d = g.end_s - g.start_s;
+            assert!(d >= rg.duration_s[0] && d <= rg.duration_s[1]);
+            let f = g.force_enu.norm();
+            assert!(f >= rg.force_n[0] - 1e-9 && f <= rg.force_n[1] + 1e-9);
+            assert_eq!(g.force_enu.z, 0.0, "horizontal");
+        }
+        // Force is zero between gusts and equal to the gust's force inside.
+        let t_mid = 0.5 * (ga[1].start_s + ga[1].end_s);
+        let k = (t_mid / 0.01).round() as usize;
+        assert!((fa[k] - ga[1].force_enu).norm() < 1e-12);
+        let t_gap = 0.5 * (ga[1].end_s + ga[2].start_s);
+        let k = (t_gap / 0.01).round() as usize;
+        assert_eq!(fa[k], Vector3::zeros());
+    }
+
+    #[test]
+    fn bad_ranges_are_named() {
+        let cfg = WindConfig {
+            random_gusts: Some(RandomGustConfig {
+                force_n: [3.0, 1.0],
+                ..Default::default()
+            }),
+            ..Default::default()
+        };
+        let e = WindModel::new(&cfg).unwrap_err().to_string();
+        assert!(e.contains("wind.random_gusts.force_n"), "{e}");
+        let cfg = WindConfig {
+            gust: Some(GustConfig {
+                direction: [0.0; 3],
+                ..Default::default()
+            }),
+            ..Default::default()
+        };
+        let e = WindModel::new(&cfg).unwrap_err().to_string();
+        assert!(e.contains("wind.gust.direction"), "{e}");
+    }
+}

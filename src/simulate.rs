@@ -1,0 +1,171 @@
+//! `gustpilot simulate`: run the simulator open loop (a held hover command) and record what the wind
+//! does to the vehicle. It shows the physics without any controller in the way: in the hemicyl lee the
+//! vehicle drifts downwind, and each gust kicks it.
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use anyhow::{Context, Result};
+use gustpilot_sim::{Command, InitialState, Sim, SimConfig, SimModel, VehicleState};
+
+/// What to simulate.
+#[derive(Debug, Clone)]
+pub struct SimulateOptions {
+    /// The simulator config (TOML already parsed and validated).
+    pub config: SimConfig,
+    /// Where the run starts.
+    pub initial: InitialState,
+    /// Seed of the random gusts.
+    pub seed: u64,
+    /// Simulated time, s.
+    pub duration_s: f64,
+    /// Sampling period of the log, s (a whole number of controller ticks).
+    pub sample_s: f64,
+    /// Output folder (created).
+    pub out_dir: PathBuf,
+}
+
+/// One logged sample.
+#[derive(Debug, Clone, Copy)]
+pub struct Sample {
+    /// The state at the sample time.
+    pub state: VehicleState,
+}
+
+/// What a run produced.
+#[derive(Debug, Clone)]
+pub struct SimulateSummary {
+    /// Every sample, starting with the initial state.
+    pub samples: Vec<Sample>,
+    /// The CSV file written.
+    pub csv: PathBuf,
+    /// The SVG plot written.
+    pub svg: PathBuf,
+    /// Number of crashes (hard ground contact).
+    pub crashes: usize,
+}
+
+/// Runs the simulation and writes `trajectory.csv` and `trajectory.svg` into `out_dir`.
+pub fn run(opts: &SimulateOptions) -> Result<SimulateSummary> {
+    let model = Arc::new(SimModel::new(&opts.config).context("building the simulator model")?);
+    let mut sim = Sim::new(model, &opts.initial, opts.seed).context("resetting the simulator")?;
+    let hover = Command::Attitude(sim.hover_command());
+    let steps = (opts.duration_s / opts.sample_s).round() as usize;
+    let mut samples = Vec::with_capacity(steps + 1);
+    samples.push(Sample {
+        state: *sim.state(),
+    });
+    let mut crashes = 0;
+    for _ in 0..steps {
+        let report = sim
+            .step_for(&hover, opts.sample_s)
+            .context("stepping the simulator")?;
+        crashes += usize::from(report.crash.is_some());
+        samples.push(Sample {
+            state: *sim.state(),
+        });
+    }
+    std::fs::create_dir_all(&opts.out_dir)
+        .with_context(|| format!("creating {}", opts.out_dir.display()))?;
+    let csv = opts.out_dir.join("trajectory.csv");
+    write_csv(&csv, &samples)?;
+    let svg = opts.out_dir.join("trajectory.svg");
+    crate::plot::trajectory_svg(&svg, &samples, &caption(opts))
+        .with_context(|| format!("plotting {}", svg.display()))?;
+    Ok(SimulateSummary {
+        samples,
+        csv,
+        svg,
+        crashes,
+    })
+}
+
+fn caption(opts: &SimulateOptions) -> String {
+    let p = opts.initial.position_enu;
+    format!(
+        "gustpilot simulate: hover command held from ({:.0}, {:.0}, {:.0}) m ENU, seed {}, dt {} s",
+        p[0], p[1], p[2], opts.seed, opts.config.physics_dt_s
+    )
+}
+
+/// Writes the samples as CSV, atomically (a temporary file renamed into place).
+pub fn write_csv(path: &Path, samples: &[Sample]) -> Result<()> {
+    let mut text = String::from(
+        "time_s,x_m,y_m,z_m,vx_m_s,vy_m_s,vz_m_s,roll_rad,pitch_rad,yaw_rad,\
+         wind_x_m_s,wind_y_m_s,wind_z_m_s,force_x_n,force_y_n,force_z_n,on_ground,crashed\n",
+    );
+    for s in samples {
+        let st = &s.state;
+        let [r, p, y] = st.euler_rpy();
+        let row = [
+            st.time_s,
+            st.position_enu.x,
+            st.position_enu.y,
+            st.position_enu.z,
+            st.velocity_enu.x,
+            st.velocity_enu.y,
+            st.velocity_enu.z,
+            r,
+            p,
+            y,
+            st.wind_velocity_enu.x,
+            st.wind_velocity_enu.y,
+            st.wind_velocity_enu.z,
+            st.wind_force_enu.x,
+            st.wind_force_enu.y,
+            st.wind_force_enu.z,
+        ];
+        let cols: Vec<String> = row.iter().map(|v| format!("{v:.6}")).collect();
+        text.push_str(&cols.join(","));
+        text.push_str(&format!(",{},{}\n", st.on_ground as u8, st.crashed as u8));
+    }
+    write_atomic(path, text.as_bytes())
+}
+
+/// Writes `bytes` to `path` through a temporary file in the same folder and a rename, so a reader never
+/// sees a half-written file.
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
+    let tmp = path.with_extension("tmp");
+    {
+        let mut f =
+            std::fs::File::create(&tmp).with_context(|| format!("creating {}", tmp.display()))?;
+        f.write_all(bytes)
+            .with_context(|| format!("writing {}", tmp.display()))?;
+        f.sync_all()
+            .with_context(|| format!("syncing {}", tmp.display()))?;
+    }
+    std::fs::rename(&tmp, path).with_context(|| format!("renaming into {}", path.display()))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use gustpilot_sim::FieldSource;
+
+    #[test]
+    fn a_run_in_the_lee_drifts_downwind_and_writes_its_files() {
+        let dir = std::env::temp_dir().join(format!("gustpilot-simulate-{}", std::process::id()));
+        let mut config = SimConfig::default();
+        config.wind.field = Some(FieldSource::Hemicyl);
+        let opts = SimulateOptions {
+            config,
+            initial: InitialState {
+                position_enu: [300.0, 0.0, 10.0],
+                ..Default::default()
+            },
+            seed: 3,
+            duration_s: 4.0,
+            sample_s: 0.05,
+            out_dir: dir.clone(),
+        };
+        let s = run(&opts).unwrap();
+        assert_eq!(s.samples.len(), 81);
+        assert!(s.samples.last().unwrap().state.position_enu.x > 300.1);
+        let csv = std::fs::read_to_string(&s.csv).unwrap();
+        assert_eq!(csv.lines().count(), 82, "header + samples");
+        let svg = std::fs::read_to_string(&s.svg).unwrap();
+        assert!(svg.starts_with("<svg") && svg.contains("polyline"));
+        std::fs::remove_dir_all(dir).unwrap();
+    }
+}
