@@ -8,3 +8,7 @@
 //! blocking wrapper. It depends on `gustpilot-sim` only.
 
 pub use gustpilot_sim::frames;
+
+pub mod geo;
+pub mod mission;
+pub mod params;
