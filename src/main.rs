@@ -28,6 +28,62 @@ enum Cmd {
     /// it as CSV and SVG. Defaults: the hemicyl wind field with random gusts, starting 3 m above flat
     /// ground in the ridge's lee at (260, 0) m.
     Simulate(SimulateArgs),
+    /// The SITL vehicle: a simulated PX4 hexacopter on MAVLink 2 over UDP (see docs/vehicle.md).
+    /// Links as PX4 SITL: GCS local 18570 -> 127.0.0.1:14550 (QGroundControl, MAVProxy, pymavlink),
+    /// offboard local 14580 -> 127.0.0.1:14540 (MAVSDK, offboard controllers); every port + --instance.
+    Sim(SimArgs),
+}
+
+#[derive(clap::Args)]
+struct SimArgs {
+    /// Simulator config (TOML, see config/sim.example.toml). Without it: the built-in Firefly in the
+    /// hemicyl wind field with random gusts.
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Instance number N, added to every local and remote port (PX4 convention).
+    #[arg(long, default_value_t = 0)]
+    instance: u16,
+    /// IP address both links bind and send to.
+    #[arg(long, default_value = "127.0.0.1")]
+    bind: std::net::IpAddr,
+    /// GCS link: local UDP port (before --instance).
+    #[arg(long, default_value_t = 18570)]
+    gcs_local: u16,
+    /// GCS link: where the vehicle sends first (before --instance is added to the port).
+    #[arg(long, default_value = "127.0.0.1:14550")]
+    gcs_remote: std::net::SocketAddr,
+    /// Offboard link: local UDP port (before --instance).
+    #[arg(long, default_value_t = 14580)]
+    offboard_local: u16,
+    /// Offboard link: where the vehicle sends first (before --instance is added to the port).
+    #[arg(long, default_value = "127.0.0.1:14540")]
+    offboard_remote: std::net::SocketAddr,
+    /// Run N times faster than real time (sim time = wall time x N).
+    #[arg(long, default_value_t = 1.0)]
+    speedup: f64,
+    /// Lockstep: advance one agent period of sim time per SET_ATTITUDE_TARGET received, then publish
+    /// the new state (ODOMETRY last, as the end-of-step marker).
+    #[arg(long, conflicts_with = "speedup")]
+    lockstep: bool,
+    /// Agent period for --lockstep, seconds (a whole number of 0.01 s controller ticks).
+    #[arg(long, default_value_t = 0.05)]
+    agent_period: f64,
+    /// Start point (the local NED origin) "x,y,z" in the simulator's ENU world, metres; z is the height
+    /// above the ground the vehicle starts at (0: standing on it).
+    #[arg(long, default_value = "260,0,0", value_parser = parse_vec3)]
+    start: [f64; 3],
+    /// Geodetic origin of the local frame "lat,lon,alt" (degrees, degrees, metres AMSL).
+    #[arg(long, default_value = "47.397742,8.545594,488.0", value_parser = parse_vec3)]
+    home: [f64; 3],
+    /// Gust seed of the first episode.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Write a telemetry log in the .tlog format (pymavlink's mavlogdump.py reads it).
+    #[arg(long)]
+    tlog: Option<PathBuf>,
+    /// Exit after this many seconds of sim time (default: run until interrupted).
+    #[arg(long)]
+    duration: Option<f64>,
 }
 
 #[derive(clap::Args)]
@@ -77,19 +133,7 @@ fn init_logging(filter: Option<&str>) {
 }
 
 fn simulate(args: SimulateArgs) -> Result<()> {
-    let config = match &args.config {
-        Some(path) => {
-            let text = std::fs::read_to_string(path)
-                .with_context(|| format!("reading config {}", path.display()))?;
-            SimConfig::from_toml_str(&text).with_context(|| format!("config {}", path.display()))?
-        }
-        None => {
-            let mut c = SimConfig::default();
-            c.wind.field = Some(FieldSource::Hemicyl);
-            c.wind.random_gusts = Some(RandomGustConfig::default());
-            c
-        }
-    };
+    let config = load_sim_config(args.config.as_ref())?;
     if !(args.duration > 0.0 && args.duration.is_finite()) {
         bail!("--duration must be a positive number of seconds");
     }
@@ -130,11 +174,105 @@ fn simulate(args: SimulateArgs) -> Result<()> {
     Ok(())
 }
 
+fn default_sim_config() -> SimConfig {
+    let mut c = SimConfig::default();
+    c.wind.field = Some(FieldSource::Hemicyl);
+    c.wind.random_gusts = Some(RandomGustConfig::default());
+    c
+}
+
+fn load_sim_config(path: Option<&PathBuf>) -> Result<SimConfig> {
+    match path {
+        Some(path) => {
+            let text = std::fs::read_to_string(path)
+                .with_context(|| format!("reading config {}", path.display()))?;
+            SimConfig::from_toml_str(&text).with_context(|| format!("config {}", path.display()))
+        }
+        None => Ok(default_sim_config()),
+    }
+}
+
+fn sim_vehicle(args: SimArgs) -> Result<()> {
+    use gustpilot_bridge::autopilot::{Autopilot, AutopilotConfig};
+    use gustpilot_bridge::geo::GeoOrigin;
+    use gustpilot_bridge::vehicle::{self, Clock, LinkConfig, VehicleConfig};
+    let sim_config = load_sim_config(args.config.as_ref())?;
+    if !(args.speedup > 0.0 && args.speedup.is_finite()) {
+        bail!("--speedup must be a positive number");
+    }
+    let n = args.instance;
+    let port = |base: u16| {
+        base.checked_add(n)
+            .with_context(|| format!("port {base} + instance {n} overflows"))
+    };
+    let gcs = LinkConfig {
+        local: std::net::SocketAddr::new(args.bind, port(args.gcs_local)?),
+        remote: std::net::SocketAddr::new(args.gcs_remote.ip(), port(args.gcs_remote.port())?),
+    };
+    let offboard = LinkConfig {
+        local: std::net::SocketAddr::new(args.bind, port(args.offboard_local)?),
+        remote: std::net::SocketAddr::new(
+            args.offboard_remote.ip(),
+            port(args.offboard_remote.port())?,
+        ),
+    };
+    let ap_config = AutopilotConfig {
+        origin_enu: [args.start[0], args.start[1], 0.0],
+        geo: GeoOrigin {
+            lat_deg: args.home[0],
+            lon_deg: args.home[1],
+            alt_m: args.home[2],
+        },
+        seed: args.seed,
+        start_altitude_m: args.start[2].max(0.0),
+    };
+    let autopilot = Autopilot::new(&ap_config, sim_config).context("building the vehicle")?;
+    let clock = if args.lockstep {
+        Clock::Lockstep {
+            agent_period_s: args.agent_period,
+        }
+    } else {
+        Clock::RealTime {
+            speedup: args.speedup,
+        }
+    };
+    let config = VehicleConfig {
+        clock,
+        tlog: args.tlog.clone(),
+        duration_s: args.duration,
+        ..Default::default()
+    };
+    let rt = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .context("starting the async runtime")?;
+    let summary = rt.block_on(async move {
+        let links = vehicle::bind(gcs, offboard).await?;
+        tracing::info!(
+            gcs = %gcs.local, gcs_remote = %gcs.remote, offboard = %offboard.local,
+            offboard_remote = %offboard.remote, ?clock, "vehicle up"
+        );
+        let shutdown = async {
+            let _ = tokio::signal::ctrl_c().await;
+        };
+        vehicle::run(links, autopilot, config, shutdown).await
+    })?;
+    tracing::info!(
+        datagrams = summary.datagrams,
+        frames = summary.frames.ok,
+        bad_crc = summary.frames.bad_crc,
+        sim_time_s = summary.sim_time_s,
+        "vehicle stopped"
+    );
+    Ok(())
+}
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
     init_logging(cli.log.as_deref());
     let result = match cli.command {
         Cmd::Simulate(args) => simulate(args),
+        Cmd::Sim(args) => sim_vehicle(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -1,0 +1,1357 @@
+//! The mission microservice (MISSION_INT protocol), PX4 flavour: upload, download, clear, set
+//! current, and the MISSION_CURRENT / MISSION_ITEM_REACHED reports.
+//!
+//! [`MissionManager`] stores the mission as MISSION_ITEM_INT payloads and is driven by two calls:
+//! [`MissionManager::handle`] for every received message (with the sender's system and component
+//! ids, to which every reply is addressed) and [`MissionManager::poll`] periodically, which re-sends
+//! an unanswered upload request after 0.25 s and gives the upload up after 10 requests. An upload
+//! replaces the stored mission only once every item has arrived and been accepted; an aborted or
+//! timed-out upload keeps the old mission. Only the plan (mission) type is stored: geofence and rally
+//! lists are reported empty and their uploads refused with `MAV_MISSION_UNSUPPORTED`.
+//!
+//! Supported items: NAV_WAYPOINT, NAV_TAKEOFF, NAV_LAND, NAV_RETURN_TO_LAUNCH, NAV_LOITER_UNLIM,
+//! DO_CHANGE_SPEED, in the frames GLOBAL, GLOBAL_INT, GLOBAL_RELATIVE_ALT, GLOBAL_RELATIVE_ALT_INT
+//! and MISSION. Legacy MISSION_REQUEST is answered with MISSION_ITEM_INT (as the spec asks) and
+//! legacy MISSION_ITEM is accepted, its latitude and longitude converted to degrees * 1e7.
+
+// The protocol has to handle deprecated messages (MISSION_ITEM, MISSION_REQUEST, MISSION_SET_CURRENT)
+// and frames (GLOBAL_INT, GLOBAL_RELATIVE_ALT_INT) that clients still send.
+#![allow(deprecated)]
+
+use mavlink::dialects::common::{
+    MISSION_ACK_DATA, MISSION_COUNT_DATA, MISSION_CURRENT_DATA, MISSION_ITEM_DATA,
+    MISSION_ITEM_INT_DATA, MISSION_ITEM_REACHED_DATA, MISSION_REQUEST_INT_DATA, MavCmd, MavFrame,
+    MavMessage, MavMissionResult, MavMissionType, MavSeverity, MissionState,
+};
+
+use crate::params::{addressed_to_vehicle, statustext};
+
+/// Seconds without an answer before an upload request is sent again.
+pub const REQUEST_TIMEOUT_S: f64 = 0.25;
+/// Requests sent for one item (the first included) before an upload is given up.
+pub const MAX_REQUEST_TRIES: u32 = 10;
+/// The most items a mission may have; a larger MISSION_COUNT is answered `MAV_MISSION_NO_SPACE`.
+pub const MAX_MISSION_ITEMS: u16 = 1000;
+
+/// What a handled message changed in the stored mission.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum MissionEvent {
+    /// A complete new mission was accepted and replaced the old one; the current item is 0.
+    Uploaded,
+    /// The mission was cleared (MISSION_CLEAR_ALL, or an upload of 0 items).
+    Cleared,
+    /// The current item was set to this sequence number (MISSION_SET_CURRENT).
+    CurrentSet(u16),
+}
+
+/// What [`MissionManager::handle`] did with a message.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct MissionOutcome {
+    /// Messages to send back to the sender, in order.
+    pub replies: Vec<MavMessage>,
+    /// The change to the stored mission, if any.
+    pub event: Option<MissionEvent>,
+}
+
+/// An upload in progress.
+#[derive(Debug, Clone)]
+struct Upload {
+    system: u8,
+    component: u8,
+    count: u16,
+    items: Vec<MISSION_ITEM_INT_DATA>,
+    last_request_s: f64,
+    tries: u32,
+}
+
+impl Upload {
+    fn next_seq(&self) -> u16 {
+        // items.len() < count <= MAX_MISSION_ITEMS, so this never saturates.
+        u16::try_from(self.items.len()).unwrap_or(u16::MAX)
+    }
+
+    fn request(&self) -> MavMessage {
+        MavMessage::MISSION_REQUEST_INT(MISSION_REQUEST_INT_DATA {
+            seq: self.next_seq(),
+            target_system: self.system,
+            target_component: self.component,
+            mission_type: MavMissionType::MAV_MISSION_TYPE_MISSION,
+        })
+    }
+}
+
+/// The vehicle's mission store and the MAVLink mission protocol state.
+#[derive(Debug, Clone)]
+pub struct MissionManager {
+    items: Vec<MISSION_ITEM_INT_DATA>,
+    current: u16,
+    state: MissionState,
+    mission_mode: u8,
+    upload: Option<Upload>,
+    /// Partner and count of the last completed upload: a repeat of its last item re-sends the ACK.
+    last_upload: Option<(u8, u8, u16)>,
+}
+
+impl Default for MissionManager {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+fn ack(system: u8, component: u8, result: MavMissionResult, ty: MavMissionType) -> MavMessage {
+    MavMessage::MISSION_ACK(MISSION_ACK_DATA {
+        target_system: system,
+        target_component: component,
+        mavtype: result,
+        mission_type: ty,
+        opaque_id: 0,
+    })
+}
+
+fn is_supported_command(cmd: MavCmd) -> bool {
+    matches!(
+        cmd,
+        MavCmd::MAV_CMD_NAV_WAYPOINT
+            | MavCmd::MAV_CMD_NAV_TAKEOFF
+            | MavCmd::MAV_CMD_NAV_LAND
+            | MavCmd::MAV_CMD_NAV_RETURN_TO_LAUNCH
+            | MavCmd::MAV_CMD_NAV_LOITER_UNLIM
+            | MavCmd::MAV_CMD_DO_CHANGE_SPEED
+    )
+}
+
+/// Commands whose x, y, z are a position.
+fn has_position(cmd: MavCmd) -> bool {
+    matches!(
+        cmd,
+        MavCmd::MAV_CMD_NAV_WAYPOINT
+            | MavCmd::MAV_CMD_NAV_TAKEOFF
+            | MavCmd::MAV_CMD_NAV_LAND
+            | MavCmd::MAV_CMD_NAV_LOITER_UNLIM
+    )
+}
+
+fn is_global(frame: MavFrame) -> bool {
+    matches!(
+        frame,
+        MavFrame::MAV_FRAME_GLOBAL
+            | MavFrame::MAV_FRAME_GLOBAL_INT
+            | MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT
+            | MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
+    )
+}
+
+fn is_supported_frame(frame: MavFrame) -> bool {
+    is_global(frame) || frame == MavFrame::MAV_FRAME_MISSION
+}
+
+/// Why an item cannot be stored, as the MISSION_ACK result; `None` when it can.
+fn check_item(item: &MISSION_ITEM_INT_DATA) -> Option<MavMissionResult> {
+    if !is_supported_command(item.command) {
+        return Some(MavMissionResult::MAV_MISSION_UNSUPPORTED);
+    }
+    if !is_supported_frame(item.frame) {
+        return Some(MavMissionResult::MAV_MISSION_UNSUPPORTED_FRAME);
+    }
+    if has_position(item.command) && is_global(item.frame) {
+        if item.x.unsigned_abs() > 900_000_000 {
+            return Some(MavMissionResult::MAV_MISSION_INVALID_PARAM5_X);
+        }
+        if item.y.unsigned_abs() > 1_800_000_000 {
+            return Some(MavMissionResult::MAV_MISSION_INVALID_PARAM6_Y);
+        }
+        if !item.z.is_finite() {
+            return Some(MavMissionResult::MAV_MISSION_INVALID_PARAM7);
+        }
+    }
+    None
+}
+
+/// A legacy MISSION_ITEM as MISSION_ITEM_INT: latitude and longitude (global frames) to degrees *
+/// 1e7, other x and y rounded. The second value is the MISSION_ACK result for coordinates that
+/// do not convert (non-finite or out of range) in an item that needs them.
+fn from_legacy(d: &MISSION_ITEM_DATA) -> (MISSION_ITEM_INT_DATA, Option<MavMissionResult>) {
+    let scale = if is_global(d.frame) { 1e7 } else { 1.0 };
+    let convert = |v: f32, limit: f64| -> Option<i32> {
+        let s = (f64::from(v) * scale).round();
+        (s.is_finite() && s.abs() <= limit).then_some(s as i32)
+    };
+    let lim = |deg: f64| {
+        if is_global(d.frame) {
+            deg * 1e7
+        } else {
+            f64::from(i32::MAX)
+        }
+    };
+    let x = convert(d.x, lim(90.0));
+    let y = convert(d.y, lim(180.0));
+    let needs = has_position(d.command);
+    let err = match (x, y) {
+        (None, _) if needs => Some(MavMissionResult::MAV_MISSION_INVALID_PARAM5_X),
+        (_, None) if needs => Some(MavMissionResult::MAV_MISSION_INVALID_PARAM6_Y),
+        _ => None,
+    };
+    let item = MISSION_ITEM_INT_DATA {
+        param1: d.param1,
+        param2: d.param2,
+        param3: d.param3,
+        param4: d.param4,
+        x: x.unwrap_or(0),
+        y: y.unwrap_or(0),
+        z: d.z,
+        seq: d.seq,
+        command: d.command,
+        target_system: d.target_system,
+        target_component: d.target_component,
+        frame: d.frame,
+        current: d.current,
+        autocontinue: d.autocontinue,
+        mission_type: d.mission_type,
+    };
+    (item, err)
+}
+
+impl MissionManager {
+    /// An empty mission, no upload in progress.
+    pub fn new() -> Self {
+        Self {
+            items: Vec::new(),
+            current: 0,
+            state: MissionState::MISSION_STATE_NO_MISSION,
+            mission_mode: 0,
+            upload: None,
+            last_upload: None,
+        }
+    }
+
+    /// The stored mission items, in sequence order (`target_system` / `target_component` 0,
+    /// `mission_type` MISSION; other fields as uploaded).
+    pub fn items(&self) -> &[MISSION_ITEM_INT_DATA] {
+        &self.items
+    }
+
+    /// The current item's sequence number (0 for an empty mission).
+    pub fn current(&self) -> u16 {
+        self.current
+    }
+
+    /// Whether an upload is in progress.
+    pub fn is_uploading(&self) -> bool {
+        self.upload.is_some()
+    }
+
+    /// Makes `seq` the current item (the autopilot advancing through the mission, or
+    /// MAV_CMD_DO_SET_MISSION_CURRENT). Returns whether it did: `false` (nothing changed) when no
+    /// item has that number.
+    pub fn set_current(&mut self, seq: u16) -> bool {
+        if usize::from(seq) < self.items.len() {
+            self.current = seq;
+            true
+        } else {
+            false
+        }
+    }
+
+    /// What the autopilot is doing with the mission, reported in MISSION_CURRENT's extension
+    /// fields: `state` (NOT_STARTED, ACTIVE, PAUSED, COMPLETE; an empty mission always reports
+    /// NO_MISSION) and whether the vehicle is in a mode that executes it (`mission_mode` 1, else
+    /// 2). An upload or clear resets it to NOT_STARTED / NO_MISSION.
+    pub fn set_execution(&mut self, state: MissionState, in_mission_mode: bool) {
+        self.state = state;
+        self.mission_mode = if in_mission_mode { 1 } else { 2 };
+    }
+
+    /// MISSION_CURRENT: the current sequence number, `total` the number of items (`u16::MAX` when
+    /// there is no mission, as the spec asks), the mission state and mode (see
+    /// [`MissionManager::set_execution`]); the mission, fence and rally ids 0 (not supported).
+    pub fn mission_current_msg(&self) -> MavMessage {
+        let (total, state) = if self.items.is_empty() {
+            (u16::MAX, MissionState::MISSION_STATE_NO_MISSION)
+        } else {
+            (
+                u16::try_from(self.items.len()).unwrap_or(u16::MAX),
+                self.state,
+            )
+        };
+        MavMessage::MISSION_CURRENT(MISSION_CURRENT_DATA {
+            seq: self.current,
+            total,
+            mission_state: state,
+            mission_mode: self.mission_mode,
+            mission_id: 0,
+            fence_id: 0,
+            rally_points_id: 0,
+        })
+    }
+
+    /// MISSION_ITEM_REACHED for an item.
+    pub fn item_reached_msg(seq: u16) -> MavMessage {
+        MavMessage::MISSION_ITEM_REACHED(MISSION_ITEM_REACHED_DATA { seq })
+    }
+
+    /// Handles one received message from `(from_system, from_component)` at time `now_s` (seconds
+    /// on any monotonic clock, the same as [`MissionManager::poll`]'s; wall time, since clients
+    /// time out in wall time). Replies are addressed to the sender. Messages whose target is
+    /// another system (not 1, not 0) or another component (not 1, not 0), and messages of other
+    /// protocols, give an empty outcome.
+    pub fn handle(
+        &mut self,
+        msg: &MavMessage,
+        from_system: u8,
+        from_component: u8,
+        now_s: f64,
+    ) -> MissionOutcome {
+        let from = (from_system, from_component);
+        match msg {
+            MavMessage::MISSION_REQUEST_LIST(d)
+                if addressed_to_vehicle(d.target_system, d.target_component) =>
+            {
+                self.on_request_list(d.mission_type, from)
+            }
+            MavMessage::MISSION_REQUEST_INT(d)
+                if addressed_to_vehicle(d.target_system, d.target_component) =>
+            {
+                self.on_request_item(d.seq, d.mission_type, from)
+            }
+            MavMessage::MISSION_REQUEST(d)
+                if addressed_to_vehicle(d.target_system, d.target_component) =>
+            {
+                self.on_request_item(d.seq, d.mission_type, from)
+            }
+            MavMessage::MISSION_COUNT(d)
+                if addressed_to_vehicle(d.target_system, d.target_component) =>
+            {
+                self.on_count(d, from, now_s)
+            }
+            MavMessage::MISSION_ITEM_INT(d)
+                if addressed_to_vehicle(d.target_system, d.target_component) =>
+            {
+                self.on_item(d.clone(), None, from, now_s)
+            }
+            MavMessage::MISSION_ITEM(d)
+                if addressed_to_vehicle(d.target_system, d.target_component) =>
+            {
+                let (item, err) = from_legacy(d);
+                self.on_item(item, err, from, now_s)
+            }
+            MavMessage::MISSION_ACK(d)
+                if addressed_to_vehicle(d.target_system, d.target_component) =>
+            {
+                self.on_ack(d, from)
+            }
+            MavMessage::MISSION_CLEAR_ALL(d)
+                if addressed_to_vehicle(d.target_system, d.target_component) =>
+            {
+                self.on_clear(d.mission_type, from)
+            }
+            MavMessage::MISSION_SET_CURRENT(d)
+                if addressed_to_vehicle(d.target_system, d.target_component) =>
+            {
+                self.on_set_current(d.seq)
+            }
+            _ => MissionOutcome::default(),
+        }
+    }
+
+    /// Upload housekeeping, to be called often (every 50 ms or so): re-sends the pending
+    /// MISSION_REQUEST_INT when [`REQUEST_TIMEOUT_S`] passed without an answer; after
+    /// [`MAX_REQUEST_TRIES`] requests for the same item, abandons the upload (the old mission is
+    /// kept) and tells the partner with MISSION_ACK `MAV_MISSION_OPERATION_CANCELLED`. The messages
+    /// go to the upload partner (the sender of the MISSION_COUNT).
+    pub fn poll(&mut self, now_s: f64) -> Vec<MavMessage> {
+        let Some(up) = self.upload.as_mut() else {
+            return Vec::new();
+        };
+        if now_s - up.last_request_s < REQUEST_TIMEOUT_S {
+            return Vec::new();
+        }
+        if up.tries >= MAX_REQUEST_TRIES {
+            let msg = ack(
+                up.system,
+                up.component,
+                MavMissionResult::MAV_MISSION_OPERATION_CANCELLED,
+                MavMissionType::MAV_MISSION_TYPE_MISSION,
+            );
+            tracing::warn!(
+                seq = up.next_seq(),
+                tries = up.tries,
+                "mission upload timed out, old mission kept"
+            );
+            self.upload = None;
+            return vec![msg];
+        }
+        up.tries += 1;
+        up.last_request_s = now_s;
+        vec![up.request()]
+    }
+
+    fn on_request_list(&self, ty: MavMissionType, (sys, comp): (u8, u8)) -> MissionOutcome {
+        let count = match ty {
+            MavMissionType::MAV_MISSION_TYPE_MISSION => {
+                u16::try_from(self.items.len()).unwrap_or(u16::MAX)
+            }
+            MavMissionType::MAV_MISSION_TYPE_FENCE | MavMissionType::MAV_MISSION_TYPE_RALLY => 0,
+            MavMissionType::MAV_MISSION_TYPE_ALL => {
+                return reply(ack(
+                    sys,
+                    comp,
+                    MavMissionResult::MAV_MISSION_UNSUPPORTED,
+                    ty,
+                ));
+            }
+        };
+        reply(MavMessage::MISSION_COUNT(MISSION_COUNT_DATA {
+            count,
+            target_system: sys,
+            target_component: comp,
+            mission_type: ty,
+            opaque_id: 0,
+        }))
+    }
+
+    fn on_request_item(
+        &self,
+        seq: u16,
+        ty: MavMissionType,
+        (sys, comp): (u8, u8),
+    ) -> MissionOutcome {
+        let item = match ty {
+            MavMissionType::MAV_MISSION_TYPE_MISSION => self.items.get(usize::from(seq)),
+            _ => None,
+        };
+        match item {
+            Some(item) => reply(MavMessage::MISSION_ITEM_INT(MISSION_ITEM_INT_DATA {
+                target_system: sys,
+                target_component: comp,
+                current: u8::from(seq == self.current),
+                mission_type: MavMissionType::MAV_MISSION_TYPE_MISSION,
+                ..item.clone()
+            })),
+            None => reply(ack(
+                sys,
+                comp,
+                MavMissionResult::MAV_MISSION_INVALID_SEQUENCE,
+                ty,
+            )),
+        }
+    }
+
+    fn on_count(
+        &mut self,
+        d: &MISSION_COUNT_DATA,
+        (sys, comp): (u8, u8),
+        now_s: f64,
+    ) -> MissionOutcome {
+        if d.mission_type != MavMissionType::MAV_MISSION_TYPE_MISSION {
+            return reply(ack(
+                sys,
+                comp,
+                MavMissionResult::MAV_MISSION_UNSUPPORTED,
+                d.mission_type,
+            ));
+        }
+        if let Some(up) = &self.upload
+            && (up.system, up.component) != (sys, comp)
+        {
+            // Another client is uploading; it keeps the transaction until it ends or times out.
+            return reply(ack(
+                sys,
+                comp,
+                MavMissionResult::MAV_MISSION_DENIED,
+                d.mission_type,
+            ));
+        }
+        if d.count > MAX_MISSION_ITEMS {
+            self.upload = None;
+            return reply(ack(
+                sys,
+                comp,
+                MavMissionResult::MAV_MISSION_NO_SPACE,
+                d.mission_type,
+            ));
+        }
+        if d.count == 0 {
+            self.upload = None;
+            self.clear();
+            self.last_upload = None;
+            return MissionOutcome {
+                replies: vec![ack(
+                    sys,
+                    comp,
+                    MavMissionResult::MAV_MISSION_ACCEPTED,
+                    d.mission_type,
+                )],
+                event: Some(MissionEvent::Cleared),
+            };
+        }
+        let up = Upload {
+            system: sys,
+            component: comp,
+            count: d.count,
+            items: Vec::with_capacity(usize::from(d.count)),
+            last_request_s: now_s,
+            tries: 1,
+        };
+        let request = up.request();
+        self.upload = Some(up);
+        self.last_upload = None;
+        reply(request)
+    }
+
+    fn on_item(
+        &mut self,
+        mut item: MISSION_ITEM_INT_DATA,
+        conversion_error: Option<MavMissionResult>,
+        (sys, comp): (u8, u8),
+        now_s: f64,
+    ) -> MissionOutcome {
+        if item.mission_type != MavMissionType::MAV_MISSION_TYPE_MISSION {
+            return MissionOutcome::default();
+        }
+        let Some(up) = self.upload.as_mut() else {
+            // The last item again: our ACK was lost, send it again.
+            if let Some((s, c, count)) = self.last_upload
+                && (s, c) == (sys, comp)
+                && item.seq.checked_add(1) == Some(count)
+            {
+                return reply(ack(
+                    sys,
+                    comp,
+                    MavMissionResult::MAV_MISSION_ACCEPTED,
+                    MavMissionType::MAV_MISSION_TYPE_MISSION,
+                ));
+            }
+            return MissionOutcome::default();
+        };
+        if (up.system, up.component) != (sys, comp) {
+            return MissionOutcome::default();
+        }
+        up.last_request_s = now_s;
+        up.tries = 1;
+        if item.seq != up.next_seq() {
+            return reply(up.request());
+        }
+        if let Some(result) = check_item(&item).or(conversion_error) {
+            tracing::warn!(seq = item.seq, command = ?item.command, frame = ?item.frame, ?result,
+                "mission item refused, upload aborted");
+            self.upload = None;
+            return reply(ack(
+                sys,
+                comp,
+                result,
+                MavMissionType::MAV_MISSION_TYPE_MISSION,
+            ));
+        }
+        item.target_system = 0;
+        item.target_component = 0;
+        up.items.push(item);
+        if up.items.len() < usize::from(up.count) {
+            return reply(up.request());
+        }
+        let count = up.count;
+        if let Some(done) = self.upload.take() {
+            self.items = done.items;
+        }
+        self.current = 0;
+        self.state = MissionState::MISSION_STATE_NOT_STARTED;
+        self.last_upload = Some((sys, comp, count));
+        tracing::info!(items = count, "mission uploaded");
+        MissionOutcome {
+            replies: vec![ack(
+                sys,
+                comp,
+                MavMissionResult::MAV_MISSION_ACCEPTED,
+                MavMissionType::MAV_MISSION_TYPE_MISSION,
+            )],
+            event: Some(MissionEvent::Uploaded),
+        }
+    }
+
+    fn on_ack(&mut self, d: &MISSION_ACK_DATA, from: (u8, u8)) -> MissionOutcome {
+        // A download needs no state; an ACK from the upload partner with an error cancels the upload.
+        if let Some(up) = &self.upload
+            && (up.system, up.component) == from
+            && d.mavtype != MavMissionResult::MAV_MISSION_ACCEPTED
+        {
+            tracing::info!(result = ?d.mavtype, "mission upload cancelled by the client");
+            self.upload = None;
+        }
+        MissionOutcome::default()
+    }
+
+    fn on_clear(&mut self, ty: MavMissionType, (sys, comp): (u8, u8)) -> MissionOutcome {
+        let clears_mission = matches!(
+            ty,
+            MavMissionType::MAV_MISSION_TYPE_MISSION | MavMissionType::MAV_MISSION_TYPE_ALL
+        );
+        let mut out = reply(ack(sys, comp, MavMissionResult::MAV_MISSION_ACCEPTED, ty));
+        if clears_mission {
+            self.upload = None;
+            self.last_upload = None;
+            self.clear();
+            out.event = Some(MissionEvent::Cleared);
+        }
+        out
+    }
+
+    fn on_set_current(&mut self, seq: u16) -> MissionOutcome {
+        if self.set_current(seq) {
+            MissionOutcome {
+                replies: vec![self.mission_current_msg()],
+                event: Some(MissionEvent::CurrentSet(seq)),
+            }
+        } else {
+            reply(statustext(
+                MavSeverity::MAV_SEVERITY_WARNING,
+                &format!(
+                    "Mission: item {seq} out of range ({} items)",
+                    self.items.len()
+                ),
+            ))
+        }
+    }
+
+    fn clear(&mut self) {
+        self.items.clear();
+        self.current = 0;
+        self.state = MissionState::MISSION_STATE_NO_MISSION;
+    }
+}
+
+fn reply(msg: MavMessage) -> MissionOutcome {
+    MissionOutcome {
+        replies: vec![msg],
+        event: None,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use mavlink::dialects::common::{
+        MISSION_CLEAR_ALL_DATA, MISSION_REQUEST_DATA, MISSION_REQUEST_LIST_DATA,
+        MISSION_SET_CURRENT_DATA,
+    };
+
+    const GCS: (u8, u8) = (255, 190);
+
+    fn item(
+        seq: u16,
+        command: MavCmd,
+        frame: MavFrame,
+        x: i32,
+        y: i32,
+        z: f32,
+    ) -> MISSION_ITEM_INT_DATA {
+        MISSION_ITEM_INT_DATA {
+            param1: 0.0,
+            param2: 2.0,
+            param3: 0.0,
+            param4: f32::NAN,
+            x,
+            y,
+            z,
+            seq,
+            command,
+            target_system: 1,
+            target_component: 1,
+            frame,
+            current: u8::from(seq == 0),
+            autocontinue: 1,
+            mission_type: MavMissionType::MAV_MISSION_TYPE_MISSION,
+        }
+    }
+
+    fn plan() -> Vec<MISSION_ITEM_INT_DATA> {
+        let rel = MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT_INT;
+        vec![
+            item(
+                0,
+                MavCmd::MAV_CMD_NAV_TAKEOFF,
+                rel,
+                473_977_420,
+                85_455_940,
+                5.0,
+            ),
+            item(
+                1,
+                MavCmd::MAV_CMD_NAV_WAYPOINT,
+                rel,
+                473_986_420,
+                85_455_940,
+                10.0,
+            ),
+            item(
+                2,
+                MavCmd::MAV_CMD_NAV_LAND,
+                MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT,
+                473_986_420,
+                85_469_000,
+                0.0,
+            ),
+        ]
+    }
+
+    fn count(n: u16, ty: MavMissionType) -> MavMessage {
+        MavMessage::MISSION_COUNT(MISSION_COUNT_DATA {
+            count: n,
+            target_system: 1,
+            target_component: 1,
+            mission_type: ty,
+            opaque_id: 0,
+        })
+    }
+
+    fn request_list(ty: MavMissionType, target_system: u8) -> MavMessage {
+        MavMessage::MISSION_REQUEST_LIST(MISSION_REQUEST_LIST_DATA {
+            target_system,
+            target_component: 0,
+            mission_type: ty,
+        })
+    }
+
+    fn request_int(seq: u16) -> MavMessage {
+        MavMessage::MISSION_REQUEST_INT(MISSION_REQUEST_INT_DATA {
+            seq,
+            target_system: 1,
+            target_component: 1,
+            mission_type: MavMissionType::MAV_MISSION_TYPE_MISSION,
+        })
+    }
+
+    fn requested_seq(out: &[MavMessage]) -> Vec<u16> {
+        out.iter()
+            .filter_map(|m| match m {
+                MavMessage::MISSION_REQUEST_INT(r) => Some(r.seq),
+                _ => None,
+            })
+            .collect()
+    }
+
+    fn ack_of(out: &[MavMessage]) -> Option<MISSION_ACK_DATA> {
+        out.iter().find_map(|m| match m {
+            MavMessage::MISSION_ACK(a) => Some(a.clone()),
+            _ => None,
+        })
+    }
+
+    /// Uploads `items` in order, checking each request; returns the last outcome.
+    fn upload(m: &mut MissionManager, items: &[MISSION_ITEM_INT_DATA]) -> MissionOutcome {
+        let n = items.len() as u16;
+        let mut out = m.handle(
+            &count(n, MavMissionType::MAV_MISSION_TYPE_MISSION),
+            GCS.0,
+            GCS.1,
+            0.0,
+        );
+        for (k, it) in items.iter().enumerate() {
+            assert_eq!(requested_seq(&out.replies), vec![k as u16]);
+            out = m.handle(
+                &MavMessage::MISSION_ITEM_INT(it.clone()),
+                GCS.0,
+                GCS.1,
+                0.01 * k as f64,
+            );
+            if out.event.is_none() && ack_of(&out.replies).is_some() {
+                return out;
+            }
+        }
+        out
+    }
+
+    fn uploaded() -> MissionManager {
+        let mut m = MissionManager::new();
+        let out = upload(&mut m, &plan());
+        assert_eq!(out.event, Some(MissionEvent::Uploaded));
+        m
+    }
+
+    type ItemKey = (u16, MavCmd, MavFrame, i32, i32, u32, [u32; 4], u8, u8);
+
+    /// The fields a download must reproduce (target addressing excluded; floats by bits, so that
+    /// NaN compares equal).
+    fn key(i: &MISSION_ITEM_INT_DATA) -> ItemKey {
+        (
+            i.seq,
+            i.command,
+            i.frame,
+            i.x,
+            i.y,
+            i.z.to_bits(),
+            [
+                i.param1.to_bits(),
+                i.param2.to_bits(),
+                i.param3.to_bits(),
+                i.param4.to_bits(),
+            ],
+            i.current,
+            i.autocontinue,
+        )
+    }
+
+    fn keys(items: &[MISSION_ITEM_INT_DATA]) -> Vec<ItemKey> {
+        items.iter().map(key).collect()
+    }
+
+    #[test]
+    fn upload_of_three_items_then_download_yields_the_same_items() {
+        let mut m = MissionManager::new();
+        let items = plan();
+        let out = upload(&mut m, &items);
+        assert_eq!(out.event, Some(MissionEvent::Uploaded));
+        let a = ack_of(&out.replies).expect("ack");
+        assert_eq!(a.mavtype, MavMissionResult::MAV_MISSION_ACCEPTED);
+        assert_eq!((a.target_system, a.target_component), GCS);
+        assert_eq!(m.items().len(), 3);
+        assert_eq!(m.current(), 0);
+
+        let out = m.handle(
+            &request_list(MavMissionType::MAV_MISSION_TYPE_MISSION, 1),
+            GCS.0,
+            GCS.1,
+            1.0,
+        );
+        let MavMessage::MISSION_COUNT(c) = &out.replies[0] else {
+            panic!("expected MISSION_COUNT, got {:?}", out.replies);
+        };
+        assert_eq!(c.count, 3);
+        assert_eq!((c.target_system, c.target_component), GCS);
+        assert_eq!(c.mission_type, MavMissionType::MAV_MISSION_TYPE_MISSION);
+
+        for (k, sent) in items.iter().enumerate() {
+            let out = m.handle(&request_int(k as u16), GCS.0, GCS.1, 1.1);
+            let MavMessage::MISSION_ITEM_INT(got) = &out.replies[0] else {
+                panic!("expected MISSION_ITEM_INT, got {:?}", out.replies);
+            };
+            assert_eq!(key(got), key(sent));
+            assert_eq!((got.target_system, got.target_component), GCS);
+            assert_eq!(got.mission_type, MavMissionType::MAV_MISSION_TYPE_MISSION);
+        }
+        // The client's final ACK ends the download without a reply.
+        let done = ack(
+            1,
+            1,
+            MavMissionResult::MAV_MISSION_ACCEPTED,
+            MavMissionType::MAV_MISSION_TYPE_MISSION,
+        );
+        assert_eq!(
+            m.handle(&done, GCS.0, GCS.1, 1.2),
+            MissionOutcome::default()
+        );
+    }
+
+    #[test]
+    fn legacy_request_is_answered_with_mission_item_int_and_bad_seq_is_nacked() {
+        let mut m = uploaded();
+        let legacy = MavMessage::MISSION_REQUEST(MISSION_REQUEST_DATA {
+            seq: 1,
+            target_system: 1,
+            target_component: 1,
+            mission_type: MavMissionType::MAV_MISSION_TYPE_MISSION,
+        });
+        let out = m.handle(&legacy, GCS.0, GCS.1, 0.0);
+        assert!(
+            matches!(&out.replies[0], MavMessage::MISSION_ITEM_INT(i) if i.seq == 1 && i.x == 473_986_420)
+        );
+        let out = m.handle(&request_int(3), GCS.0, GCS.1, 0.0);
+        let a = ack_of(&out.replies).expect("ack");
+        assert_eq!(a.mavtype, MavMissionResult::MAV_MISSION_INVALID_SEQUENCE);
+    }
+
+    #[test]
+    fn legacy_mission_item_converts_degrees_to_1e7() {
+        let mut m = MissionManager::new();
+        let out = m.handle(
+            &count(1, MavMissionType::MAV_MISSION_TYPE_MISSION),
+            GCS.0,
+            GCS.1,
+            0.0,
+        );
+        assert_eq!(requested_seq(&out.replies), vec![0]);
+        let legacy = MavMessage::MISSION_ITEM(MISSION_ITEM_DATA {
+            param1: 0.0,
+            param2: 0.0,
+            param3: 0.0,
+            param4: 0.0,
+            x: 47.397_742,
+            y: 8.545_594,
+            z: 20.0,
+            seq: 0,
+            command: MavCmd::MAV_CMD_NAV_WAYPOINT,
+            target_system: 1,
+            target_component: 1,
+            frame: MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT,
+            current: 1,
+            autocontinue: 1,
+            mission_type: MavMissionType::MAV_MISSION_TYPE_MISSION,
+        });
+        let out = m.handle(&legacy, GCS.0, GCS.1, 0.1);
+        assert_eq!(out.event, Some(MissionEvent::Uploaded));
+        let it = &m.items()[0];
+        // f32 keeps about 7 digits: within 1e-5 degrees (about 1 m).
+        assert!((it.x - 473_977_420).abs() < 100, "x {}", it.x);
+        assert!((it.y - 85_455_940).abs() < 100, "y {}", it.y);
+        assert_eq!(it.z, 20.0);
+    }
+
+    #[test]
+    fn legacy_item_with_nan_position_is_refused() {
+        let mut m = uploaded();
+        m.handle(
+            &count(1, MavMissionType::MAV_MISSION_TYPE_MISSION),
+            GCS.0,
+            GCS.1,
+            0.0,
+        );
+        let legacy = MavMessage::MISSION_ITEM(MISSION_ITEM_DATA {
+            param1: 0.0,
+            param2: 0.0,
+            param3: 0.0,
+            param4: 0.0,
+            x: f32::NAN,
+            y: 8.5,
+            z: 20.0,
+            seq: 0,
+            command: MavCmd::MAV_CMD_NAV_WAYPOINT,
+            target_system: 1,
+            target_component: 1,
+            frame: MavFrame::MAV_FRAME_GLOBAL,
+            current: 1,
+            autocontinue: 1,
+            mission_type: MavMissionType::MAV_MISSION_TYPE_MISSION,
+        });
+        let out = m.handle(&legacy, GCS.0, GCS.1, 0.1);
+        assert_eq!(out.event, None);
+        assert_eq!(
+            ack_of(&out.replies).map(|a| a.mavtype),
+            Some(MavMissionResult::MAV_MISSION_INVALID_PARAM5_X)
+        );
+        assert_eq!(m.items().len(), 3);
+    }
+
+    #[test]
+    fn wrong_seq_re_requests_the_expected_one() {
+        let mut m = MissionManager::new();
+        let items = plan();
+        m.handle(
+            &count(3, MavMissionType::MAV_MISSION_TYPE_MISSION),
+            GCS.0,
+            GCS.1,
+            0.0,
+        );
+        let out = m.handle(
+            &MavMessage::MISSION_ITEM_INT(items[0].clone()),
+            GCS.0,
+            GCS.1,
+            0.1,
+        );
+        assert_eq!(requested_seq(&out.replies), vec![1]);
+        // Item 2 before item 1: item 1 is asked for again, nothing stored.
+        let out = m.handle(
+            &MavMessage::MISSION_ITEM_INT(items[2].clone()),
+            GCS.0,
+            GCS.1,
+            0.2,
+        );
+        assert_eq!(requested_seq(&out.replies), vec![1]);
+        assert_eq!(out.event, None);
+        // A repeat of item 0 too.
+        let out = m.handle(
+            &MavMessage::MISSION_ITEM_INT(items[0].clone()),
+            GCS.0,
+            GCS.1,
+            0.3,
+        );
+        assert_eq!(requested_seq(&out.replies), vec![1]);
+        let out = m.handle(
+            &MavMessage::MISSION_ITEM_INT(items[1].clone()),
+            GCS.0,
+            GCS.1,
+            0.4,
+        );
+        assert_eq!(requested_seq(&out.replies), vec![2]);
+        let out = m.handle(
+            &MavMessage::MISSION_ITEM_INT(items[2].clone()),
+            GCS.0,
+            GCS.1,
+            0.5,
+        );
+        assert_eq!(out.event, Some(MissionEvent::Uploaded));
+        assert_eq!(
+            m.items().iter().map(|i| i.seq).collect::<Vec<_>>(),
+            vec![0, 1, 2]
+        );
+    }
+
+    #[test]
+    fn requests_are_addressed_to_the_sender() {
+        let mut m = MissionManager::new();
+        let out = m.handle(
+            &count(2, MavMissionType::MAV_MISSION_TYPE_MISSION),
+            42,
+            7,
+            0.0,
+        );
+        let MavMessage::MISSION_REQUEST_INT(r) = &out.replies[0] else {
+            panic!("{:?}", out.replies);
+        };
+        assert_eq!((r.target_system, r.target_component, r.seq), (42, 7, 0));
+        assert_eq!(r.mission_type, MavMissionType::MAV_MISSION_TYPE_MISSION);
+        // Items from someone else are ignored, and a second uploader is denied.
+        let out = m.handle(
+            &MavMessage::MISSION_ITEM_INT(plan()[0].clone()),
+            GCS.0,
+            GCS.1,
+            0.1,
+        );
+        assert_eq!(out, MissionOutcome::default());
+        let out = m.handle(
+            &count(1, MavMissionType::MAV_MISSION_TYPE_MISSION),
+            GCS.0,
+            GCS.1,
+            0.1,
+        );
+        assert_eq!(
+            ack_of(&out.replies).map(|a| a.mavtype),
+            Some(MavMissionResult::MAV_MISSION_DENIED)
+        );
+        assert!(m.is_uploading());
+    }
+
+    #[test]
+    fn unsupported_command_aborts_and_keeps_the_old_mission() {
+        let mut m = uploaded();
+        let old: Vec<_> = m.items().to_vec();
+        let mut bad = plan();
+        bad[1].command = MavCmd::MAV_CMD_DO_SET_SERVO;
+        let out = upload(&mut m, &bad);
+        assert_eq!(out.event, None);
+        assert_eq!(
+            ack_of(&out.replies).map(|a| a.mavtype),
+            Some(MavMissionResult::MAV_MISSION_UNSUPPORTED)
+        );
+        assert!(!m.is_uploading());
+        assert_eq!(keys(m.items()), keys(&old));
+        // The rest of the aborted upload is ignored.
+        let out = m.handle(
+            &MavMessage::MISSION_ITEM_INT(bad[2].clone()),
+            GCS.0,
+            GCS.1,
+            1.0,
+        );
+        assert_eq!(out, MissionOutcome::default());
+        assert_eq!(keys(m.items()), keys(&old));
+    }
+
+    #[test]
+    fn unsupported_frame_aborts_with_unsupported_frame() {
+        let mut m = uploaded();
+        let mut bad = plan();
+        bad[0].frame = MavFrame::MAV_FRAME_LOCAL_NED;
+        let out = upload(&mut m, &bad);
+        assert_eq!(
+            ack_of(&out.replies).map(|a| a.mavtype),
+            Some(MavMissionResult::MAV_MISSION_UNSUPPORTED_FRAME)
+        );
+        assert_eq!(m.items().len(), 3);
+        let mut bad = plan();
+        bad[2].x = 950_000_000; // latitude 95 degrees
+        let out = upload(&mut m, &bad);
+        assert_eq!(
+            ack_of(&out.replies).map(|a| a.mavtype),
+            Some(MavMissionResult::MAV_MISSION_INVALID_PARAM5_X)
+        );
+        assert_eq!(key(&m.items()[2]), key(&plan()[2]));
+    }
+
+    #[test]
+    fn all_supported_commands_and_frames_are_accepted() {
+        let mut m = MissionManager::new();
+        let frames = [
+            MavFrame::MAV_FRAME_GLOBAL,
+            MavFrame::MAV_FRAME_GLOBAL_INT,
+            MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT,
+            MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+            MavFrame::MAV_FRAME_MISSION,
+        ];
+        let cmds = [
+            MavCmd::MAV_CMD_NAV_TAKEOFF,
+            MavCmd::MAV_CMD_NAV_WAYPOINT,
+            MavCmd::MAV_CMD_DO_CHANGE_SPEED,
+            MavCmd::MAV_CMD_NAV_LOITER_UNLIM,
+            MavCmd::MAV_CMD_NAV_RETURN_TO_LAUNCH,
+            MavCmd::MAV_CMD_NAV_LAND,
+        ];
+        let items: Vec<_> = (0..10u16)
+            .map(|k| {
+                item(
+                    k,
+                    cmds[usize::from(k) % cmds.len()],
+                    frames[usize::from(k) % frames.len()],
+                    473_977_420,
+                    85_455_940,
+                    5.0,
+                )
+            })
+            .collect();
+        let out = upload(&mut m, &items);
+        assert_eq!(out.event, Some(MissionEvent::Uploaded));
+        assert_eq!(m.items().len(), 10);
+    }
+
+    #[test]
+    fn count_zero_and_clear_all_clear_the_mission() {
+        let mut m = uploaded();
+        let out = m.handle(
+            &count(0, MavMissionType::MAV_MISSION_TYPE_MISSION),
+            GCS.0,
+            GCS.1,
+            0.0,
+        );
+        assert_eq!(out.event, Some(MissionEvent::Cleared));
+        assert_eq!(
+            ack_of(&out.replies).map(|a| a.mavtype),
+            Some(MavMissionResult::MAV_MISSION_ACCEPTED)
+        );
+        assert!(m.items().is_empty());
+
+        let mut m = uploaded();
+        let clear = MavMessage::MISSION_CLEAR_ALL(MISSION_CLEAR_ALL_DATA {
+            target_system: 1,
+            target_component: 1,
+            mission_type: MavMissionType::MAV_MISSION_TYPE_MISSION,
+        });
+        let out = m.handle(&clear, GCS.0, GCS.1, 0.0);
+        assert_eq!(out.event, Some(MissionEvent::Cleared));
+        let a = ack_of(&out.replies).expect("ack");
+        assert_eq!(a.mavtype, MavMissionResult::MAV_MISSION_ACCEPTED);
+        assert_eq!((a.target_system, a.target_component), GCS);
+        assert!(m.items().is_empty());
+        let MavMessage::MISSION_CURRENT(c) = m.mission_current_msg() else {
+            panic!("not MISSION_CURRENT");
+        };
+        assert_eq!(c.total, u16::MAX);
+        assert_eq!(c.mission_state, MissionState::MISSION_STATE_NO_MISSION);
+    }
+
+    #[test]
+    fn set_current_in_and_out_of_range() {
+        let mut m = uploaded();
+        let set = |seq| {
+            MavMessage::MISSION_SET_CURRENT(MISSION_SET_CURRENT_DATA {
+                seq,
+                target_system: 1,
+                target_component: 0,
+            })
+        };
+        let out = m.handle(&set(2), GCS.0, GCS.1, 0.0);
+        assert_eq!(out.event, Some(MissionEvent::CurrentSet(2)));
+        let MavMessage::MISSION_CURRENT(c) = &out.replies[0] else {
+            panic!("{:?}", out.replies);
+        };
+        assert_eq!((c.seq, c.total), (2, 3));
+        assert_eq!(c.mission_state, MissionState::MISSION_STATE_NOT_STARTED);
+        assert_eq!(m.current(), 2);
+        // The download marks the current item.
+        let out = m.handle(&request_int(2), GCS.0, GCS.1, 0.0);
+        assert!(matches!(&out.replies[0], MavMessage::MISSION_ITEM_INT(i) if i.current == 1));
+        let out = m.handle(&request_int(0), GCS.0, GCS.1, 0.0);
+        assert!(matches!(&out.replies[0], MavMessage::MISSION_ITEM_INT(i) if i.current == 0));
+
+        let out = m.handle(&set(3), GCS.0, GCS.1, 0.0);
+        assert_eq!(out.event, None);
+        assert!(
+            matches!(&out.replies[0], MavMessage::STATUSTEXT(t) if t.severity == MavSeverity::MAV_SEVERITY_WARNING)
+        );
+        assert_eq!(m.current(), 2);
+        assert!(!m.set_current(5));
+        assert_eq!(m.current(), 2);
+        assert!(m.set_current(1));
+        assert_eq!(m.current(), 1);
+        m.set_execution(MissionState::MISSION_STATE_ACTIVE, true);
+        let MavMessage::MISSION_CURRENT(c) = m.mission_current_msg() else {
+            panic!("not MISSION_CURRENT");
+        };
+        assert_eq!(
+            (c.seq, c.mission_state, c.mission_mode),
+            (1, MissionState::MISSION_STATE_ACTIVE, 1)
+        );
+        // A new upload resets the current item.
+        upload(&mut m, &plan());
+        assert_eq!(m.current(), 0);
+    }
+
+    #[test]
+    fn fence_and_rally_lists_are_empty_and_their_uploads_unsupported() {
+        let mut m = uploaded();
+        for ty in [
+            MavMissionType::MAV_MISSION_TYPE_FENCE,
+            MavMissionType::MAV_MISSION_TYPE_RALLY,
+        ] {
+            let out = m.handle(&request_list(ty, 0), GCS.0, GCS.1, 0.0);
+            let MavMessage::MISSION_COUNT(c) = &out.replies[0] else {
+                panic!("{:?}", out.replies);
+            };
+            assert_eq!((c.count, c.mission_type), (0, ty));
+            let out = m.handle(&count(2, ty), GCS.0, GCS.1, 0.0);
+            let a = ack_of(&out.replies).expect("ack");
+            assert_eq!(
+                (a.mavtype, a.mission_type),
+                (MavMissionResult::MAV_MISSION_UNSUPPORTED, ty)
+            );
+            assert!(!m.is_uploading());
+        }
+        assert_eq!(m.items().len(), 3);
+    }
+
+    #[test]
+    fn poll_resends_then_gives_up_keeping_the_old_mission() {
+        let mut m = uploaded();
+        let old = m.items().to_vec();
+        m.handle(
+            &count(2, MavMissionType::MAV_MISSION_TYPE_MISSION),
+            GCS.0,
+            GCS.1,
+            10.0,
+        );
+        assert!(m.poll(10.1).is_empty(), "no resend before 0.25 s");
+        let mut t = 10.0;
+        for _ in 1..MAX_REQUEST_TRIES {
+            t += 0.3;
+            let out = m.poll(t);
+            assert_eq!(requested_seq(&out), vec![0]);
+            assert!(m.poll(t + 0.01).is_empty());
+        }
+        t += 0.3;
+        let out = m.poll(t);
+        let a = ack_of(&out).expect("cancel ack");
+        assert_eq!(a.mavtype, MavMissionResult::MAV_MISSION_OPERATION_CANCELLED);
+        assert_eq!((a.target_system, a.target_component), GCS);
+        assert!(!m.is_uploading());
+        assert!(m.poll(t + 1.0).is_empty());
+        assert_eq!(keys(m.items()), keys(&old));
+    }
+
+    #[test]
+    fn an_answer_restarts_the_retry_budget() {
+        let mut m = MissionManager::new();
+        let items = plan();
+        m.handle(
+            &count(3, MavMissionType::MAV_MISSION_TYPE_MISSION),
+            GCS.0,
+            GCS.1,
+            0.0,
+        );
+        let mut t = 0.0;
+        for _ in 1..MAX_REQUEST_TRIES {
+            t += 0.3;
+            assert_eq!(requested_seq(&m.poll(t)), vec![0]);
+        }
+        m.handle(
+            &MavMessage::MISSION_ITEM_INT(items[0].clone()),
+            GCS.0,
+            GCS.1,
+            t,
+        );
+        t += 0.3;
+        assert_eq!(requested_seq(&m.poll(t)), vec![1]);
+        assert!(m.is_uploading());
+    }
+
+    #[test]
+    fn a_repeated_last_item_gets_the_ack_again() {
+        let mut m = uploaded();
+        let out = m.handle(
+            &MavMessage::MISSION_ITEM_INT(plan()[2].clone()),
+            GCS.0,
+            GCS.1,
+            1.0,
+        );
+        assert_eq!(out.event, None);
+        assert_eq!(
+            ack_of(&out.replies).map(|a| a.mavtype),
+            Some(MavMissionResult::MAV_MISSION_ACCEPTED)
+        );
+    }
+
+    #[test]
+    fn client_cancel_ends_the_upload() {
+        let mut m = uploaded();
+        m.handle(
+            &count(2, MavMissionType::MAV_MISSION_TYPE_MISSION),
+            GCS.0,
+            GCS.1,
+            0.0,
+        );
+        let cancel = ack(
+            1,
+            1,
+            MavMissionResult::MAV_MISSION_OPERATION_CANCELLED,
+            MavMissionType::MAV_MISSION_TYPE_MISSION,
+        );
+        m.handle(&cancel, GCS.0, GCS.1, 0.1);
+        assert!(!m.is_uploading());
+        assert!(m.poll(5.0).is_empty());
+        assert_eq!(m.items().len(), 3);
+    }
+
+    #[test]
+    fn messages_for_other_systems_are_ignored() {
+        let mut m = uploaded();
+        let out = m.handle(
+            &request_list(MavMissionType::MAV_MISSION_TYPE_MISSION, 7),
+            GCS.0,
+            GCS.1,
+            0.0,
+        );
+        assert_eq!(out, MissionOutcome::default());
+        let mut c = count(0, MavMissionType::MAV_MISSION_TYPE_MISSION);
+        if let MavMessage::MISSION_COUNT(d) = &mut c {
+            d.target_system = 7;
+        }
+        assert_eq!(m.handle(&c, GCS.0, GCS.1, 0.0), MissionOutcome::default());
+        assert_eq!(m.items().len(), 3);
+        // Broadcast system id is answered.
+        let out = m.handle(
+            &request_list(MavMissionType::MAV_MISSION_TYPE_MISSION, 0),
+            GCS.0,
+            GCS.1,
+            0.0,
+        );
+        assert!(matches!(&out.replies[0], MavMessage::MISSION_COUNT(c) if c.count == 3));
+    }
+
+    #[test]
+    fn too_many_items_is_no_space() {
+        let mut m = MissionManager::new();
+        let out = m.handle(
+            &count(
+                MAX_MISSION_ITEMS + 1,
+                MavMissionType::MAV_MISSION_TYPE_MISSION,
+            ),
+            GCS.0,
+            GCS.1,
+            0.0,
+        );
+        assert_eq!(
+            ack_of(&out.replies).map(|a| a.mavtype),
+            Some(MavMissionResult::MAV_MISSION_NO_SPACE)
+        );
+        assert!(!m.is_uploading());
+    }
+
+    #[test]
+    fn item_reached_and_empty_mission_current() {
+        assert_eq!(
+            MissionManager::item_reached_msg(4),
+            MavMessage::MISSION_ITEM_REACHED(MISSION_ITEM_REACHED_DATA { seq: 4 })
+        );
+        let MavMessage::MISSION_CURRENT(c) = MissionManager::new().mission_current_msg() else {
+            panic!("not MISSION_CURRENT");
+        };
+        assert_eq!(
+            (c.seq, c.total, c.mission_state),
+            (0, u16::MAX, MissionState::MISSION_STATE_NO_MISSION)
+        );
+    }
+}

@@ -1,0 +1,1474 @@
+//! The autopilot: PX4's behaviour as a MAVLink peer sees it, around one simulated vehicle. Synchronous
+//! and clock-free: the vehicle loop ([`crate::vehicle`]) feeds it messages and calls [`Autopilot::tick`]
+//! once per controller period; everything it decides uses sim time, so a lockstep run is deterministic.
+
+use std::sync::Arc;
+
+use gustpilot_sim::{
+    AttitudeCommand, Command, InitialState, RotorStart, Sim, SimConfig, SimModel, VehicleState,
+    WindField,
+};
+use mavlink::MavHeader;
+use mavlink::dialects::common::*;
+use nalgebra::{UnitQuaternion, Vector3};
+
+use crate::BridgeError;
+use crate::codec::{self, AttitudeSetpoint, Incoming, LocalFrame, NedState, statustext};
+use crate::geo::GeoOrigin;
+use crate::mission::{MissionEvent, MissionManager};
+use crate::params::{ParamValue, Params, vehicle_params};
+use crate::position::{Gains, PositionController, Target, Vertical, wrap_pi};
+
+/// Our identity.
+pub const SYSTEM_ID: u8 = 1;
+/// MAV_COMP_ID_AUTOPILOT1.
+pub const COMPONENT_ID: u8 = 1;
+/// The simulation-reset command (MAV_CMD_USER_1).
+pub const CMD_RESET: u16 = 31010;
+
+/// The two links, as PX4 SITL has them.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum LinkId {
+    /// The ground-station link (QGroundControl, MAVProxy, pymavlink scripts).
+    Gcs = 0,
+    /// The offboard/API link (MAVSDK, offboard controllers), with the "onboard" stream rates.
+    Offboard = 1,
+}
+
+/// Where an outgoing message goes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Dest {
+    /// Every link.
+    All,
+    /// One link.
+    Link(LinkId),
+}
+
+/// An outgoing message.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Out {
+    /// Where it goes.
+    pub to: Dest,
+    /// The message.
+    pub msg: MavMessage,
+}
+
+/// PX4 flight modes the vehicle flies.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum FlightMode {
+    /// POSCTL: with no RC attached, it holds position.
+    Position,
+    /// AUTO.LOITER (Hold).
+    Hold,
+    /// AUTO.TAKEOFF.
+    Takeoff,
+    /// AUTO.MISSION.
+    Mission,
+    /// AUTO.RTL.
+    Rtl,
+    /// AUTO.LAND.
+    Land,
+    /// OFFBOARD.
+    Offboard,
+}
+
+impl FlightMode {
+    /// PX4's custom_mode: (main << 16) | (sub << 24).
+    pub fn custom_mode(self) -> u32 {
+        let (main, sub) = match self {
+            FlightMode::Position => (3, 0),
+            FlightMode::Hold => (4, 3),
+            FlightMode::Takeoff => (4, 2),
+            FlightMode::Mission => (4, 4),
+            FlightMode::Rtl => (4, 5),
+            FlightMode::Land => (4, 6),
+            FlightMode::Offboard => (6, 0),
+        };
+        (main << 16) | (sub << 24)
+    }
+
+    /// The mode for PX4's main and sub mode numbers, if the vehicle can fly it.
+    pub fn from_px4(main: u32, sub: u32) -> Option<Self> {
+        match (main, sub) {
+            (2, _) | (3, _) => Some(FlightMode::Position),
+            (4, 2) => Some(FlightMode::Takeoff),
+            (4, 3) | (4, 0) => Some(FlightMode::Hold),
+            (4, 4) => Some(FlightMode::Mission),
+            (4, 5) => Some(FlightMode::Rtl),
+            (4, 6) => Some(FlightMode::Land),
+            (6, _) => Some(FlightMode::Offboard),
+            _ => None,
+        }
+    }
+
+    /// PX4's name for it.
+    pub fn name(self) -> &'static str {
+        match self {
+            FlightMode::Position => "Position",
+            FlightMode::Hold => "Hold",
+            FlightMode::Takeoff => "Takeoff",
+            FlightMode::Mission => "Mission",
+            FlightMode::Rtl => "Return",
+            FlightMode::Land => "Land",
+            FlightMode::Offboard => "Offboard",
+        }
+    }
+}
+
+/// Fixed settings of the autopilot.
+#[derive(Debug, Clone)]
+pub struct AutopilotConfig {
+    /// The local NED origin in the simulator's ENU world (on the ground), m.
+    pub origin_enu: [f64; 3],
+    /// Geodetic coordinates of the local origin.
+    pub geo: GeoOrigin,
+    /// Gust seed of the first episode.
+    pub seed: u64,
+    /// Altitude of the start point above the local origin, m (0: on the ground).
+    pub start_altitude_m: f64,
+}
+
+impl Default for AutopilotConfig {
+    fn default() -> Self {
+        Self {
+            origin_enu: [260.0, 0.0, 0.0],
+            geo: GeoOrigin::default(),
+            seed: 0,
+            start_altitude_m: 0.0,
+        }
+    }
+}
+
+struct Stream {
+    id: u32,
+    default_interval_s: f64,
+    interval_s: f64,
+    next_s: f64,
+}
+
+fn streams(defaults: &[(u32, f64)]) -> Vec<Stream> {
+    defaults
+        .iter()
+        .map(|&(id, hz)| Stream {
+            id,
+            default_interval_s: 1.0 / hz,
+            interval_s: 1.0 / hz,
+            next_s: 0.0,
+        })
+        .collect()
+}
+
+/// PX4's GCS-link defaults (Hz), plus WIND_COV.
+const GCS_STREAMS: &[(u32, f64)] = &[
+    (30, 15.0), // ATTITUDE
+    (31, 10.0), // ATTITUDE_QUATERNION
+    (33, 5.0),  // GLOBAL_POSITION_INT
+    (24, 5.0),  // GPS_RAW_INT
+    (32, 1.0),  // LOCAL_POSITION_NED
+    (1, 1.0),   // SYS_STATUS
+    (245, 1.0), // EXTENDED_SYS_STATE
+    (74, 4.0),  // VFR_HUD
+    (141, 1.0), // ALTITUDE
+    (83, 2.0),  // ATTITUDE_TARGET
+    (147, 0.5), // BATTERY_STATUS
+    (242, 0.5), // HOME_POSITION
+    (231, 1.0), // WIND_COV
+    (42, 1.0),  // MISSION_CURRENT
+];
+
+/// PX4's onboard-link defaults (Hz), plus what MAVSDK's health checks read.
+const OFFBOARD_STREAMS: &[(u32, f64)] = &[
+    (105, 50.0), // HIGHRES_IMU
+    (30, 100.0), // ATTITUDE
+    (31, 50.0),  // ATTITUDE_QUATERNION
+    (32, 30.0),  // LOCAL_POSITION_NED
+    (331, 30.0), // ODOMETRY
+    (33, 50.0),  // GLOBAL_POSITION_INT
+    (111, 10.0), // TIMESYNC
+    (1, 5.0),    // SYS_STATUS
+    (245, 5.0),  // EXTENDED_SYS_STATE
+    (2, 1.0),    // SYSTEM_TIME
+    (24, 5.0),   // GPS_RAW_INT
+    (242, 0.5),  // HOME_POSITION
+    (147, 0.5),  // BATTERY_STATUS
+    (231, 5.0),  // WIND_COV
+    (83, 10.0),  // ATTITUDE_TARGET
+    (74, 4.0),   // VFR_HUD
+    (42, 1.0),   // MISSION_CURRENT
+];
+
+/// What [`Autopilot::handle`] found.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Handled {
+    /// A valid SET_ATTITUDE_TARGET for this vehicle arrived (the lockstep clock ticks on these).
+    pub setpoint: bool,
+    /// A command the dialect does not know, addressed to this vehicle: the caller answers it with a raw
+    /// COMMAND_ACK (UNSUPPORTED), since the typed message cannot carry its id.
+    pub unsupported_command: Option<(u16, MavHeader)>,
+}
+
+/// The mission progress while in AUTO.MISSION.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct MissionProgress {
+    seq: u16,
+    /// Where the current item flies to (ENU), set when the item starts.
+    target: Option<Vector3<f64>>,
+    landing: bool,
+}
+
+/// RTL phases.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum RtlPhase {
+    Climb,
+    Return,
+    Land,
+}
+
+/// The autopilot and the vehicle it flies.
+pub struct Autopilot {
+    sim: Sim,
+    sim_config: SimConfig,
+    field: Option<Arc<WindField>>,
+    frame: LocalFrame,
+    params: Params,
+    mission: MissionManager,
+    mode: FlightMode,
+    armed: bool,
+    failsafe: bool,
+    crashed: bool,
+    setpoint: Option<AttitudeSetpoint>,
+    last_setpoint_s: Option<f64>,
+    pos_ctl: PositionController,
+    hold_enu: Vector3<f64>,
+    hold_yaw: f64,
+    home_enu: Vector3<f64>,
+    progress: Option<MissionProgress>,
+    rtl: RtlPhase,
+    was_airborne: bool,
+    landed_since_s: Option<f64>,
+    armed_since_s: f64,
+    prev_vel: Vector3<f64>,
+    accel_enu: Vector3<f64>,
+    last_cmd: AttitudeCommand,
+    streams: [Vec<Stream>; 2],
+    seed: u64,
+    /// Sim time at which the current episode started (telemetry time keeps running across resets).
+    time_offset_s: f64,
+    battery_used: f64,
+    start_altitude_m: f64,
+    seq: u8,
+}
+
+fn cmd_ack(command: MavCmd, result: MavResult, to: &MavHeader) -> MavMessage {
+    MavMessage::COMMAND_ACK(COMMAND_ACK_DATA {
+        command,
+        result,
+        progress: 0,
+        result_param2: 0,
+        target_system: to.system_id as u8,
+        target_component: to.component_id,
+    })
+}
+
+impl Autopilot {
+    /// An autopilot on the ground at the local origin (or `start_altitude_m` above it), disarmed, in Hold.
+    pub fn new(config: &AutopilotConfig, sim_config: SimConfig) -> Result<Self, BridgeError> {
+        let model = SimModel::new(&sim_config)?;
+        let field = model.wind().field().map(|f| Arc::new(f.clone()));
+        let origin = Vector3::from(config.origin_enu);
+        let af = &sim_config.airframe;
+        let hover = (af.mass_kg * sim_config.gravity_m_s2 / af.max_thrust_n()) as f32;
+        let params = Params::new(vehicle_params(hover, &sim_config.wind));
+        let start = InitialState {
+            position_enu: [origin.x, origin.y, origin.z + config.start_altitude_m],
+            rotors: if config.start_altitude_m > 0.0 {
+                RotorStart::Hover
+            } else {
+                RotorStart::Stopped
+            },
+            ..Default::default()
+        };
+        let sim = Sim::new(Arc::new(model), &start, config.seed)?;
+        let pos_ctl = PositionController::new(
+            Gains::default(),
+            af.mass_kg,
+            sim_config.gravity_m_s2,
+            af.max_thrust_n(),
+        );
+        let p0 = sim.state().position_enu;
+        Ok(Self {
+            frame: LocalFrame {
+                origin_enu: origin,
+                geo: config.geo,
+            },
+            params,
+            mission: MissionManager::default(),
+            mode: FlightMode::Hold,
+            armed: false,
+            failsafe: false,
+            crashed: false,
+            setpoint: None,
+            last_setpoint_s: None,
+            pos_ctl,
+            hold_enu: p0,
+            hold_yaw: 0.0,
+            home_enu: origin,
+            progress: None,
+            rtl: RtlPhase::Climb,
+            was_airborne: false,
+            landed_since_s: None,
+            armed_since_s: 0.0,
+            prev_vel: Vector3::zeros(),
+            accel_enu: Vector3::zeros(),
+            last_cmd: AttitudeCommand::default(),
+            streams: [streams(GCS_STREAMS), streams(OFFBOARD_STREAMS)],
+            seed: config.seed,
+            time_offset_s: 0.0,
+            battery_used: 0.0,
+            start_altitude_m: config.start_altitude_m,
+            seq: 0,
+            sim,
+            sim_config,
+            field,
+        })
+    }
+
+    /// The vehicle state.
+    pub fn state(&self) -> &VehicleState {
+        self.sim.state()
+    }
+
+    /// Sim time since boot, s (keeps running across resets).
+    pub fn time_s(&self) -> f64 {
+        self.time_offset_s + self.sim.state().time_s
+    }
+
+    /// The controller period, s.
+    pub fn tick_s(&self) -> f64 {
+        self.sim.model().control_period_s()
+    }
+
+    /// The flight mode.
+    pub fn mode(&self) -> FlightMode {
+        self.mode
+    }
+
+    /// Whether the motors are armed.
+    pub fn armed(&self) -> bool {
+        self.armed
+    }
+
+    /// The local frame (origin and geodetic origin).
+    pub fn frame(&self) -> &LocalFrame {
+        &self.frame
+    }
+
+    /// The next outgoing sequence number.
+    pub fn next_header(&mut self) -> MavHeader {
+        let h = MavHeader {
+            system_id: u32::from(SYSTEM_ID),
+            component_id: COMPONENT_ID,
+            sequence: self.seq,
+        };
+        self.seq = self.seq.wrapping_add(1);
+        h
+    }
+
+    /// HEARTBEAT as PX4 sends it.
+    pub fn heartbeat(&self) -> MavMessage {
+        let mut base = MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED;
+        if self.armed {
+            base |= MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED;
+        }
+        base |= match self.mode {
+            FlightMode::Offboard => {
+                MavModeFlag::MAV_MODE_FLAG_STABILIZE_ENABLED
+                    | MavModeFlag::MAV_MODE_FLAG_GUIDED_ENABLED
+            }
+            FlightMode::Position => MavModeFlag::MAV_MODE_FLAG_STABILIZE_ENABLED,
+            _ => {
+                MavModeFlag::MAV_MODE_FLAG_STABILIZE_ENABLED
+                    | MavModeFlag::MAV_MODE_FLAG_GUIDED_ENABLED
+                    | MavModeFlag::MAV_MODE_FLAG_AUTO_ENABLED
+            }
+        };
+        let system_status = if self.failsafe || self.crashed {
+            MavState::MAV_STATE_CRITICAL
+        } else if self.armed {
+            MavState::MAV_STATE_ACTIVE
+        } else {
+            MavState::MAV_STATE_STANDBY
+        };
+        MavMessage::HEARTBEAT(HEARTBEAT_DATA {
+            custom_mode: self.mode.custom_mode(),
+            mavtype: MavType::MAV_TYPE_HEXAROTOR,
+            autopilot: MavAutopilot::MAV_AUTOPILOT_PX4,
+            base_mode: base,
+            system_status,
+            mavlink_version: 3,
+        })
+    }
+
+    fn say(&self, severity: MavSeverity, text: &str, out: &mut Vec<Out>) {
+        tracing::info!("STATUSTEXT: {text}");
+        out.push(Out {
+            to: Dest::All,
+            msg: statustext(severity, text),
+        });
+    }
+
+    fn param_f(&self, name: &str, default: f64) -> f64 {
+        self.params.get_f32(name).map_or(default, f64::from)
+    }
+
+    fn offboard_alive(&self) -> bool {
+        let timeout = self.param_f("COM_OF_LOSS_T", 1.0);
+        self.last_setpoint_s
+            .is_some_and(|t| self.time_s() - t <= timeout + 1e-9)
+    }
+
+    /// Handles one received frame from `link`.
+    pub fn handle(&mut self, link: LinkId, incoming: Incoming, out: &mut Vec<Out>) -> Handled {
+        match incoming {
+            Incoming::UnknownCommand {
+                header,
+                command,
+                target_system,
+                target_component,
+            } => Handled {
+                setpoint: false,
+                unsupported_command: addressed(target_system, target_component)
+                    .then_some((command, header)),
+            },
+            Incoming::Message(header, msg) => Handled {
+                setpoint: self.handle_message(link, header, msg, out),
+                unsupported_command: None,
+            },
+        }
+    }
+
+    fn handle_message(
+        &mut self,
+        link: LinkId,
+        header: MavHeader,
+        msg: MavMessage,
+        out: &mut Vec<Out>,
+    ) -> bool {
+        let reply = |msg| Out {
+            to: Dest::Link(link),
+            msg,
+        };
+        match &msg {
+            MavMessage::SET_ATTITUDE_TARGET(d) => {
+                if !addressed(d.target_system, d.target_component) {
+                    return false;
+                }
+                match codec::decode_attitude_target(d) {
+                    Some(sp) => {
+                        self.setpoint = Some(sp);
+                        self.last_setpoint_s = Some(self.time_s());
+                        true
+                    }
+                    None => false,
+                }
+            }
+            MavMessage::COMMAND_LONG(c) => {
+                if addressed(c.target_system, c.target_component) {
+                    let p = [
+                        c.param1, c.param2, c.param3, c.param4, c.param5, c.param6, c.param7,
+                    ];
+                    let result = self.command(link, &header, c.command, p, out);
+                    out.push(reply(cmd_ack(c.command, result, &header)));
+                }
+                false
+            }
+            MavMessage::COMMAND_INT(c) => {
+                if addressed(c.target_system, c.target_component) {
+                    let p = [
+                        c.param1, c.param2, c.param3, c.param4, c.x as f32, c.y as f32, c.z,
+                    ];
+                    let result = self.command(link, &header, c.command, p, out);
+                    out.push(reply(cmd_ack(c.command, result, &header)));
+                }
+                false
+            }
+            MavMessage::PING(p) => {
+                // A request (target 0/0) is echoed back to its sender.
+                if p.target_system == 0 && p.target_component == 0 {
+                    out.push(reply(MavMessage::PING(PING_DATA {
+                        time_usec: p.time_usec,
+                        seq: p.seq,
+                        target_system: header.system_id as u8,
+                        target_component: header.component_id,
+                    })));
+                }
+                false
+            }
+            MavMessage::TIMESYNC(t) => {
+                if t.tc1 == 0 {
+                    out.push(reply(MavMessage::TIMESYNC(TIMESYNC_DATA {
+                        tc1: (self.time_s() * 1e9) as i64,
+                        ts1: t.ts1,
+                        target_system: header.system_id as u8,
+                        target_component: header.component_id,
+                    })));
+                }
+                false
+            }
+            MavMessage::FILE_TRANSFER_PROTOCOL(f) => {
+                if addressed(f.target_system, f.target_component) {
+                    out.push(reply(ftp_nak(f, &header)));
+                }
+                false
+            }
+            MavMessage::PARAM_REQUEST_LIST(_)
+            | MavMessage::PARAM_REQUEST_READ(_)
+            | MavMessage::PARAM_SET(_) => {
+                let o = self.params.handle(&msg);
+                out.extend(o.replies.into_iter().map(reply));
+                if let Some(name) = o.changed {
+                    tracing::info!(param = name, "parameter changed");
+                }
+                false
+            }
+            MavMessage::MISSION_COUNT(_)
+            | MavMessage::MISSION_ITEM_INT(_)
+            | MavMessage::MISSION_ITEM(_)
+            | MavMessage::MISSION_REQUEST_LIST(_)
+            | MavMessage::MISSION_REQUEST_INT(_)
+            | MavMessage::MISSION_REQUEST(_)
+            | MavMessage::MISSION_ACK(_)
+            | MavMessage::MISSION_CLEAR_ALL(_)
+            | MavMessage::MISSION_SET_CURRENT(_) => {
+                let o = self.mission.handle(
+                    &msg,
+                    header.system_id as u8,
+                    header.component_id,
+                    self.time_s(),
+                );
+                out.extend(o.replies.into_iter().map(reply));
+                match o.event {
+                    Some(MissionEvent::Uploaded) | Some(MissionEvent::Cleared) => {
+                        self.progress = None;
+                    }
+                    Some(MissionEvent::CurrentSet(seq)) => {
+                        if let Some(p) = &mut self.progress {
+                            p.seq = seq;
+                            p.target = None;
+                        }
+                    }
+                    None => {}
+                }
+                false
+            }
+            _ => false,
+        }
+    }
+
+    /// Polls the time-driven microservices (mission upload retries).
+    pub fn poll(&mut self, out: &mut Vec<Out>) {
+        let now = self.time_s();
+        out.extend(
+            self.mission
+                .poll(now)
+                .into_iter()
+                .map(|msg| Out { to: Dest::All, msg }),
+        );
+    }
+
+    fn set_mode(&mut self, mode: FlightMode, out: &mut Vec<Out>) {
+        if self.mode != mode {
+            self.say(
+                MavSeverity::MAV_SEVERITY_INFO,
+                &format!("Mode: {}", mode.name()),
+                out,
+            );
+        }
+        let s = *self.sim.state();
+        if mode != self.mode || matches!(mode, FlightMode::Hold | FlightMode::Position) {
+            self.hold_enu = s.position_enu;
+            self.hold_yaw = s.euler_rpy()[2];
+        }
+        if mode == FlightMode::Rtl {
+            self.rtl = RtlPhase::Climb;
+        }
+        if mode == FlightMode::Mission && self.progress.is_none() {
+            self.progress = Some(MissionProgress {
+                seq: self.mission.current(),
+                target: None,
+                landing: false,
+            });
+        }
+        if mode != FlightMode::Mission {
+            self.progress = None;
+        }
+        self.pos_ctl.reset();
+        self.mode = mode;
+    }
+
+    fn arm(&mut self, arm: bool, force: bool, out: &mut Vec<Out>) -> MavResult {
+        if arm == self.armed {
+            return MavResult::MAV_RESULT_ACCEPTED;
+        }
+        if arm {
+            if !force {
+                if self.crashed {
+                    self.say(
+                        MavSeverity::MAV_SEVERITY_CRITICAL,
+                        "Arming denied: crash detected, reset the simulation",
+                        out,
+                    );
+                    return MavResult::MAV_RESULT_DENIED;
+                }
+                if self.mode == FlightMode::Offboard && !self.offboard_alive() {
+                    self.say(
+                        MavSeverity::MAV_SEVERITY_CRITICAL,
+                        "Arming denied: no offboard setpoints",
+                        out,
+                    );
+                    return MavResult::MAV_RESULT_DENIED;
+                }
+            }
+            self.armed = true;
+            self.armed_since_s = self.time_s();
+            self.was_airborne = !self.sim.state().on_ground;
+            self.landed_since_s = None;
+            if self.sim.state().on_ground {
+                self.home_enu = self.sim.state().position_enu;
+            }
+            let s = *self.sim.state();
+            self.hold_enu = s.position_enu;
+            self.hold_yaw = s.euler_rpy()[2];
+            self.pos_ctl.reset();
+            self.say(
+                MavSeverity::MAV_SEVERITY_INFO,
+                "Armed by external command",
+                out,
+            );
+        } else {
+            if !force && !self.sim.state().on_ground {
+                self.say(
+                    MavSeverity::MAV_SEVERITY_CRITICAL,
+                    "Disarming denied: not landed",
+                    out,
+                );
+                return MavResult::MAV_RESULT_DENIED;
+            }
+            self.disarm("Disarmed by external command", out);
+        }
+        MavResult::MAV_RESULT_ACCEPTED
+    }
+
+    fn disarm(&mut self, why: &str, out: &mut Vec<Out>) {
+        if self.armed {
+            self.armed = false;
+            self.say(MavSeverity::MAV_SEVERITY_INFO, why, out);
+        }
+    }
+
+    fn command(
+        &mut self,
+        link: LinkId,
+        from: &MavHeader,
+        cmd: MavCmd,
+        p: [f32; 7],
+        out: &mut Vec<Out>,
+    ) -> MavResult {
+        use MavResult::*;
+        match cmd {
+            MavCmd::MAV_CMD_COMPONENT_ARM_DISARM => {
+                let force = (p[1] - 21196.0).abs() < 0.5;
+                if p[0] == 1.0 {
+                    self.arm(true, force, out)
+                } else if p[0] == 0.0 {
+                    self.arm(false, force, out)
+                } else {
+                    MAV_RESULT_DENIED
+                }
+            }
+            MavCmd::MAV_CMD_DO_SET_MODE => {
+                if (p[0] as u32) & 1 == 0 {
+                    return MAV_RESULT_UNSUPPORTED;
+                }
+                let Some(mode) = FlightMode::from_px4(p[1] as u32, p[2] as u32) else {
+                    self.say(
+                        MavSeverity::MAV_SEVERITY_WARNING,
+                        "Mode not available on this vehicle (no RC)",
+                        out,
+                    );
+                    return MAV_RESULT_DENIED;
+                };
+                if mode == FlightMode::Offboard && !self.offboard_alive() {
+                    self.say(
+                        MavSeverity::MAV_SEVERITY_CRITICAL,
+                        "Switching to Offboard is currently not available: no setpoints",
+                        out,
+                    );
+                    return MAV_RESULT_TEMPORARILY_REJECTED;
+                }
+                self.failsafe = false;
+                self.set_mode(mode, out);
+                MAV_RESULT_ACCEPTED
+            }
+            MavCmd::MAV_CMD_NAV_TAKEOFF => {
+                self.failsafe = false;
+                self.set_mode(FlightMode::Takeoff, out);
+                MAV_RESULT_ACCEPTED
+            }
+            MavCmd::MAV_CMD_NAV_LAND => {
+                self.set_mode(FlightMode::Land, out);
+                MAV_RESULT_ACCEPTED
+            }
+            MavCmd::MAV_CMD_NAV_RETURN_TO_LAUNCH => {
+                self.set_mode(FlightMode::Rtl, out);
+                MAV_RESULT_ACCEPTED
+            }
+            MavCmd::MAV_CMD_MISSION_START => {
+                if self.mission.items().is_empty() {
+                    return MAV_RESULT_DENIED;
+                }
+                self.set_mode(FlightMode::Mission, out);
+                MAV_RESULT_ACCEPTED
+            }
+            MavCmd::MAV_CMD_GET_HOME_POSITION => {
+                out.push(Out {
+                    to: Dest::Link(link),
+                    msg: self.home_position(),
+                });
+                MAV_RESULT_ACCEPTED
+            }
+            MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL => {
+                let id = p[0] as u32;
+                let interval_us = p[1];
+                let Some(stream) = self.streams[link as usize].iter_mut().find(|s| s.id == id)
+                else {
+                    return if self.message(id).is_some() {
+                        // Known but not a stream of this link: add it.
+                        if interval_us > 0.0 {
+                            self.streams[link as usize].push(Stream {
+                                id,
+                                default_interval_s: f64::INFINITY,
+                                interval_s: f64::from(interval_us) * 1e-6,
+                                next_s: 0.0,
+                            });
+                        }
+                        MAV_RESULT_ACCEPTED
+                    } else {
+                        MAV_RESULT_UNSUPPORTED
+                    };
+                };
+                stream.interval_s = if interval_us < 0.0 {
+                    f64::INFINITY
+                } else if interval_us == 0.0 {
+                    stream.default_interval_s
+                } else {
+                    f64::from(interval_us) * 1e-6
+                };
+                stream.next_s = 0.0;
+                MAV_RESULT_ACCEPTED
+            }
+            MavCmd::MAV_CMD_REQUEST_MESSAGE => match self.message(p[0] as u32) {
+                Some(msg) => {
+                    out.push(Out {
+                        to: Dest::Link(link),
+                        msg,
+                    });
+                    MAV_RESULT_ACCEPTED
+                }
+                None => MAV_RESULT_UNSUPPORTED,
+            },
+            MavCmd::MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES => {
+                out.push(Out {
+                    to: Dest::Link(link),
+                    msg: autopilot_version(),
+                });
+                MAV_RESULT_ACCEPTED
+            }
+            MavCmd::MAV_CMD_USER_1 => {
+                let _ = from;
+                self.reset(p, out);
+                MAV_RESULT_ACCEPTED
+            }
+            _ => MAV_RESULT_UNSUPPORTED,
+        }
+    }
+
+    /// The simulation reset (MAV_CMD_USER_1): see docs/vehicle.md.
+    fn reset(&mut self, p: [f32; 7], out: &mut Vec<Out>) {
+        let or = |v: f32, d: f64| if v.is_finite() { f64::from(v) } else { d };
+        let default_down = -self.start_altitude_m.max(3.0);
+        let ned = Vector3::new(or(p[0], 0.0), or(p[1], 0.0), or(p[2], default_down));
+        let yaw_ned = or(p[3], 0.0);
+        self.seed = if p[4].is_finite() && p[4] >= 0.0 {
+            p[4] as u64
+        } else {
+            self.seed + 1
+        };
+        // Wind and gust parameters take effect here.
+        let mut cfg = self.sim_config.clone();
+        self.params.apply_wind(&mut cfg.wind);
+        if cfg.wind != self.sim_config.wind {
+            let field = if cfg.wind.field.is_some() {
+                self.field
+                    .clone()
+                    .or_else(|| Some(Arc::new(WindField::hemicyl())))
+            } else {
+                None
+            };
+            match SimModel::with_field(&cfg, field) {
+                Ok(model) => {
+                    self.sim = match Sim::new(Arc::new(model), &InitialState::default(), self.seed)
+                    {
+                        Ok(s) => s,
+                        Err(_) => return,
+                    };
+                    self.sim_config = cfg;
+                }
+                Err(e) => self.say(
+                    MavSeverity::MAV_SEVERITY_WARNING,
+                    &format!("Wind parameters rejected: {e}"),
+                    out,
+                ),
+            }
+        }
+        let enu = self.frame.position_enu(&ned);
+        let init = InitialState {
+            position_enu: enu.into(),
+            // NED yaw psi (clockwise from north) is ENU yaw pi/2 - psi.
+            yaw_rad: std::f64::consts::FRAC_PI_2 - yaw_ned,
+            velocity_enu: [0.0; 3],
+            rotors: if self.armed {
+                RotorStart::Hover
+            } else {
+                RotorStart::Stopped
+            },
+        };
+        self.time_offset_s += self.sim.state().time_s;
+        if let Some(t) = &mut self.last_setpoint_s {
+            // Keep the offboard timer relative to the new episode's clock.
+            *t -= 0.0;
+        }
+        if self.sim.reset(&init, self.seed).is_err() {
+            return;
+        }
+        self.crashed = false;
+        self.failsafe = false;
+        self.battery_used = 0.0;
+        self.was_airborne = !self.sim.state().on_ground;
+        self.landed_since_s = None;
+        self.prev_vel = Vector3::zeros();
+        self.accel_enu = Vector3::zeros();
+        let s = *self.sim.state();
+        self.hold_enu = s.position_enu;
+        self.hold_yaw = s.euler_rpy()[2];
+        self.pos_ctl.reset();
+        self.progress = None;
+        if self.mode == FlightMode::Mission {
+            self.progress = Some(MissionProgress {
+                seq: self.mission.current(),
+                target: None,
+                landing: false,
+            });
+        }
+    }
+
+    fn hold_target(&self) -> Target {
+        Target {
+            xy: [self.hold_enu.x, self.hold_enu.y],
+            vertical: Vertical::Altitude(self.hold_enu.z),
+            yaw_rad: Some(self.hold_yaw),
+            max_speed_xy: self.param_f("MPC_XY_VEL_MAX", 5.0),
+        }
+    }
+
+    /// The low-level command for the current mode (motors off when disarmed).
+    fn control(&mut self, out: &mut Vec<Out>) -> Command {
+        if !self.armed {
+            return Command::STOP;
+        }
+        let s = *self.sim.state();
+        let dt = self.tick_s();
+        let vmax = self.param_f("MPC_XY_VEL_MAX", 5.0);
+        let land_speed = self.param_f("MPC_LAND_SPEED", 0.7);
+        let target = match self.mode {
+            FlightMode::Offboard => {
+                if self.offboard_alive() {
+                    return Command::Attitude(self.offboard_command());
+                }
+                self.offboard_lost(out);
+                return self.control(out);
+            }
+            FlightMode::Hold | FlightMode::Position => self.hold_target(),
+            FlightMode::Takeoff => {
+                let alt = self.home_enu.z + self.param_f("MIS_TAKEOFF_ALT", 2.5);
+                if (s.position_enu.z - alt).abs() < 0.2 && s.velocity_enu.z.abs() < 0.3 {
+                    self.say(MavSeverity::MAV_SEVERITY_INFO, "Takeoff complete", out);
+                    self.hold_enu = Vector3::new(self.hold_enu.x, self.hold_enu.y, alt);
+                    self.mode = FlightMode::Hold;
+                }
+                Target {
+                    vertical: Vertical::Altitude(alt),
+                    ..self.hold_target()
+                }
+            }
+            FlightMode::Land => Target {
+                vertical: Vertical::Speed(-land_speed),
+                ..self.hold_target()
+            },
+            FlightMode::Rtl => {
+                let alt = self.home_enu.z + self.param_f("RTL_RETURN_ALT", 10.0);
+                let climb_to = alt.max(s.position_enu.z);
+                let home_xy = [self.home_enu.x, self.home_enu.y];
+                let d = (s.position_enu.xy() - self.home_enu.xy()).norm();
+                match self.rtl {
+                    RtlPhase::Climb => {
+                        if s.position_enu.z >= alt - 0.3 || d < 1.0 {
+                            self.rtl = RtlPhase::Return;
+                            self.hold_enu.z = climb_to;
+                        }
+                        Target {
+                            vertical: Vertical::Altitude(alt.max(self.hold_enu.z)),
+                            ..self.hold_target()
+                        }
+                    }
+                    RtlPhase::Return => {
+                        if d < 0.5 {
+                            self.rtl = RtlPhase::Land;
+                        }
+                        Target {
+                            xy: home_xy,
+                            vertical: Vertical::Altitude(self.hold_enu.z),
+                            yaw_rad: Some(self.hold_yaw),
+                            max_speed_xy: vmax,
+                        }
+                    }
+                    RtlPhase::Land => Target {
+                        xy: home_xy,
+                        vertical: Vertical::Speed(-land_speed),
+                        yaw_rad: Some(self.hold_yaw),
+                        max_speed_xy: vmax,
+                    },
+                }
+            }
+            FlightMode::Mission => match self.mission_target(out) {
+                Some(t) => t,
+                None => self.hold_target(),
+            },
+        };
+        Command::Attitude(self.pos_ctl.update(&s, &target, dt))
+    }
+
+    fn offboard_command(&self) -> AttitudeCommand {
+        let s = self.sim.state();
+        let sp = self.setpoint.unwrap_or(AttitudeSetpoint {
+            attitude_enu_flu: None,
+            thrust: None,
+            yaw_rate_flu: None,
+        });
+        let max_thrust = self.sim_config.airframe.max_thrust_n();
+        let thrust_n = sp.thrust.map_or(self.last_cmd.thrust_n, |t| t * max_thrust);
+        let (roll, pitch, yaw_err) = match sp.attitude_enu_flu {
+            Some(q) => {
+                // Decompose q = Rz(psi) Rx(phi) Ry(theta), RotorS's convention for R_des.
+                let r = q.to_rotation_matrix();
+                let phi = r[(2, 1)].clamp(-1.0, 1.0).asin();
+                let theta = (-r[(2, 0)]).atan2(r[(2, 2)]);
+                let psi = (-r[(0, 1)]).atan2(r[(1, 1)]);
+                let current = s.euler_rpy()[2];
+                (phi, theta, Some(wrap_pi(psi - current)))
+            }
+            None => (self.last_cmd.roll_rad, self.last_cmd.pitch_rad, None),
+        };
+        let yaw_rate = sp.yaw_rate_flu.unwrap_or(0.0) + yaw_err.map_or(0.0, |e| 2.8 * e);
+        AttitudeCommand {
+            roll_rad: roll,
+            pitch_rad: pitch,
+            yaw_rate_rad_s: yaw_rate.clamp(-2.0, 2.0),
+            thrust_n,
+        }
+    }
+
+    fn offboard_lost(&mut self, out: &mut Vec<Out>) {
+        let action = self.params.get_i32("COM_OBL_RC_ACT").unwrap_or(0);
+        let (mode, text) = match action {
+            3 => (
+                Some(FlightMode::Rtl),
+                "Failsafe activated: offboard signal lost, returning",
+            ),
+            4 => (
+                Some(FlightMode::Land),
+                "Failsafe activated: offboard signal lost, landing",
+            ),
+            6 | 7 => (None, "Failsafe activated: offboard signal lost, disarming"),
+            _ => (
+                Some(FlightMode::Hold),
+                "Failsafe activated: offboard signal lost, holding position",
+            ),
+        };
+        self.failsafe = true;
+        self.say(MavSeverity::MAV_SEVERITY_CRITICAL, text, out);
+        match mode {
+            Some(m) => self.set_mode(m, out),
+            None => {
+                self.set_mode(FlightMode::Hold, out);
+                self.armed = false;
+            }
+        }
+    }
+
+    /// The position target of the current mission item; advances through reached items.
+    fn mission_target(&mut self, out: &mut Vec<Out>) -> Option<Target> {
+        let items = self.mission.items().to_vec();
+        let mut progress = self.progress?;
+        let s = *self.sim.state();
+        let acc_rad = self.param_f("NAV_ACC_RAD", 2.0);
+        let vmax = self.param_f("MPC_XY_VEL_MAX", 5.0);
+        let land_speed = self.param_f("MPC_LAND_SPEED", 0.7);
+        loop {
+            let Some(item) = items.get(progress.seq as usize) else {
+                // Past the last item: hold there.
+                self.progress = None;
+                self.say(
+                    MavSeverity::MAV_SEVERITY_INFO,
+                    "Mission finished, holding",
+                    out,
+                );
+                self.set_mode(FlightMode::Hold, out);
+                return None;
+            };
+            let target = match progress.target {
+                Some(t) => t,
+                None => {
+                    let t = self.item_position(item, &s);
+                    progress.target = Some(t);
+                    progress.landing = item.command == MavCmd::MAV_CMD_NAV_LAND;
+                    t
+                }
+            };
+            let reached = match item.command {
+                MavCmd::MAV_CMD_NAV_TAKEOFF => (s.position_enu.z - target.z).abs() < 0.5,
+                MavCmd::MAV_CMD_NAV_WAYPOINT => {
+                    (s.position_enu.xy() - target.xy()).norm() < acc_rad
+                        && (s.position_enu.z - target.z).abs() < 1.0
+                }
+                MavCmd::MAV_CMD_NAV_LAND => s.on_ground,
+                MavCmd::MAV_CMD_NAV_RETURN_TO_LAUNCH => {
+                    self.mission.set_current(progress.seq);
+                    self.progress = None;
+                    self.set_mode(FlightMode::Rtl, out);
+                    return None;
+                }
+                MavCmd::MAV_CMD_NAV_LOITER_UNLIM => false,
+                _ => true, // DO_ items take effect at once
+            };
+            if !reached {
+                self.progress = Some(progress);
+                let vertical = if progress.landing {
+                    Vertical::Speed(-land_speed)
+                } else {
+                    Vertical::Altitude(target.z)
+                };
+                return Some(Target {
+                    xy: [target.x, target.y],
+                    vertical,
+                    yaw_rad: None,
+                    max_speed_xy: vmax,
+                });
+            }
+            out.push(Out {
+                to: Dest::All,
+                msg: MissionManager::item_reached_msg(progress.seq),
+            });
+            if item.command == MavCmd::MAV_CMD_NAV_LAND {
+                // Landed: the land detector disarms.
+                self.progress = Some(progress);
+                return None;
+            }
+            progress.seq += 1;
+            progress.target = None;
+            if (progress.seq as usize) < items.len() {
+                self.mission.set_current(progress.seq);
+                out.push(Out {
+                    to: Dest::All,
+                    msg: self.mission.mission_current_msg(),
+                });
+            }
+        }
+    }
+
+    fn item_position(&self, item: &MISSION_ITEM_INT_DATA, s: &VehicleState) -> Vector3<f64> {
+        let here = s.position_enu;
+        let global = matches!(
+            item.frame,
+            MavFrame::MAV_FRAME_GLOBAL
+                | MavFrame::MAV_FRAME_GLOBAL_INT
+                | MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT
+                | MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
+        );
+        let relative = matches!(
+            item.frame,
+            MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT | MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
+        );
+        let has_xy = global && (item.x != 0 || item.y != 0);
+        let xy = if has_xy {
+            let ned = self.frame.geo.to_local_ned(
+                f64::from(item.x) * 1e-7,
+                f64::from(item.y) * 1e-7,
+                self.frame.geo.alt_m,
+            );
+            let enu = self.frame.position_enu(&Vector3::new(ned[0], ned[1], 0.0));
+            [enu.x, enu.y]
+        } else {
+            [here.x, here.y]
+        };
+        let z = if !item.z.is_finite() || (item.command == MavCmd::MAV_CMD_NAV_LAND) {
+            here.z
+        } else if relative {
+            self.home_enu.z + f64::from(item.z)
+        } else if global {
+            self.frame.origin_enu.z + f64::from(item.z) - self.frame.geo.alt_m
+        } else {
+            here.z
+        };
+        Vector3::new(xy[0], xy[1], z)
+    }
+
+    /// One controller tick: mode logic, one simulator tick, events. Telemetry is separate
+    /// ([`Autopilot::telemetry`]).
+    pub fn tick(&mut self, out: &mut Vec<Out>) {
+        let cmd = self.control(out);
+        if let Command::Attitude(c) = cmd {
+            self.last_cmd = c;
+        } else {
+            self.last_cmd = AttitudeCommand::default();
+        }
+        let report = match self.sim.step_tick(&cmd) {
+            Ok(r) => r,
+            Err(e) => {
+                // Unreachable for commands built here; never let it stop the vehicle.
+                tracing::warn!("simulator refused a command: {e}");
+                return;
+            }
+        };
+        let s = *self.sim.state();
+        let dt = self.tick_s();
+        self.accel_enu = (s.velocity_enu - self.prev_vel) / dt;
+        self.prev_vel = s.velocity_enu;
+        let thrust_frac = self.last_cmd.thrust_n / self.sim_config.airframe.max_thrust_n();
+        self.battery_used = (self.battery_used + dt * (0.0004 + 0.004 * thrust_frac)).min(0.5);
+        if let Some(crash) = report.crash {
+            self.crashed = true;
+            self.say(
+                MavSeverity::MAV_SEVERITY_CRITICAL,
+                &format!(
+                    "Crash detected: ground impact at {:.1} m/s, tilt {:.0} deg",
+                    crash.vertical_speed_m_s,
+                    crash.tilt_rad.to_degrees()
+                ),
+                out,
+            );
+            self.disarm("Disarmed: crash", out);
+        }
+        let tilt_cos = (s.attitude * Vector3::z()).z;
+        let far = (s.position_enu - self.frame.origin_enu).norm() > 5000.0;
+        if self.armed && (tilt_cos < 0.0 || far) {
+            let why = if far {
+                "more than 5 km from home"
+            } else {
+                "attitude beyond 90 deg"
+            };
+            self.say(
+                MavSeverity::MAV_SEVERITY_EMERGENCY,
+                &format!("Flight envelope exceeded: {why}, motors stopped"),
+                out,
+            );
+            self.crashed = true;
+            self.disarm("Disarmed: flight termination", out);
+        }
+        if !s.on_ground {
+            self.was_airborne = true;
+            self.landed_since_s = None;
+        } else if self.armed {
+            let t = self.time_s();
+            let since = *self.landed_since_s.get_or_insert(t);
+            let landed_for = t - since;
+            let after_flight = self.was_airborne && self.mode != FlightMode::Offboard;
+            let preflight_idle = !self.was_airborne
+                && matches!(
+                    self.mode,
+                    FlightMode::Hold | FlightMode::Position | FlightMode::Land
+                )
+                && t - self.armed_since_s > 10.0;
+            if (after_flight && landed_for >= self.param_f("COM_DISARM_LAND", 2.0))
+                || preflight_idle
+            {
+                self.disarm("Disarmed by auto disarm on land", out);
+                if self.mode == FlightMode::Mission || self.mode == FlightMode::Rtl {
+                    self.set_mode(FlightMode::Hold, out);
+                }
+            }
+        }
+    }
+
+    fn ned(&self) -> NedState {
+        NedState::new(
+            self.sim.state(),
+            &self.frame,
+            &self.accel_enu,
+            self.sim_config.gravity_m_s2,
+            self.time_s(),
+        )
+    }
+
+    /// Appends the streams of every link that are due at the current sim time, each at most once.
+    pub fn telemetry(&mut self, out: &mut Vec<Out>) {
+        let t = self.time_s();
+        for link in [LinkId::Gcs, LinkId::Offboard] {
+            let mut due = Vec::new();
+            for s in self.streams[link as usize].iter_mut() {
+                if s.interval_s.is_finite() && t + 1e-9 >= s.next_s {
+                    due.push(s.id);
+                    s.next_s = if s.next_s + s.interval_s > t {
+                        s.next_s + s.interval_s
+                    } else {
+                        t + s.interval_s
+                    };
+                }
+            }
+            for id in due {
+                if let Some(msg) = self.message(id) {
+                    out.push(Out {
+                        to: Dest::Link(link),
+                        msg,
+                    });
+                }
+            }
+        }
+    }
+
+    /// ODOMETRY now, as the lockstep end-of-step marker.
+    pub fn odometry(&self) -> MavMessage {
+        self.ned().odometry()
+    }
+
+    fn home_position(&self) -> MavMessage {
+        let (lat, lon, alt) = self.frame.global(&self.home_enu);
+        let h = self.frame.position_ned(&self.home_enu);
+        MavMessage::HOME_POSITION(HOME_POSITION_DATA {
+            latitude: (lat * 1e7).round() as i32,
+            longitude: (lon * 1e7).round() as i32,
+            altitude: (alt * 1e3).round() as i32,
+            x: h.x as f32,
+            y: h.y as f32,
+            z: h.z as f32,
+            q: [1.0, 0.0, 0.0, 0.0],
+            approach_x: 0.0,
+            approach_y: 0.0,
+            approach_z: 0.0,
+            time_usec: (self.time_s() * 1e6) as u64,
+        })
+    }
+
+    /// The message with MAVLink id `id`, built from the current state, if the vehicle produces it.
+    pub fn message(&self, id: u32) -> Option<MavMessage> {
+        let n = self.ned();
+        let home_alt = self.frame.global(&self.home_enu).2;
+        let max_thrust = self.sim_config.airframe.max_thrust_n();
+        Some(match id {
+            0 => self.heartbeat(),
+            1 => self.sys_status(),
+            2 => MavMessage::SYSTEM_TIME(SYSTEM_TIME_DATA {
+                time_unix_usec: 0,
+                time_boot_ms: n.time_boot_ms,
+            }),
+            24 => n.gps_raw_int(),
+            30 => n.attitude(),
+            31 => n.attitude_quaternion(),
+            32 => n.local_position_ned(),
+            33 => n.global_position_int(home_alt),
+            42 => self.mission.mission_current_msg(),
+            74 => n.vfr_hud(self.last_cmd.thrust_n / max_thrust),
+            83 => self.attitude_target(n.time_boot_ms, max_thrust),
+            105 => n.highres_imu(),
+            111 => MavMessage::TIMESYNC(TIMESYNC_DATA {
+                tc1: 0,
+                ts1: (self.time_s() * 1e9) as i64,
+                target_system: 0,
+                target_component: 0,
+            }),
+            141 => n.altitude(home_alt),
+            147 => self.battery_status(),
+            148 => autopilot_version(),
+            231 => n.wind_cov(),
+            242 => self.home_position(),
+            245 => MavMessage::EXTENDED_SYS_STATE(EXTENDED_SYS_STATE_DATA {
+                vtol_state: MavVtolState::MAV_VTOL_STATE_UNDEFINED,
+                landed_state: self.landed_state(),
+            }),
+            331 => n.odometry(),
+            _ => return None,
+        })
+    }
+
+    fn landed_state(&self) -> MavLandedState {
+        let s = self.sim.state();
+        if s.on_ground {
+            MavLandedState::MAV_LANDED_STATE_ON_GROUND
+        } else if self.mode == FlightMode::Takeoff {
+            MavLandedState::MAV_LANDED_STATE_TAKEOFF
+        } else if self.mode == FlightMode::Land
+            || (self.mode == FlightMode::Rtl && self.rtl == RtlPhase::Land)
+            || self.progress.is_some_and(|p| p.landing)
+        {
+            MavLandedState::MAV_LANDED_STATE_LANDING
+        } else {
+            MavLandedState::MAV_LANDED_STATE_IN_AIR
+        }
+    }
+
+    fn attitude_target(&self, time_boot_ms: u32, max_thrust: f64) -> MavMessage {
+        let c = &self.last_cmd;
+        let q_enu =
+            UnitQuaternion::from_axis_angle(&Vector3::z_axis(), self.state().euler_rpy()[2])
+                * UnitQuaternion::from_axis_angle(&Vector3::x_axis(), c.roll_rad)
+                * UnitQuaternion::from_axis_angle(&Vector3::y_axis(), c.pitch_rad);
+        let q = gustpilot_sim::frames::attitude_enu_flu_to_ned_frd(&q_enu);
+        let qc = q.quaternion();
+        MavMessage::ATTITUDE_TARGET(ATTITUDE_TARGET_DATA {
+            time_boot_ms,
+            q: [qc.w as f32, qc.i as f32, qc.j as f32, qc.k as f32],
+            body_roll_rate: 0.0,
+            body_pitch_rate: 0.0,
+            body_yaw_rate: -c.yaw_rate_rad_s as f32,
+            thrust: (c.thrust_n / max_thrust) as f32,
+            type_mask: AttitudeTargetTypemask::from_bits_truncate(0x03),
+        })
+    }
+
+    fn sys_status(&self) -> MavMessage {
+        use MavSysStatusSensor as S;
+        let present = S::MAV_SYS_STATUS_SENSOR_3D_GYRO
+            | S::MAV_SYS_STATUS_SENSOR_3D_ACCEL
+            | S::MAV_SYS_STATUS_SENSOR_3D_MAG
+            | S::MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
+            | S::MAV_SYS_STATUS_SENSOR_GPS
+            | S::MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL
+            | S::MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION
+            | S::MAV_SYS_STATUS_SENSOR_YAW_POSITION
+            | S::MAV_SYS_STATUS_SENSOR_Z_ALTITUDE_CONTROL
+            | S::MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL
+            | S::MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
+            | S::MAV_SYS_STATUS_AHRS
+            | S::MAV_SYS_STATUS_SENSOR_BATTERY
+            | S::MAV_SYS_STATUS_PREARM_CHECK;
+        let mut health = present;
+        if self.crashed {
+            health.remove(S::MAV_SYS_STATUS_PREARM_CHECK);
+        }
+        let (voltage, remaining) = self.battery();
+        MavMessage::SYS_STATUS(SYS_STATUS_DATA {
+            onboard_control_sensors_present: present,
+            onboard_control_sensors_enabled: present,
+            onboard_control_sensors_health: health,
+            load: 250,
+            voltage_battery: (voltage * 1e3) as u16,
+            current_battery: -1,
+            drop_rate_comm: 0,
+            errors_comm: 0,
+            errors_count1: 0,
+            errors_count2: 0,
+            errors_count3: 0,
+            errors_count4: 0,
+            battery_remaining: (remaining * 100.0) as i8,
+            onboard_control_sensors_present_extended: MavSysStatusSensorExtended::empty(),
+            onboard_control_sensors_enabled_extended: MavSysStatusSensorExtended::empty(),
+            onboard_control_sensors_health_extended: MavSysStatusSensorExtended::empty(),
+        })
+    }
+
+    /// Voltage (V) and remaining charge (0..1): a 4S pack draining with thrust, held at 50 % or more
+    /// like PX4 SITL's simulated battery, full again after a reset.
+    fn battery(&self) -> (f64, f64) {
+        let remaining = 1.0 - self.battery_used;
+        (4.0 * (3.5 + 0.7 * remaining), remaining)
+    }
+
+    fn battery_status(&self) -> MavMessage {
+        let (v, remaining) = self.battery();
+        let mut voltages = [u16::MAX; 10];
+        for c in voltages.iter_mut().take(4) {
+            *c = (v / 4.0 * 1e3) as u16;
+        }
+        MavMessage::BATTERY_STATUS(BATTERY_STATUS_DATA {
+            current_consumed: (self.battery_used * 5000.0) as i32,
+            energy_consumed: -1,
+            temperature: i16::MAX,
+            voltages,
+            current_battery: -1,
+            id: 0,
+            battery_function: MavBatteryFunction::MAV_BATTERY_FUNCTION_ALL,
+            mavtype: MavBatteryType::MAV_BATTERY_TYPE_LIPO,
+            battery_remaining: (remaining * 100.0) as i8,
+            time_remaining: 0,
+            charge_state: MavBatteryChargeState::MAV_BATTERY_CHARGE_STATE_OK,
+            voltages_ext: [0; 4],
+            mode: MavBatteryMode::MAV_BATTERY_MODE_UNKNOWN,
+            fault_bitmask: MavBatteryFault::empty(),
+        })
+    }
+
+    /// Changes a parameter locally (for tests and the command line).
+    pub fn set_param(&mut self, name: &str, value: ParamValue) -> Result<(), BridgeError> {
+        self.params
+            .set(name, value)
+            .map_err(|e| BridgeError::Param(e.to_string()))
+    }
+}
+
+/// Whether a message addressed to (system, component) is for this autopilot (0 = broadcast).
+fn addressed(system: u8, component: u8) -> bool {
+    (system == 0 || system == SYSTEM_ID) && (component == 0 || component == COMPONENT_ID)
+}
+
+/// MAVFTP: every request is answered with a NAK (ERR_FileNotFound), so clients fall back at once.
+fn ftp_nak(req: &FILE_TRANSFER_PROTOCOL_DATA, to: &MavHeader) -> MavMessage {
+    let p = &req.payload;
+    let seq = u16::from_le_bytes([p[0], p[1]]).wrapping_add(1);
+    let mut payload = [0u8; 251];
+    payload[0..2].copy_from_slice(&seq.to_le_bytes());
+    payload[2] = p[2]; // session
+    payload[3] = 129; // NAK
+    payload[4] = 1; // size
+    payload[5] = p[3]; // the request's opcode
+    payload[12] = 10; // ERR_FileNotFound
+    MavMessage::FILE_TRANSFER_PROTOCOL(FILE_TRANSFER_PROTOCOL_DATA {
+        target_network: 0,
+        target_system: to.system_id as u8,
+        target_component: to.component_id,
+        payload,
+    })
+}
+
+/// AUTOPILOT_VERSION as PX4 1.15 describes itself.
+pub fn autopilot_version() -> MavMessage {
+    use MavProtocolCapability as C;
+    MavMessage::AUTOPILOT_VERSION(AUTOPILOT_VERSION_DATA {
+        capabilities: C::MAV_PROTOCOL_CAPABILITY_MAVLINK2
+            | C::MAV_PROTOCOL_CAPABILITY_MISSION_INT
+            | C::MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT
+            | C::MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+            | C::MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
+            | C::MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE,
+        uid: 0x6775_7374_7069_6c74, // "gustpilt"
+        flight_sw_version: (1 << 24) | (15 << 16) | 255,
+        middleware_sw_version: 0,
+        os_sw_version: 0,
+        board_version: 0,
+        vendor_id: 0,
+        product_id: 0,
+        flight_custom_version: [0; 8],
+        middleware_custom_version: [0; 8],
+        os_custom_version: [0; 8],
+        uid2: [0; 18],
+    })
+}

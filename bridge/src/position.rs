@@ -1,0 +1,195 @@
+//! The onboard position controller the autopilot flies HOLD, TAKEOFF, LAND, RTL and MISSION with: a
+//! PX4-style cascade (position P -> velocity PI -> acceleration -> tilt and collective thrust), in ENU,
+//! ending in the same roll / pitch / yaw-rate / thrust command an offboard controller sends.
+
+use gustpilot_sim::{AttitudeCommand, VehicleState};
+use nalgebra::Vector3;
+
+/// Vertical behaviour of a target.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Vertical {
+    /// Hold this altitude (ENU z, m).
+    Altitude(f64),
+    /// Climb (positive) or descend (negative) at this speed, m/s.
+    Speed(f64),
+}
+
+/// What the controller flies to.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Target {
+    /// Horizontal position, ENU, m.
+    pub xy: [f64; 2],
+    /// Vertical behaviour.
+    pub vertical: Vertical,
+    /// Heading, rad (ENU), or None to keep the current one.
+    pub yaw_rad: Option<f64>,
+    /// Horizontal speed limit, m/s.
+    pub max_speed_xy: f64,
+}
+
+/// Gains (PX4 defaults: MPC_XY_P, MPC_Z_P, MPC_XY_VEL_*_ACC, MPC_Z_VEL_*_ACC).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Gains {
+    /// Position P, horizontal and vertical, 1/s.
+    pub pos_p: [f64; 2],
+    /// Velocity P, horizontal and vertical, 1/s.
+    pub vel_p: [f64; 2],
+    /// Velocity I, horizontal and vertical, 1/s^2.
+    pub vel_i: [f64; 2],
+    /// Maximum tilt, rad.
+    pub max_tilt_rad: f64,
+    /// Climb and descent speed limits, m/s.
+    pub max_up: f64,
+    /// Descent speed limit, m/s.
+    pub max_down: f64,
+    /// Heading P, 1/s.
+    pub yaw_p: f64,
+}
+
+impl Default for Gains {
+    fn default() -> Self {
+        Self {
+            pos_p: [0.95, 1.0],
+            vel_p: [1.8, 4.0],
+            vel_i: [0.4, 2.0],
+            max_tilt_rad: 35f64.to_radians(),
+            max_up: 3.0,
+            max_down: 1.5,
+            yaw_p: 2.8,
+        }
+    }
+}
+
+/// The controller state (the velocity integrator).
+#[derive(Debug, Clone)]
+pub struct PositionController {
+    gains: Gains,
+    mass_kg: f64,
+    gravity: f64,
+    max_thrust_n: f64,
+    integral: Vector3<f64>,
+}
+
+impl PositionController {
+    /// A controller for a vehicle of `mass_kg` with `max_thrust_n` of collective thrust.
+    pub fn new(gains: Gains, mass_kg: f64, gravity: f64, max_thrust_n: f64) -> Self {
+        Self {
+            gains,
+            mass_kg,
+            gravity,
+            max_thrust_n,
+            integral: Vector3::zeros(),
+        }
+    }
+
+    /// Forgets the integrator (on mode changes and resets).
+    pub fn reset(&mut self) {
+        self.integral = Vector3::zeros();
+    }
+
+    /// One update, `dt_s` after the previous one.
+    pub fn update(&mut self, s: &VehicleState, t: &Target, dt_s: f64) -> AttitudeCommand {
+        let g = &self.gains;
+        let p = s.position_enu;
+        let v = s.velocity_enu;
+        let mut vel_sp = Vector3::new(
+            g.pos_p[0] * (t.xy[0] - p.x),
+            g.pos_p[0] * (t.xy[1] - p.y),
+            0.0,
+        );
+        let h = vel_sp.xy().norm();
+        if h > t.max_speed_xy {
+            vel_sp.x *= t.max_speed_xy / h;
+            vel_sp.y *= t.max_speed_xy / h;
+        }
+        vel_sp.z = match t.vertical {
+            Vertical::Altitude(z) => g.pos_p[1] * (z - p.z),
+            Vertical::Speed(vz) => vz,
+        }
+        .clamp(-g.max_down, g.max_up);
+        let err = vel_sp - v;
+        let kp = Vector3::new(g.vel_p[0], g.vel_p[0], g.vel_p[1]);
+        let ki = Vector3::new(g.vel_i[0], g.vel_i[0], g.vel_i[1]);
+        if !s.on_ground {
+            self.integral += err * dt_s;
+            // Anti-windup: the integral alone may ask for at most 3 m/s^2.
+            for (i, k) in ki.iter().enumerate() {
+                let lim = 3.0 / k;
+                self.integral[i] = self.integral[i].clamp(-lim, lim);
+            }
+        }
+        let acc = err.component_mul(&kp) + self.integral.component_mul(&ki);
+        let mut f = (acc + Vector3::new(0.0, 0.0, self.gravity)) * self.mass_kg;
+        f.z = f.z.max(0.1 * self.mass_kg * self.gravity);
+        // Limit the tilt, keeping the vertical component.
+        let max_h = f.z * g.max_tilt_rad.tan();
+        let fh = f.xy().norm();
+        if fh > max_h {
+            f.x *= max_h / fh;
+            f.y *= max_h / fh;
+        }
+        let thrust = f.norm().min(0.9 * self.max_thrust_n);
+        // Roll and pitch in RotorS's R_des = Rz(yaw) Rx(roll) Ry(pitch), about the current heading.
+        let yaw = s.euler_rpy()[2];
+        let (sy, cy) = yaw.sin_cos();
+        let z = f / f.norm();
+        let a = cy * z.x + sy * z.y; // along the heading
+        let b = -sy * z.x + cy * z.y; // to the left
+        let pitch = a.clamp(-1.0, 1.0).asin();
+        let roll = (-b).atan2(z.z);
+        let yaw_rate = match t.yaw_rad {
+            Some(y) => g.yaw_p * wrap_pi(y - yaw),
+            None => 0.0,
+        };
+        AttitudeCommand {
+            roll_rad: roll,
+            pitch_rad: pitch,
+            yaw_rate_rad_s: yaw_rate.clamp(-1.0, 1.0),
+            thrust_n: thrust,
+        }
+    }
+}
+
+/// An angle wrapped into (-pi, pi].
+pub fn wrap_pi(a: f64) -> f64 {
+    let mut x = a.rem_euclid(std::f64::consts::TAU);
+    if x > std::f64::consts::PI {
+        x -= std::f64::consts::TAU;
+    }
+    x
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use gustpilot_sim::{Command, InitialState, Sim, SimConfig, SimModel};
+    use std::sync::Arc;
+
+    #[test]
+    fn flies_to_a_point_and_holds_it() {
+        let cfg = SimConfig::default();
+        let model = Arc::new(SimModel::new(&cfg).unwrap());
+        let mut sim = Sim::new(model, &InitialState::default(), 0).unwrap();
+        let af = &cfg.airframe;
+        let mut pc = PositionController::new(
+            Gains::default(),
+            af.mass_kg,
+            cfg.gravity_m_s2,
+            af.max_thrust_n(),
+        );
+        let target = Target {
+            xy: [10.0, -5.0],
+            vertical: Vertical::Altitude(8.0),
+            yaw_rad: Some(1.0),
+            max_speed_xy: 5.0,
+        };
+        for _ in 0..2000 {
+            let cmd = pc.update(sim.state(), &target, 0.01);
+            sim.step_tick(&Command::Attitude(cmd)).unwrap();
+        }
+        let s = sim.state();
+        let err = (s.position_enu - Vector3::new(10.0, -5.0, 8.0)).norm();
+        assert!(err < 0.1, "position error {err} at {:?}", s.position_enu);
+        assert!(wrap_pi(s.euler_rpy()[2] - 1.0).abs() < 0.05);
+    }
+}

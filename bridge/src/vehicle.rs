@@ -1,0 +1,369 @@
+//! The vehicle process: two UDP links (PX4 SITL's GCS and offboard links), the clock (real time, a
+//! speed-up factor, or lockstep), the telemetry log, and the [`Autopilot`] behind them.
+//!
+//! Shaped like mini-redis's `server::run(listener, shutdown)`: [`bind`] takes the addresses (tests bind
+//! port 0), [`run`] takes the bound links, the autopilot and a shutdown future.
+
+use std::collections::HashMap;
+use std::future::Future;
+use std::io::Write;
+use std::net::SocketAddr;
+use std::path::PathBuf;
+use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+
+use mavlink::MavHeader;
+use tokio::net::UdpSocket;
+use tokio::time::MissedTickBehavior;
+
+use crate::BridgeError;
+use crate::autopilot::{Autopilot, Dest, LinkId, Out};
+use crate::codec::{self, Incoming, ParseStats};
+
+/// One link: where it listens and where it sends first.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct LinkConfig {
+    /// Local address the vehicle binds.
+    pub local: SocketAddr,
+    /// Remote address the vehicle sends to before anyone wrote to it (and keeps sending to).
+    pub remote: SocketAddr,
+}
+
+impl LinkConfig {
+    /// PX4 SITL's GCS link for `instance`: local 18570+N, remote 14550+N on `ip`.
+    pub fn px4_gcs(ip: std::net::IpAddr, instance: u16) -> Self {
+        Self {
+            local: SocketAddr::new(ip, 18570 + instance),
+            remote: SocketAddr::new(ip, 14550 + instance),
+        }
+    }
+
+    /// PX4 SITL's offboard/API link for `instance`: local 14580+N, remote 14540+N on `ip`.
+    pub fn px4_offboard(ip: std::net::IpAddr, instance: u16) -> Self {
+        Self {
+            local: SocketAddr::new(ip, 14580 + instance),
+            remote: SocketAddr::new(ip, 14540 + instance),
+        }
+    }
+}
+
+/// How sim time relates to wall time.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Clock {
+    /// Sim time = wall time x `speedup`.
+    RealTime {
+        /// Speed-up factor (1 = real time).
+        speedup: f64,
+    },
+    /// One agent period of sim time per SET_ATTITUDE_TARGET received.
+    Lockstep {
+        /// The step, s (a whole number of controller ticks).
+        agent_period_s: f64,
+    },
+}
+
+/// Settings of the vehicle process.
+#[derive(Debug, Clone)]
+pub struct VehicleConfig {
+    /// The clock.
+    pub clock: Clock,
+    /// Telemetry log (.tlog) path.
+    pub tlog: Option<PathBuf>,
+    /// Stop after this much sim time, s.
+    pub duration_s: Option<f64>,
+    /// A peer that has not written for this long stops receiving the link's traffic, s.
+    pub peer_timeout_s: f64,
+}
+
+impl Default for VehicleConfig {
+    fn default() -> Self {
+        Self {
+            clock: Clock::RealTime { speedup: 1.0 },
+            tlog: None,
+            duration_s: None,
+            peer_timeout_s: 10.0,
+        }
+    }
+}
+
+/// The two bound links.
+pub struct Links {
+    sockets: [UdpSocket; 2],
+    remotes: [SocketAddr; 2],
+}
+
+impl Links {
+    /// The local addresses actually bound (GCS, offboard).
+    pub fn local_addrs(&self) -> Result<[SocketAddr; 2], BridgeError> {
+        let a = |i: usize| {
+            self.sockets[i].local_addr().map_err(|e| BridgeError::Io {
+                context: "reading a local address".into(),
+                source: e,
+            })
+        };
+        Ok([a(0)?, a(1)?])
+    }
+}
+
+/// Binds both links.
+pub async fn bind(gcs: LinkConfig, offboard: LinkConfig) -> Result<Links, BridgeError> {
+    let bind_one = |c: LinkConfig, name: &'static str| async move {
+        UdpSocket::bind(c.local).await.map_err(|e| BridgeError::Io {
+            context: format!("binding the {name} link on {}", c.local),
+            source: e,
+        })
+    };
+    Ok(Links {
+        sockets: [
+            bind_one(gcs, "GCS").await?,
+            bind_one(offboard, "offboard").await?,
+        ],
+        remotes: [gcs.remote, offboard.remote],
+    })
+}
+
+/// What a run saw.
+#[derive(Debug, Clone, Default)]
+pub struct RunSummary {
+    /// Datagrams received.
+    pub datagrams: u64,
+    /// Frame statistics over all datagrams.
+    pub frames: ParseStats,
+    /// Setpoints applied in lockstep steps.
+    pub lockstep_steps: u64,
+    /// Real-time delay from a setpoint's arrival to the controller tick that applied it, s (at most
+    /// the last 100,000).
+    pub setpoint_delays_s: Vec<f64>,
+    /// Sim time at the end, s.
+    pub sim_time_s: f64,
+}
+
+struct TlogWriter {
+    out: std::io::BufWriter<std::fs::File>,
+    last_flush: Instant,
+}
+
+impl TlogWriter {
+    fn open(path: &PathBuf) -> Result<Self, BridgeError> {
+        let f = std::fs::File::create(path).map_err(|e| BridgeError::Io {
+            context: format!("creating the telemetry log {}", path.display()),
+            source: e,
+        })?;
+        Ok(Self {
+            out: std::io::BufWriter::new(f),
+            last_flush: Instant::now(),
+        })
+    }
+
+    /// One record: 8-byte big-endian microseconds since the UNIX epoch, then the frame.
+    fn write(&mut self, frame: &[u8]) {
+        let us = SystemTime::now()
+            .duration_since(UNIX_EPOCH)
+            .map_or(0, |d| d.as_micros() as u64);
+        let ok = self
+            .out
+            .write_all(&us.to_be_bytes())
+            .and_then(|_| self.out.write_all(frame));
+        if ok.is_err() {
+            tracing::warn!("telemetry log write failed");
+        }
+        if self.last_flush.elapsed() > Duration::from_secs(1) {
+            let _ = self.out.flush();
+            self.last_flush = Instant::now();
+        }
+    }
+}
+
+struct Shell {
+    links: Links,
+    peers: [HashMap<SocketAddr, Instant>; 2],
+    tlog: Option<TlogWriter>,
+    peer_timeout: Duration,
+    buf: Vec<u8>,
+}
+
+impl Shell {
+    fn targets(&self, link: usize) -> Vec<SocketAddr> {
+        let mut t = vec![self.links.remotes[link]];
+        for (addr, seen) in &self.peers[link] {
+            if seen.elapsed() <= self.peer_timeout && !t.contains(addr) {
+                t.push(*addr);
+            }
+        }
+        t
+    }
+
+    async fn send_bytes(&mut self, link: usize, bytes: &[u8]) {
+        for addr in self.targets(link) {
+            // Nobody listening (ICMP port unreachable) is normal before a client starts.
+            let _ = self.links.sockets[link].send_to(bytes, addr).await;
+        }
+    }
+
+    async fn flush(&mut self, ap: &mut Autopilot, out: &mut Vec<Out>) {
+        for o in out.drain(..) {
+            self.buf.clear();
+            codec::encode(ap.next_header(), &o.msg, &mut self.buf);
+            let bytes = std::mem::take(&mut self.buf);
+            if let Some(t) = &mut self.tlog {
+                t.write(&bytes);
+            }
+            match o.to {
+                Dest::All => {
+                    self.send_bytes(0, &bytes).await;
+                    self.send_bytes(1, &bytes).await;
+                }
+                Dest::Link(l) => self.send_bytes(l as usize, &bytes).await,
+            }
+            self.buf = bytes;
+        }
+    }
+
+    async fn send_unsupported_ack(
+        &mut self,
+        ap: &mut Autopilot,
+        link: usize,
+        cmd: u16,
+        to: MavHeader,
+    ) {
+        let mut bytes = Vec::new();
+        codec::encode_unsupported_ack(ap.next_header(), cmd, &to, &mut bytes);
+        if let Some(t) = &mut self.tlog {
+            t.write(&bytes);
+        }
+        self.send_bytes(link, &bytes).await;
+    }
+}
+
+/// Runs the vehicle until `shutdown` completes or the configured sim duration has passed.
+pub async fn run(
+    links: Links,
+    mut ap: Autopilot,
+    config: VehicleConfig,
+    shutdown: impl Future,
+) -> Result<RunSummary, BridgeError> {
+    let tlog = config.tlog.as_ref().map(TlogWriter::open).transpose()?;
+    let mut shell = Shell {
+        links,
+        peers: [HashMap::new(), HashMap::new()],
+        tlog,
+        peer_timeout: Duration::from_secs_f64(config.peer_timeout_s),
+        buf: Vec::with_capacity(300),
+    };
+    let mut summary = RunSummary::default();
+    let mut out: Vec<Out> = Vec::new();
+    let mut incoming: Vec<Incoming> = Vec::new();
+    let mut heartbeat = tokio::time::interval(Duration::from_secs(1));
+    heartbeat.set_missed_tick_behavior(MissedTickBehavior::Delay);
+    let mut pacer = tokio::time::interval(Duration::from_millis(1));
+    pacer.set_missed_tick_behavior(MissedTickBehavior::Skip);
+    let (realtime, speedup, lockstep_ticks) = match config.clock {
+        Clock::RealTime { speedup } => (true, speedup.max(1e-3), 0),
+        Clock::Lockstep { agent_period_s } => (
+            false,
+            1.0,
+            (agent_period_s / ap.tick_s()).round().max(1.0) as u32,
+        ),
+    };
+    let start = Instant::now();
+    let t0 = ap.time_s();
+    let mut pending_setpoints: Vec<Instant> = Vec::new();
+    let mut buf_gcs = vec![0u8; 65_536];
+    let mut buf_off = vec![0u8; 65_536];
+    tokio::pin!(shutdown);
+    // The vehicle speaks first.
+    out.push(Out {
+        to: Dest::All,
+        msg: ap.heartbeat(),
+    });
+    shell.flush(&mut ap, &mut out).await;
+    loop {
+        if config.duration_s.is_some_and(|d| ap.time_s() - t0 >= d) {
+            break;
+        }
+        let (link, n, from) = tokio::select! {
+            _ = &mut shutdown => break,
+            r = shell.links.sockets[0].recv_from(&mut buf_gcs) => match r {
+                Ok((n, from)) => (0usize, n, from),
+                Err(_) => continue, // e.g. ICMP port unreachable reported on Linux
+            },
+            r = shell.links.sockets[1].recv_from(&mut buf_off) => match r {
+                Ok((n, from)) => (1usize, n, from),
+                Err(_) => continue,
+            },
+            _ = heartbeat.tick() => {
+                out.push(Out { to: Dest::All, msg: ap.heartbeat() });
+                ap.poll(&mut out);
+                shell.flush(&mut ap, &mut out).await;
+                continue;
+            }
+            _ = pacer.tick(), if realtime => {
+                let target = t0 + start.elapsed().as_secs_f64() * speedup;
+                let mut ticks = 0;
+                while ap.time_s() + 0.5 * ap.tick_s() < target && ticks < 2000 {
+                    ap.tick(&mut out);
+                    ap.telemetry(&mut out);
+                    ticks += 1;
+                    let now = Instant::now();
+                    for t in pending_setpoints.drain(..) {
+                        if summary.setpoint_delays_s.len() < 100_000 {
+                            summary.setpoint_delays_s.push((now - t).as_secs_f64());
+                        }
+                    }
+                    shell.flush(&mut ap, &mut out).await;
+                }
+                continue;
+            }
+        };
+        summary.datagrams += 1;
+        let link_id = if link == 0 {
+            LinkId::Gcs
+        } else {
+            LinkId::Offboard
+        };
+        shell.peers[link].insert(from, Instant::now());
+        let data = if link == 0 {
+            &buf_gcs[..n]
+        } else {
+            &buf_off[..n]
+        };
+        let stats = codec::parse_datagram(data, &mut incoming);
+        summary.frames.ok += stats.ok;
+        summary.frames.bad_crc += stats.bad_crc;
+        summary.frames.undecodable += stats.undecodable;
+        summary.frames.junk_bytes += stats.junk_bytes;
+        if let Some(t) = &mut shell.tlog {
+            t.write(data);
+        }
+        for inc in incoming.drain(..) {
+            let handled = ap.handle(link_id, inc, &mut out);
+            if let Some((cmd, to)) = handled.unsupported_command {
+                shell.flush(&mut ap, &mut out).await;
+                shell.send_unsupported_ack(&mut ap, link, cmd, to).await;
+            }
+            if handled.setpoint {
+                if realtime {
+                    pending_setpoints.push(Instant::now());
+                } else {
+                    for _ in 0..lockstep_ticks {
+                        ap.tick(&mut out);
+                    }
+                    summary.lockstep_steps += 1;
+                    ap.telemetry(&mut out);
+                    out.push(Out {
+                        to: Dest::Link(link_id),
+                        msg: ap.odometry(),
+                    });
+                }
+            }
+        }
+        shell.flush(&mut ap, &mut out).await;
+    }
+    if let Some(t) = &mut shell.tlog {
+        t.out.flush().map_err(|e| BridgeError::Io {
+            context: "flushing the telemetry log".into(),
+            source: e,
+        })?;
+    }
+    summary.sim_time_s = ap.time_s();
+    Ok(summary)
+}

@@ -1,0 +1,91 @@
+//! Flying the vehicle through the client, over loopback, in lockstep: arming, OFFBOARD, climbing,
+//! refusals, the simulation reset, and determinism.
+
+mod common;
+
+use common::{T, TestVehicle};
+use gustpilot_bridge::autopilot::AutopilotConfig;
+use gustpilot_bridge::client::ClientError;
+use gustpilot_bridge::vehicle::Clock;
+use gustpilot_sim::{FieldSource, RandomGustConfig, SimConfig};
+use mavlink::dialects::common::{MavModeFlag, MavResult};
+use nalgebra::UnitQuaternion;
+
+fn lockstep() -> Clock {
+    Clock::Lockstep {
+        agent_period_s: 0.05,
+    }
+}
+
+fn gusty() -> SimConfig {
+    let mut c = SimConfig::default();
+    c.wind.field = Some(FieldSource::Hemicyl);
+    c.wind.random_gusts = Some(RandomGustConfig::default());
+    c
+}
+
+#[test]
+fn offboard_climb_in_lockstep_follows_the_thrust() {
+    let mut v = TestVehicle::start(lockstep(), SimConfig::default(), AutopilotConfig::default());
+    let c = &mut v.client;
+    let hover = c.param_read("MPC_THR_HOVER", T).unwrap() as f64;
+    assert!((hover - 0.42).abs() < 0.01, "hover {hover}");
+    // OFFBOARD is refused without a setpoint stream.
+    match c.set_px4_mode(6, 0, T) {
+        Err(ClientError::Refused { result, .. }) => {
+            assert_eq!(result, MavResult::MAV_RESULT_TEMPORARILY_REJECTED)
+        }
+        other => panic!("expected a refusal, got {other:?}"),
+    }
+    let level = UnitQuaternion::identity();
+    let start = c.lockstep_step(&level, hover, T).unwrap();
+    c.arm(T).unwrap();
+    c.set_px4_mode(6, 0, T).unwrap();
+    let hb = c.wait_heartbeat(T).unwrap();
+    assert!(
+        hb.base_mode
+            .contains(MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED)
+    );
+    assert_eq!((hb.custom_mode >> 16) & 0xff, 6);
+    let mut odo = start.clone();
+    for _ in 0..60 {
+        odo = c.lockstep_step(&level, hover + 0.1, T).unwrap();
+    }
+    // 3 s of sim time at +0.1 thrust: NED z is well below (more negative than) the start.
+    assert!(odo.z < start.z - 1.0, "z {} -> {}", start.z, odo.z);
+    assert!((odo.time_usec - start.time_usec) as f64 > 2.9e6);
+    let summary = v.stop();
+    assert!(summary.lockstep_steps >= 61);
+}
+
+fn fly_episode(seed: f32) -> Vec<(f32, f32, f32)> {
+    let ap = AutopilotConfig {
+        start_altitude_m: 3.0,
+        ..Default::default()
+    };
+    let mut v = TestVehicle::start(lockstep(), gusty(), ap);
+    let c = &mut v.client;
+    let hover = c.param_read("MPC_THR_HOVER", T).unwrap() as f64;
+    let level = UnitQuaternion::identity();
+    c.lockstep_step(&level, hover, T).unwrap();
+    c.arm(T).unwrap();
+    c.set_px4_mode(6, 0, T).unwrap();
+    c.reset_simulation([0.0, 0.0, -3.0], 0.0, seed, T).unwrap();
+    let tilt = UnitQuaternion::from_euler_angles(0.05, -0.05, 0.0);
+    let mut out = Vec::new();
+    for _ in 0..100 {
+        let o = c.lockstep_step(&tilt, hover, T).unwrap();
+        out.push((o.x, o.y, o.z));
+    }
+    v.stop();
+    out
+}
+
+#[test]
+fn one_seed_gives_one_trajectory_over_mavlink() {
+    let a = fly_episode(7.0);
+    let b = fly_episode(7.0);
+    assert_eq!(a, b);
+    // After the reset the episode starts at 3 m (NED z = -3).
+    assert!((a[0].2 + 3.0).abs() < 0.2, "{:?}", a[0]);
+}

@@ -1,0 +1,141 @@
+"""Offboard attitude control on the offboard link with pymavlink: arm, OFFBOARD, climb, failsafe."""
+
+import time
+
+import mav
+from mav import mavlink
+
+# COM_OBL_RC_ACT -> the mode (or disarm) the offboard-loss failsafe leads to (docs/vehicle.md)
+FAILSAFE_MODE = {
+    0: mav.MODE_AUTO_LOITER,
+    1: mav.MODE_AUTO_LOITER,
+    2: mav.MODE_AUTO_LOITER,
+    5: mav.MODE_AUTO_LOITER,
+    3: mav.MODE_AUTO_RTL,
+    4: mav.MODE_AUTO_LAND,
+}
+
+
+def local_z(conn, timeout=3.0):
+    m = mav.recv(conn, "LOCAL_POSITION_NED", timeout)
+    assert m is not None, "no LOCAL_POSITION_NED within %.0f s" % timeout
+    return m.z
+
+
+def arm_and_offboard(conn, stream):
+    """With `stream` running: arm, then OFFBOARD; both confirmed by heartbeat."""
+    time.sleep(0.3)  # a few setpoints first (PX4 wants the stream before OFFBOARD)
+    assert stream.sent >= 3
+    mav.arm(conn)
+    mav.set_mode(conn, mav.MAIN_OFFBOARD)
+    hb = mav.wait_mode(conn, lambda cm: mav.main_mode(cm) == mav.MAIN_OFFBOARD, 5.0)
+    assert hb is not None, "DO_SET_MODE OFFBOARD ACCEPTED but no HEARTBEAT with main mode 6 within 5 s"
+    assert mav.is_armed(hb), "disarmed after entering OFFBOARD: base_mode 0x%x" % hb.base_mode
+
+
+def climb(conn, stream, hover, metres=1.0, timeout=10.0):
+    """Thrust above hover; returns (z0, z) once z (down) fell by `metres`."""
+    z0 = local_z(conn)
+    stream.thrust = hover + 0.1
+    m = mav.recv(conn, "LOCAL_POSITION_NED", timeout, lambda m: m.z <= z0 - metres)
+    assert m is not None, "thrust %.2f (hover %.2f): LOCAL_POSITION_NED z did not fall from %.2f by %.1f m within %.0f s" % (
+        hover + 0.1,
+        hover,
+        z0,
+        metres,
+        timeout,
+    )
+    return z0, m.z
+
+
+def test_offboard_arm_climb(vehicle):
+    conn = vehicle.connect_offboard()
+    hover = mav.param_value(conn, "MPC_THR_HOVER")
+    assert 0.05 < hover < 0.95, "MPC_THR_HOVER = %r" % hover
+    with mav.SetpointStream(conn, thrust=hover) as stream:
+        arm_and_offboard(conn, stream)
+        # still in OFFBOARD while the stream goes on (no spurious failsafe)
+        hb = mav.wait_heartbeat(conn, 3.0)
+        assert hb is not None and mav.main_mode(hb.custom_mode) == mav.MAIN_OFFBOARD, (
+            "left OFFBOARD with the stream running: %s" % (mav.mode_name(hb.custom_mode) if hb else "no heartbeat")
+        )
+        z0, z = climb(conn, stream, hover)
+        assert z < z0 - 1.0
+        stream.thrust = hover
+
+
+def test_offboard_refused_without_setpoints(vehicle):
+    conn = vehicle.connect_offboard()
+    ack = mav.command_long(conn, mavlink.MAV_CMD_DO_SET_MODE, 1, mav.MAIN_OFFBOARD, 0)
+    assert ack is not None, "no COMMAND_ACK for DO_SET_MODE OFFBOARD"
+    assert ack.result == mavlink.MAV_RESULT_TEMPORARILY_REJECTED, (
+        "OFFBOARD without any setpoint: %s, expected TEMPORARILY_REJECTED(1)" % mav.result_name(ack.result)
+    )
+    text = mav.recv(conn, "STATUSTEXT", 3.0)
+    assert text is not None, "no STATUSTEXT explaining the refused OFFBOARD"
+    hb = mav.wait_heartbeat(conn, 3.0)
+    assert hb is not None
+    assert mav.main_mode(hb.custom_mode) != mav.MAIN_OFFBOARD, "in OFFBOARD after a refusal"
+    # with the stream on, the same request is accepted
+    with mav.SetpointStream(conn, thrust=0.0) as stream:
+        time.sleep(0.3)
+        assert stream.sent >= 3
+        mav.set_mode(conn, mav.MAIN_OFFBOARD)
+        hb = mav.wait_mode(conn, lambda cm: mav.main_mode(cm) == mav.MAIN_OFFBOARD, 5.0)
+        assert hb is not None, "OFFBOARD ACCEPTED with a stream, but no HEARTBEAT in main mode 6 within 5 s"
+
+
+def test_offboard_loss_failsafe(vehicle):
+    conn = vehicle.connect_offboard()
+    hover = mav.param_value(conn, "MPC_THR_HOVER")
+    loss_t = mav.param_value(conn, "COM_OF_LOSS_T")
+    action = mav.param_value(conn, "COM_OBL_RC_ACT")
+    assert 0 < loss_t <= 2.0, "COM_OF_LOSS_T = %r: this test expects PX4's default-ish 1 s" % loss_t
+    stream = mav.SetpointStream(conn, thrust=hover).start()
+    try:
+        arm_and_offboard(conn, stream)
+        climb(conn, stream, hover)
+        stream.thrust = hover
+    finally:
+        last = stream.stop()
+
+    # the failsafe: a STATUSTEXT about it and the mode leaving OFFBOARD, within about 3 s
+    window = loss_t + 2.0
+    texts = []
+    left_offboard = None
+    hb_after = None
+    for m in mav.messages(conn, ["STATUSTEXT", "HEARTBEAT"], window + 1.5):
+        now = time.monotonic()
+        if m.get_type() == "STATUSTEXT":
+            texts.append((now - last, m.text))
+        elif mav.main_mode(m.custom_mode) != mav.MAIN_OFFBOARD and left_offboard is None:
+            left_offboard = now - last
+            hb_after = m
+        if left_offboard is not None and any(
+            "failsafe" in t.lower() or "offboard" in t.lower() for _, t in texts
+        ):
+            break
+    relevant = [(dt, t) for dt, t in texts if "failsafe" in t.lower() or "offboard" in t.lower()]
+    assert relevant, "no STATUSTEXT mentioning failsafe/offboard within %.1f s of the last setpoint; got %r" % (
+        window + 1.5,
+        texts,
+    )
+    assert relevant[0][0] <= window, "failsafe STATUSTEXT %.2f s after the last setpoint (COM_OF_LOSS_T %.1f)" % (
+        relevant[0][0],
+        loss_t,
+    )
+    assert relevant[0][0] >= 0.5 * loss_t, "failsafe STATUSTEXT only %.2f s after the last setpoint (COM_OF_LOSS_T %.1f)" % (
+        relevant[0][0],
+        loss_t,
+    )
+    assert left_offboard is not None, "still in OFFBOARD %.1f s after the last setpoint" % (window + 1.5)
+    assert left_offboard <= window + 1.0, "left OFFBOARD only %.2f s after the last setpoint" % left_offboard
+    if action in (6, 7):
+        assert not mav.is_armed(hb_after), "COM_OBL_RC_ACT %d (disarm) but still armed" % action
+    else:
+        expected = FAILSAFE_MODE[action]
+        assert hb_after.custom_mode == expected, "COM_OBL_RC_ACT %d: failsafe mode %s, expected %s" % (
+            action,
+            mav.mode_name(hb_after.custom_mode),
+            mav.mode_name(expected),
+        )

@@ -1,0 +1,59 @@
+#!/usr/bin/env bash
+# Creates the Python test environment for tests/pymavlink in <repo>/.venv (git-ignored).
+# Idempotent: a stamp file keyed on this script's own hash skips the work when nothing changed.
+# A lean install: MAVProxy goes in with --no-deps (its full dependency set pulls OpenCV/wxPython/VTK,
+# about 1.3 GB); the few pure-Python modules it imports headless are installed explicitly.
+set -euo pipefail
+SCRIPT="$(cd "$(dirname "$0")" && pwd)/$(basename "$0")"
+cd "$(dirname "$SCRIPT")/.."
+ROOT=$(pwd)
+VENV="$ROOT/.venv"
+PY="${PYTHON:-python3}"
+
+# Pinned versions (checked against PyPI with `pip index versions`).
+PYTEST_VERSION=9.2.0
+PYMAVLINK_VERSION=2.4.50
+PYSERIAL_VERSION=3.5
+MAVPROXY_VERSION=1.8.75
+MAVSDK_VERSION=4.1.0
+
+STAMP="$VENV/.gustpilot-setup-stamp"
+HASH=$(sha256sum "$SCRIPT" | cut -d' ' -f1)
+
+if [[ -f "$STAMP" && "$(cat "$STAMP")" == "$HASH" && -x "$VENV/bin/python" ]] &&
+    "$VENV/bin/python" -c 'import pytest, pymavlink, serial, MAVProxy, mavsdk' 2>/dev/null; then
+    echo "setup-python: $VENV is up to date (stamp $HASH), nothing to do"
+    exit 0
+fi
+
+if [[ ! -x "$VENV/bin/python" ]]; then
+    echo "setup-python: creating $VENV with $("$PY" --version 2>&1)"
+    if ! "$PY" -m venv "$VENV" 2>/dev/null; then
+        # No ensurepip (e.g. Debian without python3-venv): fall back to virtualenv.
+        echo "setup-python: 'python3 -m venv' failed, falling back to virtualenv"
+        rm -rf "$VENV"
+        "$PY" -m pip install --user --quiet virtualenv || "$PY" -m pip install --quiet virtualenv
+        "$PY" -m virtualenv "$VENV"
+    fi
+else
+    echo "setup-python: reusing $VENV"
+fi
+
+PIP=("$VENV/bin/python" -m pip --disable-pip-version-check)
+echo "setup-python: installing pytest==$PYTEST_VERSION pymavlink==$PYMAVLINK_VERSION pyserial==$PYSERIAL_VERSION"
+"${PIP[@]}" install --quiet \
+    "pytest==$PYTEST_VERSION" \
+    "pymavlink==$PYMAVLINK_VERSION" \
+    "pyserial==$PYSERIAL_VERSION"
+echo "setup-python: installing mavproxy==$MAVPROXY_VERSION (--no-deps)"
+"${PIP[@]}" install --quiet --no-deps "mavproxy==$MAVPROXY_VERSION"
+echo "setup-python: installing mavsdk==$MAVSDK_VERSION (wheel with its bundled C library)"
+"${PIP[@]}" install --quiet --only-binary=:all: "mavsdk==$MAVSDK_VERSION"
+
+echo "setup-python: checking imports and 'mavproxy.py --help'"
+"$VENV/bin/python" -c 'import pytest, pymavlink.mavutil, serial, MAVProxy, mavsdk'
+"$VENV/bin/mavproxy.py" --help >/dev/null
+
+echo "$HASH" >"$STAMP"
+echo "setup-python: done:"
+"${PIP[@]}" list 2>/dev/null | grep -iE '^(pytest|pymavlink|pyserial|mavproxy|mavsdk) ' | sed 's/^/  /'
