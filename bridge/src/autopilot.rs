@@ -19,6 +19,9 @@ use crate::mission::{MissionEvent, MissionManager};
 use crate::params::{ParamValue, Params, vehicle_params};
 use crate::position::{Gains, PositionController, Target, Vertical, wrap_pi};
 
+/// Heading P gain, 1/s, on top of RotorS's slow yaw-rate loop (critically damped near 0.13).
+const YAW_P: f64 = 0.15;
+
 /// Our identity.
 pub const SYSTEM_ID: u8 = 1;
 /// MAV_COMP_ID_AUTOPILOT1.
@@ -257,6 +260,7 @@ pub struct Autopilot {
     battery_used: f64,
     start_altitude_m: f64,
     seq: u8,
+    boot: std::time::Instant,
 }
 
 fn cmd_ack(command: MavCmd, result: MavResult, to: &MavHeader) -> MavMessage {
@@ -327,6 +331,7 @@ impl Autopilot {
             battery_used: 0.0,
             start_altitude_m: config.start_altitude_m,
             seq: 0,
+            boot: std::time::Instant::now(),
             sim,
             sim_config,
             field,
@@ -477,8 +482,10 @@ impl Autopilot {
                     let p = [
                         c.param1, c.param2, c.param3, c.param4, c.param5, c.param6, c.param7,
                     ];
+                    // The ACK goes first, then whatever the command produced (as PX4 does).
+                    let mark = out.len();
                     let result = self.command(link, &header, c.command, p, out);
-                    out.push(reply(cmd_ack(c.command, result, &header)));
+                    out.insert(mark, reply(cmd_ack(c.command, result, &header)));
                 }
                 false
             }
@@ -487,8 +494,10 @@ impl Autopilot {
                     let p = [
                         c.param1, c.param2, c.param3, c.param4, c.x as f32, c.y as f32, c.z,
                     ];
+                    // The ACK goes first, then whatever the command produced (as PX4 does).
+                    let mark = out.len();
                     let result = self.command(link, &header, c.command, p, out);
-                    out.push(reply(cmd_ack(c.command, result, &header)));
+                    out.insert(mark, reply(cmd_ack(c.command, result, &header)));
                 }
                 false
             }
@@ -544,7 +553,7 @@ impl Autopilot {
                     &msg,
                     header.system_id as u8,
                     header.component_id,
-                    self.time_s(),
+                    self.wall_s(),
                 );
                 out.extend(o.replies.into_iter().map(reply));
                 match o.event {
@@ -565,9 +574,15 @@ impl Autopilot {
         }
     }
 
-    /// Polls the time-driven microservices (mission upload retries).
+    /// Wall-clock seconds since start: the mission protocol's retries run on it, since sim time
+    /// stands still in lockstep between setpoints.
+    fn wall_s(&self) -> f64 {
+        self.boot.elapsed().as_secs_f64()
+    }
+
+    /// Polls the time-driven microservices (mission upload retries, on wall-clock time).
     pub fn poll(&mut self, out: &mut Vec<Out>) {
-        let now = self.time_s();
+        let now = self.wall_s();
         out.extend(
             self.mission
                 .poll(now)
@@ -721,6 +736,21 @@ impl Autopilot {
             }
             MavCmd::MAV_CMD_NAV_RETURN_TO_LAUNCH => {
                 self.set_mode(FlightMode::Rtl, out);
+                MAV_RESULT_ACCEPTED
+            }
+            MavCmd::MAV_CMD_DO_SET_MISSION_CURRENT => {
+                let seq = p[0] as u16;
+                if p[0] < 0.0 || !self.mission.set_current(seq) {
+                    return MAV_RESULT_DENIED;
+                }
+                if let Some(pr) = &mut self.progress {
+                    pr.seq = seq;
+                    pr.target = None;
+                }
+                out.push(Out {
+                    to: Dest::All,
+                    msg: self.mission.mission_current_msg(),
+                });
                 MAV_RESULT_ACCEPTED
             }
             MavCmd::MAV_CMD_MISSION_START => {
@@ -979,7 +1009,8 @@ impl Autopilot {
             }
             None => (self.last_cmd.roll_rad, self.last_cmd.pitch_rad, None),
         };
-        let yaw_rate = sp.yaw_rate_flu.unwrap_or(0.0) + yaw_err.map_or(0.0, |e| 2.8 * e);
+        // The RotorS yaw-rate loop is slow (J_z / k_w,z = 4 s): a gentle heading P keeps it from ringing.
+        let yaw_rate = sp.yaw_rate_flu.unwrap_or(0.0) + yaw_err.map_or(0.0, |e| YAW_P * e);
         AttitudeCommand {
             roll_rad: roll,
             pitch_rad: pitch,

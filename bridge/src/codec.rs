@@ -16,7 +16,9 @@ const STX_V1: u8 = 0xFE;
 const STX_V2: u8 = 0xFD;
 const SIGNED: u8 = 0x01;
 
-/// What one received frame turned into.
+/// What one received frame turned into. (Messages are stored inline: they are handled at once,
+/// never stored in bulk.)
+#[allow(clippy::large_enum_variant)]
 #[derive(Debug, Clone, PartialEq)]
 pub enum Incoming {
     /// A message of the common dialect.
@@ -80,6 +82,7 @@ pub fn parse_datagram(buf: &[u8], out: &mut Vec<Incoming>) -> ParseStats {
     stats
 }
 
+#[allow(clippy::large_enum_variant)]
 enum FrameResult {
     /// Length consumed and the decoded message, if it decoded.
     Frame(usize, Option<Incoming>),
@@ -276,8 +279,8 @@ impl NedState {
         let specific_enu = accel_enu + Vector3::new(0.0, 0.0, gravity);
         let specific_flu = s.attitude.inverse() * specific_enu;
         NedState {
-            time_boot_ms: (t_s * 1e3) as u32,
-            time_usec: (t_s * 1e6) as u64,
+            time_boot_ms: (t_s * 1e3).round() as u32,
+            time_usec: (t_s * 1e6).round() as u64,
             pos: frame.position_ned(&s.position_enu),
             vel: enu_to_ned(&s.velocity_enu),
             q,
@@ -492,8 +495,9 @@ const USE_THRUST_BODY: u8 = 32;
 const IGNORE_THRUST: u8 = 64;
 const IGNORE_ATTITUDE: u8 = 128;
 
-/// Decodes SET_ATTITUDE_TARGET. Returns None when a used field is not finite or the quaternion is
-/// degenerate (the setpoint is then dropped, and does not count as proof of life).
+/// Decodes SET_ATTITUDE_TARGET. Returns None when a used field is not finite, the thrust lies outside
+/// [0, 1] or the quaternion is far from unit norm (the setpoint is then dropped, and does not count as
+/// proof of life).
 pub fn decode_attitude_target(m: &SET_ATTITUDE_TARGET_DATA) -> Option<AttitudeSetpoint> {
     let mask = m.type_mask.bits();
     let attitude_enu_flu = if mask & IGNORE_ATTITUDE != 0 {
@@ -502,7 +506,7 @@ pub fn decode_attitude_target(m: &SET_ATTITUDE_TARGET_DATA) -> Option<AttitudeSe
         let [w, x, y, z] = m.q.map(f64::from);
         let q = Quaternion::new(w, x, y, z);
         let n = q.norm();
-        if !n.is_finite() || n < 0.5 || n > 1.5 {
+        if !(0.5..=1.5).contains(&n) {
             return None;
         }
         Some(attitude_ned_frd_to_enu_flu(&UnitQuaternion::new_normalize(
@@ -518,7 +522,9 @@ pub fn decode_attitude_target(m: &SET_ATTITUDE_TARGET_DATA) -> Option<AttitudeSe
         } else {
             f64::from(m.thrust)
         };
-        if !t.is_finite() {
+        // Out of [0, 1] is a malformed setpoint: drop it (PX4 would clamp; a controller sending 5.0
+        // has a bug worth noticing, and the vehicle keeps the last good setpoint meanwhile).
+        if !(-1e-3..=1.0 + 1e-3).contains(&t) {
             return None;
         }
         Some(t.clamp(0.0, 1.0))

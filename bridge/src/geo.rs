@@ -2,10 +2,10 @@
 //!
 //! PX4 maps between its local frame and latitude/longitude with an azimuthal equidistant projection
 //! about a reference point on a sphere of radius 6 371 000 m (`lib/geo/geo.cpp`,
-//! `MapProjection::project` / `reproject`, formerly `map_projection_project` / `_reproject`), and takes
-//! the altitude as the reference altitude minus the local down coordinate. [`GeoOrigin`] does the same
-//! in `f64` throughout (PX4 passes the local coordinates as `f32`), so that a client that converts with
-//! PX4's formulas sees the positions this vehicle reports.
+//! `MapProjection::project` / `reproject`, formerly `map_projection_project` / `_reproject`), and
+//! takes the altitude as the reference altitude minus the local down coordinate. [`GeoOrigin`]
+//! does the same in `f64` throughout (PX4 passes the local coordinates as `f32`), so that a
+//! client that converts with PX4's formulas sees the positions this vehicle reports.
 
 /// Earth radius of PX4's map projection (`CONSTANTS_RADIUS_OF_EARTH`), m.
 pub const EARTH_RADIUS_M: f64 = 6_371_000.0;
@@ -161,8 +161,8 @@ mod tests {
 
     #[test]
     fn project_matches_known_point() {
-        // A point 0.001 deg north and 0.001 deg east of the SITL home: the projection is within a few
-        // mm of the local-tangent-plane values R dlat and R dlon cos(lat).
+        // A point 0.001 deg north and 0.001 deg east of the SITL home: the projection is within
+        // a few mm of the local-tangent-plane values R dlat and R dlon cos(lat).
         let o = GeoOrigin::default();
         let ned = o.to_local_ned(o.lat_deg + 0.001, o.lon_deg + 0.001, o.alt_m);
         let n = EARTH_RADIUS_M * 0.001_f64.to_radians();

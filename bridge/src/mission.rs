@@ -3,19 +3,20 @@
 //!
 //! [`MissionManager`] stores the mission as MISSION_ITEM_INT payloads and is driven by two calls:
 //! [`MissionManager::handle`] for every received message (with the sender's system and component
-//! ids, to which every reply is addressed) and [`MissionManager::poll`] periodically, which re-sends
-//! an unanswered upload request after 0.25 s and gives the upload up after 10 requests. An upload
-//! replaces the stored mission only once every item has arrived and been accepted; an aborted or
-//! timed-out upload keeps the old mission. Only the plan (mission) type is stored: geofence and rally
-//! lists are reported empty and their uploads refused with `MAV_MISSION_UNSUPPORTED`.
+//! ids, to which every reply is addressed) and [`MissionManager::poll`] periodically, which
+//! re-sends an unanswered upload request after 0.25 s and gives the upload up after 10 requests.
+//! An upload replaces the stored mission only once every item has arrived and been accepted; an
+//! aborted or timed-out upload keeps the old mission. Only the plan (mission) type is stored:
+//! geofence and rally lists are reported empty and their uploads refused with
+//! `MAV_MISSION_UNSUPPORTED`.
 //!
 //! Supported items: NAV_WAYPOINT, NAV_TAKEOFF, NAV_LAND, NAV_RETURN_TO_LAUNCH, NAV_LOITER_UNLIM,
 //! DO_CHANGE_SPEED, in the frames GLOBAL, GLOBAL_INT, GLOBAL_RELATIVE_ALT, GLOBAL_RELATIVE_ALT_INT
 //! and MISSION. Legacy MISSION_REQUEST is answered with MISSION_ITEM_INT (as the spec asks) and
 //! legacy MISSION_ITEM is accepted, its latitude and longitude converted to degrees * 1e7.
 
-// The protocol has to handle deprecated messages (MISSION_ITEM, MISSION_REQUEST, MISSION_SET_CURRENT)
-// and frames (GLOBAL_INT, GLOBAL_RELATIVE_ALT_INT) that clients still send.
+// The protocol has to handle deprecated messages (MISSION_ITEM, MISSION_REQUEST,
+// MISSION_SET_CURRENT) and frames (GLOBAL_INT, GLOBAL_RELATIVE_ALT_INT) that clients still send.
 #![allow(deprecated)]
 
 use mavlink::dialects::common::{
@@ -568,7 +569,8 @@ impl MissionManager {
     }
 
     fn on_ack(&mut self, d: &MISSION_ACK_DATA, from: (u8, u8)) -> MissionOutcome {
-        // A download needs no state; an ACK from the upload partner with an error cancels the upload.
+        // A download needs no state; an ACK with an error from the upload partner cancels the
+        // upload.
         if let Some(up) = &self.upload
             && (up.system, up.component) == from
             && d.mavtype != MavMissionResult::MAV_MISSION_ACCEPTED
@@ -850,9 +852,10 @@ mod tests {
             mission_type: MavMissionType::MAV_MISSION_TYPE_MISSION,
         });
         let out = m.handle(&legacy, GCS.0, GCS.1, 0.0);
-        assert!(
-            matches!(&out.replies[0], MavMessage::MISSION_ITEM_INT(i) if i.seq == 1 && i.x == 473_986_420)
-        );
+        let MavMessage::MISSION_ITEM_INT(i) = &out.replies[0] else {
+            panic!("expected MISSION_ITEM_INT, got {:?}", out.replies);
+        };
+        assert_eq!((i.seq, i.x), (1, 473_986_420));
         let out = m.handle(&request_int(3), GCS.0, GCS.1, 0.0);
         let a = ack_of(&out.replies).expect("ack");
         assert_eq!(a.mavtype, MavMissionResult::MAV_MISSION_INVALID_SEQUENCE);
@@ -1160,9 +1163,11 @@ mod tests {
 
         let out = m.handle(&set(3), GCS.0, GCS.1, 0.0);
         assert_eq!(out.event, None);
-        assert!(
-            matches!(&out.replies[0], MavMessage::STATUSTEXT(t) if t.severity == MavSeverity::MAV_SEVERITY_WARNING)
-        );
+        let MavMessage::STATUSTEXT(t) = &out.replies[0] else {
+            panic!("expected STATUSTEXT, got {:?}", out.replies);
+        };
+        assert_eq!(t.severity, MavSeverity::MAV_SEVERITY_WARNING);
+        assert!(t.text.to_str().is_ok_and(|s| s.contains("out of range")));
         assert_eq!(m.current(), 2);
         assert!(!m.set_current(5));
         assert_eq!(m.current(), 2);

@@ -1,14 +1,15 @@
-//! The parameter microservice, PX4 flavour: a fixed table of named `INT32` and `FLOAT` parameters
-//! served over PARAM_REQUEST_LIST, PARAM_REQUEST_READ and PARAM_SET, each answered with PARAM_VALUE.
+//! The parameter microservice, PX4 flavour: a fixed table of named `INT32` and `FLOAT`
+//! parameters served over PARAM_REQUEST_LIST, PARAM_REQUEST_READ and PARAM_SET, each answered
+//! with PARAM_VALUE.
 //!
 //! Like PX4 (which announces `MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE`), an `INT32` parameter
 //! travels in PARAM_VALUE's `f32` field as the bit pattern of the integer, and a PARAM_SET of type
 //! `INT32` is decoded the same way. The table also carries the simulation's wind and gust settings
 //! (`SIM_*`), which [`Params::apply_wind`] writes back into a [`WindConfig`] for the next episode.
 //!
-//! [`Params::handle`] is pure: it takes one received message and returns the replies to send (on the
-//! link it came from; PX4 also broadcasts a changed value on every link) and the name of the parameter
-//! a PARAM_SET changed, if any.
+//! [`Params::handle`] is pure: it takes one received message and returns the replies to send
+//! (on the link it came from; PX4 also broadcasts a changed value on every link) and the name of
+//! the parameter a PARAM_SET changed, if any.
 
 use gustpilot_sim::{FieldSource, RandomGustConfig, WindConfig};
 use mavlink::dialects::common::{
@@ -275,7 +276,8 @@ pub fn vehicle_params(hover_thrust: f32, wind: &WindConfig) -> Vec<ParamDef> {
             0,
             0,
             7,
-            "Offboard loss action: 0 position, 1 altitude, 2 manual, 3 return, 4 land, 5 hold, 6 terminate, 7 disarm",
+            "Offboard loss action: 0 position, 1 altitude, 2 manual, 3 return, 4 land, \
+             5 hold, 6 terminate, 7 disarm",
         ),
         f(
             "MIS_TAKEOFF_ALT",
@@ -1181,6 +1183,55 @@ mod tests {
         p.apply_wind(&mut w);
         assert_eq!(w.field, None);
         assert_eq!(w.random_gusts, None);
+    }
+
+    proptest::proptest! {
+        /// Whatever PARAM_SET arrives, every parameter stays of its type and in its range, the
+        /// reply echoes the stored value, and `changed` is set exactly when the value was taken.
+        #[test]
+        fn any_param_set_keeps_the_table_valid(
+            k in 0usize..64,
+            bits in proptest::num::u32::ANY,
+            int_type in proptest::bool::ANY,
+            in_range_value in proptest::bool::ANY,
+            frac in 0.0f32..=1.0,
+        ) {
+            let mut p = params();
+            let def = p.defs()[k % p.len()].clone();
+            let name = def.name;
+            // Half the cases: a value of the right type inside the range; else any bits, any type.
+            let (bits, ty) = if in_range_value {
+                let v = def.min + frac * (def.max - def.min);
+                match def.value {
+                    ParamValue::I32(_) => {
+                        (v.round() as i32 as u32, MavParamType::MAV_PARAM_TYPE_INT32)
+                    }
+                    ParamValue::F32(_) => {
+                        (v.min(def.max).to_bits(), MavParamType::MAV_PARAM_TYPE_REAL32)
+                    }
+                }
+            } else if int_type {
+                (bits, MavParamType::MAV_PARAM_TYPE_INT32)
+            } else {
+                (bits, MavParamType::MAV_PARAM_TYPE_REAL32)
+            };
+            let out = p.handle(&set_msg(name, f32::from_bits(bits), ty));
+            let echo = values(&out);
+            proptest::prop_assert_eq!(echo.len(), 1);
+            let stored = p.get(name).expect("known");
+            proptest::prop_assert_eq!(echo[0].param_value.to_bits(), stored.to_wire().to_bits());
+            let order_pair = RANGE_PAIRS.iter().any(|(a, b)| *a == name || *b == name);
+            if in_range_value && !order_pair {
+                proptest::prop_assert_eq!(out.changed, Some(name));
+            }
+            if out.changed.is_some() {
+                let sent = ParamValue::from_wire(f32::from_bits(bits), ty).expect("int or float");
+                proptest::prop_assert_eq!(stored.to_wire().to_bits(), sent.to_wire().to_bits());
+            } else {
+                proptest::prop_assert_eq!(texts(&out).len(), 1);
+            }
+            proptest::prop_assert!(Params::try_new(p.defs().to_vec()).is_ok());
+        }
     }
 
     #[test]

@@ -42,7 +42,7 @@ pub struct Gains {
     pub max_up: f64,
     /// Descent speed limit, m/s.
     pub max_down: f64,
-    /// Heading P, 1/s.
+    /// Heading P, 1/s (RotorS's yaw-rate loop has a 4 s time constant: keep this gentle).
     pub yaw_p: f64,
 }
 
@@ -55,7 +55,7 @@ impl Default for Gains {
             max_tilt_rad: 35f64.to_radians(),
             max_up: 3.0,
             max_down: 1.5,
-            yaw_p: 2.8,
+            yaw_p: 0.15,
         }
     }
 }
@@ -183,7 +183,8 @@ mod tests {
             yaw_rad: Some(1.0),
             max_speed_xy: 5.0,
         };
-        for _ in 0..2000 {
+        // 40 s: the RotorS yaw-rate loop needs about 30 s to settle a 1 rad heading change.
+        for _ in 0..4000 {
             let cmd = pc.update(sim.state(), &target, 0.01);
             sim.step_tick(&Command::Attitude(cmd)).unwrap();
         }

@@ -11,6 +11,7 @@ use gustpilot_sim::SimConfig;
 
 pub struct TestVehicle {
     pub client: Client,
+    #[allow(dead_code)] // used by some test binaries only
     pub gcs_addr: SocketAddr,
     stop: Option<tokio::sync::oneshot::Sender<()>>,
     thread: Option<JoinHandle<RunSummary>>,
