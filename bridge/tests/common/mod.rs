@@ -9,9 +9,9 @@ use gustpilot_bridge::client::Client;
 use gustpilot_bridge::vehicle::{self, Clock, LinkConfig, RunSummary, VehicleConfig};
 use gustpilot_sim::SimConfig;
 
+#[allow(dead_code)] // each test binary uses a different part
 pub struct TestVehicle {
     pub client: Client,
-    #[allow(dead_code)] // used by some test binaries only
     pub gcs_addr: SocketAddr,
     stop: Option<tokio::sync::oneshot::Sender<()>>,
     thread: Option<JoinHandle<RunSummary>>,
