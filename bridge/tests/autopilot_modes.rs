@@ -1,0 +1,343 @@
+//! The autopilot's onboard modes, driven directly (no sockets): takeoff, hold, RTL, land with
+//! auto-disarm, the offboard failsafe, refusals and crash reporting. Sim time only, so deterministic.
+
+use gustpilot_bridge::autopilot::{Autopilot, AutopilotConfig, FlightMode, LinkId, Out};
+use gustpilot_bridge::codec::Incoming;
+use gustpilot_bridge::params::ParamValue;
+use gustpilot_sim::SimConfig;
+use mavlink::MavHeader;
+use mavlink::dialects::common::*;
+
+const GCS: MavHeader = MavHeader {
+    system_id: 255,
+    component_id: 190,
+    sequence: 0,
+};
+
+fn command(ap: &mut Autopilot, cmd: MavCmd, p: [f32; 7]) -> (MavResult, Vec<Out>) {
+    let mut out = Vec::new();
+    let msg = MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+        param1: p[0],
+        param2: p[1],
+        param3: p[2],
+        param4: p[3],
+        param5: p[4],
+        param6: p[5],
+        param7: p[6],
+        command: cmd,
+        target_system: 1,
+        target_component: 0, // pymavlink style
+        confirmation: 0,
+    });
+    ap.handle(LinkId::Gcs, Incoming::Message(GCS, msg), &mut out);
+    let result = out
+        .iter()
+        .find_map(|o| match &o.msg {
+            MavMessage::COMMAND_ACK(a) if a.command == cmd => Some(a.result),
+            _ => None,
+        })
+        .expect("every command is acknowledged");
+    (result, out)
+}
+
+fn texts(out: &[Out]) -> Vec<String> {
+    out.iter()
+        .filter_map(|o| match &o.msg {
+            MavMessage::STATUSTEXT(s) => Some(
+                s.text
+                    .to_str()
+                    .unwrap_or("")
+                    .trim_end_matches('\0')
+                    .to_owned(),
+            ),
+            _ => None,
+        })
+        .collect()
+}
+
+/// Runs `seconds` of ticks, collecting everything sent.
+fn run(ap: &mut Autopilot, seconds: f64) -> Vec<Out> {
+    let mut out = Vec::new();
+    let n = (seconds / ap.tick_s()).round() as usize;
+    for _ in 0..n {
+        ap.tick(&mut out);
+    }
+    out
+}
+
+fn altitude(ap: &Autopilot) -> f64 {
+    ap.state().position_enu.z
+}
+
+fn new_ap() -> Autopilot {
+    Autopilot::new(&AutopilotConfig::default(), SimConfig::default()).unwrap()
+}
+
+#[test]
+fn takeoff_hold_rtl_land_and_auto_disarm() {
+    let mut ap = new_ap();
+    assert!(ap.state().on_ground);
+    ap.set_param("MIS_TAKEOFF_ALT", ParamValue::F32(4.0))
+        .unwrap();
+    assert_eq!(
+        command(
+            &mut ap,
+            MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+            [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
+        )
+        .0,
+        MavResult::MAV_RESULT_ACCEPTED
+    );
+    assert!(ap.armed());
+    let (r, _) = command(&mut ap, MavCmd::MAV_CMD_NAV_TAKEOFF, [0.0; 7]);
+    assert_eq!(r, MavResult::MAV_RESULT_ACCEPTED);
+    let out = run(&mut ap, 15.0);
+    assert!(
+        texts(&out).iter().any(|t| t.contains("Takeoff complete")),
+        "{:?}",
+        texts(&out)
+    );
+    assert_eq!(ap.mode(), FlightMode::Hold);
+    assert!((altitude(&ap) - 4.0).abs() < 0.3, "z {}", altitude(&ap));
+    // Fly away in Hold? Hold keeps the position: still there 10 s later.
+    let before = ap.state().position_enu;
+    run(&mut ap, 10.0);
+    assert!((ap.state().position_enu - before).norm() < 0.2);
+    // Disarming in the air is refused without force.
+    let (r, out) = command(&mut ap, MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, [0.0; 7]);
+    assert_eq!(r, MavResult::MAV_RESULT_DENIED);
+    assert!(texts(&out).iter().any(|t| t.contains("not landed")));
+    // Put the vehicle 18 m from home (home stays where it armed), then RTL: it climbs to
+    // RTL_RETURN_ALT, returns home, lands, disarms.
+    command(
+        &mut ap,
+        MavCmd::MAV_CMD_USER_1,
+        [15.0, 10.0, -4.0, 0.0, 2.0, 0.0, 0.0],
+    );
+    let (r, _) = command(&mut ap, MavCmd::MAV_CMD_NAV_RETURN_TO_LAUNCH, [0.0; 7]);
+    assert_eq!(r, MavResult::MAV_RESULT_ACCEPTED);
+    let mut max_alt: f64 = 0.0;
+    for _ in 0..60 {
+        run(&mut ap, 1.0);
+        max_alt = max_alt.max(altitude(&ap));
+        if !ap.armed() {
+            break;
+        }
+    }
+    assert!(max_alt > 9.0, "climbed to the return altitude: {max_alt}");
+    assert!(
+        ap.state().on_ground && !ap.armed(),
+        "landed and auto-disarmed"
+    );
+    assert!(!ap.state().crashed);
+    let p = ap.state().position_enu;
+    assert!(
+        (p.x - 260.0).abs() < 1.0 && p.y.abs() < 1.0,
+        "back home: {p}"
+    );
+}
+
+#[test]
+fn land_descends_at_the_land_speed_and_disarms() {
+    let ap_cfg = AutopilotConfig {
+        start_altitude_m: 6.0,
+        ..Default::default()
+    };
+    let mut ap = Autopilot::new(&ap_cfg, SimConfig::default()).unwrap();
+    command(
+        &mut ap,
+        MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+        [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+    );
+    // Start the episode still, at 6 m.
+    command(
+        &mut ap,
+        MavCmd::MAV_CMD_USER_1,
+        [0.0, 0.0, -6.0, 0.0, 1.0, 0.0, 0.0],
+    );
+    let (r, _) = command(&mut ap, MavCmd::MAV_CMD_NAV_LAND, [0.0; 7]);
+    assert_eq!(r, MavResult::MAV_RESULT_ACCEPTED);
+    run(&mut ap, 4.0);
+    let vz = ap.state().velocity_enu.z;
+    assert!((vz + 0.7).abs() < 0.1, "descends at MPC_LAND_SPEED: {vz}");
+    let out = run(&mut ap, 12.0);
+    assert!(ap.state().on_ground && !ap.armed());
+    assert!(texts(&out).iter().any(|t| t.contains("auto disarm")));
+    assert!(!ap.state().crashed, "a gentle touchdown");
+}
+
+fn setpoint(ap: &mut Autopilot, thrust: f32) {
+    let mut out = Vec::new();
+    let msg = MavMessage::SET_ATTITUDE_TARGET(SET_ATTITUDE_TARGET_DATA {
+        time_boot_ms: 0,
+        // NED yaw 90 deg (facing east, the start heading), level.
+        q: [
+            std::f32::consts::FRAC_1_SQRT_2,
+            0.0,
+            0.0,
+            std::f32::consts::FRAC_1_SQRT_2,
+        ],
+        body_roll_rate: 0.0,
+        body_pitch_rate: 0.0,
+        body_yaw_rate: 0.0,
+        thrust,
+        target_system: 1,
+        target_component: 1,
+        type_mask: AttitudeTargetTypemask::from_bits_truncate(0x07),
+        thrust_body: [0.0; 3],
+    });
+    assert!(
+        ap.handle(LinkId::Offboard, Incoming::Message(GCS, msg), &mut out)
+            .setpoint
+    );
+}
+
+fn offboard_then_lose_the_stream(action: i32) -> (Autopilot, Vec<String>) {
+    let mut ap = new_ap();
+    ap.set_param("COM_OBL_RC_ACT", ParamValue::I32(action))
+        .unwrap();
+    command(
+        &mut ap,
+        MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+        [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+    );
+    // Refused without a stream...
+    let (r, out) = command(
+        &mut ap,
+        MavCmd::MAV_CMD_DO_SET_MODE,
+        [1.0, 6.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+    );
+    assert_eq!(r, MavResult::MAV_RESULT_TEMPORARILY_REJECTED);
+    assert!(!texts(&out).is_empty(), "the refusal is explained");
+    // ...accepted with one; climb for 3 s at 20 Hz.
+    setpoint(&mut ap, 0.45);
+    let (r, _) = command(
+        &mut ap,
+        MavCmd::MAV_CMD_DO_SET_MODE,
+        [1.0, 6.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+    );
+    assert_eq!(r, MavResult::MAV_RESULT_ACCEPTED);
+    for _ in 0..60 {
+        setpoint(&mut ap, 0.45);
+        run(&mut ap, 0.05);
+    }
+    assert!(altitude(&ap) > 1.0, "climbed: {}", altitude(&ap));
+    assert_eq!(ap.mode(), FlightMode::Offboard);
+    // The stream stops: 0.9 s is still fine, 1.1 s is not (COM_OF_LOSS_T = 1 s).
+    let out1 = run(&mut ap, 0.9);
+    assert_eq!(ap.mode(), FlightMode::Offboard);
+    let out2 = run(&mut ap, 0.2);
+    let mut t = texts(&out1);
+    t.extend(texts(&out2));
+    (ap, t)
+}
+
+#[test]
+fn losing_the_offboard_stream_holds_position_by_default() {
+    let (mut ap, texts) = offboard_then_lose_the_stream(0);
+    assert!(
+        texts
+            .iter()
+            .any(|t| t.contains("Failsafe") && t.contains("offboard")),
+        "{texts:?}"
+    );
+    assert_eq!(ap.mode(), FlightMode::Hold);
+    match ap.heartbeat() {
+        MavMessage::HEARTBEAT(h) => {
+            assert_eq!(h.custom_mode, 0x0304_0000);
+            assert_eq!(h.system_status, MavState::MAV_STATE_CRITICAL);
+        }
+        _ => unreachable!(),
+    }
+    let z = altitude(&ap);
+    run(&mut ap, 15.0);
+    let s = ap.state();
+    assert!(
+        ap.armed() && (altitude(&ap) - z).abs() < 2.0,
+        "holding near {z}: {}",
+        altitude(&ap)
+    );
+    assert!(s.velocity_enu.norm() < 0.2, "settled: {}", s.velocity_enu);
+}
+
+#[test]
+fn losing_the_offboard_stream_lands_or_disarms_per_com_obl_rc_act() {
+    let (mut ap, _) = offboard_then_lose_the_stream(4);
+    assert_eq!(ap.mode(), FlightMode::Land);
+    run(&mut ap, 40.0);
+    assert!(ap.state().on_ground && !ap.armed() && !ap.state().crashed);
+
+    let (ap, _) = offboard_then_lose_the_stream(7);
+    assert!(!ap.armed(), "disarmed at once");
+}
+
+#[test]
+fn a_crash_is_reported_and_blocks_arming_until_a_reset() {
+    // Disarmed at 20 m: the vehicle falls and hits the ground hard.
+    let cfg = AutopilotConfig {
+        start_altitude_m: 20.0,
+        ..Default::default()
+    };
+    let mut ap = Autopilot::new(&cfg, SimConfig::default()).unwrap();
+    let out = run(&mut ap, 4.0);
+    assert!(
+        texts(&out).iter().any(|t| t.starts_with("Crash detected")),
+        "{:?}",
+        texts(&out)
+    );
+    let (r, out) = command(
+        &mut ap,
+        MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+        [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+    );
+    assert_eq!(r, MavResult::MAV_RESULT_DENIED);
+    assert!(texts(&out).iter().any(|t| t.contains("crash")));
+    let (r, _) = command(&mut ap, MavCmd::MAV_CMD_USER_1, [f32::NAN; 7]);
+    assert_eq!(r, MavResult::MAV_RESULT_ACCEPTED);
+    let (r, _) = command(
+        &mut ap,
+        MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+        [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+    );
+    assert_eq!(r, MavResult::MAV_RESULT_ACCEPTED);
+}
+
+#[test]
+fn unknown_and_unsupported_commands_are_answered() {
+    let mut ap = new_ap();
+    let (r, _) = command(&mut ap, MavCmd::MAV_CMD_DO_SET_SERVO, [0.0; 7]);
+    assert_eq!(r, MavResult::MAV_RESULT_UNSUPPORTED);
+    // MANUAL (main mode 1) needs RC: refused, explained.
+    let (r, out) = command(
+        &mut ap,
+        MavCmd::MAV_CMD_DO_SET_MODE,
+        [1.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+    );
+    assert_eq!(r, MavResult::MAV_RESULT_DENIED);
+    assert!(!texts(&out).is_empty());
+    // A raw unknown id is flagged for a raw UNSUPPORTED ack.
+    let mut out = Vec::new();
+    let h = ap.handle(
+        LinkId::Gcs,
+        Incoming::UnknownCommand {
+            header: GCS,
+            command: 31999,
+            target_system: 1,
+            target_component: 0,
+        },
+        &mut out,
+    );
+    assert_eq!(h.unsupported_command.map(|(c, _)| c), Some(31999));
+    // Addressed to another system: ignored.
+    let h = ap.handle(
+        LinkId::Gcs,
+        Incoming::UnknownCommand {
+            header: GCS,
+            command: 31999,
+            target_system: 5,
+            target_component: 0,
+        },
+        &mut out,
+    );
+    assert_eq!(h.unsupported_command, None);
+}
