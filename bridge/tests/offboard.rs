@@ -89,3 +89,33 @@ fn one_seed_gives_one_trajectory_over_mavlink() {
     // After the reset the episode starts at 3 m (NED z = -3).
     assert!((a[0].2 + 3.0).abs() < 0.2, "{:?}", a[0]);
 }
+
+#[test]
+fn a_nose_up_frd_attitude_target_moves_the_vehicle_backwards() {
+    let ap = AutopilotConfig {
+        start_altitude_m: 10.0,
+        ..Default::default()
+    };
+    let mut v = TestVehicle::start(lockstep(), SimConfig::default(), ap);
+    let c = &mut v.client;
+    let hover = c.param_read("MPC_THR_HOVER", T).unwrap() as f64;
+    let level = UnitQuaternion::identity();
+    c.lockstep_step(&level, hover, T).unwrap();
+    c.arm(T).unwrap();
+    c.set_px4_mode(6, 0, T).unwrap();
+    // Facing north, still, at 10 m.
+    c.reset_simulation([0.0, 0.0, -10.0], 0.0, 0.0, T).unwrap();
+    // MAVLink frames: nose up is a positive FRD pitch, heading north (NED yaw 0).
+    let q_ned = UnitQuaternion::from_euler_angles(0.0, 0.1, 0.0);
+    let q_enu = gustpilot_sim::frames::attitude_ned_frd_to_enu_flu(&q_ned);
+    let mut o = None;
+    for _ in 0..40 {
+        o = Some(c.lockstep_step(&q_enu, hover / 0.1f64.cos(), T).unwrap());
+    }
+    let o = o.unwrap();
+    // Backwards = south = negative NED x; no sideways drift to speak of.
+    assert!(o.vx < -0.5, "vx {}", o.vx);
+    assert!(o.vy.abs() < 0.1 * o.vx.abs(), "vy {}", o.vy);
+    assert!(o.x < -0.5);
+    v.stop();
+}

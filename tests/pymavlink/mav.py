@@ -96,15 +96,16 @@ def from_vehicle(msg) -> bool:
 
 
 def recv(conn, types, timeout: float, cond: Optional[Callable] = None):
-    """The next message from the vehicle of one of `types` that satisfies `cond`, or None."""
+    """The next message from the vehicle of one of `types` (None: any) that satisfies `cond`, or None."""
     if isinstance(types, str):
         types = [types]
+    types = list(types) if types else None
     deadline = time.monotonic() + timeout
     while True:
         left = deadline - time.monotonic()
         if left <= 0:
             return None
-        msg = conn.recv_match(type=list(types), blocking=True, timeout=min(left, 0.5))
+        msg = conn.recv_match(type=types, blocking=True, timeout=min(left, 0.5))
         if msg is None:
             continue
         if msg.get_type() == "BAD_DATA" or not from_vehicle(msg):
@@ -114,16 +115,17 @@ def recv(conn, types, timeout: float, cond: Optional[Callable] = None):
 
 
 def messages(conn, types, duration: float):
-    """Yield every message from the vehicle of one of `types` for `duration` seconds."""
+    """Yield every message from the vehicle of one of `types` (None: any) for `duration` seconds."""
     if isinstance(types, str):
         types = [types]
+    types = list(types) if types else None
     deadline = time.monotonic() + duration
     while True:
         left = deadline - time.monotonic()
         if left <= 0:
             return
-        msg = conn.recv_match(type=list(types), blocking=True, timeout=min(left, 0.2))
-        if msg is not None and from_vehicle(msg):
+        msg = conn.recv_match(type=types, blocking=True, timeout=min(left, 0.2))
+        if msg is not None and msg.get_type() != "BAD_DATA" and from_vehicle(msg):
             yield msg
 
 

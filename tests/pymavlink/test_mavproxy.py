@@ -155,6 +155,14 @@ def test_mavproxy_headless(vehicle, tmp_path):
         mp.expect_all([r"Got COMMAND_ACK: COMPONENT_ARM_DISARM: ACCEPTED", r"\bARMED\b"], 10)
         mp.send("disarm")
         mp.expect_all([r"Got COMMAND_ACK: COMPONENT_ARM_DISARM: ACCEPTED", r"\bDISARMED\b"], 10)
+
+        # MAVProxy's fence module starts out "healthy" and says "fence breach" as soon as a SYS_STATUS
+        # lacks the MAV_SYS_STATUS_GEOFENCE health bit (modules/mavproxy_fence.py handle_sys_status)
+        breach = [line for line in mp.lines if "fence breach" in line]
+        assert not breach, (
+            "MAVProxy announced %r on a vehicle without a fence: SYS_STATUS onboard_control_sensors_health "
+            "lacks MAV_SYS_STATUS_GEOFENCE (0x100000)" % breach[0]
+        )
     finally:
         mp.stop()
         print("----- MAVProxy output tail -----\n" + mp.tail())
