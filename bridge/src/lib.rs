@@ -1,11 +1,29 @@
 //! gustpilot-bridge: the simulated vehicle on MAVLink 2 over UDP (PX4 flavour), and the client side a
 //! controller uses to fly it (or a real PX4) through messages.
 //!
-//! Not built yet: this crate is the workspace's place for it (issue "The SITL vehicle on MAVLink").
-//! The plan, from `architecture.md`: `vehicle::run(links, sim, config, shutdown)` owning the clock (real
-//! time, speed-up or lockstep), the autopilot logic and the telemetry schedule; one codec module, the
-//! only caller of [`gustpilot_sim::frames`], mapping ENU/FLU to NED/FRD; and a `Client` with a
-//! blocking wrapper. It depends on `gustpilot-sim` only.
+//! # Layout
+//! ```text
+//!  UDP (GCS link 18570 -> 14550, offboard link 14580 -> 14540)
+//!    |  datagrams
+//!  vehicle::run ---- the clock: real time x speed-up (a 1 ms pacer ticks the autopilot whenever sim
+//!    |               time lags wall time) or lockstep (one agent period per SET_ATTITUDE_TARGET);
+//!    |               peers per link; heartbeat at 1 Hz wall time; the .tlog writer
+//!    |  codec::parse_datagram -> Incoming (typed message, or an unknown command id to NAK)
+//!  autopilot::Autopilot::handle ---- commands and ACKs, modes, arming, offboard setpoints,
+//!    |                               params::Params, mission::MissionManager, MAVFTP NAK, PING, TIMESYNC
+//!  autopilot::Autopilot::tick ---- per 0.01 s: the mode's command (offboard setpoint, or
+//!    |                             position::PositionController for Hold/Takeoff/Land/RTL/Mission),
+//!    |                             failsafe, land detector, crash and envelope checks, one Sim tick
+//!  autopilot::Autopilot::telemetry ---- the streams due on each link, built by codec::NedState:
+//!                                       the one place ENU/FLU becomes NED/FRD (via gustpilot_sim::frames)
+//! ```
+//! The client side, [`client::Client`], is blocking and standard-MAVLink only: it listens where the
+//! vehicle sends, waits for the heartbeat, reads parameters, arms, switches modes, streams
+//! SET_ATTITUDE_TARGET, and in lockstep waits for the end-of-step ODOMETRY.
+//!
+//! Everything the autopilot decides runs on sim time, so a lockstep run is deterministic: one seed and
+//! one setpoint sequence give one trajectory (tested). The behaviour, the ports and the deviations from
+//! PX4 are in `docs/vehicle.md`.
 
 // PX4 still speaks PING, MISSION_ITEM, GET_HOME_POSITION and other deprecated messages.
 #![allow(deprecated)]
