@@ -21,7 +21,14 @@ const T: Duration = Duration::from_secs(5);
 fn lockstep_round_trips(binary: &str, steps: usize) -> f64 {
     let instance = 9u16;
     let mut child = Command::new(binary)
-        .args(["sim", "--lockstep", "--instance", &instance.to_string(), "--log", "warn"])
+        .args([
+            "sim",
+            "--lockstep",
+            "--instance",
+            &instance.to_string(),
+            "--log",
+            "warn",
+        ])
         .stdout(Stdio::null())
         .spawn()
         .expect("start gustpilot sim (build it with cargo build --release --bin gustpilot)");
@@ -33,7 +40,8 @@ fn lockstep_round_trips(binary: &str, steps: usize) -> f64 {
     c.lockstep_step(&level, hover, T).unwrap();
     c.arm(T).unwrap();
     c.set_px4_mode(6, 0, T).unwrap();
-    c.reset_simulation([0.0, 0.0, -10.0], f32::NAN, 1.0, T).unwrap();
+    c.reset_simulation([0.0, 0.0, -10.0], f32::NAN, 1.0, T)
+        .unwrap();
     let north = UnitQuaternion::from_euler_angles(0.0, 0.0, std::f64::consts::FRAC_PI_2);
     for _ in 0..200 {
         c.lockstep_step(&north, hover, T).unwrap(); // warm-up
@@ -62,7 +70,10 @@ fn setpoint_delays(seconds: f64) -> Vec<f64> {
     };
     let (tx, rx) = tokio::sync::oneshot::channel::<()>();
     let vehicle = std::thread::spawn(move || {
-        let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().unwrap();
+        let rt = tokio::runtime::Builder::new_current_thread()
+            .enable_all()
+            .build()
+            .unwrap();
         rt.block_on(async move {
             let links = vehicle::bind(gcs, offboard).await.unwrap();
             let ap = Autopilot::new(&AutopilotConfig::default(), SimConfig::default()).unwrap();

@@ -1253,6 +1253,20 @@ impl Autopilot {
 
     /// Appends the streams of every link that are due at the current sim time, each at most once.
     pub fn telemetry(&mut self, out: &mut Vec<Out>) {
+        self.telemetry_except(out, None);
+    }
+
+    /// Lockstep: the due streams, then ODOMETRY last on `link` as the end-of-step marker (its own
+    /// stream on that link is folded into the marker, so it comes once).
+    pub fn lockstep_telemetry(&mut self, link: LinkId, out: &mut Vec<Out>) {
+        self.telemetry_except(out, Some((link, 331)));
+        out.push(Out {
+            to: Dest::Link(link),
+            msg: self.odometry(),
+        });
+    }
+
+    fn telemetry_except(&mut self, out: &mut Vec<Out>, skip: Option<(LinkId, u32)>) {
         let t = self.time_s();
         for link in [LinkId::Gcs, LinkId::Offboard] {
             let mut due = Vec::new();
@@ -1267,6 +1281,9 @@ impl Autopilot {
                 }
             }
             for id in due {
+                if skip == Some((link, id)) {
+                    continue;
+                }
                 if let Some(msg) = self.message(id) {
                     out.push(Out {
                         to: Dest::Link(link),
@@ -1392,7 +1409,9 @@ impl Autopilot {
             | S::MAV_SYS_STATUS_AHRS
             | S::MAV_SYS_STATUS_SENSOR_BATTERY
             | S::MAV_SYS_STATUS_PREARM_CHECK;
-        let mut health = present;
+        // No fence here; but MAVProxy announces a "fence breach" whenever the GEOFENCE health bit is
+        // clear, so it is reported healthy (not present).
+        let mut health = present | S::MAV_SYS_STATUS_GEOFENCE;
         if self.crashed {
             health.remove(S::MAV_SYS_STATUS_PREARM_CHECK);
         }

@@ -348,11 +348,7 @@ pub async fn run(
                         ap.tick(&mut out);
                     }
                     summary.lockstep_steps += 1;
-                    ap.telemetry(&mut out);
-                    out.push(Out {
-                        to: Dest::Link(link_id),
-                        msg: ap.odometry(),
-                    });
+                    ap.lockstep_telemetry(link_id, &mut out);
                 }
             }
         }
