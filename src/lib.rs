@@ -9,5 +9,8 @@
 //!   the simulator that writes the trajectory and the wind along it as CSV and SVG. The controllers, the
 //!   waypoint task, training and evaluation come with later issues.
 
+pub mod control;
+pub mod nn;
 pub mod plot;
 pub mod simulate;
+pub mod task;
