@@ -10,7 +10,14 @@
 //!   waypoint task, training and evaluation come with later issues.
 
 pub mod control;
+pub mod demo;
+pub mod env;
+pub mod eval;
+pub mod eval_cli;
+pub mod fly;
 pub mod nn;
 pub mod plot;
+pub mod policy;
+pub mod scenario;
 pub mod simulate;
 pub mod task;

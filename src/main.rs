@@ -32,6 +32,104 @@ enum Cmd {
     /// Links as PX4 SITL: GCS local 18570 -> 127.0.0.1:14550 (QGroundControl, MAVProxy, pymavlink),
     /// offboard local 14580 -> 127.0.0.1:14540 (MAVSDK, offboard controllers); every port + --instance.
     Sim(SimArgs),
+    /// The controller process: connects to a MAVLink vehicle (ours or any PX4) on its offboard link,
+    /// reads MPC_THR_HOVER, arms, takes OFFBOARD and streams SET_ATTITUDE_TARGET at the agent rate
+    /// (20 Hz) towards each target, then lands. Exit codes: 2 no heartbeat, 3 refused, 4 link lost.
+    Fly(FlyArgs),
+    /// The paper's evaluation protocol (Table 1): the chosen controllers on the same fixed episodes
+    /// (500 by default), in process (both cores) or through lockstep vehicles (--over-mavlink).
+    Eval(EvalArgs),
+    /// The main job: a vehicle process and a controller process talking MAVLink over loopback fly a
+    /// short mission through the gusty lee of the hemicyl ridge; prints progress, writes a plot.
+    Demo(DemoArgs),
+}
+
+#[derive(clap::Args)]
+struct FlyArgs {
+    /// Which controller flies.
+    #[arg(long, value_enum, default_value = "pid")]
+    controller: gustpilot::policy::ControllerChoice,
+    /// Policy file of a learned controller (default: policies/lb.safetensors or policies/mf.safetensors).
+    #[arg(long)]
+    policy: Option<PathBuf>,
+    /// A target "x,y,z" in the vehicle's local frame, metres, ENU (x east, y north, z up); repeat for
+    /// several.
+    #[arg(long, value_parser = parse_vec3)]
+    target: Vec<[f64; 3]>,
+    /// Fly the mission uploaded to the vehicle (takeoff and waypoint items; a final land item lands).
+    #[arg(long)]
+    mission: bool,
+    /// Where the vehicle sends (its offboard link's remote address).
+    #[arg(long, default_value = "127.0.0.1:14540")]
+    listen: std::net::SocketAddr,
+    /// The vehicle runs --lockstep: every setpoint is one step.
+    #[arg(long)]
+    lockstep: bool,
+    /// Scenario for the controller's model and limits: paper, field-only, calm, or a TOML file.
+    #[arg(long, default_value = "paper")]
+    scenario: String,
+    /// Reach radius, metres.
+    #[arg(long, default_value_t = 1.0)]
+    d_reached: f64,
+    /// Agent steps allowed per target.
+    #[arg(long, default_value_t = 1000)]
+    max_steps: u32,
+    /// Stay in the air at the end (default: switch to AUTO.LAND and wait for the disarm).
+    #[arg(long)]
+    no_land: bool,
+    /// Seconds to wait for the vehicle's heartbeat.
+    #[arg(long, default_value_t = 10.0)]
+    connect_timeout: f64,
+    /// Folder for flight.json, flight.csv and flight.svg.
+    #[arg(long, default_value = "runs/fly")]
+    out: PathBuf,
+}
+
+#[derive(clap::Args)]
+struct EvalArgs {
+    /// Controllers, comma-separated: pid, lb, mf.
+    #[arg(long, value_enum, value_delimiter = ',', default_value = "pid")]
+    controllers: Vec<gustpilot::policy::ControllerChoice>,
+    /// Scenario: paper, field-only, calm, or a TOML file.
+    #[arg(long, default_value = "paper")]
+    scenario: String,
+    /// Number of episodes (default: the scenario's, 500).
+    #[arg(long)]
+    episodes: Option<usize>,
+    /// Seed of the episode set (default: the scenario's).
+    #[arg(long)]
+    seed: Option<u64>,
+    /// Worker threads (in process) or vehicle processes (--over-mavlink).
+    #[arg(long, default_value_t = 2)]
+    threads: usize,
+    /// Fly every episode through `gustpilot sim --lockstep` processes over MAVLink.
+    #[arg(long)]
+    over_mavlink: bool,
+    /// Policy files, "lb=PATH,mf=PATH" (default: policies/lb.safetensors, policies/mf.safetensors).
+    #[arg(long, value_delimiter = ',')]
+    policy: Vec<String>,
+    /// Output folder for summary.json, episodes.csv and the plots.
+    #[arg(long, default_value = "runs/eval")]
+    out: PathBuf,
+}
+
+#[derive(clap::Args)]
+struct DemoArgs {
+    /// Which controller flies the mission.
+    #[arg(long, value_enum, default_value = "pid")]
+    controller: gustpilot::policy::ControllerChoice,
+    /// Instance number for the UDP ports (5: ports 14545, 14555, 14585, 18575).
+    #[arg(long, default_value_t = 5)]
+    instance: u16,
+    /// Gust seed.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Real time instead of lockstep (about a minute).
+    #[arg(long)]
+    real_time: bool,
+    /// Output folder.
+    #[arg(long, default_value = "runs/demo")]
+    out: PathBuf,
 }
 
 #[derive(clap::Args)]
@@ -267,12 +365,134 @@ fn sim_vehicle(args: SimArgs) -> Result<()> {
     Ok(())
 }
 
+fn fly(args: FlyArgs) -> Result<(), gustpilot::fly::FlyError> {
+    use gustpilot::fly::{self, FlyOptions};
+    let scenario = gustpilot::scenario::Scenario::load(&args.scenario)?;
+    let mut policy =
+        gustpilot::policy::build(args.controller, args.policy.as_deref(), &scenario.limits)?;
+    if args.target.is_empty() && !args.mission {
+        return Err(anyhow::anyhow!("give --target X,Y,Z (one or more) or --mission").into());
+    }
+    let opts = FlyOptions {
+        listen: args.listen,
+        targets: args.target.clone(),
+        mission: args.mission,
+        lockstep: args.lockstep,
+        d_reached: args.d_reached,
+        max_steps: args.max_steps,
+        land: !args.no_land,
+        connect_timeout_s: args.connect_timeout,
+        out_dir: Some(args.out.clone()),
+    };
+    let summary = fly::run(&opts, policy.as_mut(), &scenario)?;
+    let reached = summary.legs.iter().filter(|l| l.reached).count();
+    println!(
+        "summary: {} reached {reached}/{} targets in {} steps; {}",
+        summary.controller,
+        summary.legs.len(),
+        summary.legs.iter().map(|l| l.steps).sum::<u32>(),
+        if summary.landed {
+            "landed"
+        } else {
+            "not landed"
+        }
+    );
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("creating {}", args.out.display()))?;
+    let json = serde_json::to_string_pretty(&summary).context("encoding the summary")?;
+    gustpilot::simulate::write_atomic(&args.out.join("flight.json"), json.as_bytes())?;
+    let traj: Vec<[f64; 3]> = summary.trajectory.iter().map(|(p, _)| *p).collect();
+    let mut csv = String::from("step,x_m,y_m,z_m\n");
+    for (i, p) in traj.iter().enumerate() {
+        csv.push_str(&format!("{i},{:.4},{:.4},{:.4}\n", p[0], p[1], p[2]));
+    }
+    gustpilot::simulate::write_atomic(&args.out.join("flight.csv"), csv.as_bytes())?;
+    let targets: Vec<[f64; 3]> = summary.legs.iter().map(|l| l.target).collect();
+    let caption = format!(
+        "gustpilot fly --controller {}{}: {reached}/{} targets (local ENU frame)",
+        summary.controller,
+        if args.mission { " --mission" } else { "" },
+        summary.legs.len()
+    );
+    gustpilot::plot::flight_svg(&args.out.join("flight.svg"), &traj, &targets, &caption)?;
+    println!("wrote {}", args.out.join("flight.svg").display());
+    Ok(())
+}
+
+impl From<EvalArgs> for gustpilot::eval_cli::EvalOptions {
+    fn from(a: EvalArgs) -> Self {
+        Self {
+            controllers: a.controllers,
+            scenario: a.scenario,
+            episodes: a.episodes,
+            seed: a.seed,
+            threads: a.threads,
+            over_mavlink: a.over_mavlink,
+            policies: a.policy,
+            out: a.out,
+        }
+    }
+}
+
+fn demo(args: DemoArgs) -> Result<()> {
+    use gustpilot::demo::{self, DemoOptions};
+    let opts = DemoOptions {
+        controller: args.controller,
+        instance: args.instance,
+        seed: args.seed,
+        out_dir: args.out.clone(),
+        real_time: args.real_time,
+    };
+    let s = demo::run(&opts)?;
+    let reached = s.legs.iter().filter(|l| l.reached).count();
+    println!(
+        "demo summary: {} flew {reached}/{} mission targets through the gusty lee, {} agent steps, {}",
+        s.controller,
+        s.legs.len(),
+        s.legs.iter().map(|l| l.steps).sum::<u32>(),
+        if s.landed {
+            "landed and disarmed"
+        } else {
+            "did not land"
+        }
+    );
+    for (i, l) in s.legs.iter().enumerate() {
+        println!(
+            "  {}: ({:.0}, {:.0}, {:.0}) m {} in {} steps, closest {:.2} m",
+            i + 1,
+            l.target[0],
+            l.target[1],
+            l.target[2],
+            if l.reached { "reached" } else { "missed" },
+            l.steps,
+            l.closest_m
+        );
+    }
+    println!(
+        "plot: {}; telemetry log: {}",
+        args.out.join("flight.svg").display(),
+        args.out.join("vehicle.tlog").display()
+    );
+    Ok(())
+}
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
     init_logging(cli.log.as_deref());
     let result = match cli.command {
         Cmd::Simulate(args) => simulate(args),
         Cmd::Sim(args) => sim_vehicle(args),
+        Cmd::Eval(args) => gustpilot::eval_cli::run(args.into()),
+        Cmd::Demo(args) => demo(args),
+        Cmd::Fly(args) => {
+            return match fly(args) {
+                Ok(()) => ExitCode::SUCCESS,
+                Err(e) => {
+                    eprintln!("error: {e:#}");
+                    ExitCode::from(e.exit_code())
+                }
+            };
+        }
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -86,3 +86,188 @@ pub fn trajectory_svg(path: &Path, samples: &[Sample], caption: &str) -> Result<
     root.present().map_err(err)?;
     Ok(())
 }
+
+/// A flight: top view (x east, y north) and side view (x east, z up), with the targets.
+pub fn flight_svg(
+    path: &Path,
+    traj: &[[f64; 3]],
+    targets: &[[f64; 3]],
+    caption: &str,
+) -> Result<()> {
+    let root = SVGBackend::new(path, (1000, 520)).into_drawing_area();
+    root.fill(&WHITE).map_err(err)?;
+    let root = root.titled(caption, ("sans-serif", 15)).map_err(err)?;
+    let panels = root.split_evenly((1, 2));
+    let pts = || traj.iter().chain(targets.iter());
+    for (panel, (a, b, title, yl)) in panels.iter().zip([
+        (0usize, 1usize, "top view", "y north [m]"),
+        (0, 2, "side view", "z up [m]"),
+    ]) {
+        let (x0, x1) = range(pts().map(|p| p[a]));
+        let (y0, y1) = range(pts().map(|p| p[b]));
+        let mut chart = ChartBuilder::on(panel)
+            .caption(title, ("sans-serif", 14))
+            .margin(10)
+            .x_label_area_size(30)
+            .y_label_area_size(45)
+            .build_cartesian_2d(x0..x1, y0..y1)
+            .map_err(err)?;
+        chart
+            .configure_mesh()
+            .x_desc("x east [m]")
+            .y_desc(yl)
+            .draw()
+            .map_err(err)?;
+        chart
+            .draw_series(LineSeries::new(traj.iter().map(|p| (p[a], p[b])), BLUE))
+            .map_err(err)?;
+        chart
+            .draw_series(
+                targets
+                    .iter()
+                    .map(|p| Circle::new((p[a], p[b]), 5, RED.filled())),
+            )
+            .map_err(err)?;
+        if let Some(p) = traj.first() {
+            chart
+                .draw_series(std::iter::once(TriangleMarker::new(
+                    (p[a], p[b]),
+                    6,
+                    BLACK.filled(),
+                )))
+                .map_err(err)?;
+        }
+    }
+    root.present().map_err(err)?;
+    Ok(())
+}
+
+/// Evaluation trajectories in the side view (x east, z up, mission frame) over the wind field's
+/// along-x component u (it varies only along x and z), targets as dots.
+pub fn trajectories_over_wind_svg(
+    path: &Path,
+    field: Option<&gustpilot_sim::WindField>,
+    origin_enu: [f64; 3],
+    trajs: &[(Vec<[f64; 3]>, [f64; 3], bool)],
+    caption: &str,
+) -> Result<()> {
+    let root = SVGBackend::new(path, (1100, 560)).into_drawing_area();
+    root.fill(&WHITE).map_err(err)?;
+    let root = root.titled(caption, ("sans-serif", 15)).map_err(err)?;
+    let (x0, x1, z0, z1) = (-60.0, 60.0, 0.0, 22.0);
+    let mut chart = ChartBuilder::on(&root)
+        .margin(10)
+        .x_label_area_size(35)
+        .y_label_area_size(45)
+        .build_cartesian_2d(x0..x1, z0..z1)
+        .map_err(err)?;
+    if let Some(f) = field {
+        // Colour: u from -1 (blue) to 5 m/s (red).
+        let (nx, nz) = (120, 44);
+        let mut cells = Vec::new();
+        for i in 0..nx {
+            for k in 0..nz {
+                let x = x0 + (x1 - x0) * i as f64 / nx as f64;
+                let z = z0 + (z1 - z0) * k as f64 / nz as f64;
+                let p = nalgebra::Vector3::new(origin_enu[0] + x + 0.5, origin_enu[1], z + 0.25);
+                let u = f.velocity_at(&p).map_or(0.0, |v| v.x);
+                let t = ((u + 1.0) / 6.0).clamp(0.0, 1.0);
+                let c = RGBColor(
+                    (80.0 + 175.0 * t) as u8,
+                    (200.0 - 60.0 * t) as u8,
+                    (255.0 - 175.0 * t) as u8,
+                );
+                let dx = (x1 - x0) / nx as f64;
+                let dz = (z1 - z0) / nz as f64;
+                cells.push(Rectangle::new(
+                    [(x, z), (x + dx, z + dz)],
+                    c.mix(0.5).filled(),
+                ));
+            }
+        }
+        chart.draw_series(cells).map_err(err)?;
+    }
+    chart
+        .configure_mesh()
+        .x_desc(
+            "x east of the mission origin [m] (background: wind u along x, blue -1 .. red 5 m/s)",
+        )
+        .y_desc("z up [m]")
+        .draw()
+        .map_err(err)?;
+    for (traj, target, ok) in trajs {
+        let colour = if *ok { GREEN.mix(0.9) } else { BLACK.mix(0.6) };
+        chart
+            .draw_series(LineSeries::new(traj.iter().map(|p| (p[0], p[2])), colour))
+            .map_err(err)?;
+        chart
+            .draw_series(std::iter::once(Circle::new(
+                (target[0], target[2]),
+                4,
+                RED.filled(),
+            )))
+            .map_err(err)?;
+    }
+    root.present().map_err(err)?;
+    Ok(())
+}
+
+/// Success rate against the target's distance from the start, per controller (5 m bins).
+pub fn success_vs_distance_svg(
+    path: &Path,
+    series: &[(String, Vec<(f64, bool)>)],
+    caption: &str,
+) -> Result<()> {
+    let root = SVGBackend::new(path, (900, 500)).into_drawing_area();
+    root.fill(&WHITE).map_err(err)?;
+    let root = root.titled(caption, ("sans-serif", 15)).map_err(err)?;
+    let bin = 5.0;
+    let (lo, hi) = (20.0, 75.0);
+    let mut chart = ChartBuilder::on(&root)
+        .margin(10)
+        .x_label_area_size(35)
+        .y_label_area_size(45)
+        .build_cartesian_2d(lo..hi, 0.0..100.0)
+        .map_err(err)?;
+    chart
+        .configure_mesh()
+        .x_desc("distance from the start to the target [m]")
+        .y_desc("success [%]")
+        .draw()
+        .map_err(err)?;
+    let colours = [BLUE, RED, GREEN, MAGENTA, CYAN];
+    for (j, (name, points)) in series.iter().enumerate() {
+        let nb = ((hi - lo) / bin) as usize;
+        let mut counts = vec![(0usize, 0usize); nb];
+        for (d, ok) in points {
+            let b = ((d - lo) / bin).floor();
+            if b >= 0.0 && (b as usize) < nb {
+                counts[b as usize].0 += 1;
+                counts[b as usize].1 += usize::from(*ok);
+            }
+        }
+        let line: Vec<(f64, f64)> = counts
+            .iter()
+            .enumerate()
+            .filter(|(_, c)| c.0 > 0)
+            .map(|(i, c)| (lo + bin * (i as f64 + 0.5), 100.0 * c.1 as f64 / c.0 as f64))
+            .collect();
+        let colour = colours[j % colours.len()];
+        chart
+            .draw_series(LineSeries::new(line.clone(), colour.stroke_width(2)))
+            .map_err(err)?
+            .label(name.clone())
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], colour));
+        chart
+            .draw_series(line.iter().map(|p| Circle::new(*p, 3, colour.filled())))
+            .map_err(err)?;
+    }
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.8))
+        .border_style(BLACK)
+        .draw()
+        .map_err(err)?;
+    root.present().map_err(err)?;
+    Ok(())
+}

@@ -55,6 +55,8 @@ pub struct Telemetry {
     pub heartbeat: Option<HEARTBEAT_DATA>,
     /// Last ODOMETRY.
     pub odometry: Option<ODOMETRY_DATA>,
+    /// When the last ODOMETRY arrived.
+    pub odometry_at: Option<Instant>,
     /// Last LOCAL_POSITION_NED.
     pub local_position: Option<LOCAL_POSITION_NED_DATA>,
     /// Last WIND_COV.
@@ -198,7 +200,10 @@ impl Client {
     fn observe(&mut self, m: &MavMessage) {
         let t = &mut self.telemetry;
         match m {
-            MavMessage::ODOMETRY(o) => t.odometry = Some(o.clone()),
+            MavMessage::ODOMETRY(o) => {
+                t.odometry = Some(o.clone());
+                t.odometry_at = Some(Instant::now());
+            }
             MavMessage::LOCAL_POSITION_NED(p) => t.local_position = Some(p.clone()),
             MavMessage::WIND_COV(w) => t.wind = Some(w.clone()),
             MavMessage::STATUSTEXT(s) => {
@@ -376,5 +381,87 @@ impl Client {
             [ned[0], ned[1], ned[2], yaw, seed, 0.0, 0.0],
             timeout,
         )
+    }
+
+    /// Downloads the vehicle's mission (MISSION_INT protocol).
+    pub fn download_mission(
+        &mut self,
+        timeout: Duration,
+    ) -> Result<Vec<MISSION_ITEM_INT_DATA>, ClientError> {
+        self.send(&MavMessage::MISSION_REQUEST_LIST(
+            MISSION_REQUEST_LIST_DATA {
+                target_system: self.target_system,
+                target_component: self.target_component,
+                mission_type: MavMissionType::MAV_MISSION_TYPE_MISSION,
+            },
+        ))?;
+        let count = self.wait_for("MISSION_COUNT", timeout, |m| match m {
+            MavMessage::MISSION_COUNT(c) => Some(c.count),
+            _ => None,
+        })?;
+        let mut items = Vec::with_capacity(count as usize);
+        for seq in 0..count {
+            self.send(&MavMessage::MISSION_REQUEST_INT(MISSION_REQUEST_INT_DATA {
+                seq,
+                target_system: self.target_system,
+                target_component: self.target_component,
+                mission_type: MavMissionType::MAV_MISSION_TYPE_MISSION,
+            }))?;
+            let item = self.wait_for(&format!("mission item {seq}"), timeout, |m| match m {
+                MavMessage::MISSION_ITEM_INT(i) if i.seq == seq => Some(i.clone()),
+                _ => None,
+            })?;
+            items.push(item);
+        }
+        self.send(&MavMessage::MISSION_ACK(MISSION_ACK_DATA {
+            target_system: self.target_system,
+            target_component: self.target_component,
+            mavtype: MavMissionResult::MAV_MISSION_ACCEPTED,
+            mission_type: MavMissionType::MAV_MISSION_TYPE_MISSION,
+            opaque_id: 0,
+        }))?;
+        Ok(items)
+    }
+
+    /// Uploads a mission (MISSION_INT protocol); `seq` and the targets of the items are filled in.
+    pub fn upload_mission(
+        &mut self,
+        items: &[MISSION_ITEM_INT_DATA],
+        timeout: Duration,
+    ) -> Result<(), ClientError> {
+        self.send(&MavMessage::MISSION_COUNT(MISSION_COUNT_DATA {
+            count: items.len() as u16,
+            target_system: self.target_system,
+            target_component: self.target_component,
+            mission_type: MavMissionType::MAV_MISSION_TYPE_MISSION,
+            opaque_id: 0,
+        }))?;
+        loop {
+            let next = self.wait_for("the mission upload", timeout, |m| match m {
+                MavMessage::MISSION_REQUEST_INT(r) => Some(Ok(r.seq)),
+                MavMessage::MISSION_REQUEST(r) => Some(Ok(r.seq)),
+                MavMessage::MISSION_ACK(a) => Some(Err(a.mavtype)),
+                _ => None,
+            })?;
+            match next {
+                Ok(seq) => {
+                    let Some(item) = items.get(seq as usize) else {
+                        continue;
+                    };
+                    let mut item = item.clone();
+                    item.seq = seq;
+                    item.target_system = self.target_system;
+                    item.target_component = self.target_component;
+                    self.send(&MavMessage::MISSION_ITEM_INT(item))?;
+                }
+                Err(MavMissionResult::MAV_MISSION_ACCEPTED) => return Ok(()),
+                Err(_) => {
+                    return Err(ClientError::Refused {
+                        command: MavCmd::MAV_CMD_MISSION_START,
+                        result: MavResult::MAV_RESULT_DENIED,
+                    });
+                }
+            }
+        }
     }
 }

@@ -1,0 +1,162 @@
+//! `gustpilot demo`: the main job on the built-in defaults. Two processes talk MAVLink over loopback,
+//! exactly as a controller flies a real PX4: `gustpilot sim --lockstep` (the vehicle, in the gusty lee
+//! of the hemicyl ridge) and `gustpilot fly --mission` (the controller). This process plays the ground
+//! station: it uploads a short mission on the GCS link, starts the controller, and reports.
+
+use std::net::SocketAddr;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::Duration;
+
+use anyhow::{Context, Result, bail};
+use gustpilot_bridge::client::Client;
+use gustpilot_bridge::geo::GeoOrigin;
+use mavlink::dialects::common::*;
+
+use crate::fly::FlySummary;
+use crate::policy::ControllerChoice;
+
+/// What the demo flies.
+pub struct DemoOptions {
+    /// The controller.
+    pub controller: ControllerChoice,
+    /// PX4 instance number for the ports (keeps clear of a PX4 SITL on instance 0).
+    pub instance: u16,
+    /// Gust seed.
+    pub seed: u64,
+    /// Output folder.
+    pub out_dir: PathBuf,
+    /// Real time instead of lockstep.
+    pub real_time: bool,
+}
+
+/// The demo mission, mission frame ENU (m above the ground): take off to 5 m, a 20 m box through the
+/// lee, back over the start, land.
+pub const WAYPOINTS: [[f64; 3]; 4] = [
+    [20.0, 0.0, 6.0],
+    [20.0, 20.0, 8.0],
+    [0.0, 20.0, 6.0],
+    [0.0, 0.0, 5.0],
+];
+
+#[allow(deprecated)] // GLOBAL_RELATIVE_ALT_INT: what pymavlink and QGroundControl send
+fn item(seq: u16, command: MavCmd, lat: f64, lon: f64, alt: f64) -> MISSION_ITEM_INT_DATA {
+    MISSION_ITEM_INT_DATA {
+        param1: 0.0,
+        param2: 1.0,
+        param3: 0.0,
+        param4: f32::NAN,
+        x: (lat * 1e7).round() as i32,
+        y: (lon * 1e7).round() as i32,
+        z: alt as f32,
+        seq,
+        command,
+        target_system: 1,
+        target_component: 1,
+        frame: MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+        current: u8::from(seq == 0),
+        autocontinue: 1,
+        mission_type: MavMissionType::MAV_MISSION_TYPE_MISSION,
+    }
+}
+
+/// The demo mission as MISSION_ITEM_INTs about the vehicle's default geodetic origin.
+pub fn mission_items() -> Vec<MISSION_ITEM_INT_DATA> {
+    let geo = GeoOrigin::default();
+    let mut items = vec![item(0, MavCmd::MAV_CMD_NAV_TAKEOFF, 0.0, 0.0, 5.0)];
+    for (i, w) in WAYPOINTS.iter().enumerate() {
+        let (lat, lon, _) = geo.to_global([w[1], w[0], 0.0]);
+        items.push(item(
+            i as u16 + 1,
+            MavCmd::MAV_CMD_NAV_WAYPOINT,
+            lat,
+            lon,
+            w[2],
+        ));
+    }
+    items.push(item(
+        WAYPOINTS.len() as u16 + 1,
+        MavCmd::MAV_CMD_NAV_LAND,
+        0.0,
+        0.0,
+        0.0,
+    ));
+    items
+}
+
+struct KillOnDrop(Child);
+
+impl Drop for KillOnDrop {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+/// Runs the demo; returns the controller's summary.
+pub fn run(opts: &DemoOptions) -> Result<FlySummary> {
+    let exe = std::env::current_exe().context("locating the gustpilot binary")?;
+    std::fs::create_dir_all(&opts.out_dir)
+        .with_context(|| format!("creating {}", opts.out_dir.display()))?;
+    let n = opts.instance;
+    let tlog = opts.out_dir.join("vehicle.tlog");
+    let mut sim = Command::new(&exe);
+    sim.args([
+        "sim",
+        "--instance",
+        &n.to_string(),
+        "--seed",
+        &opts.seed.to_string(),
+        "--log",
+        "warn",
+    ])
+    .arg("--tlog")
+    .arg(&tlog)
+    .stdout(Stdio::null());
+    if !opts.real_time {
+        sim.arg("--lockstep");
+    }
+    let _sim = KillOnDrop(sim.spawn().context("starting `gustpilot sim`")?);
+    println!(
+        "vehicle: gustpilot sim{} (GCS link 127.0.0.1:{}, offboard 127.0.0.1:{}), gust seed {}",
+        if opts.real_time { "" } else { " --lockstep" },
+        14550 + n,
+        14540 + n,
+        opts.seed
+    );
+    // The ground station: upload the mission.
+    let gcs_listen: SocketAddr = format!("127.0.0.1:{}", 14550 + n).parse()?;
+    let mut gcs = Client::bind(gcs_listen).context("binding the GCS port")?;
+    gcs.wait_heartbeat(Duration::from_secs(15))
+        .context("no heartbeat from the vehicle")?;
+    gcs.upload_mission(&mission_items(), Duration::from_secs(5))
+        .context("uploading the mission")?;
+    println!(
+        "mission uploaded: takeoff 5 m, {} waypoints, land",
+        WAYPOINTS.len()
+    );
+    drop(gcs);
+    // The controller: a separate process, flying the uploaded mission in OFFBOARD.
+    let json = opts.out_dir.join("flight.json");
+    let mut fly = Command::new(&exe);
+    fly.args(["fly", "--mission", "--controller", opts.controller.name()])
+        .arg("--listen")
+        .arg(format!("127.0.0.1:{}", 14540 + n))
+        .arg("--out")
+        .arg(&opts.out_dir)
+        .args(["--log", "warn"]);
+    if !opts.real_time {
+        fly.arg("--lockstep");
+    }
+    let status = fly.status().context("running `gustpilot fly`")?;
+    if !status.success() {
+        bail!("`gustpilot fly` failed ({status})");
+    }
+    read_summary(&json)
+}
+
+fn read_summary(path: &Path) -> Result<FlySummary> {
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    serde_json::from_str(&text).with_context(|| format!("parsing {}", path.display()))
+}

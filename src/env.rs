@@ -1,0 +1,323 @@
+//! The environment: one task episode on a vehicle, through either backend.
+//!
+//! Both backends fly the same code path: a SET_ATTITUDE_TARGET message goes into the autopilot, five
+//! 100 Hz ticks run, and the observation comes back out of an ODOMETRY message.
+//! - [`InProcess`] holds the [`Autopilot`] (and its simulator) in this process and hands it the
+//!   messages as values: fast, for training and evaluation.
+//! - [`OverMavlink`] sends the same messages over UDP to a `gustpilot sim --lockstep` (or in real
+//!   time to any PX4-like vehicle) through the bridge's [`Client`].
+//!
+//! Hence one seed gives the same episode on both, bit for bit (a test holds it): the only lossy steps,
+//! f32 fields on the wire, are taken by both.
+
+use std::time::Duration;
+
+use gustpilot_bridge::autopilot::{Autopilot, AutopilotConfig, LinkId, Out};
+use gustpilot_bridge::client::{Client, ClientError};
+use gustpilot_bridge::codec::{self, Incoming};
+use mavlink::MavHeader;
+use mavlink::dialects::common::*;
+use nalgebra::{UnitQuaternion, Vector3};
+
+use crate::control::{ControlLimits, LowLevel};
+use crate::scenario::Scenario;
+use crate::task::VehicleObs;
+
+/// Environment errors.
+#[derive(Debug, thiserror::Error)]
+pub enum EnvError {
+    /// The vehicle could not be built.
+    #[error("building the vehicle: {0}")]
+    Vehicle(#[from] gustpilot_bridge::BridgeError),
+    /// The vehicle refused something the environment needs (arming, OFFBOARD, the reset).
+    #[error("the vehicle refused {what}: {result:?}")]
+    Refused {
+        /// What was asked.
+        what: &'static str,
+        /// The answer.
+        result: MavResult,
+    },
+    /// The link failed.
+    #[error(transparent)]
+    Link(#[from] ClientError),
+    /// A command is not finite.
+    #[error("non-finite command {0:?}")]
+    NonFinite(LowLevel),
+}
+
+/// A vehicle the task can fly.
+pub trait Backend {
+    /// Starts an episode: the vehicle at `start` (mission frame ENU, m), level, facing east, still,
+    /// with gust seed `gust_seed`. Returns the first observation.
+    fn reset(&mut self, start: [f64; 3], gust_seed: u64) -> Result<VehicleObs, EnvError>;
+    /// Applies one command for one agent period; returns the next observation.
+    fn step(&mut self, cmd: &LowLevel) -> Result<VehicleObs, EnvError>;
+    /// The wind at the vehicle (ENU, m/s), if the backend can see it (for plots).
+    fn wind(&self) -> Option<[f64; 3]> {
+        None
+    }
+}
+
+/// ODOMETRY (NED/FRD, as the vehicle sends it) to the task's view (mission frame ENU, FLU rates).
+pub fn observe(o: &ODOMETRY_DATA) -> VehicleObs {
+    let (pos, vel, q, rates) = codec::decode_odometry(o);
+    let (roll, pitch, yaw) = q.euler_angles();
+    VehicleObs {
+        pos: pos.into(),
+        vel: vel.into(),
+        euler: [roll, pitch, yaw],
+        omega: rates.into(),
+    }
+}
+
+/// The attitude setpoint for a command: RotorS's R_des = Rz(yaw) Rx(roll) Ry(pitch) about the current
+/// heading, and the thrust as a fraction of the maximum through MPC_THR_HOVER, as a portable
+/// controller does it: thrust / (m g) * hover.
+pub fn setpoint(
+    cmd: &LowLevel,
+    yaw: f64,
+    hover: f64,
+    limits: &ControlLimits,
+) -> (UnitQuaternion<f64>, f64) {
+    let q = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), yaw)
+        * UnitQuaternion::from_axis_angle(&Vector3::x_axis(), cmd.roll_rad)
+        * UnitQuaternion::from_axis_angle(&Vector3::y_axis(), cmd.pitch_rad);
+    let thrust = (cmd.thrust_n / (limits.mass_kg * limits.gravity_m_s2) * hover).clamp(0.0, 1.0);
+    (q, thrust)
+}
+
+const ME: MavHeader = MavHeader {
+    system_id: 1,
+    component_id: 191,
+    sequence: 0,
+};
+
+/// The autopilot and simulator in this process.
+pub struct InProcess {
+    ap: Autopilot,
+    limits: ControlLimits,
+    hover: f64,
+    ticks: u32,
+    yaw: f64,
+    out: Vec<Out>,
+}
+
+fn odometry(ap: &Autopilot) -> ODOMETRY_DATA {
+    match ap.odometry() {
+        MavMessage::ODOMETRY(o) => o,
+        _ => unreachable!("Autopilot::odometry returns ODOMETRY"),
+    }
+}
+
+impl InProcess {
+    /// Builds the vehicle of `scenario`, armed in OFFBOARD, ready for [`Backend::reset`].
+    pub fn new(scenario: &Scenario) -> Result<Self, EnvError> {
+        let cfg = AutopilotConfig {
+            origin_enu: scenario.origin_enu,
+            start_altitude_m: scenario.task.start_altitude_m,
+            ..Default::default()
+        };
+        let ap = Autopilot::new(&cfg, scenario.sim.clone())?;
+        let af = &scenario.sim.airframe;
+        let hover = af.mass_kg * scenario.sim.gravity_m_s2 / af.max_thrust_n();
+        let ticks = (scenario.task.agent_dt_s / ap.tick_s()).round().max(1.0) as u32;
+        let mut env = Self {
+            ap,
+            limits: scenario.limits.clone(),
+            // What MPC_THR_HOVER says (an f32 parameter), as a client reads it.
+            hover: f64::from(hover as f32),
+            ticks,
+            yaw: 0.0,
+            out: Vec::new(),
+        };
+        env.send_setpoint(&LowLevel {
+            roll_rad: 0.0,
+            pitch_rad: 0.0,
+            thrust_n: scenario.limits.mass_kg * scenario.limits.gravity_m_s2,
+        });
+        env.command(
+            "arming",
+            MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+            [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+        )?;
+        env.command(
+            "OFFBOARD",
+            MavCmd::MAV_CMD_DO_SET_MODE,
+            [1.0, 6.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+        )?;
+        Ok(env)
+    }
+
+    /// The autopilot (for tests and plots).
+    pub fn autopilot(&self) -> &Autopilot {
+        &self.ap
+    }
+
+    fn command(&mut self, what: &'static str, cmd: MavCmd, p: [f32; 7]) -> Result<(), EnvError> {
+        let msg = MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+            param1: p[0],
+            param2: p[1],
+            param3: p[2],
+            param4: p[3],
+            param5: p[4],
+            param6: p[5],
+            param7: p[6],
+            command: cmd,
+            target_system: 1,
+            target_component: 1,
+            confirmation: 0,
+        });
+        self.out.clear();
+        self.ap
+            .handle(LinkId::Offboard, Incoming::Message(ME, msg), &mut self.out);
+        let result = self
+            .out
+            .iter()
+            .find_map(|o| match &o.msg {
+                MavMessage::COMMAND_ACK(a) if a.command == cmd => Some(a.result),
+                _ => None,
+            })
+            .unwrap_or(MavResult::MAV_RESULT_FAILED);
+        self.out.clear();
+        if result == MavResult::MAV_RESULT_ACCEPTED {
+            Ok(())
+        } else {
+            Err(EnvError::Refused { what, result })
+        }
+    }
+
+    fn send_setpoint(&mut self, cmd: &LowLevel) {
+        let (q, thrust) = setpoint(cmd, self.yaw, self.hover, &self.limits);
+        let msg = codec::encode_attitude_target(0, &q, thrust, 1, 1);
+        self.out.clear();
+        self.ap
+            .handle(LinkId::Offboard, Incoming::Message(ME, msg), &mut self.out);
+    }
+}
+
+/// NED reset parameters for a mission-frame ENU start, facing east (ENU yaw 0 = NED yaw 90 deg).
+fn reset_params(start: [f64; 3], gust_seed: u64) -> [f32; 7] {
+    [
+        start[1] as f32,
+        start[0] as f32,
+        -start[2] as f32,
+        std::f32::consts::FRAC_PI_2,
+        (gust_seed % (1 << 24)) as f32,
+        0.0,
+        0.0,
+    ]
+}
+
+impl Backend for InProcess {
+    fn reset(&mut self, start: [f64; 3], gust_seed: u64) -> Result<VehicleObs, EnvError> {
+        self.command(
+            "the simulation reset",
+            MavCmd::MAV_CMD_USER_1,
+            reset_params(start, gust_seed),
+        )?;
+        let obs = observe(&odometry(&self.ap));
+        self.yaw = obs.euler[2];
+        Ok(obs)
+    }
+
+    fn step(&mut self, cmd: &LowLevel) -> Result<VehicleObs, EnvError> {
+        if !cmd.as_array().iter().all(|v| v.is_finite()) {
+            return Err(EnvError::NonFinite(*cmd));
+        }
+        self.send_setpoint(cmd);
+        for _ in 0..self.ticks {
+            self.out.clear();
+            self.ap.tick(&mut self.out);
+        }
+        let obs = observe(&odometry(&self.ap));
+        self.yaw = obs.euler[2];
+        Ok(obs)
+    }
+
+    fn wind(&self) -> Option<[f64; 3]> {
+        Some(self.ap.state().wind_velocity_enu.into())
+    }
+}
+
+/// A vehicle in lockstep over MAVLink, through the bridge client.
+pub struct OverMavlink {
+    client: Client,
+    limits: ControlLimits,
+    hover: f64,
+    yaw: f64,
+    timeout: Duration,
+}
+
+impl OverMavlink {
+    /// Connects to a lockstep vehicle that sends to `listen` (e.g. 127.0.0.1:14540), reads
+    /// MPC_THR_HOVER, arms and switches to OFFBOARD.
+    pub fn connect(
+        listen: std::net::SocketAddr,
+        limits: &ControlLimits,
+        timeout: Duration,
+    ) -> Result<Self, EnvError> {
+        let mut client = Client::bind(listen)?;
+        client.wait_heartbeat(timeout)?;
+        let hover = f64::from(client.param_read("MPC_THR_HOVER", timeout)?);
+        let mut env = Self {
+            client,
+            limits: limits.clone(),
+            hover,
+            yaw: 0.0,
+            timeout,
+        };
+        let (q, t) = setpoint(
+            &LowLevel {
+                roll_rad: 0.0,
+                pitch_rad: 0.0,
+                thrust_n: limits.mass_kg * limits.gravity_m_s2,
+            },
+            0.0,
+            hover,
+            limits,
+        );
+        env.client.lockstep_step(&q, t, timeout)?;
+        env.client.arm(timeout)?;
+        env.client.set_px4_mode(6, 0, timeout)?;
+        Ok(env)
+    }
+
+    /// The client.
+    pub fn client(&mut self) -> &mut Client {
+        &mut self.client
+    }
+}
+
+impl Backend for OverMavlink {
+    fn reset(&mut self, start: [f64; 3], gust_seed: u64) -> Result<VehicleObs, EnvError> {
+        let p = reset_params(start, gust_seed);
+        self.client
+            .reset_simulation([p[0], p[1], p[2]], p[3], p[4], self.timeout)?;
+        // The reset's effect shows in the next ODOMETRY: ask for it without stepping.
+        self.client.command(
+            MavCmd::MAV_CMD_REQUEST_MESSAGE,
+            [331.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+            self.timeout,
+        )?;
+        let o = self
+            .client
+            .wait_for("ODOMETRY after the reset", self.timeout, |m| match m {
+                MavMessage::ODOMETRY(o) => Some(o.clone()),
+                _ => None,
+            })?;
+        let obs = observe(&o);
+        self.yaw = obs.euler[2];
+        Ok(obs)
+    }
+
+    fn step(&mut self, cmd: &LowLevel) -> Result<VehicleObs, EnvError> {
+        if !cmd.as_array().iter().all(|v| v.is_finite()) {
+            return Err(EnvError::NonFinite(*cmd));
+        }
+        let (q, t) = setpoint(cmd, self.yaw, self.hover, &self.limits);
+        let o = self.client.lockstep_step(&q, t, self.timeout)?;
+        let obs = observe(&o);
+        self.yaw = obs.euler[2];
+        Ok(obs)
+    }
+}

@@ -1,0 +1,306 @@
+//! The evaluation protocol (the paper's Table 1): every controller on the same fixed set of episodes.
+
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+use anyhow::{Context, Result};
+use serde::{Deserialize, Serialize};
+
+use crate::env::{Backend, EnvError};
+use crate::policy::Policy;
+use crate::scenario::Scenario;
+use crate::task::{EpisodeSpec, Outcome, VehicleObs, episode_set, reward};
+
+/// One step of a recorded trajectory.
+#[derive(Debug, Clone, Copy, Serialize, Deserialize)]
+pub struct TrajPoint {
+    /// Position, mission frame ENU, m.
+    pub pos: [f64; 3],
+    /// Wind at the vehicle, ENU, m/s (when the backend sees it).
+    pub wind: Option<[f64; 3]>,
+}
+
+/// What one episode gave.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct EpisodeResult {
+    /// Index in the episode set.
+    pub index: usize,
+    /// Target, mission frame ENU, m.
+    pub target: [f64; 3],
+    /// Steps taken.
+    pub steps: u32,
+    /// Sum of rewards.
+    pub total_reward: f64,
+    /// Steps with a positive reward.
+    pub positive_steps: u32,
+    /// How it ended.
+    pub outcome: String,
+    /// Distance to the target at the end, m.
+    pub final_distance_m: f64,
+    /// The trajectory, when recorded.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub trajectory: Option<Vec<TrajPoint>>,
+}
+
+impl EpisodeResult {
+    /// Whether the target was reached.
+    pub fn success(&self) -> bool {
+        self.outcome == "success"
+    }
+}
+
+fn distance(obs: &VehicleObs, target: [f64; 3]) -> f64 {
+    (0..3)
+        .map(|i| (obs.pos[i] - target[i]).powi(2))
+        .sum::<f64>()
+        .sqrt()
+}
+
+/// Runs one episode of `spec` to success, failure or `max_steps`.
+pub fn run_episode(
+    backend: &mut dyn Backend,
+    policy: &mut dyn Policy,
+    spec: &EpisodeSpec,
+    scenario: &Scenario,
+    d_reached: f64,
+    max_steps: u32,
+    record: bool,
+) -> Result<EpisodeResult, EnvError> {
+    let task = &scenario.task;
+    let start = [0.0, 0.0, task.start_altitude_m];
+    let mut obs = backend.reset(start, spec.gust_seed)?;
+    policy.reset(&obs, spec.target);
+    let mut d_prev = distance(&obs, spec.target);
+    let mut total = 0.0;
+    let mut positive = 0;
+    let mut steps = 0;
+    let mut outcome = Outcome::Running;
+    let mut traj = record.then(Vec::new);
+    if let Some(t) = &mut traj {
+        t.push(TrajPoint {
+            pos: obs.pos,
+            wind: backend.wind(),
+        });
+    }
+    while outcome == Outcome::Running {
+        let cmd = policy.act(&obs, spec.target, task.agent_dt_s);
+        obs = backend.step(&cmd)?;
+        steps += 1;
+        let d = distance(&obs, spec.target);
+        let (r, o) = reward(d_prev, d, obs.pos[2], d_reached, &task.reward);
+        d_prev = d;
+        total += r;
+        positive += u32::from(r > 0.0);
+        outcome = if o == Outcome::Running && steps >= max_steps {
+            Outcome::Truncated
+        } else {
+            o
+        };
+        if let Some(t) = &mut traj {
+            t.push(TrajPoint {
+                pos: obs.pos,
+                wind: backend.wind(),
+            });
+        }
+    }
+    Ok(EpisodeResult {
+        index: spec.index,
+        target: spec.target,
+        steps,
+        total_reward: total,
+        positive_steps: positive,
+        outcome: match outcome {
+            Outcome::Success => "success",
+            Outcome::Failure => "failure",
+            _ => "truncated",
+        }
+        .to_owned(),
+        final_distance_m: d_prev,
+        trajectory: traj,
+    })
+}
+
+/// The paper's metrics over a set of episodes.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+pub struct Summary {
+    /// Controller name.
+    pub controller: String,
+    /// Episodes.
+    pub episodes: usize,
+    /// Mean number of steps per episode.
+    pub mean_steps: f64,
+    /// Mean total reward per episode.
+    pub mean_total_reward: f64,
+    /// Total reward over total steps (the ratio of the two means above, as the paper's numbers are).
+    pub mean_reward_per_step: f64,
+    /// Share of episodes that reached the target, %.
+    pub success_rate_pct: f64,
+    /// Share of all steps with a positive reward, %.
+    pub positive_reward_rate_pct: f64,
+}
+
+/// Summarises episode results.
+pub fn summarize(controller: &str, results: &[EpisodeResult]) -> Summary {
+    let n = results.len().max(1) as f64;
+    let steps: f64 = results.iter().map(|r| f64::from(r.steps)).sum();
+    let reward: f64 = results.iter().map(|r| r.total_reward).sum();
+    let positive: f64 = results.iter().map(|r| f64::from(r.positive_steps)).sum();
+    let success = results.iter().filter(|r| r.success()).count() as f64;
+    Summary {
+        controller: controller.to_owned(),
+        episodes: results.len(),
+        mean_steps: steps / n,
+        mean_total_reward: reward / n,
+        mean_reward_per_step: reward / steps.max(1.0),
+        success_rate_pct: 100.0 * success / n,
+        positive_reward_rate_pct: 100.0 * positive / steps.max(1.0),
+    }
+}
+
+/// The paper's Table 1.
+pub fn paper_row(controller: &str) -> Option<Summary> {
+    let row = |mean_steps, mean_total_reward, mean_reward_per_step, success_rate_pct, positive| {
+        Some(Summary {
+            controller: controller.to_owned(),
+            episodes: 500,
+            mean_steps,
+            mean_total_reward,
+            mean_reward_per_step,
+            success_rate_pct,
+            positive_reward_rate_pct: positive,
+        })
+    };
+    match controller {
+        "pid" => row(488.0, 710.797, 1.454, 50.6, 61.197),
+        "mf" => row(357.0, 2238.970, 6.256, 74.2, 86.056),
+        "lb" => row(281.0, 4034.434, 14.346, 91.6, 89.2),
+        _ => None,
+    }
+}
+
+/// Runs `episodes` with one fresh backend and policy per worker thread (`make` builds them), in
+/// episode order per worker; `progress` is called after each episode. Results come back sorted by index.
+pub fn run_parallel<B, P>(
+    episodes: &[EpisodeSpec],
+    scenario: &Scenario,
+    threads: usize,
+    record: impl Fn(usize) -> bool + Sync,
+    make: impl Fn() -> Result<(B, P)> + Sync,
+    progress: impl Fn() + Sync,
+) -> Result<Vec<EpisodeResult>>
+where
+    B: Backend,
+    P: Policy,
+{
+    let next = AtomicUsize::new(0);
+    let d = scenario.task.eval_d_reached_m;
+    let max = scenario.task.eval_max_steps;
+    let threads = threads.max(1).min(episodes.len().max(1));
+    let mut all: Vec<EpisodeResult> = std::thread::scope(|s| {
+        let workers: Vec<_> = (0..threads)
+            .map(|_| {
+                s.spawn(|| -> Result<Vec<EpisodeResult>> {
+                    let (mut backend, mut policy) = make()?;
+                    let mut out = Vec::new();
+                    loop {
+                        let i = next.fetch_add(1, Ordering::Relaxed);
+                        let Some(spec) = episodes.get(i) else { break };
+                        let r = run_episode(
+                            &mut backend,
+                            &mut policy,
+                            spec,
+                            scenario,
+                            d,
+                            max,
+                            record(i),
+                        )
+                        .with_context(|| format!("episode {i}"))?;
+                        out.push(r);
+                        progress();
+                    }
+                    Ok(out)
+                })
+            })
+            .collect();
+        let mut all = Vec::new();
+        for w in workers {
+            match w.join() {
+                Ok(r) => all.extend(r?),
+                Err(_) => anyhow::bail!("an evaluation worker panicked"),
+            }
+        }
+        Ok(all)
+    })?;
+    all.sort_by_key(|r| r.index);
+    Ok(all)
+}
+
+/// The evaluation episodes of a scenario.
+pub fn evaluation_episodes(scenario: &Scenario, n: Option<usize>) -> Vec<EpisodeSpec> {
+    episode_set(
+        scenario.eval_seed,
+        n.unwrap_or(scenario.eval_episodes),
+        &scenario.task.evaluation_area,
+    )
+}
+
+/// The table, ours beside the paper's, as Markdown.
+pub fn table(rows: &[Summary]) -> String {
+    let mut s = String::from(
+        "| controller | source | episodes | mean steps | mean total reward | mean reward/step | success | positive reward rate |\n|---|---|---|---|---|---|---|---|\n",
+    );
+    for r in rows {
+        let line = |src: &str, x: &Summary| {
+            format!(
+                "| {} | {} | {} | {:.1} | {:.3} | {:.3} | {:.1}% | {:.3}% |\n",
+                x.controller,
+                src,
+                x.episodes,
+                x.mean_steps,
+                x.mean_total_reward,
+                x.mean_reward_per_step,
+                x.success_rate_pct,
+                x.positive_reward_rate_pct
+            )
+        };
+        s.push_str(&line("gustpilot", r));
+        if let Some(p) = paper_row(&r.controller) {
+            s.push_str(&line("paper", &p));
+        }
+    }
+    s
+}
+
+/// Writes `results` as CSV (one row per episode), atomically.
+pub fn write_csv(path: &Path, controller: &str, results: &[EpisodeResult]) -> Result<()> {
+    let mut s = String::from(
+        "controller,episode,target_x_m,target_y_m,target_z_m,target_distance_m,steps,total_reward,positive_steps,outcome,final_distance_m\n",
+    );
+    for r in results {
+        let dist = r.target.iter().map(|v| v * v).sum::<f64>().sqrt();
+        s.push_str(&format!(
+            "{controller},{},{:.4},{:.4},{:.4},{:.4},{},{:.4},{},{},{:.4}\n",
+            r.index,
+            r.target[0],
+            r.target[1],
+            r.target[2],
+            dist,
+            r.steps,
+            r.total_reward,
+            r.positive_steps,
+            r.outcome,
+            r.final_distance_m
+        ));
+    }
+    crate::simulate::write_atomic(path, s.as_bytes())
+}
+
+/// Where an evaluation writes.
+pub fn out_paths(dir: &Path) -> (PathBuf, PathBuf, PathBuf, PathBuf) {
+    (
+        dir.join("summary.json"),
+        dir.join("episodes.csv"),
+        dir.join("trajectories.svg"),
+        dir.join("success_vs_distance.svg"),
+    )
+}

@@ -1,0 +1,284 @@
+//! `gustpilot eval`: runs the evaluation protocol and writes the table, the per-episode CSV, JSON
+//! and the plots.
+
+use std::path::PathBuf;
+use std::process::{Child, Command, Stdio};
+use std::time::Duration;
+
+use anyhow::{Context, Result, bail};
+use indicatif::{ProgressBar, ProgressStyle};
+
+use crate::env::{InProcess, OverMavlink};
+use crate::eval::{self, EpisodeResult, Summary};
+use crate::policy::{self, ControllerChoice, Policy};
+use crate::scenario::Scenario;
+
+/// Options of `gustpilot eval`.
+pub struct EvalOptions {
+    /// Controllers to evaluate.
+    pub controllers: Vec<ControllerChoice>,
+    /// Scenario name or file.
+    pub scenario: String,
+    /// Episodes (default: the scenario's).
+    pub episodes: Option<usize>,
+    /// Episode-set seed (default: the scenario's).
+    pub seed: Option<u64>,
+    /// Workers.
+    pub threads: usize,
+    /// Through lockstep vehicle processes.
+    pub over_mavlink: bool,
+    /// "lb=PATH" / "mf=PATH".
+    pub policies: Vec<String>,
+    /// Output folder.
+    pub out: PathBuf,
+}
+
+struct KillOnDrop(Child);
+
+impl Drop for KillOnDrop {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+/// A boxed policy is a policy.
+struct Boxed(Box<dyn Policy>);
+
+impl Policy for Boxed {
+    fn name(&self) -> &str {
+        self.0.name()
+    }
+    fn reset(&mut self, first: &crate::task::VehicleObs, target: [f64; 3]) {
+        self.0.reset(first, target)
+    }
+    fn act(
+        &mut self,
+        obs: &crate::task::VehicleObs,
+        target: [f64; 3],
+        dt_s: f64,
+    ) -> crate::control::LowLevel {
+        self.0.act(obs, target, dt_s)
+    }
+}
+
+fn policy_path(opts: &EvalOptions, c: ControllerChoice) -> Result<Option<PathBuf>> {
+    for p in &opts.policies {
+        let Some((k, v)) = p.split_once('=') else {
+            bail!("--policy takes NAME=PATH, got `{p}`");
+        };
+        if k == c.name() {
+            return Ok(Some(PathBuf::from(v)));
+        }
+    }
+    Ok(None)
+}
+
+/// Evaluates one controller in process.
+pub fn evaluate(
+    scenario: &Scenario,
+    choice: ControllerChoice,
+    policy_file: Option<&std::path::Path>,
+    episodes: &[crate::task::EpisodeSpec],
+    threads: usize,
+    over_mavlink: bool,
+    record: impl Fn(usize) -> bool + Sync,
+    bar: &ProgressBar,
+) -> Result<Vec<EpisodeResult>> {
+    // Fail early (and once) on a missing policy file.
+    policy::build(choice, policy_file, &scenario.limits)?;
+    let progress = || bar.inc(1);
+    if !over_mavlink {
+        return eval::run_parallel(
+            episodes,
+            scenario,
+            threads,
+            record,
+            || {
+                Ok((
+                    InProcess::new(scenario)?,
+                    Boxed(policy::build(choice, policy_file, &scenario.limits)?),
+                ))
+            },
+            progress,
+        );
+    }
+    let exe = std::env::current_exe().context("locating the gustpilot binary")?;
+    let dir = std::env::temp_dir().join(format!("gustpilot-eval-{}", std::process::id()));
+    std::fs::create_dir_all(&dir)?;
+    let cfg_path = dir.join("sim.toml");
+    std::fs::write(
+        &cfg_path,
+        toml::to_string(&scenario.sim).context("encoding the sim config")?,
+    )?;
+    let instance = std::sync::atomic::AtomicU16::new(100);
+    let children = std::sync::Mutex::new(Vec::new());
+    let result = eval::run_parallel(
+        episodes,
+        scenario,
+        threads,
+        record,
+        || {
+            let n = instance.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+            let o = scenario.origin_enu;
+            let child = Command::new(&exe)
+                .args([
+                    "sim",
+                    "--lockstep",
+                    "--log",
+                    "warn",
+                    "--instance",
+                    &n.to_string(),
+                ])
+                .arg("--config")
+                .arg(&cfg_path)
+                .arg("--start")
+                .arg(format!("{},{},0", o[0], o[1]))
+                .stdout(Stdio::null())
+                .spawn()
+                .context("starting `gustpilot sim --lockstep`")?;
+            if let Ok(mut c) = children.lock() {
+                c.push(KillOnDrop(child));
+            }
+            let listen = format!("127.0.0.1:{}", 14540 + n).parse()?;
+            let backend = OverMavlink::connect(listen, &scenario.limits, Duration::from_secs(10))?;
+            Ok((
+                backend,
+                Boxed(policy::build(choice, policy_file, &scenario.limits)?),
+            ))
+        },
+        progress,
+    );
+    drop(children);
+    let _ = std::fs::remove_dir_all(&dir);
+    result
+}
+
+/// Runs `gustpilot eval`.
+pub fn run(opts: EvalOptions) -> Result<()> {
+    let mut scenario = Scenario::load(&opts.scenario)?;
+    if let Some(s) = opts.seed {
+        scenario.eval_seed = s;
+    }
+    let episodes = eval::evaluation_episodes(&scenario, opts.episodes);
+    std::fs::create_dir_all(&opts.out)
+        .with_context(|| format!("creating {}", opts.out.display()))?;
+    let mut summaries: Vec<Summary> = Vec::new();
+    let mut all: Vec<(ControllerChoice, Vec<EpisodeResult>)> = Vec::new();
+    for &c in &opts.controllers {
+        let bar = ProgressBar::new(episodes.len() as u64);
+        bar.set_style(
+            ProgressStyle::with_template(
+                "{prefix:>4} [{bar:40}] {pos}/{len} episodes {elapsed} (eta {eta})",
+            )
+            .unwrap_or_else(|_| ProgressStyle::default_bar())
+            .progress_chars("=> "),
+        );
+        bar.set_prefix(c.name());
+        let path = policy_path(&opts, c)?;
+        let results = evaluate(
+            &scenario,
+            c,
+            path.as_deref(),
+            &episodes,
+            opts.threads,
+            opts.over_mavlink,
+            |i| i < 24,
+            &bar,
+        )?;
+        bar.finish();
+        let s = eval::summarize(c.name(), &results);
+        summaries.push(s);
+        eval::write_csv(
+            &opts.out.join(format!("episodes_{}.csv", c.name())),
+            c.name(),
+            &results,
+        )?;
+        all.push((c, results));
+    }
+    let table = eval::table(&summaries);
+    println!(
+        "\nscenario `{}`, {} episodes (seed {}), {}:\n\n{table}",
+        scenario.name,
+        episodes.len(),
+        scenario.eval_seed,
+        if opts.over_mavlink {
+            "over MAVLink (lockstep vehicles)"
+        } else {
+            "in process"
+        }
+    );
+    let json = serde_json::json!({
+        "scenario": scenario.name,
+        "episodes": episodes.len(),
+        "seed": scenario.eval_seed,
+        "over_mavlink": opts.over_mavlink,
+        "summaries": summaries,
+        "paper": opts.controllers.iter().filter_map(|c| eval::paper_row(c.name())).collect::<Vec<_>>(),
+    });
+    crate::simulate::write_atomic(
+        &opts.out.join("summary.json"),
+        serde_json::to_string_pretty(&json)?.as_bytes(),
+    )?;
+    crate::simulate::write_atomic(&opts.out.join("table.md"), table.as_bytes())?;
+    // Plots.
+    let field = scenario
+        .sim
+        .wind
+        .field
+        .as_ref()
+        .map(|_| gustpilot_sim::WindField::hemicyl());
+    for (c, results) in &all {
+        let trajs: Vec<_> = results
+            .iter()
+            .filter_map(|r| {
+                r.trajectory
+                    .as_ref()
+                    .map(|t| (t.iter().map(|p| p.pos).collect(), r.target, r.success()))
+            })
+            .collect();
+        let caption = format!(
+            "gustpilot eval: {} in `{}`, first {} of {} episodes (green: reached), side view",
+            c.name(),
+            scenario.name,
+            trajs.len(),
+            results.len()
+        );
+        crate::plot::trajectories_over_wind_svg(
+            &opts.out.join(format!("trajectories_{}.svg", c.name())),
+            field.as_ref(),
+            scenario.origin_enu,
+            &trajs,
+            &caption,
+        )?;
+    }
+    let series: Vec<(String, Vec<(f64, bool)>)> = all
+        .iter()
+        .map(|(c, rs)| {
+            let start = [0.0, 0.0, scenario.task.start_altitude_m];
+            (
+                c.name().to_owned(),
+                rs.iter()
+                    .map(|r| {
+                        let d = (0..3)
+                            .map(|i| (r.target[i] - start[i]).powi(2))
+                            .sum::<f64>()
+                            .sqrt();
+                        (d, r.success())
+                    })
+                    .collect(),
+            )
+        })
+        .collect();
+    crate::plot::success_vs_distance_svg(
+        &opts.out.join("success_vs_distance.svg"),
+        &series,
+        &format!(
+            "gustpilot eval: success against target distance, `{}`, {} episodes",
+            scenario.name,
+            episodes.len()
+        ),
+    )?;
+    println!("wrote {}", opts.out.display());
+    Ok(())
+}

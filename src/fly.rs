@@ -1,0 +1,364 @@
+//! `gustpilot fly`: the controller process. It flies any MAVLink vehicle that speaks PX4's offboard
+//! protocol (ours, or a real PX4) with one of the task's controllers: connect, read MPC_THR_HOVER,
+//! arm, take OFFBOARD, stream SET_ATTITUDE_TARGET at the agent rate towards each target, then land.
+
+use std::net::SocketAddr;
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
+
+use gustpilot_bridge::client::{Client, ClientError};
+use gustpilot_bridge::geo::GeoOrigin;
+use mavlink::dialects::common::*;
+use serde::{Deserialize, Serialize};
+
+use crate::control::LowLevel;
+use crate::env::{observe, setpoint};
+use crate::policy::Policy;
+use crate::scenario::Scenario;
+use crate::task::VehicleObs;
+
+/// Failures with their own exit codes.
+#[derive(Debug, thiserror::Error)]
+pub enum FlyError {
+    /// No heartbeat in time (exit code 2).
+    #[error("no heartbeat from a vehicle on {listen} within {timeout_s} s")]
+    NoHeartbeat {
+        /// Where we listened.
+        listen: SocketAddr,
+        /// How long, s.
+        timeout_s: f64,
+    },
+    /// The vehicle refused arming or a mode (exit code 3).
+    #[error("the vehicle refused {what}: {detail}")]
+    Refused {
+        /// What was asked.
+        what: &'static str,
+        /// Its answer.
+        detail: String,
+    },
+    /// The link went quiet (exit code 4).
+    #[error("lost the link: no telemetry for {timeout_s} s")]
+    LinkLost {
+        /// How long, s.
+        timeout_s: f64,
+    },
+    /// Anything else (exit code 1).
+    #[error(transparent)]
+    Other(#[from] anyhow::Error),
+}
+
+impl FlyError {
+    /// The process exit code.
+    pub fn exit_code(&self) -> u8 {
+        match self {
+            FlyError::NoHeartbeat { .. } => 2,
+            FlyError::Refused { .. } => 3,
+            FlyError::LinkLost { .. } => 4,
+            FlyError::Other(_) => 1,
+        }
+    }
+}
+
+fn link(e: ClientError) -> FlyError {
+    match e {
+        ClientError::Timeout { timeout_s, .. } => FlyError::LinkLost { timeout_s },
+        other => FlyError::Other(other.into()),
+    }
+}
+
+/// What to fly.
+pub struct FlyOptions {
+    /// Where the vehicle sends (PX4 SITL's offboard link: 127.0.0.1:14540).
+    pub listen: SocketAddr,
+    /// Targets in the vehicle's local frame, ENU (x east, y north, z up), m; empty: fly the mission
+    /// uploaded to the vehicle.
+    pub targets: Vec<[f64; 3]>,
+    /// Fly the vehicle's uploaded mission.
+    pub mission: bool,
+    /// The vehicle runs in lockstep: every setpoint is one step; wait for the end-of-step ODOMETRY.
+    pub lockstep: bool,
+    /// Reach radius, m.
+    pub d_reached: f64,
+    /// Step budget per target.
+    pub max_steps: u32,
+    /// Land at the end.
+    pub land: bool,
+    /// Heartbeat timeout, s.
+    pub connect_timeout_s: f64,
+    /// Trajectory outputs (CSV and SVG) go here.
+    pub out_dir: Option<PathBuf>,
+}
+
+/// One target's result.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct LegResult {
+    /// Target, local ENU, m.
+    pub target: [f64; 3],
+    /// Whether it was reached within d_reached.
+    pub reached: bool,
+    /// Agent steps taken.
+    pub steps: u32,
+    /// Closest approach, m.
+    pub closest_m: f64,
+}
+
+/// What a flight did.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct FlySummary {
+    /// The controller.
+    pub controller: String,
+    /// One entry per target.
+    pub legs: Vec<LegResult>,
+    /// Whether the vehicle landed and disarmed at the end.
+    pub landed: bool,
+    /// The trajectory: (local ENU position, wind at the vehicle if reported), per step.
+    pub trajectory: Vec<([f64; 3], Option<[f64; 3]>)>,
+}
+
+fn dist(a: [f64; 3], b: [f64; 3]) -> f64 {
+    (0..3).map(|i| (a[i] - b[i]).powi(2)).sum::<f64>().sqrt()
+}
+
+/// Targets of the vehicle's mission (takeoff and waypoints) in its local ENU frame, and whether it
+/// ends with a landing.
+#[allow(deprecated)] // the _INT frames are what clients send
+pub fn mission_targets(
+    c: &mut Client,
+    timeout: Duration,
+) -> Result<(Vec<[f64; 3]>, bool), FlyError> {
+    let items = c.download_mission(timeout).map_err(link)?;
+    c.command(
+        MavCmd::MAV_CMD_REQUEST_MESSAGE,
+        [242.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+        timeout,
+    )
+    .map_err(link)?;
+    let home = c
+        .wait_for("HOME_POSITION", timeout, |m| match m {
+            MavMessage::HOME_POSITION(h) => Some(h.clone()),
+            _ => None,
+        })
+        .map_err(link)?;
+    let geo = GeoOrigin {
+        lat_deg: f64::from(home.latitude) * 1e-7,
+        lon_deg: f64::from(home.longitude) * 1e-7,
+        alt_m: f64::from(home.altitude) * 1e-3,
+    };
+    let home_ned = [f64::from(home.x), f64::from(home.y), f64::from(home.z)];
+    let mut targets = Vec::new();
+    let mut lands = false;
+    let mut last = [home_ned[1], home_ned[0], -home_ned[2]];
+    for it in &items {
+        let alt = f64::from(it.z);
+        let (north, east) = if it.x != 0 || it.y != 0 {
+            let n = geo.to_local_ned(f64::from(it.x) * 1e-7, f64::from(it.y) * 1e-7, geo.alt_m);
+            (home_ned[0] + n[0], home_ned[1] + n[1])
+        } else {
+            (last[1], last[0])
+        };
+        let up = match it.frame {
+            MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT
+            | MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT_INT => -home_ned[2] + alt,
+            _ => -home_ned[2] + alt - geo.alt_m,
+        };
+        match it.command {
+            MavCmd::MAV_CMD_NAV_TAKEOFF => {
+                last = [last[0], last[1], up];
+                targets.push(last);
+            }
+            MavCmd::MAV_CMD_NAV_WAYPOINT => {
+                last = [east, north, up];
+                targets.push(last);
+            }
+            MavCmd::MAV_CMD_NAV_LAND | MavCmd::MAV_CMD_NAV_RETURN_TO_LAUNCH => lands = true,
+            _ => {}
+        }
+    }
+    Ok((targets, lands))
+}
+
+/// Flies `policy` to every target.
+pub fn run(
+    opts: &FlyOptions,
+    policy: &mut dyn Policy,
+    scenario: &Scenario,
+) -> Result<FlySummary, FlyError> {
+    let t = Duration::from_secs(5);
+    let mut c = Client::bind(opts.listen).map_err(|e| FlyError::Other(e.into()))?;
+    c.wait_heartbeat(Duration::from_secs_f64(opts.connect_timeout_s))
+        .map_err(|_| FlyError::NoHeartbeat {
+            listen: opts.listen,
+            timeout_s: opts.connect_timeout_s,
+        })?;
+    let hover = f64::from(c.param_read("MPC_THR_HOVER", t).map_err(link)?);
+    println!("connected; MPC_THR_HOVER = {hover:.3}");
+    let (targets, mission_lands) = if opts.mission {
+        let (t, l) = mission_targets(&mut c, t)?;
+        println!(
+            "mission: {} targets{}",
+            t.len(),
+            if l { ", then land" } else { "" }
+        );
+        (t, l)
+    } else {
+        (opts.targets.clone(), false)
+    };
+    let limits = &scenario.limits;
+    let dt = scenario.task.agent_dt_s;
+    let period = Duration::from_secs_f64(dt);
+    let hold = LowLevel {
+        roll_rad: 0.0,
+        pitch_rad: 0.0,
+        thrust_n: limits.mass_kg * limits.gravity_m_s2,
+    };
+    // Proof of life first: PX4 takes OFFBOARD only while setpoints arrive.
+    let mut obs = current(&mut c, opts, &hold, 0.0, hover, scenario, t)?;
+    for _ in 0..if opts.lockstep { 1 } else { 10 } {
+        obs = current(&mut c, opts, &hold, obs.euler[2], hover, scenario, t)?;
+    }
+    c.arm(t).map_err(|e| FlyError::Refused {
+        what: "arming",
+        detail: e.to_string(),
+    })?;
+    c.set_px4_mode(6, 0, t).map_err(|e| FlyError::Refused {
+        what: "OFFBOARD",
+        detail: e.to_string(),
+    })?;
+    println!(
+        "armed, OFFBOARD; {} with {} targets",
+        policy.name(),
+        targets.len()
+    );
+    let mut legs = Vec::new();
+    let mut traj = Vec::new();
+    for (k, target) in targets.iter().enumerate() {
+        policy.reset(&obs, *target);
+        let mut closest = dist(obs.pos, *target);
+        let mut steps = 0;
+        let mut reached = closest <= opts.d_reached;
+        let mut next = Instant::now();
+        while !reached && steps < opts.max_steps {
+            let cmd = policy.act(&obs, *target, dt);
+            if !opts.lockstep {
+                next += period;
+                while Instant::now() < next {
+                    let _ = c.recv(next.saturating_duration_since(Instant::now()));
+                }
+            }
+            obs = current(&mut c, opts, &cmd, obs.euler[2], hover, scenario, t)?;
+            steps += 1;
+            let d = dist(obs.pos, *target);
+            closest = closest.min(d);
+            reached = d <= opts.d_reached;
+            traj.push((
+                obs.pos,
+                c.telemetry.wind.as_ref().map(|w| {
+                    [
+                        f64::from(w.wind_y),
+                        f64::from(w.wind_x),
+                        -f64::from(w.wind_z),
+                    ]
+                }),
+            ));
+            if steps % 40 == 0 {
+                println!(
+                    "target {}/{} ({:.1}, {:.1}, {:.1}): step {steps}, at ({:.1}, {:.1}, {:.1}), {d:.1} m to go",
+                    k + 1,
+                    targets.len(),
+                    target[0],
+                    target[1],
+                    target[2],
+                    obs.pos[0],
+                    obs.pos[1],
+                    obs.pos[2]
+                );
+            }
+        }
+        println!(
+            "target {}/{}: {} after {steps} steps (closest {closest:.2} m)",
+            k + 1,
+            targets.len(),
+            if reached { "reached" } else { "not reached" }
+        );
+        legs.push(LegResult {
+            target: *target,
+            reached,
+            steps,
+            closest_m: closest,
+        });
+    }
+    let mut landed = false;
+    if opts.land || mission_lands {
+        c.set_px4_mode(4, 6, t).map_err(|e| FlyError::Refused {
+            what: "AUTO.LAND",
+            detail: e.to_string(),
+        })?;
+        println!("landing");
+        let deadline = Instant::now() + Duration::from_secs(if opts.lockstep { 30 } else { 90 });
+        while Instant::now() < deadline {
+            if opts.lockstep {
+                // In lockstep the setpoints are the clock; AUTO.LAND ignores their content.
+                obs = current(&mut c, opts, &hold, obs.euler[2], hover, scenario, t)?;
+                traj.push((obs.pos, None));
+            } else {
+                let _ = c.recv(Duration::from_millis(100));
+            }
+            if c.telemetry.heartbeat.as_ref().is_some_and(|h| {
+                !h.base_mode
+                    .contains(MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED)
+            }) {
+                landed = true;
+                break;
+            }
+        }
+        println!(
+            "{}",
+            if landed {
+                "landed and disarmed"
+            } else {
+                "still not disarmed"
+            }
+        );
+    }
+    Ok(FlySummary {
+        controller: policy.name().to_owned(),
+        legs,
+        landed,
+        trajectory: traj,
+    })
+}
+
+/// Sends `cmd` and returns the vehicle's state: in lockstep the end-of-step ODOMETRY, in real time the
+/// latest ODOMETRY received.
+fn current(
+    c: &mut Client,
+    opts: &FlyOptions,
+    cmd: &LowLevel,
+    yaw: f64,
+    hover: f64,
+    scenario: &Scenario,
+    t: Duration,
+) -> Result<VehicleObs, FlyError> {
+    let (q, thrust) = setpoint(cmd, yaw, hover, &scenario.limits);
+    if opts.lockstep {
+        let o = c.lockstep_step(&q, thrust, t).map_err(link)?;
+        return Ok(observe(&o));
+    }
+    c.set_attitude(&q, thrust).map_err(link)?;
+    // Real time: the newest ODOMETRY (30 Hz on the offboard link); the link counts as lost when none
+    // has arrived for 2 s.
+    let deadline = Instant::now() + Duration::from_secs(2);
+    loop {
+        let fresh = c
+            .telemetry
+            .odometry_at
+            .is_some_and(|at| at.elapsed() < Duration::from_secs(2));
+        if fresh && let Some(o) = &c.telemetry.odometry {
+            return Ok(observe(o));
+        }
+        if Instant::now() > deadline {
+            return Err(FlyError::LinkLost { timeout_s: 2.0 });
+        }
+        let _ = c.recv(Duration::from_millis(20)).map_err(link)?;
+    }
+}
