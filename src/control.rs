@@ -61,7 +61,7 @@ pub enum ControlError {
 /// Vehicle model and action limits the controllers use (the paper's values as defaults).
 ///
 /// TOML-ready: every field is optional (defaults below) and unknown fields are refused.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct ControlLimits {
     /// Vehicle mass of the control model, kg (paper: 1.544).

@@ -112,6 +112,12 @@ pub fn run(opts: &DemoOptions) -> Result<FlySummary> {
     ])
     .arg("--tlog")
     .arg(&tlog)
+    // The vehicle's local origin: the paper scenario's mission origin in the lee.
+    .arg("--start")
+    .arg({
+        let o = crate::scenario::Scenario::paper().origin_enu;
+        format!("{},{},0", o[0], o[1])
+    })
     .stdout(Stdio::null());
     if !opts.real_time {
         sim.arg("--lockstep");

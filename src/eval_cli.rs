@@ -74,17 +74,26 @@ fn policy_path(opts: &EvalOptions, c: ControllerChoice) -> Result<Option<PathBuf
     Ok(None)
 }
 
-/// Evaluates one controller in process.
+/// How to run an evaluation.
+pub struct Runner<'a> {
+    /// Worker threads (or vehicle processes).
+    pub threads: usize,
+    /// Through lockstep vehicle processes over MAVLink.
+    pub over_mavlink: bool,
+    /// Progress, one tick per episode.
+    pub bar: &'a ProgressBar,
+}
+
+/// Evaluates one controller on `episodes` (in process, or over MAVLink).
 pub fn evaluate(
     scenario: &Scenario,
     choice: ControllerChoice,
     policy_file: Option<&std::path::Path>,
     episodes: &[crate::task::EpisodeSpec],
-    threads: usize,
-    over_mavlink: bool,
+    runner: &Runner<'_>,
     record: impl Fn(usize) -> bool + Sync,
-    bar: &ProgressBar,
 ) -> Result<Vec<EpisodeResult>> {
+    let (threads, over_mavlink, bar) = (runner.threads, runner.over_mavlink, runner.bar);
     // Fail early (and once) on a missing policy file.
     policy::build(choice, policy_file, &scenario.limits)?;
     let progress = || bar.inc(1);
@@ -181,10 +190,12 @@ pub fn run(opts: EvalOptions) -> Result<()> {
             c,
             path.as_deref(),
             &episodes,
-            opts.threads,
-            opts.over_mavlink,
+            &Runner {
+                threads: opts.threads,
+                over_mavlink: opts.over_mavlink,
+                bar: &bar,
+            },
             |i| i < 24,
-            &bar,
         )?;
         bar.finish();
         let s = eval::summarize(c.name(), &results);

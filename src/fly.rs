@@ -220,6 +220,33 @@ pub fn run(
         what: "arming",
         detail: e.to_string(),
     })?;
+    if obs.pos[2] < 0.5 {
+        // On the ground: the paper's controllers start in the air (they can only descend by tilting),
+        // so the vehicle takes off on its own first, as with a pilot, and the controller takes over.
+        c.command(
+            MavCmd::MAV_CMD_NAV_TAKEOFF,
+            [0.0, 0.0, 0.0, f32::NAN, f32::NAN, f32::NAN, f32::NAN],
+            t,
+        )
+        .map_err(|e| FlyError::Refused {
+            what: "takeoff",
+            detail: e.to_string(),
+        })?;
+        let alt = f64::from(c.param_read("MIS_TAKEOFF_ALT", t).map_err(link)?);
+        println!("taking off to {alt:.1} m");
+        let deadline = Instant::now() + Duration::from_secs(30);
+        while obs.pos[2] < alt - 0.3 || obs.vel[2].abs() > 0.3 {
+            if Instant::now() > deadline {
+                return Err(FlyError::Other(anyhow::anyhow!(
+                    "takeoff did not complete in 30 s"
+                )));
+            }
+            if !opts.lockstep {
+                std::thread::sleep(period);
+            }
+            obs = current(&mut c, opts, &hold, obs.euler[2], hover, scenario, t)?;
+        }
+    }
     c.set_px4_mode(6, 0, t).map_err(|e| FlyError::Refused {
         what: "OFFBOARD",
         detail: e.to_string(),
@@ -231,7 +258,11 @@ pub fn run(
     );
     let mut legs = Vec::new();
     let mut traj = Vec::new();
+    let mut aborted = false;
     for (k, target) in targets.iter().enumerate() {
+        if aborted {
+            break;
+        }
         policy.reset(&obs, *target);
         let mut closest = dist(obs.pos, *target);
         let mut steps = 0;
@@ -250,6 +281,15 @@ pub fn run(
             let d = dist(obs.pos, *target);
             closest = closest.min(d);
             reached = d <= opts.d_reached;
+            let band = &scenario.task.reward;
+            if obs.pos[2] < band.min_altitude_m || obs.pos[2] > band.max_altitude_m {
+                println!(
+                    "altitude {:.1} m left the task's band [{}, {}] m: giving up on the targets",
+                    obs.pos[2], band.min_altitude_m, band.max_altitude_m
+                );
+                aborted = true;
+                break;
+            }
             traj.push((
                 obs.pos,
                 c.telemetry.wind.as_ref().map(|w| {

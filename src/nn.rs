@@ -185,7 +185,7 @@ impl Linear {
 
 /// Number of independent accumulators in [`dot`]: fixed-size chunks of this many lanes let LLVM keep
 /// them in SIMD registers (the sum is reassociated by hand, which it may not do itself).
-const LANES: usize = 16;
+const LANES: usize = 8;
 
 #[inline]
 fn dot(a: &[f32], b: &[f32]) -> f32 {
@@ -202,15 +202,8 @@ fn dot(a: &[f32], b: &[f32]) -> f32 {
     for (&x, &y) in a_rest.iter().zip(b_rest) {
         rest += x * y;
     }
-    // Pairwise reduction of the lanes.
-    let mut width = LANES;
-    while width > 1 {
-        width /= 2;
-        for i in 0..width {
-            acc[i] += acc[i + width];
-        }
-    }
-    acc[0] + rest
+    // A fixed-length sum keeps `acc` in registers (a loop with computed indices spills it).
+    acc.iter().sum::<f32>() + rest
 }
 
 #[inline]
@@ -570,7 +563,7 @@ impl PolicyNet {
         let mut header = serde_json::Map::new();
         header.insert(
             "__metadata__".into(),
-            serde_json::to_value(self.file_metadata()).map_err(SafeTensorError::JsonError)?,
+            serde_json::to_value(self.file_metadata()).expect("a string map is valid JSON"),
         );
         let mut offset = 0usize;
         for (name, (shape, values)) in &tensors {
@@ -582,7 +575,7 @@ impl PolicyNet {
             offset = end;
         }
         let mut header = serde_json::to_vec(&serde_json::Value::Object(header))
-            .map_err(SafeTensorError::JsonError)?;
+            .expect("a JSON value serialises");
         // Pad with spaces so that the data starts 8-byte aligned, as the safetensors crate does.
         header.resize(header.len().next_multiple_of(8), b' ');
         let mut bytes = Vec::with_capacity(8 + header.len() + offset);

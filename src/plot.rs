@@ -142,13 +142,16 @@ pub fn flight_svg(
     Ok(())
 }
 
+/// One trajectory to plot: positions (mission frame ENU, m), its target, whether it reached it.
+pub type TrajectoryPlot = (Vec<[f64; 3]>, [f64; 3], bool);
+
 /// Evaluation trajectories in the side view (x east, z up, mission frame) over the wind field's
 /// along-x component u (it varies only along x and z), targets as dots.
 pub fn trajectories_over_wind_svg(
     path: &Path,
     field: Option<&gustpilot_sim::WindField>,
     origin_enu: [f64; 3],
-    trajs: &[(Vec<[f64; 3]>, [f64; 3], bool)],
+    trajs: &[TrajectoryPlot],
     caption: &str,
 ) -> Result<()> {
     let root = SVGBackend::new(path, (1100, 560)).into_drawing_area();

@@ -71,3 +71,94 @@ fn bad_arguments_are_rejected() {
     assert!(!status.status.success());
     assert!(String::from_utf8_lossy(&status.stderr).contains("x,y,z"));
 }
+
+struct Kill(std::process::Child);
+
+impl Drop for Kill {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+#[test]
+fn fly_against_sim_over_loopback_reaches_its_target_and_lands() {
+    let out = scratch("fly");
+    // Instance 6: the vehicle sends its offboard traffic to 127.0.0.1:14546.
+    let _sim = Kill(
+        gustpilot()
+            .args(["sim", "--lockstep", "--instance", "6", "--log", "warn"])
+            .stdout(std::process::Stdio::null())
+            .spawn()
+            .unwrap(),
+    );
+    let status = gustpilot()
+        .args([
+            "fly",
+            "--lockstep",
+            "--listen",
+            "127.0.0.1:14546",
+            "--target",
+            "8,-6,5",
+            "--out",
+        ])
+        .arg(&out)
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&status.stdout);
+    assert!(
+        status.status.success(),
+        "{stdout}\n{}",
+        String::from_utf8_lossy(&status.stderr)
+    );
+    assert!(stdout.contains("reached 1/1 targets"), "{stdout}");
+    assert!(stdout.contains("landed and disarmed"), "{stdout}");
+    let json = std::fs::read_to_string(out.join("flight.json")).unwrap();
+    assert!(json.contains("\"reached\": true"));
+    assert!(out.join("flight.svg").exists() && out.join("flight.csv").exists());
+    std::fs::remove_dir_all(out).unwrap();
+}
+
+#[test]
+fn fly_without_a_vehicle_exits_with_the_no_heartbeat_code() {
+    let status = gustpilot()
+        .args([
+            "fly",
+            "--listen",
+            "127.0.0.1:14549",
+            "--target",
+            "1,1,3",
+            "--connect-timeout",
+            "1",
+        ])
+        .output()
+        .unwrap();
+    assert_eq!(
+        status.status.code(),
+        Some(2),
+        "{}",
+        String::from_utf8_lossy(&status.stderr)
+    );
+    assert!(String::from_utf8_lossy(&status.stderr).contains("no heartbeat"));
+}
+
+#[test]
+fn the_demo_flies_its_mission_through_two_processes() {
+    let out = scratch("demo");
+    let status = gustpilot()
+        .args(["demo", "--instance", "7", "--out"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&status.stdout);
+    assert!(
+        status.status.success(),
+        "{stdout}\n{}",
+        String::from_utf8_lossy(&status.stderr)
+    );
+    assert!(stdout.contains("demo summary"), "{stdout}");
+    assert!(stdout.contains("landed and disarmed"), "{stdout}");
+    assert!(out.join("flight.svg").exists());
+    assert!(std::fs::metadata(out.join("vehicle.tlog")).unwrap().len() > 10_000);
+    std::fs::remove_dir_all(out).unwrap();
+}

@@ -1,0 +1,238 @@
+//! The task end to end: the PID reaches a target, both backends give the same episode, an evaluation
+//! repeats exactly, learned controllers load and fly from a policy file.
+
+use std::net::SocketAddr;
+use std::time::Duration;
+
+use gustpilot::control::ControlLimits;
+use gustpilot::env::{InProcess, OverMavlink};
+use gustpilot::eval::{self, run_episode};
+use gustpilot::nn::{ControllerKind, PolicyNet};
+use gustpilot::policy::{FixedPid, LearningBased, ModelFree, Policy};
+use gustpilot::scenario::Scenario;
+use gustpilot::task::{EpisodeSpec, LB_OBS, MF_OBS};
+use gustpilot_bridge::autopilot::{Autopilot, AutopilotConfig};
+use gustpilot_bridge::vehicle::{self, Clock, LinkConfig, VehicleConfig};
+
+fn spec(target: [f64; 3], gust_seed: u64) -> EpisodeSpec {
+    EpisodeSpec {
+        index: 0,
+        target,
+        gust_seed,
+    }
+}
+
+#[test]
+fn the_fixed_pid_reaches_a_target_in_calm_air() {
+    let sc = Scenario::calm();
+    let mut env = InProcess::new(&sc).unwrap();
+    let mut pid = FixedPid::new(&sc.limits);
+    let r = run_episode(
+        &mut env,
+        &mut pid,
+        &spec([12.0, -8.0, 6.0], 0),
+        &sc,
+        1.0,
+        1000,
+        true,
+    )
+    .unwrap();
+    assert!(r.success(), "{r:?}");
+    assert!(r.final_distance_m <= 1.0);
+    let traj = r.trajectory.unwrap();
+    assert_eq!(traj.len() as u32, r.steps + 1);
+    assert!(
+        (traj[0].pos[2] - 3.0).abs() < 1e-3,
+        "starts at 3 m: {:?}",
+        traj[0].pos
+    );
+}
+
+fn free_port() -> u16 {
+    std::net::UdpSocket::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
+}
+
+#[test]
+fn one_seed_gives_the_same_episodes_in_process_and_over_mavlink() {
+    let sc = Scenario::paper();
+    let episodes = eval::evaluation_episodes(&sc, Some(3));
+    // In process.
+    let mut env = InProcess::new(&sc).unwrap();
+    let mut pid = FixedPid::new(&sc.limits);
+    let local: Vec<_> = episodes
+        .iter()
+        .map(|e| run_episode(&mut env, &mut pid, e, &sc, 1.0, 300, false).unwrap())
+        .collect();
+    // Over MAVLink, through a lockstep vehicle on loopback.
+    let client_port = free_port();
+    let client_addr: SocketAddr = format!("127.0.0.1:{client_port}").parse().unwrap();
+    let gcs_sink = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+    let gcs = LinkConfig {
+        local: "127.0.0.1:0".parse().unwrap(),
+        remote: gcs_sink.local_addr().unwrap(),
+    };
+    let offboard = LinkConfig {
+        local: "127.0.0.1:0".parse().unwrap(),
+        remote: client_addr,
+    };
+    let (tx, rx) = tokio::sync::oneshot::channel::<()>();
+    let sim = sc.sim.clone();
+    let ap_cfg = AutopilotConfig {
+        origin_enu: sc.origin_enu,
+        start_altitude_m: sc.task.start_altitude_m,
+        ..Default::default()
+    };
+    let thread = std::thread::spawn(move || {
+        let rt = tokio::runtime::Builder::new_current_thread()
+            .enable_all()
+            .build()
+            .unwrap();
+        rt.block_on(async move {
+            let links = vehicle::bind(gcs, offboard).await.unwrap();
+            let ap = Autopilot::new(&ap_cfg, sim).unwrap();
+            let cfg = VehicleConfig {
+                clock: Clock::Lockstep {
+                    agent_period_s: 0.05,
+                },
+                ..Default::default()
+            };
+            vehicle::run(links, ap, cfg, async {
+                let _ = rx.await;
+            })
+            .await
+            .unwrap()
+        })
+    });
+    let mut remote_env =
+        OverMavlink::connect(client_addr, &sc.limits, Duration::from_secs(10)).unwrap();
+    let mut pid = FixedPid::new(&sc.limits);
+    let remote: Vec<_> = episodes
+        .iter()
+        .map(|e| run_episode(&mut remote_env, &mut pid, e, &sc, 1.0, 300, false).unwrap())
+        .collect();
+    let _ = tx.send(());
+    thread.join().unwrap();
+    drop(gcs_sink);
+    for (a, b) in local.iter().zip(&remote) {
+        assert_eq!(a.steps, b.steps);
+        assert_eq!(a.outcome, b.outcome);
+        assert_eq!(
+            a.total_reward.to_bits(),
+            b.total_reward.to_bits(),
+            "bit-identical rewards"
+        );
+        assert_eq!(a.final_distance_m.to_bits(), b.final_distance_m.to_bits());
+    }
+}
+
+#[test]
+fn an_evaluation_repeats_exactly_with_one_seed() {
+    let sc = Scenario::paper();
+    let episodes = eval::evaluation_episodes(&sc, Some(6));
+    let run = || {
+        let rs = eval::run_parallel(
+            &episodes,
+            &sc,
+            2,
+            |_| false,
+            || Ok((InProcess::new(&sc)?, FixedPid::new(&sc.limits))),
+            || {},
+        )
+        .unwrap();
+        eval::summarize("pid", &rs)
+    };
+    let a = run();
+    let b = run();
+    assert_eq!(a, b);
+    assert_eq!(a.episodes, 6);
+    // Another episode seed gives other episodes.
+    let mut sc2 = sc.clone();
+    sc2.eval_seed += 1;
+    let other = eval::evaluation_episodes(&sc2, Some(6));
+    assert_ne!(other[0].target, episodes[0].target);
+}
+
+fn write_policy(
+    kind: ControllerKind,
+    obs: usize,
+    act: usize,
+    low: Vec<f32>,
+    high: Vec<f32>,
+) -> std::path::PathBuf {
+    let dir = std::env::temp_dir().join(format!("gustpilot-policy-{}-{kind}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("policy.safetensors");
+    PolicyNet::random(kind, obs, act, &[32, 32], 7, low, high)
+        .save(&path)
+        .unwrap();
+    path
+}
+
+#[test]
+fn learned_controllers_load_a_policy_file_and_fly_within_their_limits() {
+    let sc = Scenario::paper();
+    let lim = ControlLimits::default();
+    let lb_path = write_policy(
+        ControllerKind::Lb,
+        6 * LB_OBS,
+        9,
+        vec![-0.01; 9],
+        vec![0.01; 9],
+    );
+    let mg = (lim.mass_kg * lim.gravity_m_s2) as f32;
+    let a = lim.max_tilt_rad as f32;
+    let mf_path = write_policy(
+        ControllerKind::Mf,
+        6 * MF_OBS,
+        3,
+        vec![-a, -a, mg],
+        vec![a, a, mg + 3.0 * lim.mass_kg as f32],
+    );
+    let mut env = InProcess::new(&sc).unwrap();
+    let mut lb = LearningBased::new(PolicyNet::load(&lb_path).unwrap(), &lim).unwrap();
+    let r = run_episode(
+        &mut env,
+        &mut lb,
+        &spec([10.0, 10.0, 5.0], 3),
+        &sc,
+        1.0,
+        200,
+        false,
+    )
+    .unwrap();
+    assert!(r.steps > 0 && r.total_reward.is_finite());
+    // The taus moved, stayed sorted and bounded.
+    let taus = lb.taus();
+    assert_ne!(
+        taus,
+        gustpilot::control::PolePlacementPid::nominal().taus(),
+        "the policy tuned the poles"
+    );
+    for axis in taus.chunks(3) {
+        assert!(axis[0] >= axis[1] && axis[1] >= axis[2] && axis[2] >= 5e-3 && axis[0] <= 3.0);
+    }
+    let mut mf = ModelFree::new(PolicyNet::load(&mf_path).unwrap(), &lim).unwrap();
+    mf.reset(&Default::default(), [1.0, 1.0, 1.0]);
+    let cmd = mf.act(&Default::default(), [1.0, 1.0, 1.0], 0.05);
+    assert!(cmd.roll_rad.abs() <= lim.max_tilt_rad + 1e-9 && cmd.thrust_n >= f64::from(mg) - 1e-6);
+    let r = run_episode(
+        &mut env,
+        &mut mf,
+        &spec([10.0, 10.0, 5.0], 3),
+        &sc,
+        1.0,
+        200,
+        false,
+    )
+    .unwrap();
+    assert!(r.steps > 0 && r.total_reward.is_finite());
+    // A policy for the other controller is refused with a clear message.
+    let e = LearningBased::new(PolicyNet::load(&mf_path).unwrap(), &lim)
+        .err()
+        .unwrap();
+    assert!(e.to_string().contains("mf"), "{e}");
+}
