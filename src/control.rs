@@ -72,6 +72,12 @@ pub struct ControlLimits {
     pub max_tilt_rad: f64,
     /// Thrust headroom above hover, m/s^2: `T` in `[m g, m (g + max_extra_accel_m_s2)]` (paper: 3).
     pub max_extra_accel_m_s2: f64,
+    /// Thrust margin below hover, m/s^2: the lower bound is `m (g - max_descent_accel_m_s2)`. The paper
+    /// (and the default) has 0: `T >= m g`, so the vehicle can descend only by tilting.
+    pub max_descent_accel_m_s2: f64,
+    /// PID integrator clamping (conditional integration) while an axis saturates. The paper says
+    /// nothing; off by default is the paper's plain integral (see docs/scenario.md for both).
+    pub anti_windup: bool,
 }
 
 impl Default for ControlLimits {
@@ -81,6 +87,8 @@ impl Default for ControlLimits {
             gravity_m_s2: 9.81,
             max_tilt_rad: std::f64::consts::FRAC_PI_6,
             max_extra_accel_m_s2: 3.0,
+            max_descent_accel_m_s2: 0.0,
+            anti_windup: false,
         }
     }
 }
@@ -108,12 +116,22 @@ impl ControlLimits {
                 "finite and >= 0",
             );
         }
+        if !(self.max_descent_accel_m_s2.is_finite()
+            && (0.0..self.gravity_m_s2).contains(&self.max_descent_accel_m_s2))
+        {
+            return bad(
+                "max_descent_accel_m_s2",
+                self.max_descent_accel_m_s2,
+                "finite, >= 0 and < g",
+            );
+        }
         Ok(())
     }
 
-    /// Lowest collective thrust, N: `m g` (hover; the vehicle descends only by tilting).
+    /// Lowest collective thrust, N: `m (g - max_descent_accel_m_s2)`; by default `m g` (hover: the
+    /// vehicle descends only by tilting).
     pub fn min_thrust_n(&self) -> f64 {
-        self.mass_kg * self.gravity_m_s2
+        self.mass_kg * (self.gravity_m_s2 - self.max_descent_accel_m_s2)
     }
 
     /// Highest collective thrust, N: `m (g + max_extra_accel_m_s2)`.
@@ -352,15 +370,36 @@ impl PolePlacementPid {
         let dt_ok = dt_s.is_finite() && dt_s > 0.0;
         let axis_of_world = [PITCH, ROLL, THRUST];
         let mut u = [0.0; 3];
+        let mut added = [0.0; 3];
         for w in 0..3 {
             let dz = e[w] * dt_s;
             if dt_ok && dz.is_finite() {
                 self.integral[w] += dz;
+                added[w] = dz;
             }
             let g = self.axis_gains(axis_of_world[w]);
             u[w] = -g.ki * self.integral[w] - g.kp * e[w] - g.kd * v[w];
         }
-        (accel_to_low_level(u, yaw_rad, limits), u)
+        let cmd = accel_to_low_level(u, yaw_rad, limits);
+        if limits.anti_windup {
+            // Conditional integration: an axis whose command is saturated does not integrate in the
+            // direction that drives it further into saturation.
+            let t_over_m = cmd.thrust_n / limits.mass_kg;
+            let h_max = t_over_m * limits.max_tilt_rad.tan();
+            let saturated = [
+                u[0].abs() > h_max,
+                u[1].abs() > h_max,
+                u[2] > limits.max_extra_accel_m_s2 || u[2] < -limits.max_descent_accel_m_s2,
+            ];
+            for w in 0..3 {
+                let g = self.axis_gains(axis_of_world[w]);
+                // The increment moved u by -ki * added; undo it if that was further out.
+                if saturated[w] && (-g.ki * added[w]) * u[w] > 0.0 {
+                    self.integral[w] -= added[w];
+                }
+            }
+        }
+        (cmd, u)
     }
 
     /// Back to the start of an episode: integral 0 and taus nominal.

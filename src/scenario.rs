@@ -37,7 +37,7 @@ pub fn paper_gusts() -> RandomGustConfig {
         first_start_s: [2.0, 10.0],
         gap_s: [3.0, 10.0],
         duration_s: [1.0, 3.0],
-        force_n: [1.0, 4.0],
+        force_n: [2.0, 6.0],
         azimuth_deg: [0.0, 360.0],
         ..Default::default()
     }
