@@ -12,7 +12,7 @@ use gustpilot::policy::{FixedPid, LearningBased, ModelFree, Policy};
 use gustpilot::scenario::Scenario;
 use gustpilot::task::{EpisodeSpec, LB_OBS, MF_OBS};
 use gustpilot_bridge::autopilot::{Autopilot, AutopilotConfig};
-use gustpilot_bridge::vehicle::{self, Clock, LinkConfig, VehicleConfig};
+use gustpilot_bridge::vehicle::{Clock, LinkConfig, VehicleConfig, VehicleThread};
 
 fn spec(target: [f64; 3], gust_seed: u64) -> EpisodeSpec {
     EpisodeSpec {
@@ -79,34 +79,19 @@ fn one_seed_gives_the_same_episodes_in_process_and_over_mavlink() {
         local: "127.0.0.1:0".parse().unwrap(),
         remote: client_addr,
     };
-    let (tx, rx) = tokio::sync::oneshot::channel::<()>();
-    let sim = sc.sim.clone();
     let ap_cfg = AutopilotConfig {
         origin_enu: sc.origin_enu,
         start_altitude_m: sc.task.start_altitude_m,
         ..Default::default()
     };
-    let thread = std::thread::spawn(move || {
-        let rt = tokio::runtime::Builder::new_current_thread()
-            .enable_all()
-            .build()
-            .unwrap();
-        rt.block_on(async move {
-            let links = vehicle::bind(gcs, offboard).await.unwrap();
-            let ap = Autopilot::new(&ap_cfg, sim).unwrap();
-            let cfg = VehicleConfig {
-                clock: Clock::Lockstep {
-                    agent_period_s: 0.05,
-                },
-                ..Default::default()
-            };
-            vehicle::run(links, ap, cfg, async {
-                let _ = rx.await;
-            })
-            .await
-            .unwrap()
-        })
-    });
+    let cfg = VehicleConfig {
+        clock: Clock::Lockstep {
+            agent_period_s: 0.05,
+        },
+        ..Default::default()
+    };
+    let ap = Autopilot::new(&ap_cfg, sc.sim.clone()).unwrap();
+    let vehicle = VehicleThread::spawn(gcs, offboard, ap, cfg).unwrap();
     let mut remote_env =
         OverMavlink::connect(client_addr, &sc.limits, Duration::from_secs(10)).unwrap();
     let mut pid = FixedPid::new(&sc.limits);
@@ -114,8 +99,7 @@ fn one_seed_gives_the_same_episodes_in_process_and_over_mavlink() {
         .iter()
         .map(|e| run_episode(&mut remote_env, &mut pid, e, &sc, 1.0, 300, false).unwrap())
         .collect();
-    let _ = tx.send(());
-    thread.join().unwrap();
+    vehicle.stop().unwrap();
     drop(gcs_sink);
     for (a, b) in local.iter().zip(&remote) {
         assert_eq!(a.steps, b.steps);

@@ -12,7 +12,7 @@ use std::time::{Duration, Instant};
 
 use gustpilot_bridge::autopilot::{Autopilot, AutopilotConfig};
 use gustpilot_bridge::client::Client;
-use gustpilot_bridge::vehicle::{self, Clock, LinkConfig, VehicleConfig};
+use gustpilot_bridge::vehicle::{Clock, LinkConfig, VehicleConfig, VehicleThread};
 use gustpilot_sim::SimConfig;
 use nalgebra::UnitQuaternion;
 
@@ -58,7 +58,6 @@ fn lockstep_round_trips(binary: &str, steps: usize) -> f64 {
 
 fn setpoint_delays(seconds: f64) -> Vec<f64> {
     let client = Client::bind("127.0.0.1:0".parse().unwrap()).unwrap();
-    let client_addr = client.local_addr().unwrap();
     let sink = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
     let gcs = LinkConfig {
         local: "127.0.0.1:0".parse().unwrap(),
@@ -66,28 +65,14 @@ fn setpoint_delays(seconds: f64) -> Vec<f64> {
     };
     let offboard = LinkConfig {
         local: "127.0.0.1:0".parse().unwrap(),
-        remote: client_addr,
+        remote: client.local_addr().unwrap(),
     };
-    let (tx, rx) = tokio::sync::oneshot::channel::<()>();
-    let vehicle = std::thread::spawn(move || {
-        let rt = tokio::runtime::Builder::new_current_thread()
-            .enable_all()
-            .build()
-            .unwrap();
-        rt.block_on(async move {
-            let links = vehicle::bind(gcs, offboard).await.unwrap();
-            let ap = Autopilot::new(&AutopilotConfig::default(), SimConfig::default()).unwrap();
-            let cfg = VehicleConfig {
-                clock: Clock::RealTime { speedup: 1.0 },
-                ..Default::default()
-            };
-            vehicle::run(links, ap, cfg, async {
-                let _ = rx.await;
-            })
-            .await
-            .unwrap()
-        })
-    });
+    let ap = Autopilot::new(&AutopilotConfig::default(), SimConfig::default()).unwrap();
+    let cfg = VehicleConfig {
+        clock: Clock::RealTime { speedup: 1.0 },
+        ..Default::default()
+    };
+    let vehicle = VehicleThread::spawn(gcs, offboard, ap, cfg).unwrap();
     let mut c = client;
     c.wait_heartbeat(T).unwrap();
     let level = UnitQuaternion::identity();
@@ -100,8 +85,7 @@ fn setpoint_delays(seconds: f64) -> Vec<f64> {
             let _ = c.recv(next.saturating_duration_since(Instant::now()));
         }
     }
-    let _ = tx.send(());
-    let mut d = vehicle.join().unwrap().setpoint_delays_s;
+    let mut d = vehicle.stop().unwrap().setpoint_delays_s;
     d.sort_by(f64::total_cmp);
     d
 }

@@ -834,6 +834,8 @@ impl Autopilot {
         } else {
             self.seed + 1
         };
+        // Sim time of the episode that ends: telemetry time runs on across resets.
+        let elapsed = self.sim.state().time_s;
         // Wind and gust parameters take effect here.
         let mut cfg = self.sim_config.clone();
         self.params.apply_wind(&mut cfg.wind);
@@ -873,11 +875,8 @@ impl Autopilot {
                 RotorStart::Stopped
             },
         };
-        self.time_offset_s += self.sim.state().time_s;
-        if let Some(t) = &mut self.last_setpoint_s {
-            // Keep the offboard timer relative to the new episode's clock.
-            *t -= 0.0;
-        }
+        self.time_offset_s += elapsed;
+        // The offboard timer needs no adjustment: time_s() runs on across resets.
         if self.sim.reset(&init, self.seed).is_err() {
             return;
         }

@@ -363,3 +363,83 @@ pub async fn run(
     summary.sim_time_s = ap.time_s();
     Ok(summary)
 }
+
+/// A vehicle running on a thread of its own (a current-thread runtime), for tests, benchmarks and
+/// tools that want a vehicle without a second process.
+pub struct VehicleThread {
+    /// The local addresses bound (GCS, offboard).
+    pub local_addrs: [SocketAddr; 2],
+    stop: Option<tokio::sync::oneshot::Sender<()>>,
+    thread: Option<std::thread::JoinHandle<Result<RunSummary, BridgeError>>>,
+}
+
+impl VehicleThread {
+    /// Binds both links and runs `autopilot` until [`VehicleThread::stop`].
+    pub fn spawn(
+        gcs: LinkConfig,
+        offboard: LinkConfig,
+        autopilot: Autopilot,
+        config: VehicleConfig,
+    ) -> Result<Self, BridgeError> {
+        let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
+        let (addr_tx, addr_rx) = std::sync::mpsc::channel();
+        let thread = std::thread::spawn(move || {
+            let rt = tokio::runtime::Builder::new_current_thread()
+                .enable_all()
+                .build()
+                .map_err(|e| BridgeError::Io {
+                    context: "starting the vehicle's runtime".into(),
+                    source: e,
+                })?;
+            rt.block_on(async move {
+                let links = match bind(gcs, offboard).await {
+                    Ok(l) => l,
+                    Err(e) => {
+                        let _ = addr_tx.send(None);
+                        return Err(e);
+                    }
+                };
+                let _ = addr_tx.send(links.local_addrs().ok());
+                run(links, autopilot, config, async {
+                    let _ = stop_rx.await;
+                })
+                .await
+            })
+        });
+        match addr_rx.recv() {
+            Ok(Some(local_addrs)) => Ok(Self {
+                local_addrs,
+                stop: Some(stop_tx),
+                thread: Some(thread),
+            }),
+            _ => Err(thread
+                .join()
+                .ok()
+                .and_then(Result::err)
+                .unwrap_or_else(|| BridgeError::Param("the vehicle thread died".into()))),
+        }
+    }
+
+    /// Stops the vehicle and returns what it saw.
+    pub fn stop(mut self) -> Result<RunSummary, BridgeError> {
+        self.shutdown()
+    }
+
+    fn shutdown(&mut self) -> Result<RunSummary, BridgeError> {
+        if let Some(s) = self.stop.take() {
+            let _ = s.send(());
+        }
+        match self.thread.take() {
+            Some(t) => t
+                .join()
+                .unwrap_or_else(|_| Err(BridgeError::Param("the vehicle thread panicked".into()))),
+            None => Ok(RunSummary::default()),
+        }
+    }
+}
+
+impl Drop for VehicleThread {
+    fn drop(&mut self) {
+        let _ = self.shutdown();
+    }
+}

@@ -341,3 +341,34 @@ fn unknown_and_unsupported_commands_are_answered() {
     );
     assert_eq!(h.unsupported_command, None);
 }
+
+#[test]
+fn wind_parameters_take_effect_at_the_reset_and_time_runs_on() {
+    let mut ap = new_ap();
+    run(&mut ap, 2.0);
+    let before = ap.time_s();
+    ap.set_param("SIM_GUST_ENABLE", ParamValue::I32(1)).unwrap();
+    // Not before the reset: no gusts yet.
+    let mut forced = false;
+    for _ in 0..300 {
+        run(&mut ap, 0.1);
+        forced |= ap.state().wind_force_enu.norm() > 0.0;
+    }
+    assert!(!forced);
+    let (r, _) = command(
+        &mut ap,
+        MavCmd::MAV_CMD_USER_1,
+        [0.0, 0.0, -5.0, 0.0, 3.0, 0.0, 0.0],
+    );
+    assert_eq!(r, MavResult::MAV_RESULT_ACCEPTED);
+    assert!(
+        ap.time_s() >= before + 30.0,
+        "time runs on across the reset: {}",
+        ap.time_s()
+    );
+    for _ in 0..300 {
+        run(&mut ap, 0.1);
+        forced |= ap.state().wind_force_enu.norm() > 0.0;
+    }
+    assert!(forced, "gusts after the reset");
+}
