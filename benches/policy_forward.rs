@@ -9,8 +9,19 @@ use criterion::{Criterion, criterion_group, criterion_main};
 use gustpilot::nn::{ControllerKind, PolicyNet};
 
 fn bench(c: &mut Criterion) {
-    for (name, kind, obs, act) in [("lb_276x256x256x9", ControllerKind::Lb, 276, 9), ("mf_114x256x256x3", ControllerKind::Mf, 114, 3)] {
-        let net = PolicyNet::random(kind, obs, act, &[256, 256], 1, vec![-1.0; act], vec![1.0; act]);
+    for (name, kind, obs, act) in [
+        ("lb_276x256x256x9", ControllerKind::Lb, 276, 9),
+        ("mf_114x256x256x3", ControllerKind::Mf, 114, 3),
+    ] {
+        let net = PolicyNet::random(
+            kind,
+            obs,
+            act,
+            &[256, 256],
+            1,
+            vec![-1.0; act],
+            vec![1.0; act],
+        );
         let mut scratch = net.scratch();
         let state: Vec<f64> = (0..obs).map(|i| (i as f64 * 0.37).sin()).collect();
         let mut out = vec![0.0; act];

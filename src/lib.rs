@@ -18,6 +18,8 @@ pub mod fly;
 pub mod nn;
 pub mod plot;
 pub mod policy;
+#[cfg(feature = "train")]
+pub mod sac;
 pub mod scenario;
 pub mod simulate;
 pub mod task;

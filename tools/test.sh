@@ -1,8 +1,10 @@
 #!/usr/bin/env bash
-# The test command (README): every Rust test, then the Python client tests (pymavlink, MAVProxy,
-# MAVSDK) against the real `gustpilot sim` binary. Installs what it needs (tools/setup-python.sh).
+# The test command (README): every Rust test (with the `train` feature, so the SAC code is tested
+# too: tools/setup-libtorch.sh provides libtorch), then the Python client tests (pymavlink, MAVProxy,
+# MAVSDK) against the real `gustpilot sim` binary (tools/setup-python.sh provides the venv).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
-cargo test --workspace
+tools/setup-libtorch.sh
+cargo test --workspace --features train
 tools/pytest.sh "$@"
