@@ -154,31 +154,7 @@ impl InProcess {
     }
 
     fn command(&mut self, what: &'static str, cmd: MavCmd, p: [f32; 7]) -> Result<(), EnvError> {
-        let msg = MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
-            param1: p[0],
-            param2: p[1],
-            param3: p[2],
-            param4: p[3],
-            param5: p[4],
-            param6: p[5],
-            param7: p[6],
-            command: cmd,
-            target_system: 1,
-            target_component: 1,
-            confirmation: 0,
-        });
-        self.out.clear();
-        self.ap
-            .handle(LinkId::Offboard, Incoming::Message(ME, msg), &mut self.out);
-        let result = self
-            .out
-            .iter()
-            .find_map(|o| match &o.msg {
-                MavMessage::COMMAND_ACK(a) if a.command == cmd => Some(a.result),
-                _ => None,
-            })
-            .unwrap_or(MavResult::MAV_RESULT_FAILED);
-        self.out.clear();
+        let (result, _) = self.ap.command_long(LinkId::Offboard, ME, cmd, p);
         if result == MavResult::MAV_RESULT_ACCEPTED {
             Ok(())
         } else {

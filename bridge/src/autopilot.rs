@@ -452,6 +452,40 @@ impl Autopilot {
         }
     }
 
+    /// Sends this autopilot a COMMAND_LONG from `from` on `link`, as a value (no sockets), and returns
+    /// its COMMAND_ACK result with everything it produced: for in-process drivers and tests.
+    pub fn command_long(
+        &mut self,
+        link: LinkId,
+        from: MavHeader,
+        command: MavCmd,
+        p: [f32; 7],
+    ) -> (MavResult, Vec<Out>) {
+        let msg = MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+            param1: p[0],
+            param2: p[1],
+            param3: p[2],
+            param4: p[3],
+            param5: p[4],
+            param6: p[5],
+            param7: p[6],
+            command,
+            target_system: SYSTEM_ID,
+            target_component: 0,
+            confirmation: 0,
+        });
+        let mut out = Vec::new();
+        self.handle_message(link, from, msg, &mut out);
+        let result = out
+            .iter()
+            .find_map(|o| match &o.msg {
+                MavMessage::COMMAND_ACK(a) if a.command == command => Some(a.result),
+                _ => None,
+            })
+            .unwrap_or(MavResult::MAV_RESULT_FAILED);
+        (result, out)
+    }
+
     fn handle_message(
         &mut self,
         link: LinkId,

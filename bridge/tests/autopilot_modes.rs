@@ -15,28 +15,13 @@ const GCS: MavHeader = MavHeader {
 };
 
 fn command(ap: &mut Autopilot, cmd: MavCmd, p: [f32; 7]) -> (MavResult, Vec<Out>) {
-    let mut out = Vec::new();
-    let msg = MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
-        param1: p[0],
-        param2: p[1],
-        param3: p[2],
-        param4: p[3],
-        param5: p[4],
-        param6: p[5],
-        param7: p[6],
-        command: cmd,
-        target_system: 1,
-        target_component: 0, // pymavlink style
-        confirmation: 0,
-    });
-    ap.handle(LinkId::Gcs, Incoming::Message(GCS, msg), &mut out);
-    let result = out
-        .iter()
-        .find_map(|o| match &o.msg {
-            MavMessage::COMMAND_ACK(a) if a.command == cmd => Some(a.result),
-            _ => None,
-        })
-        .expect("every command is acknowledged");
+    // Target component 0, as pymavlink sends every command.
+    let (result, out) = ap.command_long(LinkId::Gcs, GCS, cmd, p);
+    assert!(
+        out.iter()
+            .any(|o| matches!(&o.msg, MavMessage::COMMAND_ACK(a) if a.command == cmd)),
+        "every command is acknowledged"
+    );
     (result, out)
 }
 
