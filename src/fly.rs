@@ -242,7 +242,10 @@ pub fn run(
                 )));
             }
             if !opts.lockstep {
-                std::thread::sleep(period);
+                let next = Instant::now() + period;
+                while Instant::now() < next {
+                    let _ = c.recv(next.saturating_duration_since(Instant::now()));
+                }
             }
             obs = current(&mut c, opts, &hold, obs.euler[2], hover, scenario, t)?;
         }
@@ -387,6 +390,8 @@ fn current(
     c.set_attitude(&q, thrust).map_err(link)?;
     // Real time: the newest ODOMETRY (30 Hz on the offboard link); the link counts as lost when none
     // has arrived for 2 s.
+    // Take in everything that has arrived, so the state is the newest, not the oldest queued.
+    while c.recv(Duration::from_micros(200)).map_err(link)?.is_some() {}
     let deadline = Instant::now() + Duration::from_secs(2);
     loop {
         let fresh = c

@@ -162,3 +162,40 @@ fn the_demo_flies_its_mission_through_two_processes() {
     assert!(std::fs::metadata(out.join("vehicle.tlog")).unwrap().len() > 10_000);
     std::fs::remove_dir_all(out).unwrap();
 }
+
+#[test]
+fn fly_in_real_time_takes_off_reaches_the_target_and_lands() {
+    // Regression: in real time the controller must read the newest telemetry, not the oldest queued.
+    let out = scratch("fly-rt");
+    let _sim = Kill(
+        gustpilot()
+            .args(["sim", "--instance", "8", "--log", "warn"])
+            .stdout(std::process::Stdio::null())
+            .spawn()
+            .unwrap(),
+    );
+    let status = gustpilot()
+        .args([
+            "fly",
+            "--listen",
+            "127.0.0.1:14548",
+            "--target",
+            "8,-6,5",
+            "--out",
+        ])
+        .arg(&out)
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&status.stdout);
+    assert!(
+        status.status.success(),
+        "{stdout}\n{}",
+        String::from_utf8_lossy(&status.stderr)
+    );
+    assert!(
+        stdout.contains("taking off") && stdout.contains("reached 1/1 targets"),
+        "{stdout}"
+    );
+    assert!(stdout.contains("landed and disarmed"), "{stdout}");
+    std::fs::remove_dir_all(out).unwrap();
+}
