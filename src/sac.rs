@@ -417,6 +417,59 @@ impl Sac {
         });
     }
 
+    /// The policy as a `gustpilot-policy/1` file for the pure-Rust forward pass: the actor's layers
+    /// (their tch names are the file's tensor names), the observation statistics it was trained with
+    /// and the action bounds.
+    pub fn export(
+        &self,
+        kind: crate::nn::ControllerKind,
+        obs_mean: &[f32],
+        obs_var: &[f32],
+        metadata: std::collections::BTreeMap<String, String>,
+    ) -> Result<crate::nn::PolicyNet, crate::nn::PolicyFileError> {
+        let vars = self.pi_vs.variables();
+        let linear = |name: &str| -> Result<crate::nn::Linear, crate::nn::PolicyFileError> {
+            let get = |suffix: &str| {
+                vars.get(&format!("{name}.{suffix}")).ok_or_else(|| {
+                    crate::nn::PolicyFileError::Format(format!("no variable {name}.{suffix}"))
+                })
+            };
+            let w = get("weight")?;
+            let size = w.size();
+            let to_vec = |t: &Tensor| -> Result<Vec<f32>, crate::nn::PolicyFileError> {
+                Vec::<f32>::try_from(t.to_kind(Kind::Float).flatten(0, -1))
+                    .map_err(|e| crate::nn::PolicyFileError::Format(e.to_string()))
+            };
+            Ok(crate::nn::Linear {
+                out_dim: size[0] as usize,
+                in_dim: size[1] as usize,
+                weight: to_vec(w)?,
+                bias: to_vec(get("bias")?)?,
+            })
+        };
+        let mut layers = Vec::new();
+        for i in 0..self.cfg.hidden.len() {
+            layers.push(linear(&format!("actor.l{i}"))?);
+        }
+        let low: Vec<f32> = Vec::<f32>::try_from(&self.actor.low)
+            .map_err(|e| crate::nn::PolicyFileError::Format(e.to_string()))?;
+        let high: Vec<f32> = Vec::<f32>::try_from(&self.actor.low + &self.actor.scale * 2.0)
+            .map_err(|e| crate::nn::PolicyFileError::Format(e.to_string()))?;
+        let net = crate::nn::PolicyNet {
+            kind,
+            layers,
+            mean_head: linear("actor.mean")?,
+            negative_slope: 0.01,
+            obs_mean: obs_mean.to_vec(),
+            obs_var: obs_var.to_vec(),
+            action_low: low,
+            action_high: high,
+            metadata,
+        };
+        net.validate()?;
+        Ok(net)
+    }
+
     /// Every variable of every network, by network (for tests and checkpoints).
     pub fn stores(&self) -> [(&'static str, &nn::VarStore); 5] {
         [
@@ -546,6 +599,48 @@ mod tests {
         assert_eq!(rb.len(), 10, "capacity bounds the buffer");
         let plain = rb.sample_indices(8, false, &mut uniform);
         assert_eq!(plain.len(), 8);
+    }
+
+    #[test]
+    fn the_exported_pure_rust_forward_equals_the_tch_forward() {
+        tch::manual_seed(3);
+        let (obs, act) = (276usize, 9usize);
+        let low = vec![-0.01f32; act];
+        let high = vec![0.01f32; act];
+        let sac = Sac::new(obs, &low, &high, SacConfig::default()).unwrap();
+        let mean: Vec<f32> = (0..obs).map(|i| (i as f32 * 0.1).sin()).collect();
+        let var: Vec<f32> = (0..obs).map(|i| 0.5 + (i % 7) as f32).collect();
+        let net = sac
+            .export(
+                crate::nn::ControllerKind::Lb,
+                &mean,
+                &var,
+                Default::default(),
+            )
+            .unwrap();
+        // Round trip through the file format too.
+        let net = crate::nn::PolicyNet::from_bytes(&net.to_bytes().unwrap()).unwrap();
+        let mut worst: f64 = 0.0;
+        for k in 0..20 {
+            let raw: Vec<f64> = (0..obs)
+                .map(|i| ((i * 13 + k * 7) as f64 * 0.37).sin() * 3.0)
+                .collect();
+            let mut x = vec![0f32; obs];
+            net.standardize_into(&raw, &mut x);
+            let tch_action = tch::no_grad(|| {
+                sac.actor
+                    .deterministic(&Tensor::from_slice(&x).view([1, obs as i64]))
+            });
+            let rust_action = net.act(&raw);
+            for (j, r) in rust_action.iter().enumerate() {
+                let t = tch_action.double_value(&[0, j as i64]);
+                worst = worst.max((t - r).abs() / f64::from(high[j] - low[j]));
+            }
+        }
+        assert!(
+            worst < 1e-5,
+            "largest difference, relative to the action range: {worst:e}"
+        );
     }
 
     #[test]
