@@ -81,36 +81,38 @@ impl Drop for Kill {
     }
 }
 
-#[test]
-fn fly_against_sim_over_loopback_reaches_its_target_and_lands() {
-    let out = scratch("fly");
-    // Instance 6: the vehicle sends its offboard traffic to 127.0.0.1:14546.
-    let _sim = Kill(
-        gustpilot()
-            .args(["sim", "--lockstep", "--instance", "6", "--log", "warn"])
-            .stdout(std::process::Stdio::null())
-            .spawn()
-            .unwrap(),
-    );
-    let status = gustpilot()
-        .args([
-            "fly",
-            "--lockstep",
-            "--listen",
-            "127.0.0.1:14546",
-            "--target",
-            "8,-6,5",
-            "--out",
-        ])
-        .arg(&out)
-        .output()
-        .unwrap();
-    let stdout = String::from_utf8_lossy(&status.stdout);
+/// Starts `gustpilot sim` on `instance` and flies `fly --target 8,-6,5` against it; returns fly's
+/// stdout after checking it exited successfully.
+fn fly_against_sim(instance: u16, lockstep: bool, out: &std::path::Path) -> String {
+    let mut sim = gustpilot();
+    sim.args(["sim", "--instance", &instance.to_string(), "--log", "warn"])
+        .stdout(std::process::Stdio::null());
+    let mut fly = gustpilot();
+    fly.arg("fly")
+        .arg("--listen")
+        .arg(format!("127.0.0.1:{}", 14540 + instance))
+        .args(["--target", "8,-6,5", "--out"])
+        .arg(out);
+    if lockstep {
+        sim.arg("--lockstep");
+        fly.arg("--lockstep");
+    }
+    let _sim = Kill(sim.spawn().unwrap());
+    let status = fly.output().unwrap();
+    let stdout = String::from_utf8_lossy(&status.stdout).into_owned();
     assert!(
         status.status.success(),
         "{stdout}\n{}",
         String::from_utf8_lossy(&status.stderr)
     );
+    stdout
+}
+
+#[test]
+fn fly_against_sim_over_loopback_reaches_its_target_and_lands() {
+    let out = scratch("fly");
+    // Instance 6: the vehicle sends its offboard traffic to 127.0.0.1:14546.
+    let stdout = fly_against_sim(6, true, &out);
     assert!(stdout.contains("reached 1/1 targets"), "{stdout}");
     assert!(stdout.contains("landed and disarmed"), "{stdout}");
     let json = std::fs::read_to_string(out.join("flight.json")).unwrap();
@@ -167,31 +169,7 @@ fn the_demo_flies_its_mission_through_two_processes() {
 fn fly_in_real_time_takes_off_reaches_the_target_and_lands() {
     // Regression: in real time the controller must read the newest telemetry, not the oldest queued.
     let out = scratch("fly-rt");
-    let _sim = Kill(
-        gustpilot()
-            .args(["sim", "--instance", "8", "--log", "warn"])
-            .stdout(std::process::Stdio::null())
-            .spawn()
-            .unwrap(),
-    );
-    let status = gustpilot()
-        .args([
-            "fly",
-            "--listen",
-            "127.0.0.1:14548",
-            "--target",
-            "8,-6,5",
-            "--out",
-        ])
-        .arg(&out)
-        .output()
-        .unwrap();
-    let stdout = String::from_utf8_lossy(&status.stdout);
-    assert!(
-        status.status.success(),
-        "{stdout}\n{}",
-        String::from_utf8_lossy(&status.stderr)
-    );
+    let stdout = fly_against_sim(8, false, &out);
     assert!(
         stdout.contains("taking off") && stdout.contains("reached 1/1 targets"),
         "{stdout}"

@@ -125,12 +125,8 @@ fn the_vehicle_survives_100k_malformed_datagrams_in_offboard() {
         SimConfig::default(),
         ap,
     );
+    let hover = v.arm_offboard();
     let c = &mut v.client;
-    let hover = c.param_read("MPC_THR_HOVER", T).unwrap() as f64;
-    let level = UnitQuaternion::identity();
-    c.lockstep_step(&level, hover, T).unwrap();
-    c.arm(T).unwrap();
-    c.set_px4_mode(6, 0, T).unwrap();
     // The episode starts here: at 5 m, still, rotors at hover (arming state and mode are kept).
     c.reset_simulation([0.0, 0.0, -5.0], 0.0, 1.0, T).unwrap();
     // Facing north (the reset's NED yaw 0) and level: a pure hover.

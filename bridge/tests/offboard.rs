@@ -64,12 +64,8 @@ fn fly_episode(seed: f32) -> Vec<(f32, f32, f32)> {
         ..Default::default()
     };
     let mut v = TestVehicle::start(lockstep(), gusty(), ap);
+    let hover = v.arm_offboard();
     let c = &mut v.client;
-    let hover = c.param_read("MPC_THR_HOVER", T).unwrap() as f64;
-    let level = UnitQuaternion::identity();
-    c.lockstep_step(&level, hover, T).unwrap();
-    c.arm(T).unwrap();
-    c.set_px4_mode(6, 0, T).unwrap();
     c.reset_simulation([0.0, 0.0, -3.0], 0.0, seed, T).unwrap();
     let tilt = UnitQuaternion::from_euler_angles(0.05, -0.05, 0.0);
     let mut out = Vec::new();
@@ -97,12 +93,8 @@ fn a_nose_up_frd_attitude_target_moves_the_vehicle_backwards() {
         ..Default::default()
     };
     let mut v = TestVehicle::start(lockstep(), SimConfig::default(), ap);
+    let hover = v.arm_offboard();
     let c = &mut v.client;
-    let hover = c.param_read("MPC_THR_HOVER", T).unwrap() as f64;
-    let level = UnitQuaternion::identity();
-    c.lockstep_step(&level, hover, T).unwrap();
-    c.arm(T).unwrap();
-    c.set_px4_mode(6, 0, T).unwrap();
     // Facing north, still, at 10 m.
     c.reset_simulation([0.0, 0.0, -10.0], 0.0, 0.0, T).unwrap();
     // MAVLink frames: nose up is a positive FRD pitch, heading north (NED yaw 0).

@@ -18,6 +18,7 @@ pub struct TestVehicle {
 
 pub const T: Duration = Duration::from_secs(5);
 
+#[allow(dead_code)] // each test binary uses a different part
 impl TestVehicle {
     pub fn start(clock: Clock, sim: SimConfig, ap: AutopilotConfig) -> Self {
         let mut client = Client::bind("127.0.0.1:0".parse().unwrap()).unwrap();
@@ -43,6 +44,18 @@ impl TestVehicle {
             vehicle,
             _gcs_sink: gcs_sink,
         }
+    }
+
+    /// Reads MPC_THR_HOVER, sends one level setpoint (one step in lockstep), arms and takes OFFBOARD.
+    /// Returns the hover thrust fraction.
+    pub fn arm_offboard(&mut self) -> f64 {
+        let c = &mut self.client;
+        let hover = f64::from(c.param_read("MPC_THR_HOVER", T).unwrap());
+        c.lockstep_step(&nalgebra::UnitQuaternion::identity(), hover, T)
+            .unwrap();
+        c.arm(T).unwrap();
+        c.set_px4_mode(6, 0, T).unwrap();
+        hover
     }
 
     pub fn stop(self) -> RunSummary {
