@@ -1,33 +1,57 @@
 //! Soft Actor-Critic as the paper used it: the original algorithm (Haarnoja et al. 2018) with a state
 //! value network V and its Polyak-averaged target, clipped double Q, a tanh-squashed Gaussian policy,
 //! a fixed temperature, and Combined Experience Replay (each batch holds the newest transition).
+//! SAC v2 (Haarnoja et al. 2018b: no V, twin target Q networks, automatic temperature) is an option.
 //!
-//! One method per loss, each quoting the loss it implements (CleanRL style). Only with the `train`
-//! feature (libtorch through tch).
+//! One method per loss, each quoting the loss it implements (CleanRL style). As in the reference
+//! implementation, every loss of an update is computed with the parameters from before the update,
+//! then every network takes its Adam step. The Adam state and every random draw (the policy's noise
+//! comes from a ChaCha8 stream the caller owns) are plain data, so a checkpoint holds all of it and a
+//! resumed run continues bit for bit. Only with the `train` feature (libtorch through tch).
 
+use std::collections::HashMap;
+use std::path::Path;
+
+use rand_chacha::ChaCha8Rng;
+use rand_core::Rng;
 use serde::{Deserialize, Serialize};
-use tch::nn::{self, Module, OptimizerConfig};
+use tch::nn::{self, Module};
 use tch::{Device, Kind, Tensor};
+
+/// Which SAC.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum Variant {
+    /// The paper's: V and its Polyak target, fixed alpha.
+    Original,
+    /// SAC v2: no V, Polyak targets of both Q networks, alpha tuned towards a target entropy.
+    V2,
+}
 
 /// SAC hyper-parameters (the paper's and the SAC reference code's values as defaults).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct SacConfig {
+    /// The algorithm.
+    pub variant: Variant,
     /// Hidden layer widths of every network.
     pub hidden: Vec<i64>,
     /// Adam learning rate of every network.
     pub lr: f64,
     /// Discount.
     pub gamma: f64,
-    /// Polyak factor of the target V.
+    /// Polyak factor of the target networks.
     pub tau: f64,
     /// Mini-batch size.
     pub batch: usize,
     /// Replay capacity, transitions.
     pub replay_capacity: usize,
-    /// Fixed temperature alpha (the reference code's 1 / reward scale). 0.2: SAC's usual value; the
-    /// task's rewards are O(20) per step, so entropy stays a minor term.
+    /// Temperature alpha: fixed in the original variant, the initial value in v2. The reference code
+    /// expresses it as a reward scale (alpha = 1 / scale). Default 0.2, SAC's usual value: the task's
+    /// rewards are O(20) per step and O(1000) at the end, so the entropy bonus stays a minor term.
     pub alpha: f64,
+    /// v2: the target entropy (default: minus the number of actions).
+    pub target_entropy: Option<f64>,
     /// Uniformly random actions before learning starts.
     pub initial_random_steps: u64,
     /// Policy mean and log-std regularisation (reference code: 1e-3).
@@ -43,6 +67,7 @@ pub struct SacConfig {
 impl Default for SacConfig {
     fn default() -> Self {
         Self {
+            variant: Variant::Original,
             hidden: vec![256, 256],
             lr: 3e-4,
             gamma: 0.99,
@@ -50,6 +75,7 @@ impl Default for SacConfig {
             batch: 256,
             replay_capacity: 1_000_000,
             alpha: 0.2,
+            target_entropy: None,
             initial_random_steps: 1000,
             policy_reg: 1e-3,
             log_std_min: -20.0,
@@ -57,6 +83,60 @@ impl Default for SacConfig {
             cer: true,
         }
     }
+}
+
+impl SacConfig {
+    /// Checks the values a run cannot work without.
+    ///
+    /// # Errors
+    /// A message naming the bad field.
+    pub fn validate(&self) -> Result<(), String> {
+        let positive = [("lr", self.lr), ("alpha", self.alpha), ("tau", self.tau)];
+        for (name, v) in positive {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(format!("sac.{name} = {v}: must be finite and > 0"));
+            }
+        }
+        if !(0.0..=1.0).contains(&self.gamma) || !(0.0..=1.0).contains(&self.tau) {
+            return Err("sac.gamma and sac.tau must lie in [0, 1]".into());
+        }
+        if self.batch < 2 || self.replay_capacity < self.batch {
+            return Err(format!(
+                "sac.batch = {} must be >= 2 and at most sac.replay_capacity = {}",
+                self.batch, self.replay_capacity
+            ));
+        }
+        if self.hidden.is_empty() || self.hidden.iter().any(|&h| h < 1) {
+            return Err(format!(
+                "sac.hidden = {:?}: widths >= 1, at least one",
+                self.hidden
+            ));
+        }
+        if self.log_std_min.partial_cmp(&self.log_std_max) != Some(std::cmp::Ordering::Less) {
+            return Err("sac.log_std_min must be below sac.log_std_max".into());
+        }
+        Ok(())
+    }
+}
+
+/// A standard normal draw (Box-Muller on the 53-bit uniforms of `rng`).
+pub fn standard_normal(rng: &mut ChaCha8Rng) -> f32 {
+    let unit = |r: &mut ChaCha8Rng| (r.next_u64() >> 11) as f64 / (1u64 << 53) as f64;
+    let u1 = 1.0 - unit(rng); // (0, 1]
+    let u2 = unit(rng);
+    ((-2.0 * u1.ln()).sqrt() * (2.0 * std::f64::consts::PI * u2).cos()) as f32
+}
+
+/// A [rows, cols] tensor of standard normal draws.
+pub fn normal_tensor(rng: &mut ChaCha8Rng, rows: usize, cols: usize) -> Tensor {
+    let v: Vec<f32> = (0..rows * cols).map(|_| standard_normal(rng)).collect();
+    Tensor::from_slice(&v).view([rows as i64, cols as i64])
+}
+
+/// A uniform index below `n` (`n > 0`).
+pub fn uniform_index(rng: &mut ChaCha8Rng, n: usize) -> usize {
+    // Lemire's multiply-shift; the bias is below 2^-32 for the sizes here.
+    ((u128::from(rng.next_u64()) * n as u128) >> 64) as usize
 }
 
 fn mlp(p: &nn::Path, input: i64, hidden: &[i64]) -> nn::Sequential {
@@ -125,6 +205,11 @@ impl Actor {
         self.scale.log().sum(Kind::Float).double_value(&[])
     }
 
+    /// Number of actions.
+    pub fn act_dim(&self) -> usize {
+        self.low.size()[0] as usize
+    }
+
     /// Mean and clamped log-std of the pre-tanh Gaussian.
     pub fn dist(&self, s: &Tensor) -> (Tensor, Tensor) {
         let h = self.trunk.forward(s);
@@ -141,18 +226,120 @@ impl Actor {
         &self.low + (squashed + 1.0) * &self.scale
     }
 
-    /// A reparameterised sample: (action within bounds, its log-probability, mean, log-std).
-    pub fn sample(&self, s: &Tensor) -> (Tensor, Tensor, Tensor, Tensor) {
+    /// A reparameterised sample with standard normal `noise` of the batch's shape: (action within
+    /// bounds, its log-probability, mean, log-std).
+    pub fn sample_with(&self, s: &Tensor, noise: &Tensor) -> (Tensor, Tensor, Tensor, Tensor) {
         let (mean, log_std) = self.dist(s);
-        let u = &mean + log_std.exp() * mean.randn_like();
+        let u = &mean + log_std.exp() * noise;
         let logp = squashed_log_prob(&u, &mean, &log_std, self.log_scale_sum());
         (self.scale_action(&u.tanh()), logp, mean, log_std)
+    }
+
+    /// A reparameterised sample with torch's generator (tests, ad-hoc use).
+    pub fn sample(&self, s: &Tensor) -> (Tensor, Tensor, Tensor, Tensor) {
+        let (mean, _) = self.dist(s);
+        self.sample_with(s, &mean.randn_like())
     }
 
     /// The deterministic action (tanh of the mean), within bounds.
     pub fn deterministic(&self, s: &Tensor) -> Tensor {
         let (mean, _) = self.dist(s);
         self.scale_action(&mean.tanh())
+    }
+}
+
+/// Adam (Kingma and Ba; PyTorch's defaults: betas 0.9, 0.999, eps 1e-8) whose moments and step count
+/// are plain tensors, so a checkpoint holds them.
+pub struct Adam {
+    lr: f64,
+    /// Steps taken.
+    pub t: u64,
+    params: Vec<(String, Tensor)>,
+    m: Vec<Tensor>,
+    v: Vec<Tensor>,
+}
+
+impl Adam {
+    const BETA1: f64 = 0.9;
+    const BETA2: f64 = 0.999;
+    const EPS: f64 = 1e-8;
+
+    /// Over the named parameters (taken in name order).
+    pub fn new(mut params: Vec<(String, Tensor)>, lr: f64) -> Self {
+        params.sort_by(|a, b| a.0.cmp(&b.0));
+        let zeros = |p: &[(String, Tensor)]| p.iter().map(|(_, t)| t.zeros_like()).collect();
+        Self {
+            lr,
+            t: 0,
+            m: zeros(&params),
+            v: zeros(&params),
+            params,
+        }
+    }
+
+    fn of_store(vs: &nn::VarStore, lr: f64) -> Self {
+        Self::new(vs.variables().into_iter().collect(), lr)
+    }
+
+    /// Clears the gradients of its parameters.
+    pub fn zero_grad(&mut self) {
+        for (_, p) in &mut self.params {
+            p.zero_grad();
+        }
+    }
+
+    /// One step along the accumulated gradients (parameters without a gradient stay).
+    pub fn step(&mut self) {
+        self.t += 1;
+        let t = self.t as i32;
+        let bc1 = 1.0 - Self::BETA1.powi(t);
+        let bc2 = 1.0 - Self::BETA2.powi(t);
+        // p -= lr m_hat / (sqrt(v_hat) + eps), with the bias corrections folded into the scalars.
+        let step = self.lr * bc2.sqrt() / bc1;
+        let eps = Self::EPS * bc2.sqrt();
+        tch::no_grad(|| {
+            for (((_, p), m), v) in self.params.iter_mut().zip(&mut self.m).zip(&mut self.v) {
+                let g = p.grad();
+                if !g.defined() {
+                    continue;
+                }
+                let _ = m.lerp_(&g, 1.0 - Self::BETA1);
+                let _ = v.lerp_(&(&g * &g), 1.0 - Self::BETA2);
+                let denom = v.sqrt() + eps;
+                let _ = p.addcdiv_(&(&*m * -step), &denom);
+            }
+        });
+    }
+
+    fn state(&self, prefix: &str) -> Vec<(String, Tensor)> {
+        let mut out = Vec::new();
+        for (((name, _), m), v) in self.params.iter().zip(&self.m).zip(&self.v) {
+            out.push((format!("{prefix}.m.{name}"), m.shallow_clone()));
+            out.push((format!("{prefix}.v.{name}"), v.shallow_clone()));
+        }
+        out
+    }
+
+    fn load(&mut self, prefix: &str, t: u64, src: &HashMap<String, Tensor>) -> Result<(), String> {
+        tch::no_grad(|| {
+            for (((name, _), m), v) in self.params.iter().zip(&mut self.m).zip(&mut self.v) {
+                for (kind, dst) in [("m", &mut *m), ("v", &mut *v)] {
+                    let key = format!("{prefix}.{kind}.{name}");
+                    let s = src.get(&key).ok_or_else(|| format!("no tensor {key}"))?;
+                    if s.size() != dst.size() {
+                        return Err(format!(
+                            "{key}: shape {:?}, expected {:?}",
+                            s.size(),
+                            dst.size()
+                        ));
+                    }
+                    dst.copy_(s);
+                }
+            }
+            Ok(())
+        })?;
+        self.t = t;
+        Ok(())
     }
 }
 
@@ -231,26 +418,175 @@ impl Replay {
         idx
     }
 
-    /// The batch as tensors (s, a, r, s', terminated).
-    pub fn batch(&self, idx: &[usize]) -> Batch {
-        let gather = |src: &[f32], d: usize| {
+    /// The batch as tensors (s, a, r, s', terminated), the states standardised by `norm`.
+    pub fn batch(&self, idx: &[usize], norm: &Standardizer) -> Batch {
+        let gather = |src: &[f32], d: usize, norm: Option<&Standardizer>| {
             let mut v = Vec::with_capacity(idx.len() * d);
             for &i in idx {
-                v.extend_from_slice(&src[i * d..(i + 1) * d]);
+                let row = &src[i * d..(i + 1) * d];
+                match norm {
+                    Some(n) => n.extend(row, &mut v),
+                    None => v.extend_from_slice(row),
+                }
             }
             Tensor::from_slice(&v).view([idx.len() as i64, d as i64])
         };
         Batch {
-            s: gather(&self.obs, self.obs_dim),
-            a: gather(&self.act, self.act_dim),
-            r: gather(&self.rew, 1),
-            s2: gather(&self.next_obs, self.obs_dim),
-            terminated: gather(&self.terminated, 1),
+            s: gather(&self.obs, self.obs_dim, Some(norm)),
+            a: gather(&self.act, self.act_dim, None),
+            r: gather(&self.rew, 1, None),
+            s2: gather(&self.next_obs, self.obs_dim, Some(norm)),
+            terminated: gather(&self.terminated, 1, None),
         }
+    }
+
+    /// Writes the stored transitions to `path` atomically: a magic line, six little-endian u64
+    /// (capacity, obs, act, len, next, 0) and the f32 arrays up to `len`.
+    ///
+    /// # Errors
+    /// [`CheckpointError::Io`].
+    pub fn save(&self, path: &Path) -> Result<(), CheckpointError> {
+        use std::io::Write;
+        let io = |source| CheckpointError::Io {
+            path: path.display().to_string(),
+            source,
+        };
+        let tmp = path.with_extension("bin.tmp");
+        let mut w = std::io::BufWriter::new(std::fs::File::create(&tmp).map_err(io)?);
+        w.write_all(REPLAY_MAGIC).map_err(io)?;
+        for n in [self.cap, self.obs_dim, self.act_dim, self.len, self.next, 0] {
+            w.write_all(&(n as u64).to_le_bytes()).map_err(io)?;
+        }
+        let n = self.len;
+        for (arr, d) in [
+            (&self.obs, self.obs_dim),
+            (&self.act, self.act_dim),
+            (&self.rew, 1),
+            (&self.next_obs, self.obs_dim),
+            (&self.terminated, 1),
+        ] {
+            for x in &arr[..n * d] {
+                w.write_all(&x.to_le_bytes()).map_err(io)?;
+            }
+        }
+        w.into_inner()
+            .map_err(|e| io(e.into_error()))?
+            .sync_all()
+            .map_err(io)?;
+        std::fs::rename(&tmp, path).map_err(io)
+    }
+
+    /// Reads what [`Replay::save`] wrote into this buffer (same capacity and sizes).
+    ///
+    /// # Errors
+    /// [`CheckpointError`]: unreadable, truncated, or made for other sizes.
+    pub fn load(&mut self, path: &Path) -> Result<(), CheckpointError> {
+        let p = path.display().to_string();
+        let bytes = std::fs::read(path).map_err(|source| CheckpointError::Io {
+            path: p.clone(),
+            source,
+        })?;
+        let bad = |what: String| CheckpointError::Mismatch {
+            path: p.clone(),
+            what,
+        };
+        let rest = bytes
+            .strip_prefix(REPLAY_MAGIC)
+            .ok_or_else(|| bad("not a gustpilot replay file".into()))?;
+        if rest.len() < 48 {
+            return Err(bad("truncated header".into()));
+        }
+        let word = |i: usize| {
+            let mut b = [0u8; 8];
+            b.copy_from_slice(&rest[i * 8..i * 8 + 8]);
+            u64::from_le_bytes(b) as usize
+        };
+        let (cap, obs, act, len, next) = (word(0), word(1), word(2), word(3), word(4));
+        if (cap, obs, act) != (self.cap, self.obs_dim, self.act_dim) {
+            return Err(bad(format!(
+                "made for capacity {cap}, obs {obs}, act {act}; this run has {}, {}, {}",
+                self.cap, self.obs_dim, self.act_dim
+            )));
+        }
+        if len > cap || next >= cap.max(1) || (len < cap && next != len) {
+            return Err(bad(format!("len {len}, next {next} inconsistent")));
+        }
+        let floats = len * (2 * obs + act + 2);
+        let data = &rest[48..];
+        if data.len() != floats * 4 {
+            return Err(bad(format!(
+                "{} data bytes, expected {}",
+                data.len(),
+                floats * 4
+            )));
+        }
+        let mut vals = data
+            .chunks_exact(4)
+            .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]));
+        for (arr, d) in [
+            (&mut self.obs, obs),
+            (&mut self.act, act),
+            (&mut self.rew, 1),
+            (&mut self.next_obs, obs),
+            (&mut self.terminated, 1),
+        ] {
+            for x in &mut arr[..len * d] {
+                *x = vals.next().unwrap_or(0.0);
+            }
+        }
+        self.len = len;
+        self.next = next;
+        Ok(())
     }
 }
 
-/// A training batch.
+const REPLAY_MAGIC: &[u8] = b"gustpilot-replay/1\n";
+
+/// The observation standardisation of a batch: `(x - mean) / sqrt(var + 1e-8)` clipped to
+/// [-10, 10], as [`crate::task::RunningNorm::normalize_into`] and the policy file apply it.
+#[derive(Debug, Clone)]
+pub struct Standardizer {
+    mean: Vec<f32>,
+    inv_std: Vec<f32>,
+}
+
+impl Standardizer {
+    /// No change (mean 0, variance 1).
+    pub fn identity(dim: usize) -> Self {
+        Self {
+            mean: vec![0.0; dim],
+            inv_std: vec![1.0; dim],
+        }
+    }
+
+    /// From running statistics (the identity while they are empty).
+    pub fn from_norm(n: &crate::task::RunningNorm) -> Self {
+        if n.count <= 0.0 {
+            return Self::identity(n.dim());
+        }
+        Self {
+            mean: n.mean.iter().map(|&m| m as f32).collect(),
+            inv_std: n
+                .var
+                .iter()
+                .map(|&v| (1.0 / (v + crate::task::NORM_EPS).sqrt()) as f32)
+                .collect(),
+        }
+    }
+
+    /// Appends the standardised `x` to `out`.
+    pub fn extend(&self, x: &[f32], out: &mut Vec<f32>) {
+        let clip = crate::task::NORM_CLIP as f32;
+        out.extend(
+            x.iter()
+                .zip(&self.mean)
+                .zip(&self.inv_std)
+                .map(|((&x, &m), &k)| ((x - m) * k).clamp(-clip, clip)),
+        );
+    }
+}
+
+/// A training batch (states standardised).
 pub struct Batch {
     /// States [B, obs].
     pub s: Tensor,
@@ -264,10 +600,32 @@ pub struct Batch {
     pub terminated: Tensor,
 }
 
-/// The losses of one update (before the step).
+/// The standard normal draws of one update: for the policy's actions at s, and (v2) at s'.
+pub struct Noise {
+    /// [B, act] for a ~ pi(.|s).
+    pub pi: Tensor,
+    /// [B, act] for a' ~ pi(.|s') (used by v2 only).
+    pub next: Tensor,
+}
+
+impl Noise {
+    /// Fresh draws from `rng` for a batch of `batch` and `act` actions.
+    pub fn draw(rng: &mut ChaCha8Rng, batch: usize, act: usize, variant: Variant) -> Self {
+        let pi = normal_tensor(rng, batch, act);
+        let next = match variant {
+            Variant::V2 => normal_tensor(rng, batch, act),
+            Variant::Original => {
+                Tensor::zeros([batch as i64, act as i64], (Kind::Float, Device::Cpu))
+            }
+        };
+        Self { pi, next }
+    }
+}
+
+/// The losses of one update (before the step), and the temperature used.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Losses {
-    /// J_V.
+    /// J_V (0 in v2).
     pub v: f64,
     /// J_Q of Q1.
     pub q1: f64,
@@ -275,9 +633,78 @@ pub struct Losses {
     pub q2: f64,
     /// J_pi.
     pub pi: f64,
+    /// J_alpha (0 in the original variant).
+    pub alpha_loss: f64,
+    /// alpha.
+    pub alpha: f64,
+    /// Mean log pi(a|s) of the batch's fresh actions (minus the entropy estimate).
+    pub log_pi: f64,
 }
 
-/// The agent: policy, two soft Q networks, V and its target, one Adam optimiser each.
+/// A network and its variables.
+pub struct Net {
+    /// Its variables.
+    pub vs: nn::VarStore,
+    net: nn::Sequential,
+}
+
+impl Net {
+    fn new(input: i64, hidden: &[i64]) -> Self {
+        let vs = nn::VarStore::new(Device::Cpu);
+        let p = vs.root();
+        let last = *hidden.last().unwrap_or(&input);
+        let net = mlp(&p, input, hidden).add(nn::linear(&p / "out", last, 1, Default::default()));
+        Self { vs, net }
+    }
+
+    fn forward(&self, x: &Tensor) -> Tensor {
+        self.net.forward(x)
+    }
+
+    fn copy_from(&mut self, other: &Net) -> Result<(), tch::TchError> {
+        self.vs.copy(&other.vs)
+    }
+
+    /// target <- tau self + (1 - tau) target.
+    fn polyak_into(&self, target: &mut Net, tau: f64) {
+        let src = self.vs.variables();
+        tch::no_grad(|| {
+            for (name, mut t) in target.vs.variables() {
+                if let Some(s) = src.get(&name) {
+                    let _ = t.lerp_(s, tau);
+                }
+            }
+        });
+    }
+}
+
+/// The critic side of each variant.
+enum Critic {
+    Original {
+        v: Net,
+        v_target: Net,
+        opt_v: Adam,
+    },
+    V2 {
+        q_target: Box<[Net; 2]>,
+        log_alpha: Tensor,
+        opt_alpha: Adam,
+        target_entropy: f64,
+    },
+}
+
+/// The loss tensors of one update, before any step.
+struct Graph {
+    pi: Tensor,
+    q: [Tensor; 2],
+    v: Option<Tensor>,
+    alpha: Option<Tensor>,
+    alpha_value: f64,
+    log_pi: f64,
+}
+
+/// The agent: policy, two soft Q networks, V and its target (or, in v2, two target Q networks and
+/// a learned temperature), one Adam optimiser each.
 pub struct Sac {
     /// Settings.
     pub cfg: SacConfig,
@@ -285,25 +712,46 @@ pub struct Sac {
     pub pi_vs: nn::VarStore,
     /// The policy.
     pub actor: Actor,
-    q_vs: [nn::VarStore; 2],
-    q: [nn::Sequential; 2],
-    v_vs: nn::VarStore,
-    v: nn::Sequential,
-    v_target_vs: nn::VarStore,
-    v_target: nn::Sequential,
-    opt_pi: nn::Optimizer,
-    opt_q: [nn::Optimizer; 2],
-    opt_v: nn::Optimizer,
+    q: [Net; 2],
+    critic: Critic,
+    opt_pi: Adam,
+    opt_q: [Adam; 2],
 }
 
-fn value_net(vs: &nn::VarStore, input: i64, hidden: &[i64]) -> nn::Sequential {
-    let p = vs.root();
-    let last = *hidden.last().unwrap_or(&input);
-    mlp(&p, input, hidden).add(nn::linear(&p / "out", last, 1, Default::default()))
+/// Why a checkpoint could not be written or read.
+#[derive(Debug, thiserror::Error)]
+pub enum CheckpointError {
+    /// Reading or writing the file.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file.
+        path: String,
+        /// The cause.
+        source: std::io::Error,
+    },
+    /// libtorch refused the file.
+    #[error("{path}: {source}")]
+    Torch {
+        /// The file.
+        path: String,
+        /// The cause.
+        source: tch::TchError,
+    },
+    /// The file does not fit this agent.
+    #[error("{path}: {what}")]
+    Mismatch {
+        /// The file.
+        path: String,
+        /// What does not fit.
+        what: String,
+    },
 }
 
 impl Sac {
     /// A fresh agent for `obs_dim` states and actions within [low, high].
+    ///
+    /// # Errors
+    /// If libtorch fails to set the networks up.
     pub fn new(
         obs_dim: usize,
         low: &[f32],
@@ -311,110 +759,218 @@ impl Sac {
         cfg: SacConfig,
     ) -> Result<Self, tch::TchError> {
         let (o, a) = (obs_dim as i64, low.len() as i64);
-        let dev = Device::Cpu;
-        let pi_vs = nn::VarStore::new(dev);
+        let pi_vs = nn::VarStore::new(Device::Cpu);
         let actor = Actor::new(&pi_vs.root(), o, a, &cfg.hidden, low, high, &cfg);
-        let q_vs = [nn::VarStore::new(dev), nn::VarStore::new(dev)];
-        let q = [
-            value_net(&q_vs[0], o + a, &cfg.hidden),
-            value_net(&q_vs[1], o + a, &cfg.hidden),
-        ];
-        let v_vs = nn::VarStore::new(dev);
-        let v = value_net(&v_vs, o, &cfg.hidden);
-        let mut v_target_vs = nn::VarStore::new(dev);
-        let v_target = value_net(&v_target_vs, o, &cfg.hidden);
-        v_target_vs.copy(&v_vs)?;
-        let adam = || nn::Adam::default();
+        let q = [Net::new(o + a, &cfg.hidden), Net::new(o + a, &cfg.hidden)];
+        let critic = match cfg.variant {
+            Variant::Original => {
+                let v = Net::new(o, &cfg.hidden);
+                let mut v_target = Net::new(o, &cfg.hidden);
+                v_target.copy_from(&v)?;
+                Critic::Original {
+                    opt_v: Adam::of_store(&v.vs, cfg.lr),
+                    v,
+                    v_target,
+                }
+            }
+            Variant::V2 => {
+                let mut q_target =
+                    Box::new([Net::new(o + a, &cfg.hidden), Net::new(o + a, &cfg.hidden)]);
+                q_target[0].copy_from(&q[0])?;
+                q_target[1].copy_from(&q[1])?;
+                let log_alpha =
+                    Tensor::from_slice(&[cfg.alpha.ln() as f32]).set_requires_grad(true);
+                Critic::V2 {
+                    q_target,
+                    opt_alpha: Adam::new(
+                        vec![("log_alpha".into(), log_alpha.shallow_clone())],
+                        cfg.lr,
+                    ),
+                    log_alpha,
+                    target_entropy: cfg.target_entropy.unwrap_or(-(a as f64)),
+                }
+            }
+        };
         Ok(Self {
-            opt_pi: adam().build(&pi_vs, cfg.lr)?,
+            opt_pi: Adam::of_store(&pi_vs, cfg.lr),
             opt_q: [
-                adam().build(&q_vs[0], cfg.lr)?,
-                adam().build(&q_vs[1], cfg.lr)?,
+                Adam::of_store(&q[0].vs, cfg.lr),
+                Adam::of_store(&q[1].vs, cfg.lr),
             ],
-            opt_v: adam().build(&v_vs, cfg.lr)?,
             cfg,
             pi_vs,
             actor,
-            q_vs,
             q,
-            v_vs,
-            v,
-            v_target_vs,
-            v_target,
+            critic,
         })
+    }
+
+    /// The temperature now.
+    pub fn alpha(&self) -> f64 {
+        match &self.critic {
+            Critic::Original { .. } => self.cfg.alpha,
+            Critic::V2 { log_alpha, .. } => log_alpha.double_value(&[0]).exp(),
+        }
     }
 
     fn q_of(&self, i: usize, s: &Tensor, a: &Tensor) -> Tensor {
         self.q[i].forward(&Tensor::cat(&[s, a], 1))
     }
 
-    /// J_Q = E[0.5 (Q(s, a) - (r + gamma (1 - terminated) V_bar(s')))^2], for Q1 or Q2.
-    pub fn q_loss(&self, i: usize, b: &Batch) -> Tensor {
-        let target: Tensor = tch::no_grad(|| {
-            &b.r + (1.0 - &b.terminated) * self.cfg.gamma * self.v_target.forward(&b.s2)
-        });
-        (self.q_of(i, &b.s, &b.a) - target)
-            .pow_tensor_scalar(2)
-            .mean(Kind::Float)
-            * 0.5
-    }
-
-    /// J_V = E[0.5 (V(s) - (min_i Q_i(s, a~pi) - alpha log pi(a|s)))^2], the target without gradient.
-    pub fn v_loss(&self, b: &Batch) -> Tensor {
-        let target: Tensor = tch::no_grad(|| {
-            let (a, logp, _, _) = self.actor.sample(&b.s);
-            let q = self.q_of(0, &b.s, &a).minimum(&self.q_of(1, &b.s, &a));
-            q - logp.unsqueeze(1) * self.cfg.alpha
-        });
-        (self.v.forward(&b.s) - target)
-            .pow_tensor_scalar(2)
-            .mean(Kind::Float)
-            * 0.5
-    }
-
-    /// J_pi = E[alpha log pi(a|s) - min_i Q_i(s, a)], a reparameterised, plus the reference code's
-    /// mean and log-std regularisation.
-    pub fn pi_loss(&self, b: &Batch) -> Tensor {
-        let (a, logp, mean, log_std) = self.actor.sample(&b.s);
-        let q = self.q_of(0, &b.s, &a).minimum(&self.q_of(1, &b.s, &a));
-        let reg = (mean.pow_tensor_scalar(2).mean(Kind::Float)
-            + log_std.pow_tensor_scalar(2).mean(Kind::Float))
-            * self.cfg.policy_reg;
-        (logp.unsqueeze(1) * self.cfg.alpha - q).mean(Kind::Float) + reg
-    }
-
-    /// One gradient step of every network on `b`, then the Polyak update of V_bar. Returns the losses
-    /// before the step.
-    pub fn update(&mut self, b: &Batch) -> Losses {
-        // The policy first: its loss reads the Q networks, which must not change before its backward.
-        let pi = self.pi_loss(b);
-        self.opt_pi.backward_step(&pi);
-        let q1 = self.q_loss(0, b);
-        self.opt_q[0].backward_step(&q1);
-        let q2 = self.q_loss(1, b);
-        self.opt_q[1].backward_step(&q2);
-        let v = self.v_loss(b);
-        self.opt_v.backward_step(&v);
-        self.polyak();
-        Losses {
-            v: v.double_value(&[]),
-            q1: q1.double_value(&[]),
-            q2: q2.double_value(&[]),
-            pi: pi.double_value(&[]),
+    /// The soft value of s' the Q networks regress towards: V_bar(s') in the original variant,
+    /// min_i Q_bar_i(s', a') - alpha log pi(a'|s') with a' ~ pi(.|s') in v2.
+    fn next_value(&self, b: &Batch, noise: &Noise, alpha: f64) -> Tensor {
+        match &self.critic {
+            Critic::Original { v_target, .. } => v_target.forward(&b.s2),
+            Critic::V2 { q_target, .. } => {
+                let (a2, logp2, _, _) = self.actor.sample_with(&b.s2, &noise.next);
+                let sa = Tensor::cat(&[&b.s2, &a2], 1);
+                q_target[0].forward(&sa).minimum(&q_target[1].forward(&sa))
+                    - logp2.unsqueeze(1) * alpha
+            }
         }
     }
 
-    /// V_bar <- tau V + (1 - tau) V_bar.
-    fn polyak(&mut self) {
-        let tau = self.cfg.tau;
-        let src = self.v_vs.variables();
-        tch::no_grad(|| {
-            for (name, mut t) in self.v_target_vs.variables() {
-                if let Some(s) = src.get(&name) {
-                    t.copy_(&(&t * (1.0 - tau) + s * tau));
-                }
-            }
+    /// Every loss of an update on `b`, each with the parameters as they are now.
+    fn graph(&self, b: &Batch, noise: &Noise) -> Graph {
+        let alpha = self.alpha();
+        // J_Q = E[0.5 (Q(s, a) - (r + gamma (1 - terminated) next_value(s')))^2], for Q1 and Q2.
+        let y = tch::no_grad(|| {
+            &b.r + (1.0 - &b.terminated) * self.cfg.gamma * self.next_value(b, noise, alpha)
         });
+        let q_loss = |i: usize| {
+            (self.q_of(i, &b.s, &b.a) - &y)
+                .pow_tensor_scalar(2)
+                .mean(Kind::Float)
+                * 0.5
+        };
+        let q = [q_loss(0), q_loss(1)];
+        // J_pi = E[alpha log pi(a|s) - min_i Q_i(s, a)], a reparameterised, plus the reference
+        // code's mean and log-std regularisation.
+        let (a, logp, mean, log_std) = self.actor.sample_with(&b.s, &noise.pi);
+        let min_q = self.q_of(0, &b.s, &a).minimum(&self.q_of(1, &b.s, &a));
+        let logp = logp.unsqueeze(1);
+        let reg = (mean.pow_tensor_scalar(2).mean(Kind::Float)
+            + log_std.pow_tensor_scalar(2).mean(Kind::Float))
+            * self.cfg.policy_reg;
+        let pi = (&logp * alpha - &min_q).mean(Kind::Float) + reg;
+        let log_pi = logp.mean(Kind::Float).double_value(&[]);
+        let (v, alpha_loss) = match &self.critic {
+            // J_V = E[0.5 (V(s) - (min_i Q_i(s, a~pi) - alpha log pi(a|s)))^2], the target
+            // without gradient (the same fresh action as J_pi, as the reference code does).
+            Critic::Original { v, .. } => {
+                let target = (&min_q - &logp * alpha).detach();
+                let j = (v.forward(&b.s) - target)
+                    .pow_tensor_scalar(2)
+                    .mean(Kind::Float)
+                    * 0.5;
+                (Some(j), None)
+            }
+            // J_alpha = E[-log alpha (log pi(a|s) + target_entropy)].
+            Critic::V2 {
+                log_alpha,
+                target_entropy,
+                ..
+            } => {
+                let j = -(log_alpha * (logp.detach() + *target_entropy)).mean(Kind::Float);
+                (None, Some(j))
+            }
+        };
+        Graph {
+            pi,
+            q,
+            v,
+            alpha: alpha_loss,
+            alpha_value: alpha,
+            log_pi,
+        }
+    }
+
+    fn values(g: &Graph) -> Losses {
+        let val = |t: &Option<Tensor>| t.as_ref().map_or(0.0, |t| t.double_value(&[]));
+        Losses {
+            v: val(&g.v),
+            q1: g.q[0].double_value(&[]),
+            q2: g.q[1].double_value(&[]),
+            pi: g.pi.double_value(&[]),
+            alpha_loss: val(&g.alpha),
+            alpha: g.alpha_value,
+            log_pi: g.log_pi,
+        }
+    }
+
+    /// The losses on `b` with `noise`, changing nothing.
+    pub fn losses(&self, b: &Batch, noise: &Noise) -> Losses {
+        Self::values(&self.graph(b, noise))
+    }
+
+    /// One update on `b`: every loss with the current parameters, one Adam step of every network,
+    /// then the Polyak update of the targets. Draws the policy's noise from `rng`. Returns the
+    /// losses before the step.
+    pub fn update(&mut self, b: &Batch, rng: &mut ChaCha8Rng) -> Losses {
+        let batch = b.s.size()[0] as usize;
+        let noise = Noise::draw(rng, batch, self.actor.act_dim(), self.cfg.variant);
+        self.update_with(b, &noise)
+    }
+
+    /// [`Sac::update`] with given noise.
+    pub fn update_with(&mut self, b: &Batch, noise: &Noise) -> Losses {
+        let g = self.graph(b, noise);
+        let out = Self::values(&g);
+        self.opt_pi.zero_grad();
+        g.pi.backward();
+        // J_pi's backward also reached the Q networks; their gradients are J_Q's alone.
+        for o in &mut self.opt_q {
+            o.zero_grad();
+        }
+        g.q[0].backward();
+        g.q[1].backward();
+        self.opt_pi.step();
+        self.opt_q[0].step();
+        self.opt_q[1].step();
+        let tau = self.cfg.tau;
+        match &mut self.critic {
+            Critic::Original { v, v_target, opt_v } => {
+                opt_v.zero_grad();
+                if let Some(j) = &g.v {
+                    j.backward();
+                }
+                opt_v.step();
+                v.polyak_into(v_target, tau);
+            }
+            Critic::V2 {
+                q_target,
+                opt_alpha,
+                ..
+            } => {
+                opt_alpha.zero_grad();
+                if let Some(j) = &g.alpha {
+                    j.backward();
+                }
+                opt_alpha.step();
+                let [t0, t1] = &mut **q_target;
+                self.q[0].polyak_into(t0, tau);
+                self.q[1].polyak_into(t1, tau);
+            }
+        }
+        out
+    }
+
+    /// A stochastic action for one standardised state, noise from `rng`.
+    pub fn act(&self, s: &[f32], rng: &mut ChaCha8Rng) -> Vec<f32> {
+        let act = self.actor.act_dim();
+        let noise = normal_tensor(rng, 1, act);
+        let st = Tensor::from_slice(s).view([1, s.len() as i64]);
+        let (a, _, _, _) = tch::no_grad(|| self.actor.sample_with(&st, &noise));
+        Vec::<f32>::try_from(a.flatten(0, -1)).unwrap_or_else(|_| vec![0.0; act])
+    }
+
+    /// The deterministic action (tanh of the mean) for one standardised state.
+    pub fn act_deterministic(&self, s: &[f32]) -> Vec<f32> {
+        let act = self.actor.act_dim();
+        let st = Tensor::from_slice(s).view([1, s.len() as i64]);
+        let a = tch::no_grad(|| self.actor.deterministic(&st));
+        Vec::<f32>::try_from(a.flatten(0, -1)).unwrap_or_else(|_| vec![0.0; act])
     }
 
     /// The policy as a `gustpilot-policy/1` file for the pure-Rust forward pass: the actor's layers
@@ -470,21 +1026,155 @@ impl Sac {
         Ok(net)
     }
 
-    /// Every variable of every network, by network (for tests and checkpoints).
-    pub fn stores(&self) -> [(&'static str, &nn::VarStore); 5] {
-        [
+    /// Every variable store, by network name (for tests and checkpoints).
+    pub fn stores(&self) -> Vec<(&'static str, &nn::VarStore)> {
+        let mut v = vec![
             ("pi", &self.pi_vs),
-            ("q1", &self.q_vs[0]),
-            ("q2", &self.q_vs[1]),
-            ("v", &self.v_vs),
-            ("v_target", &self.v_target_vs),
-        ]
+            ("q1", &self.q[0].vs),
+            ("q2", &self.q[1].vs),
+        ];
+        match &self.critic {
+            Critic::Original {
+                v: vn, v_target, ..
+            } => {
+                v.push(("v", &vn.vs));
+                v.push(("v_target", &v_target.vs));
+            }
+            Critic::V2 { q_target, .. } => {
+                v.push(("q1_target", &q_target[0].vs));
+                v.push(("q2_target", &q_target[1].vs));
+            }
+        }
+        v
+    }
+
+    fn optimizers(&self) -> Vec<(&'static str, &Adam)> {
+        let mut v = vec![
+            ("pi", &self.opt_pi),
+            ("q1", &self.opt_q[0]),
+            ("q2", &self.opt_q[1]),
+        ];
+        match &self.critic {
+            Critic::Original { opt_v, .. } => v.push(("v", opt_v)),
+            Critic::V2 { opt_alpha, .. } => v.push(("alpha", opt_alpha)),
+        }
+        v
+    }
+
+    /// Every tensor of the agent by name: the networks' variables (`net/var`), each Adam's moments
+    /// (`adam.net.m.var`, `adam.net.v.var`) and step count (`adam_t`, one per optimiser), and in v2
+    /// `log_alpha`.
+    fn named_tensors(&self) -> Vec<(String, Tensor)> {
+        let mut out = Vec::new();
+        for (net, vs) in self.stores() {
+            let mut vars: Vec<_> = vs.variables().into_iter().collect();
+            vars.sort_by(|a, b| a.0.cmp(&b.0));
+            for (name, t) in vars {
+                out.push((format!("{net}/{name}"), t.detach()));
+            }
+        }
+        let mut steps = Vec::new();
+        for (name, opt) in self.optimizers() {
+            out.extend(opt.state(&format!("adam.{name}")));
+            steps.push(opt.t as i64);
+        }
+        out.push(("adam_t".into(), Tensor::from_slice(&steps)));
+        if let Critic::V2 { log_alpha, .. } = &self.critic {
+            out.push(("log_alpha".into(), log_alpha.detach()));
+        }
+        out
+    }
+
+    /// Writes networks and optimiser states to `path` atomically (a temporary file, then a rename).
+    ///
+    /// # Errors
+    /// [`CheckpointError`] naming the file.
+    pub fn save(&self, path: &Path) -> Result<(), CheckpointError> {
+        let p = path.display().to_string();
+        let tmp = path.with_extension("safetensors.tmp");
+        let tensors = self.named_tensors();
+        Tensor::write_safetensors(&tensors, &tmp).map_err(|source| CheckpointError::Torch {
+            path: p.clone(),
+            source,
+        })?;
+        std::fs::rename(&tmp, path).map_err(|source| CheckpointError::Io { path: p, source })
+    }
+
+    /// Loads what [`Sac::save`] wrote into this agent (built with the same sizes and variant).
+    ///
+    /// # Errors
+    /// [`CheckpointError`]: an unreadable file, or a tensor that is missing or has another shape.
+    pub fn load(&mut self, path: &Path) -> Result<(), CheckpointError> {
+        let p = path.display().to_string();
+        let src: HashMap<String, Tensor> = Tensor::read_safetensors(path)
+            .map_err(|source| CheckpointError::Torch {
+                path: p.clone(),
+                source,
+            })?
+            .into_iter()
+            .collect();
+        let mismatch = |what: String| CheckpointError::Mismatch {
+            path: p.clone(),
+            what,
+        };
+        let ours = self.named_tensors();
+        for (name, t) in &ours {
+            if name == "adam_t" || name.starts_with("adam.") {
+                continue;
+            }
+            let s = src
+                .get(name)
+                .ok_or_else(|| mismatch(format!("no tensor {name}")))?;
+            if s.size() != t.size() {
+                return Err(mismatch(format!(
+                    "{name}: shape {:?}, expected {:?}",
+                    s.size(),
+                    t.size()
+                )));
+            }
+        }
+        let steps = src
+            .get("adam_t")
+            .ok_or_else(|| mismatch("no tensor adam_t".into()))?;
+        let steps: Vec<i64> = Vec::<i64>::try_from(steps).map_err(|e| mismatch(e.to_string()))?;
+        if steps.len() != 4 || steps.iter().any(|&t| t < 0) {
+            return Err(mismatch(format!("adam_t = {steps:?}: four counts >= 0")));
+        }
+        tch::no_grad(|| {
+            for (net, vs) in self.stores() {
+                for (name, mut t) in vs.variables() {
+                    if let Some(s) = src.get(&format!("{net}/{name}")) {
+                        t.copy_(s);
+                    }
+                }
+            }
+            if let Critic::V2 { log_alpha, .. } = &mut self.critic
+                && let Some(s) = src.get("log_alpha")
+            {
+                log_alpha.copy_(s);
+            }
+        });
+        self.opt_pi
+            .load("adam.pi", steps[0] as u64, &src)
+            .map_err(&mismatch)?;
+        let [q1, q2] = &mut self.opt_q;
+        q1.load("adam.q1", steps[1] as u64, &src)
+            .map_err(&mismatch)?;
+        q2.load("adam.q2", steps[2] as u64, &src)
+            .map_err(&mismatch)?;
+        match &mut self.critic {
+            Critic::Original { opt_v, .. } => opt_v.load("adam.v", steps[3] as u64, &src),
+            Critic::V2 { opt_alpha, .. } => opt_alpha.load("adam.alpha", steps[3] as u64, &src),
+        }
+        .map_err(mismatch)?;
+        Ok(())
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use rand_core::SeedableRng;
 
     #[test]
     fn squashed_log_prob_matches_the_closed_form() {
@@ -521,60 +1211,193 @@ mod tests {
             rb.push(&s, &a, (k as f32 * 0.1).sin(), &s2, k % 10 == 0);
         }
         let idx: Vec<usize> = (0..64).collect();
-        rb.batch(&idx)
+        rb.batch(&idx, &Standardizer::identity(obs))
     }
 
-    fn snapshot(vs: &nn::VarStore) -> Vec<(String, Tensor)> {
-        let mut v: Vec<_> = vs
-            .variables()
-            .into_iter()
-            .map(|(n, t)| (n, t.copy()))
-            .collect();
-        v.sort_by(|a, b| a.0.cmp(&b.0));
-        v
-    }
-
-    #[test]
-    fn one_update_changes_every_network_and_lowers_its_loss() {
-        tch::manual_seed(0);
+    fn agent(variant: Variant, seed: i64) -> Sac {
+        tch::manual_seed(seed);
         let cfg = SacConfig {
+            variant,
             hidden: vec![32, 32],
             lr: 1e-3,
             ..Default::default()
         };
-        let mut sac = Sac::new(5, &[-1.0, -2.0], &[1.0, 2.0], cfg).unwrap();
-        let b = fixed_batch(5, 2);
-        let before: Vec<_> = sac
+        Sac::new(5, &[-1.0, -2.0], &[1.0, 2.0], cfg).unwrap()
+    }
+
+    fn snapshot(sac: &Sac) -> Vec<(String, Tensor)> {
+        sac.named_tensors()
+            .into_iter()
+            .map(|(n, t)| (n, t.copy()))
+            .collect()
+    }
+
+    fn copy_all(dst: &mut Sac, src: &Sac) {
+        let map: HashMap<String, Tensor> = src.named_tensors().into_iter().collect();
+        tch::no_grad(|| {
+            for (net, vs) in dst.stores() {
+                for (name, mut t) in vs.variables() {
+                    t.copy_(&map[&format!("{net}/{name}")]);
+                }
+            }
+        });
+    }
+
+    fn copy_net(dst: &mut Sac, src: &Sac, which: &str) {
+        let from = src
             .stores()
-            .iter()
-            .map(|(n, vs)| (*n, snapshot(vs)))
-            .collect();
-        let eval = |sac: &Sac| {
-            tch::manual_seed(42);
-            let pi = sac.pi_loss(&b).double_value(&[]);
-            tch::manual_seed(42);
-            (
-                sac.q_loss(0, &b).double_value(&[]),
-                sac.q_loss(1, &b).double_value(&[]),
-                sac.v_loss(&b).double_value(&[]),
-                pi,
-            )
-        };
-        let l0 = eval(&sac);
-        sac.update(&b);
-        let l1 = eval(&sac);
-        for ((name, old), (_, vs)) in before.iter().zip(sac.stores().iter()) {
-            let now = snapshot(vs);
-            let changed = old
-                .iter()
-                .zip(&now)
-                .any(|((_, a), (_, b))| (a - b).abs().max().double_value(&[]) > 0.0);
-            assert!(changed, "{name} did not change");
+            .into_iter()
+            .find(|(n, _)| *n == which)
+            .unwrap()
+            .1;
+        let map = from.variables();
+        tch::no_grad(|| {
+            for (n, vs) in dst.stores() {
+                if n == which {
+                    for (name, mut t) in vs.variables() {
+                        t.copy_(&map[&name]);
+                    }
+                }
+            }
+        });
+    }
+
+    /// Each network's own loss, with every other network held at its value before the update,
+    /// falls when that network alone takes its step (the losses of one update are computed
+    /// together, so evaluating all after all steps would mix the effects).
+    fn check_one_update(variant: Variant) {
+        let mut sac = agent(variant, 0);
+        // A copy (torch's global generator is shared with tests running alongside, so a second
+        // agent from the same seed need not be equal).
+        let mut before_agent = agent(variant, 0);
+        copy_all(&mut before_agent, &sac);
+        let b = fixed_batch(5, 2);
+        let noise = Noise::draw(&mut ChaCha8Rng::seed_from_u64(5), 64, 2, variant);
+        let before = snapshot(&sac);
+        let l0 = sac.losses(&b, &noise);
+        sac.update_with(&b, &noise);
+        let after = snapshot(&sac);
+        for (net, _) in sac.stores() {
+            let changed = before.iter().zip(&after).any(|((n, a), (_, b))| {
+                n.starts_with(&format!("{net}/")) && (a - b).abs().max().double_value(&[]) > 0.0
+            });
+            assert!(changed, "{net} did not change");
         }
-        assert!(l1.0 < l0.0, "Q1 {l0:?} -> {l1:?}");
-        assert!(l1.1 < l0.1, "Q2 {l0:?} -> {l1:?}");
-        assert!(l1.2 < l0.2, "V {l0:?} -> {l1:?}");
-        assert!(l1.3 < l0.3, "pi {l0:?} -> {l1:?}");
+        let own = |which: &str| {
+            let mut probe = agent(variant, 1);
+            copy_all(&mut probe, &before_agent);
+            copy_net(&mut probe, &sac, which);
+            probe.losses(&b, &noise)
+        };
+        assert!(own("q1").q1 < l0.q1, "Q1 {l0:?} -> {:?}", own("q1"));
+        assert!(own("q2").q2 < l0.q2, "Q2 {l0:?} -> {:?}", own("q2"));
+        assert!(own("pi").pi < l0.pi, "pi {l0:?} -> {:?}", own("pi"));
+        match variant {
+            Variant::Original => assert!(own("v").v < l0.v, "V {l0:?} -> {:?}", own("v")),
+            Variant::V2 => {
+                // d log alpha ~ (log pi + target entropy): alpha grows while the entropy is
+                // below the target (-2 here), shrinks while above.
+                let dir = (l0.log_pi - 2.0).signum();
+                assert!(
+                    (sac.alpha() - l0.alpha) * dir > 0.0,
+                    "alpha {} -> {}",
+                    l0.alpha,
+                    sac.alpha()
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn one_update_changes_every_network_and_lowers_its_loss() {
+        check_one_update(Variant::Original);
+    }
+
+    #[test]
+    fn v2_update_changes_every_network_lowers_its_losses_and_moves_alpha() {
+        check_one_update(Variant::V2);
+    }
+
+    #[test]
+    fn a_checkpoint_restores_the_agent_exactly() {
+        for variant in [Variant::Original, Variant::V2] {
+            let dir = tempfile::tempdir().unwrap();
+            let path = dir.path().join("agent.safetensors");
+            let mut a = agent(variant, 0);
+            let b = fixed_batch(5, 2);
+            let mut rng = ChaCha8Rng::seed_from_u64(1);
+            for _ in 0..3 {
+                a.update(&b, &mut rng);
+            }
+            a.save(&path).unwrap();
+            let mut c = agent(variant, 9);
+            c.load(&path).unwrap();
+            let mut rng_c = rng.clone();
+            let la = a.update(&b, &mut rng);
+            let lc = c.update(&b, &mut rng_c);
+            assert_eq!(la, lc, "{variant:?}: the same next update");
+            for ((n, x), (_, y)) in snapshot(&a).iter().zip(&snapshot(&c)) {
+                assert!(x.equal(y), "{variant:?}: {n} differs after the next update");
+            }
+        }
+        // A checkpoint of the other variant is refused with the missing tensor named.
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("agent.safetensors");
+        agent(Variant::V2, 0).save(&path).unwrap();
+        let err = agent(Variant::Original, 0)
+            .load(&path)
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("no tensor v/"), "{err}");
+    }
+
+    #[test]
+    fn replay_round_trips_and_refuses_other_sizes() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("replay.bin");
+        let mut rb = Replay::new(8, 2, 1);
+        for k in 0..11 {
+            let x = k as f32;
+            rb.push(&[x, -x], &[0.5 * x], x * 0.1, &[x + 1.0, 0.0], k % 3 == 0);
+        }
+        rb.save(&path).unwrap();
+        let mut back = Replay::new(8, 2, 1);
+        back.load(&path).unwrap();
+        assert_eq!((back.len(), back.newest()), (rb.len(), rb.newest()));
+        let idx: Vec<usize> = (0..8).collect();
+        let id = Standardizer::identity(2);
+        let (x, y) = (rb.batch(&idx, &id), back.batch(&idx, &id));
+        for (p, q) in [
+            (&x.s, &y.s),
+            (&x.a, &y.a),
+            (&x.r, &y.r),
+            (&x.s2, &y.s2),
+            (&x.terminated, &y.terminated),
+        ] {
+            assert!(p.equal(q));
+        }
+        let err = Replay::new(8, 3, 1).load(&path).unwrap_err().to_string();
+        assert!(err.contains("obs 2"), "{err}");
+        let bytes = std::fs::read(&path).unwrap();
+        std::fs::write(&path, &bytes[..bytes.len() - 4]).unwrap();
+        let err = back.load(&path).unwrap_err().to_string();
+        assert!(err.contains("data bytes"), "{err}");
+    }
+
+    #[test]
+    fn standardizer_matches_running_norm() {
+        let mut n = crate::task::RunningNorm::new(3);
+        for k in 0..50 {
+            let k = f64::from(k);
+            n.update(&[k, (k * 0.3).sin() * 1e3, 7.0]);
+        }
+        let x = [12.5f64, -400.0, 7.0];
+        let want = n.normalize(&x);
+        let mut got = Vec::new();
+        Standardizer::from_norm(&n).extend(&x.map(|v| v as f32), &mut got);
+        for (a, b) in want.iter().zip(&got) {
+            assert!((a - b).abs() < 1e-4, "{want:?} vs {got:?}");
+        }
     }
 
     #[test]
@@ -588,12 +1411,16 @@ mod tests {
             (state >> 33) as usize % n
         };
         for k in 0..25 {
-            rb.push(&[k as f32], &[0.0], 0.0, &[0.0], false);
+            rb.push(&[k as f32 * 0.25], &[0.0], 0.0, &[0.0], false);
             let idx = rb.sample_indices(8, true, &mut uniform);
             assert_eq!(idx.len(), 8);
-            let b = rb.batch(&idx);
+            let b = rb.batch(&idx, &Standardizer::identity(1));
             let newest = b.s.double_value(&[7, 0]);
-            assert_eq!(newest, k as f64, "the last row is the newest transition");
+            assert_eq!(
+                newest,
+                k as f64 * 0.25,
+                "the last row is the newest transition"
+            );
             assert!(idx.iter().all(|&i| i < rb.len()));
         }
         assert_eq!(rb.len(), 10, "capacity bounds the buffer");

@@ -307,9 +307,9 @@ impl StateStack {
 }
 
 /// Variance floor of the normaliser.
-const NORM_EPS: f64 = 1e-8;
+pub(crate) const NORM_EPS: f64 = 1e-8;
 /// Clip of the normalised values.
-const NORM_CLIP: f64 = 10.0;
+pub(crate) const NORM_CLIP: f64 = 10.0;
 
 /// Running mean and population variance of a vector (Welford, f64), frozen for evaluation and
 /// saved with a policy (serde).

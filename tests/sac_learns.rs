@@ -2,7 +2,9 @@
 //! double integrator to the origin and stop there. A random policy almost never manages it.
 #![cfg(feature = "train")]
 
-use gustpilot::sac::{Replay, Sac, SacConfig};
+use gustpilot::sac::{Replay, Sac, SacConfig, Standardizer};
+use rand_chacha::ChaCha8Rng;
+use rand_core::SeedableRng;
 use tch::Tensor;
 
 const DT: f32 = 0.1;
@@ -68,6 +70,7 @@ fn sac_learns_a_double_integrator_that_a_random_policy_cannot() {
     tch::set_num_threads(1);
     let mut rng = Lcg(7);
     let mut noise = Lcg(3);
+    let mut torch_rng = ChaCha8Rng::seed_from_u64(11);
     let random = success_rate(|_| noise.next() * 2.0 - 1.0, &mut Lcg(99), 100);
     let cfg = SacConfig {
         hidden: vec![64, 64],
@@ -101,7 +104,7 @@ fn sac_learns_a_double_integrator_that_a_random_policy_cannot() {
         }
         if k >= cfg.initial_random_steps {
             let idx = rb.sample_indices(cfg.batch, cfg.cer, |n| rng.below(n));
-            sac.update(&rb.batch(&idx));
+            sac.update(&rb.batch(&idx, &Standardizer::identity(2)), &mut torch_rng);
         }
     }
     let learned = success_rate(
