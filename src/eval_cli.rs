@@ -33,7 +33,8 @@ pub struct EvalOptions {
     pub out: PathBuf,
 }
 
-struct KillOnDrop(Child);
+/// A child process killed (and reaped) when this is dropped.
+pub struct KillOnDrop(pub Child);
 
 impl Drop for KillOnDrop {
     fn drop(&mut self) {
@@ -129,28 +130,10 @@ pub fn evaluate(
         record,
         || {
             let n = instance.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-            let o = scenario.origin_enu;
-            let child = Command::new(&exe)
-                .args([
-                    "sim",
-                    "--lockstep",
-                    "--log",
-                    "warn",
-                    "--instance",
-                    &n.to_string(),
-                ])
-                .arg("--config")
-                .arg(&cfg_path)
-                .arg("--start")
-                .arg(format!("{},{},0", o[0], o[1]))
-                .stdout(Stdio::null())
-                .spawn()
-                .context("starting `gustpilot sim --lockstep`")?;
+            let (child, backend) = spawn_lockstep(&exe, &cfg_path, scenario, n)?;
             if let Ok(mut c) = children.lock() {
-                c.push(KillOnDrop(child));
+                c.push(child);
             }
-            let listen = format!("127.0.0.1:{}", 14540 + n).parse()?;
-            let backend = OverMavlink::connect(listen, &scenario.limits, Duration::from_secs(10))?;
             Ok((
                 backend,
                 Boxed(policy::build(choice, policy_file, &scenario.limits)?),
@@ -161,6 +144,40 @@ pub fn evaluate(
     drop(children);
     let _ = std::fs::remove_dir_all(&dir);
     result
+}
+
+/// Starts `gustpilot sim --lockstep` (instance `n`, the sim config at `cfg_path`, the vehicle at the
+/// scenario's origin) and connects to its offboard link.
+///
+/// # Errors
+/// If the process cannot start or does not answer.
+pub fn spawn_lockstep(
+    exe: &std::path::Path,
+    cfg_path: &std::path::Path,
+    scenario: &Scenario,
+    n: u16,
+) -> Result<(KillOnDrop, OverMavlink)> {
+    let o = scenario.origin_enu;
+    let child = Command::new(exe)
+        .args([
+            "sim",
+            "--lockstep",
+            "--log",
+            "warn",
+            "--instance",
+            &n.to_string(),
+        ])
+        .arg("--config")
+        .arg(cfg_path)
+        .arg("--start")
+        .arg(format!("{},{},0", o[0], o[1]))
+        .stdout(Stdio::null())
+        .spawn()
+        .context("starting `gustpilot sim --lockstep`")?;
+    let child = KillOnDrop(child);
+    let listen = format!("127.0.0.1:{}", 14540 + n).parse()?;
+    let backend = OverMavlink::connect(listen, &scenario.limits, Duration::from_secs(10))?;
+    Ok((child, backend))
 }
 
 /// Runs `gustpilot eval`.

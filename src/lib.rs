@@ -23,3 +23,5 @@ pub mod sac;
 pub mod scenario;
 pub mod simulate;
 pub mod task;
+#[cfg(feature = "train")]
+pub mod train;

@@ -42,6 +42,193 @@ enum Cmd {
     /// The main job: a vehicle process and a controller process talking MAVLink over loopback fly a
     /// short mission through the gusty lee of the hemicyl ridge; prints progress, writes a plot.
     Demo(DemoArgs),
+    /// Train the learning-based or model-free controller with SAC (the paper's protocol by default:
+    /// 1,000,000 steps, reach radius 3 -> 2 -> 1 m). Checkpoints, CSV logs and the training curve go
+    /// to --out; --resume continues a stopped run. Needs the `train` feature (libtorch).
+    Train(TrainArgs),
+    /// Write the policy file `fly` and `eval` load from a training run (its last checkpoint, or with
+    /// --best its best periodic evaluation).
+    Export(ExportArgs),
+}
+
+#[derive(clap::Args)]
+struct TrainArgs {
+    /// lb (SAC tunes the PID's poles) or mf (SAC flies roll, pitch, thrust).
+    #[arg(long, value_enum)]
+    controller: gustpilot::policy::ControllerChoice,
+    /// Environment steps (default 1,000,000); the curriculum scales with it.
+    #[arg(long)]
+    steps: Option<u64>,
+    /// Seed of the run (default 0).
+    #[arg(long)]
+    seed: Option<u64>,
+    /// Training settings (TOML; see config/train.example.toml). Flags override it.
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Scenario: paper, field-only, calm, or a TOML file.
+    #[arg(long, default_value = "paper")]
+    scenario: String,
+    /// Torch threads (default 2).
+    #[arg(long)]
+    threads: Option<usize>,
+    /// SAC variant: original (the paper's, with V and a fixed alpha) or v2 (no V, automatic alpha).
+    #[arg(long, value_parser = ["original", "v2"])]
+    variant: Option<String>,
+    /// Run folder (default runs/train-<controller>-s<seed>).
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Continue the run in --out from its last checkpoint.
+    #[arg(long)]
+    resume: bool,
+    /// Stop (with a checkpoint) after this many steps of this invocation.
+    #[arg(long)]
+    stop_after: Option<u64>,
+    /// Fly through a `gustpilot sim --lockstep` process over MAVLink instead of in process.
+    #[arg(long)]
+    over_mavlink: bool,
+    /// Instance of the lockstep vehicle (--over-mavlink).
+    #[arg(long, default_value_t = 90)]
+    instance: u16,
+    /// No progress bar.
+    #[arg(long)]
+    quiet: bool,
+}
+
+#[derive(clap::Args)]
+struct ExportArgs {
+    /// The run folder.
+    #[arg(long)]
+    run: PathBuf,
+    /// The best periodic evaluation instead of the last checkpoint.
+    #[arg(long)]
+    best: bool,
+    /// Policy file to write (default policies/<controller>.safetensors).
+    #[arg(long)]
+    out: Option<PathBuf>,
+}
+
+#[cfg(not(feature = "train"))]
+fn train(_: TrainArgs) -> Result<()> {
+    bail!(
+        "this gustpilot was built without training; run tools/setup-libtorch.sh, then \
+         `cargo run --release --features train -- train ...`"
+    )
+}
+
+#[cfg(not(feature = "train"))]
+fn export(_: ExportArgs) -> Result<()> {
+    bail!("this gustpilot was built without training (the `train` feature); see `train --help`")
+}
+
+#[cfg(feature = "train")]
+fn train(args: TrainArgs) -> Result<()> {
+    use gustpilot::train::{TrainConfig, TrainOptions};
+    let scenario = gustpilot::scenario::Scenario::load(&args.scenario)?;
+    let mut cfg = match &args.config {
+        Some(p) => TrainConfig::load(p)?,
+        None => TrainConfig::default(),
+    };
+    if let Some(n) = args.steps {
+        cfg.steps = n;
+    }
+    if let Some(n) = args.seed {
+        cfg.seed = n;
+    }
+    if let Some(n) = args.threads {
+        cfg.threads = n;
+    }
+    if let Some(v) = &args.variant {
+        cfg.sac.variant = if v == "v2" {
+            gustpilot::sac::Variant::V2
+        } else {
+            gustpilot::sac::Variant::Original
+        };
+    }
+    cfg.validate()?;
+    let out = args.out.clone().unwrap_or_else(|| {
+        PathBuf::from(format!(
+            "runs/train-{}-s{}",
+            args.controller.name(),
+            cfg.seed
+        ))
+    });
+    let opts = TrainOptions {
+        controller: args.controller,
+        scenario: scenario.clone(),
+        scenario_name: args.scenario.clone(),
+        cfg,
+        out: out.clone(),
+        resume: args.resume,
+        stop_after: args.stop_after,
+        progress: !args.quiet,
+    };
+    let exe = std::env::current_exe().context("locating the gustpilot binary")?;
+    let tmp = tempdir_for(&out)?;
+    let mut keep: Vec<gustpilot::eval_cli::KillOnDrop> = Vec::new();
+    let mut factory = || -> Result<Box<dyn gustpilot::env::Backend>> {
+        if args.over_mavlink {
+            let cfg_path = tmp.join("sim.toml");
+            std::fs::write(
+                &cfg_path,
+                toml::to_string(&scenario.sim).context("encoding the sim config")?,
+            )?;
+            let (child, backend) =
+                gustpilot::eval_cli::spawn_lockstep(&exe, &cfg_path, &scenario, args.instance)?;
+            keep.push(child);
+            Ok(Box::new(backend))
+        } else {
+            Ok(Box::new(gustpilot::env::InProcess::new(&scenario)?))
+        }
+    };
+    let summary = gustpilot::train::train(&opts, &mut factory)?;
+    println!(
+        "{} steps, {} episodes, {} updates; last 100 episodes: success {:.1}%, mean reward {:.1}; {:.0} steps/s",
+        summary.steps,
+        summary.episodes,
+        summary.updates,
+        100.0 * summary.recent_success,
+        summary.recent_reward,
+        summary.steps_per_s
+    );
+    println!(
+        "run folder: {} (policy.safetensors, training_curve.svg, episodes.csv); {}",
+        out.display(),
+        if summary.finished {
+            "finished"
+        } else {
+            "stopped: continue with --resume"
+        }
+    );
+    Ok(())
+}
+
+#[cfg(feature = "train")]
+fn tempdir_for(out: &std::path::Path) -> Result<PathBuf> {
+    let d = out.join("tmp");
+    std::fs::create_dir_all(&d).with_context(|| format!("creating {}", d.display()))?;
+    Ok(d)
+}
+
+#[cfg(feature = "train")]
+fn export(args: ExportArgs) -> Result<()> {
+    let tmp = args.run.join("export.tmp.safetensors");
+    let net = gustpilot::train::export(&args.run, args.best, &tmp)?;
+    let dest = args
+        .out
+        .unwrap_or_else(|| PathBuf::from(format!("policies/{}.safetensors", net.kind)));
+    if let Some(p) = dest.parent() {
+        std::fs::create_dir_all(p)?;
+    }
+    std::fs::rename(&tmp, &dest).with_context(|| format!("writing {}", dest.display()))?;
+    println!(
+        "wrote {} ({} policy, {} inputs, {} actions, trained {} steps)",
+        dest.display(),
+        net.kind,
+        net.obs_dim(),
+        net.act_dim(),
+        net.metadata.get("steps").map_or("?", String::as_str)
+    );
+    Ok(())
 }
 
 #[derive(clap::Args)]
@@ -484,6 +671,8 @@ fn main() -> ExitCode {
         Cmd::Sim(args) => sim_vehicle(args),
         Cmd::Eval(args) => gustpilot::eval_cli::run(args.into()),
         Cmd::Demo(args) => demo(args),
+        Cmd::Train(args) => train(args),
+        Cmd::Export(args) => export(args),
         Cmd::Fly(args) => {
             return match fly(args) {
                 Ok(()) => ExitCode::SUCCESS,

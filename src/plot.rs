@@ -274,3 +274,87 @@ pub fn success_vs_distance_svg(
     root.present().map_err(err)?;
     Ok(())
 }
+
+/// The paper's training-curve figure: mean reward and success rate per episode over a moving window
+/// of 100 episodes, with the periodic evaluations' success rate as points on the same episode axis.
+#[cfg(feature = "train")]
+pub fn training_curve_svg(
+    path: &Path,
+    episodes: &[crate::train::EpisodeRow],
+    evals: &[crate::train::EvalRow],
+    caption: &str,
+) -> Result<()> {
+    let root = SVGBackend::new(path, (1000, 700)).into_drawing_area();
+    root.fill(&WHITE).map_err(err)?;
+    let root = root.titled(caption, ("sans-serif", 15)).map_err(err)?;
+    let panels = root.split_evenly((2, 1));
+    let n = episodes.len().max(1) as f64;
+    let rewards: Vec<f64> = episodes.iter().map(|e| e.reward).collect();
+    let success: Vec<f64> = episodes
+        .iter()
+        .map(|e| if e.outcome == "success" { 100.0 } else { 0.0 })
+        .collect();
+    let mr = crate::train::moving_mean(&rewards, 100);
+    let ms = crate::train::moving_mean(&success, 100);
+    let (lo, hi) = if mr.is_empty() {
+        (-1.0, 1.0)
+    } else {
+        range(mr.iter().copied())
+    };
+    let mut chart = ChartBuilder::on(&panels[0])
+        .margin(8)
+        .x_label_area_size(30)
+        .y_label_area_size(60)
+        .build_cartesian_2d(0.0..n, lo..hi)
+        .map_err(err)?;
+    chart
+        .configure_mesh()
+        .x_desc("training episode")
+        .y_desc("mean reward (window 100)")
+        .draw()
+        .map_err(err)?;
+    chart
+        .draw_series(LineSeries::new(
+            mr.iter().enumerate().map(|(i, v)| (i as f64 + 1.0, *v)),
+            BLUE.stroke_width(2),
+        ))
+        .map_err(err)?;
+    let mut chart = ChartBuilder::on(&panels[1])
+        .margin(8)
+        .x_label_area_size(30)
+        .y_label_area_size(60)
+        .build_cartesian_2d(0.0..n, 0.0..100.0)
+        .map_err(err)?;
+    chart
+        .configure_mesh()
+        .x_desc("training episode")
+        .y_desc("success [%]")
+        .draw()
+        .map_err(err)?;
+    chart
+        .draw_series(LineSeries::new(
+            ms.iter().enumerate().map(|(i, v)| (i as f64 + 1.0, *v)),
+            RED.stroke_width(2),
+        ))
+        .map_err(err)?
+        .label("training episodes (window 100; reach radius 3 -> 2 -> 1 m)")
+        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], RED));
+    chart
+        .draw_series(
+            evals
+                .iter()
+                .map(|e| Circle::new((e.episode as f64, 100.0 * e.success), 4, BLACK.filled())),
+        )
+        .map_err(err)?
+        .label("periodic evaluation (held-out targets, 1 m, 1000 steps)")
+        .legend(|(x, y)| Circle::new((x + 8, y), 4, BLACK.filled()));
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::UpperLeft)
+        .background_style(WHITE.mix(0.8))
+        .border_style(BLACK)
+        .draw()
+        .map_err(err)?;
+    root.present().map_err(err)?;
+    Ok(())
+}

@@ -6,7 +6,7 @@ use std::path::Path;
 
 use anyhow::{Context, Result, bail};
 
-use crate::control::{ControlLimits, LowLevel, PolePlacementPid};
+use crate::control::{ControlLimits, LowLevel, MAX_INCREMENT, PolePlacementPid};
 use crate::nn::{ControllerKind, PolicyNet};
 use crate::task::{LB_OBS, MF_OBS, StateStack, VehicleObs, lb_observation, mf_observation};
 
@@ -66,57 +66,47 @@ impl Policy for FixedPid {
     }
 }
 
-/// The learning-based controller: the policy outputs 9 tau increments per step; the PID flies.
-pub struct LearningBased {
-    net: PolicyNet,
+/// The part of a learned controller around its network: it builds the observation, keeps the
+/// six-block state and turns the network's action into the low-level command. The same code runs
+/// in flight ([`Learned`], with the exported network) and in training (with the SAC actor), so the
+/// two cannot drift apart.
+pub trait Agent: Send {
+    /// Which controller.
+    fn kind(&self) -> ControllerKind;
+    /// Length of one observation block (MF 19, LB 46).
+    fn obs_dim(&self) -> usize;
+    /// The action's bounds, per element.
+    fn action_bounds(&self) -> (Vec<f32>, Vec<f32>);
+    /// Starts an episode: clears the controller's memory and fills the history with the first
+    /// observation.
+    fn reset(&mut self, first: &VehicleObs, target: [f64; 3]);
+    /// Takes the observation of a new step into the history.
+    fn observe(&mut self, obs: &VehicleObs, target: [f64; 3]);
+    /// The six-block state now (raw, not standardised).
+    fn state(&self) -> &StateStack;
+    /// Applies the network's action at `obs`: the command for this step.
+    fn apply(&mut self, action: &[f64], obs: &VehicleObs, target: [f64; 3], dt_s: f64) -> LowLevel;
+}
+
+/// The learning-based agent: the action is 9 tau increments; the PID flies.
+pub struct LbAgent {
     pid: PolePlacementPid,
     limits: ControlLimits,
     stack: StateStack,
     last_increments: [f64; 9],
     last_output: [f64; 3],
-    started: bool,
 }
 
-/// The model-free controller: the policy outputs roll, pitch and thrust.
-pub struct ModelFree {
-    net: PolicyNet,
-    limits: ControlLimits,
-    stack: StateStack,
-    last_action: [f64; 3],
-    started: bool,
-}
-
-fn check_net(net: &PolicyNet, kind: ControllerKind, obs: usize, act: usize) -> Result<()> {
-    if net.kind != kind {
-        bail!(
-            "the policy file is for the {} controller, not {kind}",
-            net.kind
-        );
-    }
-    if net.obs_dim() != 6 * obs || net.act_dim() != act {
-        bail!(
-            "the {kind} policy must take {} inputs and give {act} actions; this one takes {} and gives {}",
-            6 * obs,
-            net.obs_dim(),
-            net.act_dim()
-        );
-    }
-    Ok(())
-}
-
-impl LearningBased {
-    /// Around a loaded policy network.
-    pub fn new(net: PolicyNet, limits: &ControlLimits) -> Result<Self> {
-        check_net(&net, ControllerKind::Lb, LB_OBS, 9)?;
-        Ok(Self {
-            net,
+impl LbAgent {
+    /// With the nominal taus.
+    pub fn new(limits: &ControlLimits) -> Self {
+        Self {
             pid: PolePlacementPid::nominal(),
             limits: limits.clone(),
             stack: StateStack::new(LB_OBS),
             last_increments: [0.0; 9],
             last_output: [0.0; 3],
-            started: false,
-        })
+        }
     }
 
     /// The PID's current taus (for logs).
@@ -136,9 +126,18 @@ impl LearningBased {
     }
 }
 
-impl Policy for LearningBased {
-    fn name(&self) -> &str {
-        "lb"
+impl Agent for LbAgent {
+    fn kind(&self) -> ControllerKind {
+        ControllerKind::Lb
+    }
+
+    fn obs_dim(&self) -> usize {
+        LB_OBS
+    }
+
+    fn action_bounds(&self) -> (Vec<f32>, Vec<f32>) {
+        let m = MAX_INCREMENT as f32;
+        (vec![-m; 9], vec![m; 9])
     }
 
     fn reset(&mut self, first: &VehicleObs, target: [f64; 3]) {
@@ -147,21 +146,21 @@ impl Policy for LearningBased {
         self.last_output = [0.0; 3];
         let o = self.observation(first, target);
         self.stack.reset(&o);
-        self.started = true;
     }
 
-    fn act(&mut self, obs: &VehicleObs, target: [f64; 3], dt_s: f64) -> LowLevel {
+    fn observe(&mut self, obs: &VehicleObs, target: [f64; 3]) {
         let o = self.observation(obs, target);
-        if self.started {
-            // The first observation is already the whole history.
-            self.started = false;
-        } else {
-            self.stack.push(&o);
-        }
-        let a = self.net.act(&self.stack.state());
+        self.stack.push(&o);
+    }
+
+    fn state(&self) -> &StateStack {
+        &self.stack
+    }
+
+    fn apply(&mut self, action: &[f64], obs: &VehicleObs, target: [f64; 3], dt_s: f64) -> LowLevel {
         let mut inc = [0.0; 9];
         for (i, v) in inc.iter_mut().enumerate() {
-            *v = a.get(i).copied().unwrap_or(0.0);
+            *v = action.get(i).copied().unwrap_or(0.0);
         }
         self.pid.apply_increments(&inc);
         self.last_increments = inc;
@@ -177,23 +176,40 @@ impl Policy for LearningBased {
     }
 }
 
-impl ModelFree {
-    /// Around a loaded policy network.
-    pub fn new(net: PolicyNet, limits: &ControlLimits) -> Result<Self> {
-        check_net(&net, ControllerKind::Mf, MF_OBS, 3)?;
-        Ok(Self {
-            net,
+/// The model-free agent: the action is roll, pitch and thrust.
+pub struct MfAgent {
+    limits: ControlLimits,
+    stack: StateStack,
+    last_action: [f64; 3],
+}
+
+impl MfAgent {
+    /// With the vehicle limits.
+    pub fn new(limits: &ControlLimits) -> Self {
+        Self {
             limits: limits.clone(),
             stack: StateStack::new(MF_OBS),
             last_action: [0.0; 3],
-            started: false,
-        })
+        }
     }
 }
 
-impl Policy for ModelFree {
-    fn name(&self) -> &str {
-        "mf"
+impl Agent for MfAgent {
+    fn kind(&self) -> ControllerKind {
+        ControllerKind::Mf
+    }
+
+    fn obs_dim(&self) -> usize {
+        MF_OBS
+    }
+
+    fn action_bounds(&self) -> (Vec<f32>, Vec<f32>) {
+        let l = &self.limits;
+        let t = l.max_tilt_rad as f32;
+        (
+            vec![-t, -t, l.min_thrust_n() as f32],
+            vec![t, t, l.max_thrust_n() as f32],
+        )
     }
 
     fn reset(&mut self, first: &VehicleObs, target: [f64; 3]) {
@@ -201,25 +217,141 @@ impl Policy for ModelFree {
         self.last_action = [0.0, 0.0, hover];
         let o = mf_observation(self.last_action, first, target);
         self.stack.reset(&o);
-        self.started = true;
     }
 
-    fn act(&mut self, obs: &VehicleObs, target: [f64; 3], _dt_s: f64) -> LowLevel {
+    fn observe(&mut self, obs: &VehicleObs, target: [f64; 3]) {
         let o = mf_observation(self.last_action, obs, target);
-        if self.started {
-            self.started = false;
-        } else {
-            self.stack.push(&o);
-        }
-        let a = self.net.act(&self.stack.state());
+        self.stack.push(&o);
+    }
+
+    fn state(&self) -> &StateStack {
+        &self.stack
+    }
+
+    fn apply(
+        &mut self,
+        action: &[f64],
+        _obs: &VehicleObs,
+        _target: [f64; 3],
+        _dt_s: f64,
+    ) -> LowLevel {
         let cmd = LowLevel {
-            roll_rad: a.first().copied().unwrap_or(0.0),
-            pitch_rad: a.get(1).copied().unwrap_or(0.0),
-            thrust_n: a.get(2).copied().unwrap_or(0.0),
+            roll_rad: action.first().copied().unwrap_or(0.0),
+            pitch_rad: action.get(1).copied().unwrap_or(0.0),
+            thrust_n: action.get(2).copied().unwrap_or(0.0),
         }
         .clamp(&self.limits);
         self.last_action = cmd.as_array();
         cmd
+    }
+}
+
+/// A learned controller in flight: an [`Agent`] and its exported network (pure-Rust forward pass).
+pub struct Learned<A: Agent> {
+    net: PolicyNet,
+    agent: A,
+    state: Vec<f64>,
+    started: bool,
+}
+
+/// The learning-based controller: the policy outputs 9 tau increments per step; the PID flies.
+pub type LearningBased = Learned<LbAgent>;
+
+/// The model-free controller: the policy outputs roll, pitch and thrust.
+pub type ModelFree = Learned<MfAgent>;
+
+fn check_net(net: &PolicyNet, kind: ControllerKind, obs: usize, act: usize) -> Result<()> {
+    if net.kind != kind {
+        bail!(
+            "the policy file is for the {} controller, not {kind}",
+            net.kind
+        );
+    }
+    if net.obs_dim() != 6 * obs || net.act_dim() != act {
+        bail!(
+            "the {kind} policy must take {} inputs and give {act} actions; this one takes {} and gives {}",
+            6 * obs,
+            net.obs_dim(),
+            net.act_dim()
+        );
+    }
+    Ok(())
+}
+
+impl<A: Agent> Learned<A> {
+    /// Around an agent and a loaded policy network made for it.
+    ///
+    /// # Errors
+    /// If the network is for the other controller or has other sizes.
+    pub fn with_agent(net: PolicyNet, agent: A) -> Result<Self> {
+        check_net(
+            &net,
+            agent.kind(),
+            agent.obs_dim(),
+            agent.action_bounds().0.len(),
+        )?;
+        Ok(Self {
+            state: vec![0.0; 6 * agent.obs_dim()],
+            net,
+            agent,
+            started: false,
+        })
+    }
+
+    /// The agent (for logs: the LB taus).
+    pub fn agent(&self) -> &A {
+        &self.agent
+    }
+}
+
+impl LearningBased {
+    /// Around a loaded policy network.
+    ///
+    /// # Errors
+    /// If the network is not an LB policy of the right sizes.
+    pub fn new(net: PolicyNet, limits: &ControlLimits) -> Result<Self> {
+        Self::with_agent(net, LbAgent::new(limits))
+    }
+
+    /// The PID's current taus (for logs).
+    pub fn taus(&self) -> [f64; 9] {
+        self.agent.taus()
+    }
+}
+
+impl ModelFree {
+    /// Around a loaded policy network.
+    ///
+    /// # Errors
+    /// If the network is not an MF policy of the right sizes.
+    pub fn new(net: PolicyNet, limits: &ControlLimits) -> Result<Self> {
+        Self::with_agent(net, MfAgent::new(limits))
+    }
+}
+
+impl<A: Agent> Policy for Learned<A> {
+    fn name(&self) -> &str {
+        match self.agent.kind() {
+            ControllerKind::Lb => "lb",
+            ControllerKind::Mf => "mf",
+        }
+    }
+
+    fn reset(&mut self, first: &VehicleObs, target: [f64; 3]) {
+        self.agent.reset(first, target);
+        self.started = true;
+    }
+
+    fn act(&mut self, obs: &VehicleObs, target: [f64; 3], dt_s: f64) -> LowLevel {
+        if self.started {
+            // The first observation is already the whole history.
+            self.started = false;
+        } else {
+            self.agent.observe(obs, target);
+        }
+        self.agent.state().write_state(&mut self.state);
+        let a = self.net.act(&self.state);
+        self.agent.apply(&a, obs, target, dt_s)
     }
 }
 

@@ -290,6 +290,13 @@ impl Adam {
 
     /// One step along the accumulated gradients (parameters without a gradient stay).
     pub fn step(&mut self) {
+        let grads: Vec<Tensor> = self.params.iter().map(|(_, p)| p.grad()).collect();
+        self.step_with(&grads);
+    }
+
+    /// One step along `grads`, one per parameter in name order (an undefined one: that parameter
+    /// stays).
+    pub fn step_with(&mut self, grads: &[Tensor]) {
         self.t += 1;
         let t = self.t as i32;
         let bc1 = 1.0 - Self::BETA1.powi(t);
@@ -298,17 +305,27 @@ impl Adam {
         let step = self.lr * bc2.sqrt() / bc1;
         let eps = Self::EPS * bc2.sqrt();
         tch::no_grad(|| {
-            for (((_, p), m), v) in self.params.iter_mut().zip(&mut self.m).zip(&mut self.v) {
-                let g = p.grad();
+            for ((((_, p), m), v), g) in self
+                .params
+                .iter_mut()
+                .zip(&mut self.m)
+                .zip(&mut self.v)
+                .zip(grads)
+            {
                 if !g.defined() {
                     continue;
                 }
-                let _ = m.lerp_(&g, 1.0 - Self::BETA1);
-                let _ = v.lerp_(&(&g * &g), 1.0 - Self::BETA2);
+                let _ = m.lerp_(g, 1.0 - Self::BETA1);
+                let _ = v.lerp_(&(g * g), 1.0 - Self::BETA2);
                 let denom = v.sqrt() + eps;
                 let _ = p.addcdiv_(&(&*m * -step), &denom);
             }
         });
+    }
+
+    /// The parameters, in name order.
+    fn tensors(&self) -> Vec<Tensor> {
+        self.params.iter().map(|(_, p)| p.shallow_clone()).collect()
     }
 
     fn state(&self, prefix: &str) -> Vec<(String, Tensor)> {
@@ -637,7 +654,8 @@ pub struct Losses {
     pub alpha_loss: f64,
     /// alpha.
     pub alpha: f64,
-    /// Mean log pi(a|s) of the batch's fresh actions (minus the entropy estimate).
+    /// Mean log pi(a|s) of the batch's fresh actions, of the action in its bounds (minus the
+    /// entropy estimate; the [-1, 1]^n one is this plus the sum of log half-ranges).
     pub log_pi: f64,
 }
 
@@ -866,13 +884,16 @@ impl Sac {
                     * 0.5;
                 (Some(j), None)
             }
-            // J_alpha = E[-log alpha (log pi(a|s) + target_entropy)].
+            // J_alpha = E[-log alpha (log pi(a|s) + target_entropy)], with the entropy of the
+            // [-1, 1]^n action (as SB3 measures it), so the target means the same for every
+            // action scale: log pi_[-1,1] = log pi + sum log scale.
             Critic::V2 {
                 log_alpha,
                 target_entropy,
                 ..
             } => {
-                let j = -(log_alpha * (logp.detach() + *target_entropy)).mean(Kind::Float);
+                let squashed = logp.detach() + self.actor.log_scale_sum();
+                let j = -(log_alpha * (squashed + *target_entropy)).mean(Kind::Float);
                 (None, Some(j))
             }
         };
@@ -917,15 +938,15 @@ impl Sac {
     pub fn update_with(&mut self, b: &Batch, noise: &Noise) -> Losses {
         let g = self.graph(b, noise);
         let out = Self::values(&g);
-        self.opt_pi.zero_grad();
-        g.pi.backward();
-        // J_pi's backward also reached the Q networks; their gradients are J_Q's alone.
+        // J_pi's gradient with respect to the policy only: autograd then skips the Q networks'
+        // weight gradients on that path (about a tenth of the update's arithmetic).
+        let pi_grads = Tensor::run_backward(&[&g.pi], &self.opt_pi.tensors(), false, false);
         for o in &mut self.opt_q {
             o.zero_grad();
         }
         g.q[0].backward();
         g.q[1].backward();
-        self.opt_pi.step();
+        self.opt_pi.step_with(&pi_grads);
         self.opt_q[0].step();
         self.opt_q[1].step();
         let tau = self.cfg.tau;
@@ -1295,9 +1316,9 @@ mod tests {
         match variant {
             Variant::Original => assert!(own("v").v < l0.v, "V {l0:?} -> {:?}", own("v")),
             Variant::V2 => {
-                // d log alpha ~ (log pi + target entropy): alpha grows while the entropy is
-                // below the target (-2 here), shrinks while above.
-                let dir = (l0.log_pi - 2.0).signum();
+                // d log alpha ~ (log pi_[-1,1] + target entropy): alpha grows while the entropy
+                // is below the target (-2 here), shrinks while above. Half-ranges 1 and 2.
+                let dir = (l0.log_pi + 2f64.ln() - 2.0).signum();
                 assert!(
                     (sac.alpha() - l0.alpha) * dir > 0.0,
                     "alpha {} -> {}",

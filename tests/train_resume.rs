@@ -1,0 +1,174 @@
+//! `gustpilot train` end to end, small: a run stopped half-way and resumed ends bit for bit where
+//! the uninterrupted run ends (networks, optimisers, statistics, logs), and `export` writes a policy
+//! file that `fly`/`eval` load and that flies the task.
+#![cfg(feature = "train")]
+
+use std::path::Path;
+
+use gustpilot::env::{Backend, InProcess};
+use gustpilot::nn::PolicyNet;
+use gustpilot::policy::{ControllerChoice, LearningBased, ModelFree, Policy};
+use gustpilot::sac::SacConfig;
+use gustpilot::scenario::Scenario;
+use gustpilot::train::{TrainConfig, TrainOptions, export, train};
+
+fn opts(controller: ControllerChoice, out: &Path, resume: bool, stop: Option<u64>) -> TrainOptions {
+    TrainOptions {
+        controller,
+        scenario: Scenario::paper(),
+        scenario_name: "paper".into(),
+        cfg: TrainConfig {
+            steps: 700,
+            seed: 3,
+            threads: 1,
+            checkpoint_every: 200,
+            checkpoint_replay: true,
+            eval_every: 300,
+            eval_episodes: 2,
+            eval_seed: 7,
+            log_every: 50,
+            sac: SacConfig {
+                hidden: vec![16, 16],
+                batch: 32,
+                replay_capacity: 5000,
+                initial_random_steps: 100,
+                ..Default::default()
+            },
+        },
+        out: out.to_path_buf(),
+        resume,
+        stop_after: stop,
+        progress: false,
+    }
+}
+
+fn run(o: &TrainOptions) -> gustpilot::train::TrainSummary {
+    let scenario = o.scenario.clone();
+    let mut factory =
+        || -> anyhow::Result<Box<dyn Backend>> { Ok(Box::new(InProcess::new(&scenario)?)) };
+    train(o, &mut factory).unwrap()
+}
+
+fn read(p: &Path) -> String {
+    std::fs::read_to_string(p).unwrap_or_else(|e| panic!("{}: {e}", p.display()))
+}
+
+#[test]
+fn a_resumed_run_ends_bit_for_bit_where_the_uninterrupted_run_ends() {
+    let dir = tempfile::tempdir().unwrap();
+    let (a, b) = (dir.path().join("a"), dir.path().join("b"));
+    let full = run(&opts(ControllerChoice::Lb, &a, false, None));
+    assert!(full.finished && full.steps >= 700, "{full:?}");
+    assert_eq!(
+        full.updates,
+        full.steps - 100,
+        "one update per step after the random ones"
+    );
+
+    let first = run(&opts(ControllerChoice::Lb, &b, false, Some(350)));
+    assert!(
+        !first.finished && first.steps >= 350 && first.steps < 700,
+        "{first:?}"
+    );
+    // Without --resume, an existing run is refused.
+    let scenario = Scenario::paper();
+    let mut factory =
+        || -> anyhow::Result<Box<dyn Backend>> { Ok(Box::new(InProcess::new(&scenario)?)) };
+    let e = train(&opts(ControllerChoice::Lb, &b, false, None), &mut factory).unwrap_err();
+    assert!(format!("{e:#}").contains("--resume"), "{e:#}");
+    // A torn row, as a kill mid-write leaves it, is dropped on resume.
+    let mut f = std::fs::OpenOptions::new()
+        .append(true)
+        .open(b.join("episodes.csv"))
+        .unwrap();
+    std::io::Write::write_all(&mut f, b"99,99999,3,1.0,succ").unwrap();
+    drop(f);
+    let second = run(&opts(ControllerChoice::Lb, &b, true, None));
+    assert_eq!(
+        (second.steps, second.episodes, second.updates),
+        (full.steps, full.episodes, full.updates)
+    );
+
+    for f in ["episodes.csv", "losses.csv", "eval.csv"] {
+        assert_eq!(read(&a.join(f)), read(&b.join(f)), "{f} differs");
+    }
+    let pa = read(&a.join("checkpoint.json"));
+    let pb = read(&b.join("checkpoint.json"));
+    assert_eq!(pa, pb);
+    let ckpt: serde_json::Value = serde_json::from_str(&pa).unwrap();
+    let d = ckpt["dir"].as_str().unwrap();
+    let sorted = |p: std::path::PathBuf| {
+        let mut v = tch::Tensor::read_safetensors(p).unwrap();
+        v.sort_by(|x, y| x.0.cmp(&y.0));
+        v
+    };
+    let ta = sorted(a.join(d).join("agent.safetensors"));
+    let tb = sorted(b.join(d).join("agent.safetensors"));
+    assert_eq!(ta.len(), tb.len());
+    for ((na, x), (nb, y)) in ta.iter().zip(&tb) {
+        assert_eq!(na, nb);
+        assert!(x.equal(y), "{na} differs");
+    }
+    assert_eq!(
+        std::fs::read(a.join(d).join("replay.bin")).unwrap(),
+        std::fs::read(b.join(d).join("replay.bin")).unwrap()
+    );
+    // Only the newest checkpoint is kept.
+    let ckpts = std::fs::read_dir(&b)
+        .unwrap()
+        .filter(|e| {
+            e.as_ref()
+                .unwrap()
+                .file_name()
+                .to_string_lossy()
+                .starts_with("ckpt-")
+        })
+        .count();
+    assert_eq!(ckpts, 1);
+    assert!(b.join("training_curve.svg").exists());
+    assert!(b.join("best.safetensors").exists());
+
+    // Export: a file the flying side loads, equal to the run's own latest export, that flies.
+    let dest = dir.path().join("lb.safetensors");
+    let net = export(&b, false, &dest).unwrap();
+    let loaded = PolicyNet::load(&dest).unwrap();
+    assert_eq!(loaded.obs_dim(), 276);
+    assert_eq!(loaded.act_dim(), 9);
+    assert_eq!(
+        net.metadata.get("steps").map(String::as_str),
+        Some(full.steps.to_string().as_str())
+    );
+    let latest = PolicyNet::load(&b.join("policy.safetensors")).unwrap();
+    assert_eq!(latest.to_bytes().unwrap(), loaded.to_bytes().unwrap());
+    let mut lb = LearningBased::new(loaded, &Scenario::paper().limits).unwrap();
+    let mut env = InProcess::new(&Scenario::paper()).unwrap();
+    let mut obs = env.reset([0.0, 0.0, 3.0], 1).unwrap();
+    lb.reset(&obs, [10.0, 5.0, 6.0]);
+    for _ in 0..50 {
+        let cmd = lb.act(&obs, [10.0, 5.0, 6.0], 0.05);
+        obs = env.step(&cmd).unwrap();
+        assert!(obs.pos.iter().all(|v| v.is_finite()));
+    }
+}
+
+#[test]
+fn the_model_free_run_trains_and_exports_within_its_action_limits() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("mf");
+    let mut o = opts(ControllerChoice::Mf, &out, false, None);
+    o.cfg.steps = 300;
+    o.cfg.eval_every = 0;
+    let s = run(&o);
+    assert!(s.finished);
+    let dest = dir.path().join("mf.safetensors");
+    export(&out, false, &dest).unwrap();
+    let net = PolicyNet::load(&dest).unwrap();
+    let lim = Scenario::paper().limits;
+    assert_eq!((net.obs_dim(), net.act_dim()), (114, 3));
+    assert!((f64::from(net.action_low[2]) - lim.min_thrust_n()).abs() < 1e-4);
+    assert!((f64::from(net.action_high[2]) - lim.max_thrust_n()).abs() < 1e-4);
+    ModelFree::new(net, &lim).unwrap();
+    // Export of a folder that is not a run names what is missing.
+    let e = export(dir.path(), false, &dest).unwrap_err();
+    assert!(format!("{e:#}").contains("checkpoint.json"), "{e:#}");
+}
