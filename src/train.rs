@@ -912,6 +912,12 @@ mod tests {
     use super::*;
 
     #[test]
+    fn the_example_file_is_the_defaults() {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("config/train.example.toml");
+        assert_eq!(TrainConfig::load(&path).unwrap(), TrainConfig::default());
+    }
+
+    #[test]
     fn moving_mean_of_a_window() {
         let m = moving_mean(&[1.0, 2.0, 3.0, 4.0], 2);
         assert_eq!(m, vec![1.0, 1.5, 2.5, 3.5]);

@@ -177,3 +177,64 @@ fn fly_in_real_time_takes_off_reaches_the_target_and_lands() {
     assert!(stdout.contains("landed and disarmed"), "{stdout}");
     std::fs::remove_dir_all(out).unwrap();
 }
+
+/// Training through the lockstep vehicle over MAVLink sees exactly the episodes training in process
+/// sees (same seed: same targets, gusts, actions, rewards), and `export` writes the policy file.
+#[cfg(feature = "train")]
+#[test]
+fn training_over_mavlink_equals_training_in_process() {
+    let dir = scratch("train_over_mavlink");
+    std::fs::create_dir_all(&dir).unwrap();
+    let cfg = dir.join("small.toml");
+    std::fs::write(
+        &cfg,
+        "steps = 400\nthreads = 1\neval_every = 0\ncheckpoint_every = 1000\n\
+         [sac]\nhidden = [16, 16]\nbatch = 32\nreplay_capacity = 2000\ninitial_random_steps = 100\n",
+    )
+    .unwrap();
+    let run = |out: &str, extra: &[&str]| {
+        let o = gustpilot()
+            .args(["train", "--controller", "lb", "--quiet", "--log", "warn", "--config"])
+            .arg(&cfg)
+            .arg("--out")
+            .arg(dir.join(out))
+            .args(extra)
+            .output()
+            .unwrap();
+        assert!(
+            o.status.success(),
+            "train {extra:?}: {}",
+            String::from_utf8_lossy(&o.stderr)
+        );
+        String::from_utf8_lossy(&o.stdout).into_owned()
+    };
+    let stdout = run("inproc", &[]);
+    assert!(stdout.contains("finished"), "{stdout}");
+    run("mavlink", &["--over-mavlink", "--instance", "91"]);
+    let episodes = |d: &str| std::fs::read_to_string(dir.join(d).join("episodes.csv")).unwrap();
+    let (a, b) = (episodes("inproc"), episodes("mavlink"));
+    assert!(a.lines().count() > 2, "{a}");
+    assert_eq!(a, b, "the two backends gave different episodes");
+
+    let dest = dir.join("lb.safetensors");
+    let o = gustpilot()
+        .args(["export", "--run"])
+        .arg(dir.join("mavlink"))
+        .arg("--out")
+        .arg(&dest)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let net = gustpilot::nn::PolicyNet::load(&dest).unwrap();
+    assert_eq!((net.obs_dim(), net.act_dim()), (276, 9));
+    // Running again without --resume is refused; --resume on a finished run does nothing more.
+    let o = gustpilot()
+        .args(["train", "--controller", "lb", "--quiet", "--config"])
+        .arg(&cfg)
+        .arg("--out")
+        .arg(dir.join("inproc"))
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("--resume"));
+}
