@@ -4,10 +4,13 @@
 //! # Layout
 //! - [`gustpilot_sim`] (`sim/`): the pure, deterministic physics: airframe, RotorS motor model, wind
 //!   field and gusts, the RotorS low-level attitude controller, ground. No I/O, no clock, no global RNG.
-//! - `gustpilot_bridge` (`bridge/`): the vehicle on MAVLink 2 over UDP, and the client side (in progress).
-//! - this crate: the `gustpilot` command line and what it runs. Today: [`simulate`], an open-loop run of
-//!   the simulator that writes the trajectory and the wind along it as CSV and SVG. The controllers, the
-//!   waypoint task, training and evaluation come with later issues.
+//! - `gustpilot_bridge` (`bridge/`): the vehicle on MAVLink 2 over UDP (PX4 flavour) and the blocking
+//!   client a controller uses.
+//! - this crate: the `gustpilot` command line and what it runs: the controllers ([`control`],
+//!   [`policy`]), the paper's task ([`task`], [`scenario`]), one environment with two backends
+//!   ([`env`](mod@env): in process, or over MAVLink in lockstep), evaluation ([`eval`], [`eval_cli`]), the
+//!   controller process ([`fly`]), the two-process [`demo`], the policy file and its pure-Rust forward
+//!   pass ([`nn`]), and with the `train` feature SAC on tch (`sac`) and its training loop (`train`).
 
 pub mod control;
 pub mod demo;
