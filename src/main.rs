@@ -161,6 +161,7 @@ fn train(args: TrainArgs) -> Result<()> {
         resume: args.resume,
         stop_after: args.stop_after,
         progress: !args.quiet,
+        stop: Some(stop_flag()?),
     };
     let exe = std::env::current_exe().context("locating the gustpilot binary")?;
     let tmp = tempdir_for(&out)?;
@@ -200,6 +201,21 @@ fn train(args: TrainArgs) -> Result<()> {
         }
     );
     Ok(())
+}
+
+/// A flag set by the first SIGINT or SIGTERM (the run then stops at the next episode boundary with a
+/// checkpoint); a second one ends the process at once.
+#[cfg(feature = "train")]
+fn stop_flag() -> Result<std::sync::Arc<std::sync::atomic::AtomicBool>> {
+    use signal_hook::consts::{SIGINT, SIGTERM};
+    let flag = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    for sig in [SIGINT, SIGTERM] {
+        signal_hook::flag::register_conditional_shutdown(sig, 130, std::sync::Arc::clone(&flag))
+            .context("installing the signal handler")?;
+        signal_hook::flag::register(sig, std::sync::Arc::clone(&flag))
+            .context("installing the signal handler")?;
+    }
+    Ok(flag)
 }
 
 #[cfg(feature = "train")]

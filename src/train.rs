@@ -135,6 +135,8 @@ pub struct TrainOptions {
     pub stop_after: Option<u64>,
     /// Show a progress bar.
     pub progress: bool,
+    /// Set from outside (SIGINT, SIGTERM) to stop at the next episode boundary, with a checkpoint.
+    pub stop: Option<std::sync::Arc<std::sync::atomic::AtomicBool>>,
 }
 
 /// The loop's counters and random streams: everything beyond the networks and the replay that a
@@ -752,7 +754,14 @@ pub fn train(opts: &TrainOptions, make_backend: &mut BackendFactory<'_>) -> Resu
                 net.save(&out.join("best.safetensors"))?;
             }
         }
-        let stopping = st.step >= stop_at;
+        let interrupted = opts
+            .stop
+            .as_ref()
+            .is_some_and(|f| f.load(std::sync::atomic::Ordering::Relaxed));
+        if interrupted {
+            tracing::warn!(step = st.step, "stopping on request: writing a checkpoint");
+        }
+        let stopping = st.step >= stop_at || interrupted;
         if st.step >= st.next_checkpoint || stopping {
             while st.next_checkpoint <= st.step {
                 st.next_checkpoint += cfg.checkpoint_every;
@@ -771,6 +780,9 @@ pub fn train(opts: &TrainOptions, make_backend: &mut BackendFactory<'_>) -> Resu
                     st.step
                 ),
             );
+        }
+        if interrupted {
+            break;
         }
     }
     bar.finish_and_clear();

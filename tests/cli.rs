@@ -194,7 +194,15 @@ fn training_over_mavlink_equals_training_in_process() {
     .unwrap();
     let run = |out: &str, extra: &[&str]| {
         let o = gustpilot()
-            .args(["train", "--controller", "lb", "--quiet", "--log", "warn", "--config"])
+            .args([
+                "train",
+                "--controller",
+                "lb",
+                "--quiet",
+                "--log",
+                "warn",
+                "--config",
+            ])
             .arg(&cfg)
             .arg("--out")
             .arg(dir.join(out))
@@ -237,4 +245,85 @@ fn training_over_mavlink_equals_training_in_process() {
         .unwrap();
     assert!(!o.status.success());
     assert!(String::from_utf8_lossy(&o.stderr).contains("--resume"));
+}
+
+/// SIGTERM (or Ctrl-C) stops a training run at the next episode boundary with a checkpoint that
+/// `--resume` continues; nothing is lost.
+#[cfg(all(unix, feature = "train"))]
+#[test]
+fn sigterm_stops_training_with_a_checkpoint_that_resumes() {
+    let dir = scratch("train_sigterm");
+    std::fs::create_dir_all(&dir).unwrap();
+    let cfg = dir.join("small.toml");
+    std::fs::write(
+        &cfg,
+        "steps = 1000000\nthreads = 1\neval_every = 0\n\
+         [sac]\nhidden = [8]\nbatch = 16\nreplay_capacity = 100000\ninitial_random_steps = 50\n",
+    )
+    .unwrap();
+    let out = dir.join("run");
+    let spawn = |resume: bool| {
+        let mut c = gustpilot();
+        c.args([
+            "train",
+            "--controller",
+            "mf",
+            "--quiet",
+            "--log",
+            "warn",
+            "--config",
+        ])
+        .arg(&cfg)
+        .arg("--out")
+        .arg(&out)
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped());
+        if resume {
+            c.arg("--resume");
+        }
+        c.spawn().unwrap()
+    };
+    let stop = |child: std::process::Child| {
+        // Let it get past the first episodes, then ask it to stop.
+        std::thread::sleep(std::time::Duration::from_secs(3));
+        let ok = Command::new("kill")
+            .args(["-TERM", &child.id().to_string()])
+            .status()
+            .unwrap();
+        assert!(ok.success());
+        let o = child.wait_with_output().unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        String::from_utf8_lossy(&o.stdout).into_owned()
+    };
+    let first = stop(spawn(false));
+    assert!(first.contains("stopped: continue with --resume"), "{first}");
+    let ptr: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("checkpoint.json")).unwrap())
+            .unwrap();
+    let step1 = ptr["step"].as_u64().unwrap();
+    assert!(step1 > 0);
+    let episodes1 = std::fs::read_to_string(out.join("episodes.csv")).unwrap();
+    let last_step: u64 = episodes1
+        .lines()
+        .last()
+        .and_then(|l| l.split(',').nth(1))
+        .and_then(|v| v.parse().ok())
+        .unwrap();
+    assert_eq!(
+        last_step, step1,
+        "the checkpoint is at the last logged episode"
+    );
+    stop(spawn(true));
+    let ptr: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("checkpoint.json")).unwrap())
+            .unwrap();
+    assert!(
+        ptr["step"].as_u64().unwrap() > step1,
+        "the resumed run went on"
+    );
+    let episodes2 = std::fs::read_to_string(out.join("episodes.csv")).unwrap();
+    assert!(
+        episodes2.starts_with(&episodes1),
+        "the log continues where it stopped"
+    );
 }

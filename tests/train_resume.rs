@@ -39,6 +39,7 @@ fn opts(controller: ControllerChoice, out: &Path, resume: bool, stop: Option<u64
         resume,
         stop_after: stop,
         progress: false,
+        stop: None,
     }
 }
 
