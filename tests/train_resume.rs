@@ -153,14 +153,20 @@ fn a_resumed_run_ends_bit_for_bit_where_the_uninterrupted_run_ends() {
 }
 
 #[test]
-fn the_model_free_run_trains_and_exports_within_its_action_limits() {
+fn a_model_free_v2_run_trains_and_exports_within_its_action_limits() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("mf");
     let mut o = opts(ControllerChoice::Mf, &out, false, None);
     o.cfg.steps = 300;
     o.cfg.eval_every = 0;
+    // SAC v2 through the whole loop (checkpoint, export) too.
+    o.cfg.sac.variant = gustpilot::sac::Variant::V2;
     let s = run(&o);
     assert!(s.finished);
+    let losses = read(&out.join("losses.csv"));
+    let last = losses.lines().last().unwrap();
+    let alpha: f64 = last.split(',').nth(7).unwrap().parse().unwrap();
+    assert!(alpha != 0.2 && alpha > 0.0, "v2 tunes alpha: {last}");
     let dest = dir.path().join("mf.safetensors");
     export(&out, false, &dest).unwrap();
     let net = PolicyNet::load(&dest).unwrap();
