@@ -2,7 +2,9 @@
 //! 2 x 256 Leaky ReLU, Adam) at the paper's sizes, with 1 and 2 torch threads. Batches come from a
 //! filled replay, standardised, as in training.
 //!
-//! `cargo bench --features train --bench sac_update`
+//! `SAC_BENCH_THREADS=1 cargo bench --features train --bench sac_update` and the same with 2: one
+//! thread count per process (changing libtorch's OpenMP pool inside one process skewed the numbers
+//! that followed). Without the variable, 2.
 
 use std::hint::black_box;
 use std::time::Duration;
@@ -27,14 +29,18 @@ fn filled(obs: usize, act: usize) -> Replay {
 }
 
 fn bench(c: &mut Criterion) {
+    let threads: i32 = std::env::var("SAC_BENCH_THREADS")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(2);
+    tch::set_num_threads(threads);
     let mut g = c.benchmark_group("sac_update");
     g.sample_size(20).measurement_time(Duration::from_secs(8));
     for (name, obs, act) in [("lb_276_9", 276usize, 9usize), ("mf_114_3", 114, 3)] {
         let rb = filled(obs, act);
         let norm = Standardizer::identity(obs);
         for variant in [Variant::Original, Variant::V2] {
-            for threads in [1, 2] {
-                tch::set_num_threads(threads);
+            {
                 tch::manual_seed(0);
                 let cfg = SacConfig {
                     variant,

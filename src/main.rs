@@ -192,6 +192,10 @@ fn train(args: TrainArgs) -> Result<()> {
         summary.steps_per_s
     );
     println!(
+        "time: {:.1} s in all, {:.1} s in SAC updates, {:.1} s gathering batches",
+        summary.wall_s, summary.update_s, summary.batch_s
+    );
+    println!(
         "run folder: {} (policy.safetensors, training_curve.svg, episodes.csv); {}",
         out.display(),
         if summary.finished {

@@ -417,6 +417,12 @@ pub struct TrainSummary {
     pub steps_per_s: f64,
     /// Whether the configured number of steps is reached.
     pub finished: bool,
+    /// Seconds of this invocation spent gathering batches.
+    pub batch_s: f64,
+    /// Seconds of this invocation spent in SAC updates.
+    pub update_s: f64,
+    /// Seconds of this invocation in all.
+    pub wall_s: f64,
 }
 
 struct Recent {
@@ -620,6 +626,7 @@ pub fn train(opts: &TrainOptions, make_backend: &mut BackendFactory<'_>) -> Resu
 
     let started = Instant::now();
     let mut last_wall = started;
+    let (mut batch_s, mut update_s) = (0.0, 0.0);
     let start_step = st.step;
     let stop_at = opts
         .stop_after
@@ -677,7 +684,12 @@ pub fn train(opts: &TrainOptions, make_backend: &mut BackendFactory<'_>) -> Resu
                 let idx = replay.sample_indices(cfg.sac.batch, cfg.sac.cer, |n| {
                     uniform_index(&mut st.learn_rng, n)
                 });
-                let l = sac.update(&replay.batch(&idx, &std), &mut st.learn_rng);
+                let t0 = Instant::now();
+                let batch = replay.batch(&idx, &std);
+                let t1 = Instant::now();
+                let l = sac.update(&batch, &mut st.learn_rng);
+                batch_s += (t1 - t0).as_secs_f64();
+                update_s += t1.elapsed().as_secs_f64();
                 st.updates += 1;
                 for (acc, v) in st.loss_acc.iter_mut().zip([
                     l.q1,
@@ -795,6 +807,9 @@ pub fn train(opts: &TrainOptions, make_backend: &mut BackendFactory<'_>) -> Resu
         recent_reward: Recent::mean(&recent.rewards),
         steps_per_s: (st.step - start_step) as f64 / secs,
         finished: st.step >= cfg.steps,
+        batch_s,
+        update_s,
+        wall_s: secs,
     })
 }
 

@@ -8,7 +8,7 @@
 #   - libtorch_cpu.so needs libcudart.so.13 and libcupti.so.13: the two small nvidia wheels that
 #     torch's metadata pins (through cuda-toolkit 13.0.3) provide them;
 #   - unlike libtorch alone, `import torch` also loads libtorch_cuda.so, which links cuBLAS, cuDNN,
-#     NCCL, cuFFT, cuSPARSE(Lt), cuRAND, cuFile, NVRTC and NVSHMEM (about 2.5 GB of wheels). None of
+#     NCCL, cuFFT, cuSPARSE(Lt), cuRAND, cuFile, NVRTC and NVSHMEM (over 2 GB of wheels). None of
 #     them is called on a machine without a GPU, so each is replaced by a stub library that defines
 #     the symbols torch references (with their symbol versions); a stub that is called anyway prints
 #     its name and aborts. The stubs lie in site-packages/nvidia/cu13/lib, where torch's RPATH looks
@@ -64,10 +64,11 @@ def find(name):
         if os.path.exists(os.path.join(d, name)):
             return os.path.join(d, name)
     return system.get(name)
-todo = glob.glob(os.path.join(torch_dir, "_C*.so")) + [os.path.join(torch_dir, "lib", "libtorch_global_deps.so")]
+todo = glob.glob(os.path.join(torch_dir, "_C*.so")) + [os.path.join(torch_dir, "lib/libtorch_global_deps.so")]
 # The interpreter and its libraries (libpython) define the Python C API that torch/_C uses.
 with open("/proc/self/maps") as maps:
-    todo += sorted({l.split()[-1] for l in maps if l.split()[-1].startswith("/") and ".so" in l} | {os.path.realpath(sys.executable)})
+    todo += sorted({l.split()[-1] for l in maps if l.split()[-1].startswith("/") and ".so" in l})
+todo.append(os.path.realpath(sys.executable))
 real, missing = {}, set()
 while todo:
     path = todo.pop()
@@ -130,9 +131,11 @@ with tempfile.TemporaryDirectory() as tmp:
 EOF
 
 log "checking: import torch"
-"$PY" -c "import torch; print('  torch', torch.__version__, 'threads', torch.get_num_threads(), 'cuda available', torch.cuda.is_available())"
+"$PY" -W ignore -c "import torch
+print('  torch', torch.__version__, 'threads', torch.get_num_threads(), 'cuda', torch.cuda.is_available())"
 imports || {
     echo "setup-torch-python: ERROR: torch $TORCH_VERSION does not import" >&2
     exit 1
 }
-log "done: $(du -sh "$SITE/torch" | cut -f1) torch, $(du -sh "$SITE/nvidia" | cut -f1) nvidia (with stubs), $(du -sh "$VENV" | cut -f1) in $VENV"
+size() { du -sh "$1" | cut -f1; }
+log "done: $(size "$SITE/torch") torch, $(size "$SITE/nvidia") nvidia with the stubs, $(size "$VENV") in $VENV"
