@@ -496,10 +496,15 @@ pub fn train(opts: &TrainOptions, make_backend: &mut BackendFactory<'_>) -> Resu
         let mut sac = Sac::new(obs_dim, &low, &high, st.cfg.sac.clone())?;
         sac.load(&dir.join("agent.safetensors"))?;
         let mut replay = Replay::new(st.cfg.sac.replay_capacity, obs_dim, act_dim);
-        if st.with_replay {
-            replay.load(&dir.join("replay.bin"))?;
+        let replay_file = dir.join("replay.bin");
+        if st.with_replay && replay_file.exists() {
+            replay.load(&replay_file)?;
         } else {
-            tracing::warn!("the checkpoint has no replay: resuming with an empty buffer");
+            // A checkpoint copied without its (large) replay file still resumes: the networks,
+            // optimisers, statistics and counters go on; the buffer refills from here.
+            tracing::warn!(
+                "the checkpoint has no replay file: resuming with an empty buffer (not bit-exact)"
+            );
         }
         // The settings of the run stay; only the length may be extended.
         let mut st = st;

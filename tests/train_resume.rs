@@ -50,6 +50,19 @@ fn run(o: &TrainOptions) -> gustpilot::train::TrainSummary {
     train(o, &mut factory).unwrap()
 }
 
+fn copy_dir(from: &Path, to: &Path) {
+    std::fs::create_dir_all(to).unwrap();
+    for e in std::fs::read_dir(from).unwrap() {
+        let e = e.unwrap();
+        let dest = to.join(e.file_name());
+        if e.file_type().unwrap().is_dir() {
+            copy_dir(&e.path(), &dest);
+        } else {
+            std::fs::copy(e.path(), dest).unwrap();
+        }
+    }
+}
+
 fn read(p: &Path) -> String {
     std::fs::read_to_string(p).unwrap_or_else(|e| panic!("{}: {e}", p.display()))
 }
@@ -77,6 +90,21 @@ fn a_resumed_run_ends_bit_for_bit_where_the_uninterrupted_run_ends() {
         || -> anyhow::Result<Box<dyn Backend>> { Ok(Box::new(InProcess::new(&scenario)?)) };
     let e = train(&opts(ControllerChoice::Lb, &b, false, None), &mut factory).unwrap_err();
     assert!(format!("{e:#}").contains("--resume"), "{e:#}");
+    // A copy of the stopped run without its replay file (as a repository keeps a checkpoint) still
+    // resumes and finishes, from an empty buffer.
+    let c = dir.path().join("c");
+    copy_dir(&b, &c);
+    for e in std::fs::read_dir(&c).unwrap() {
+        let p = e.unwrap().path().join("replay.bin");
+        if p.exists() {
+            std::fs::remove_file(p).unwrap();
+        }
+    }
+    let from_empty = run(&opts(ControllerChoice::Lb, &c, true, None));
+    assert!(
+        from_empty.finished && from_empty.steps >= 700,
+        "{from_empty:?}"
+    );
     // A torn row, as a kill mid-write leaves it, is dropped on resume.
     let mut f = std::fs::OpenOptions::new()
         .append(true)
