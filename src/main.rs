@@ -164,11 +164,12 @@ fn train(args: TrainArgs) -> Result<()> {
         stop: Some(stop_flag()?),
     };
     let exe = std::env::current_exe().context("locating the gustpilot binary")?;
-    let tmp = tempdir_for(&out)?;
     let mut keep: Vec<gustpilot::eval_cli::KillOnDrop> = Vec::new();
     let mut factory = || -> Result<Box<dyn gustpilot::env::Backend>> {
         if args.over_mavlink {
-            let cfg_path = tmp.join("sim.toml");
+            // The vehicle's settings, kept in the run folder beside config.json.
+            std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
+            let cfg_path = out.join("sim.toml");
             std::fs::write(
                 &cfg_path,
                 toml::to_string(&scenario.sim).context("encoding the sim config")?,
@@ -220,13 +221,6 @@ fn stop_flag() -> Result<std::sync::Arc<std::sync::atomic::AtomicBool>> {
             .context("installing the signal handler")?;
     }
     Ok(flag)
-}
-
-#[cfg(feature = "train")]
-fn tempdir_for(out: &std::path::Path) -> Result<PathBuf> {
-    let d = out.join("tmp");
-    std::fs::create_dir_all(&d).with_context(|| format!("creating {}", d.display()))?;
-    Ok(d)
 }
 
 #[cfg(feature = "train")]
