@@ -393,6 +393,35 @@ pub fn moving_mean(v: &[f64], window: usize) -> Vec<f64> {
     out
 }
 
+/// The figure caption of a run: the command, how far it got, the machine.
+fn run_caption(st: &TrainState) -> String {
+    format!(
+        "gustpilot train --controller {} --seed {} --threads {} ({:?} SAC): {} steps, {} episodes; {}",
+        st.controller.name(),
+        st.cfg.seed,
+        st.cfg.threads,
+        st.cfg.sac.variant,
+        st.step,
+        st.episodes,
+        machine()
+    )
+}
+
+/// "<CPU model>, <n> cores" from /proc/cpuinfo (Linux), or "unknown machine".
+pub fn machine() -> String {
+    let cores = std::thread::available_parallelism().map_or(0, std::num::NonZero::get);
+    let model = std::fs::read_to_string("/proc/cpuinfo").ok().and_then(|t| {
+        t.lines()
+            .find(|l| l.starts_with("model name"))
+            .and_then(|l| l.split_once(':'))
+            .map(|(_, v)| v.trim().to_owned())
+    });
+    match model {
+        Some(m) => format!("{m}, {cores} cores"),
+        None => format!("unknown machine, {cores} cores"),
+    }
+}
+
 /// Redraws `training_curve.svg` from the run's CSVs.
 pub fn plot_run(out: &Path, caption: &str) -> Result<()> {
     let eps = read_episodes(&out.join("episodes.csv"));
@@ -788,15 +817,9 @@ pub fn train(opts: &TrainOptions, make_backend: &mut BackendFactory<'_>) -> Resu
             checkpoint(out, &mut st, &sac, &replay, &cfg)?;
             export_policy(&sac, opts.controller, &st.norm, &meta(&st))?
                 .save(&out.join("policy.safetensors"))?;
-            let _ = plot_run(
-                out,
-                &format!(
-                    "gustpilot train --controller {} (seed {}): {} steps",
-                    opts.controller.name(),
-                    cfg.seed,
-                    st.step
-                ),
-            );
+            if let Err(e) = plot_run(out, &run_caption(&st)) {
+                tracing::warn!("training curve: {e:#}");
+            }
         }
         if interrupted {
             break;
@@ -918,6 +941,10 @@ pub fn export(run: &Path, best: bool, dest: &Path) -> Result<PolicyNet> {
         let dir = run.join(&p.dir);
         let st: TrainState = serde_json::from_slice(&std::fs::read(dir.join("state.json"))?)
             .with_context(|| format!("parsing {}", dir.join("state.json").display()))?;
+        // The run's figure, redrawn with the current code and caption.
+        if let Err(e) = plot_run(run, &run_caption(&st)) {
+            tracing::warn!("training curve: {e:#}");
+        }
         let scenario = Scenario {
             limits: st.limits.clone(),
             ..Scenario::paper()
