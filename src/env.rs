@@ -12,7 +12,7 @@
 
 use std::time::Duration;
 
-use gustpilot_bridge::autopilot::{Autopilot, AutopilotConfig, LinkId, Out};
+use gustpilot_bridge::autopilot::{Autopilot, AutopilotConfig, FlightMode, LinkId, Out};
 use gustpilot_bridge::client::{Client, ClientError};
 use gustpilot_bridge::codec::{self, Incoming};
 use mavlink::MavHeader;
@@ -135,17 +135,21 @@ impl InProcess {
             pitch_rad: 0.0,
             thrust_n: scenario.limits.mass_kg * scenario.limits.gravity_m_s2,
         });
-        env.command(
+        env.arm_offboard()?;
+        Ok(env)
+    }
+
+    fn arm_offboard(&mut self) -> Result<(), EnvError> {
+        self.command(
             "arming",
             MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
             [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
         )?;
-        env.command(
+        self.command(
             "OFFBOARD",
             MavCmd::MAV_CMD_DO_SET_MODE,
             [1.0, 6.0, 0.0, 0.0, 0.0, 0.0, 0.0],
-        )?;
-        Ok(env)
+        )
     }
 
     /// The autopilot (for tests and plots).
@@ -186,11 +190,16 @@ fn reset_params(start: [f64; 3], gust_seed: u64) -> [f32; 7] {
 
 impl Backend for InProcess {
     fn reset(&mut self, start: [f64; 3], gust_seed: u64) -> Result<VehicleObs, EnvError> {
-        self.command(
-            "the simulation reset",
-            MavCmd::MAV_CMD_USER_1,
-            reset_params(start, gust_seed),
-        )?;
+        let p = reset_params(start, gust_seed);
+        self.command("the simulation reset", MavCmd::MAV_CMD_USER_1, p)?;
+        // A crash in the last episode disarmed the vehicle (and a failsafe leaves OFFBOARD), and the
+        // reset keeps that: re-arm, take OFFBOARD, and reset again so the episode starts with the
+        // rotors at hover like every other. Over MAVLink the same sequence runs unconditionally;
+        // on an armed vehicle in OFFBOARD it changes nothing (a reset is idempotent).
+        if !(self.ap.armed() && self.ap.mode() == FlightMode::Offboard) {
+            self.arm_offboard()?;
+            self.command("the simulation reset", MavCmd::MAV_CMD_USER_1, p)?;
+        }
         let obs = observe(&odometry(&self.ap));
         self.yaw = obs.euler[2];
         Ok(obs)
@@ -267,6 +276,13 @@ impl OverMavlink {
 impl Backend for OverMavlink {
     fn reset(&mut self, start: [f64; 3], gust_seed: u64) -> Result<VehicleObs, EnvError> {
         let p = reset_params(start, gust_seed);
+        self.client
+            .reset_simulation([p[0], p[1], p[2]], p[3], p[4], self.timeout)?;
+        // As in process: a crash may have disarmed the vehicle. Arming an armed vehicle and taking
+        // the mode it is in are acknowledged and change nothing, so this runs every time, and the
+        // second reset starts a re-armed vehicle with the rotors at hover.
+        self.client.arm(self.timeout)?;
+        self.client.set_px4_mode(6, 0, self.timeout)?;
         self.client
             .reset_simulation([p[0], p[1], p[2]], p[3], p[4], self.timeout)?;
         // The reset's effect shows in the next ODOMETRY: ask for it without stepping.

@@ -4,14 +4,14 @@
 use std::net::SocketAddr;
 use std::time::Duration;
 
-use gustpilot::control::ControlLimits;
-use gustpilot::env::{InProcess, OverMavlink};
+use gustpilot::control::{ControlLimits, LowLevel};
+use gustpilot::env::{Backend, InProcess, OverMavlink};
 use gustpilot::eval::{self, run_episode};
 use gustpilot::nn::{ControllerKind, PolicyNet};
 use gustpilot::policy::{FixedPid, LearningBased, ModelFree, Policy};
 use gustpilot::scenario::Scenario;
 use gustpilot::task::{EpisodeSpec, LB_OBS, MF_OBS};
-use gustpilot_bridge::autopilot::{Autopilot, AutopilotConfig};
+use gustpilot_bridge::autopilot::{Autopilot, AutopilotConfig, FlightMode};
 use gustpilot_bridge::vehicle::{Clock, LinkConfig, VehicleConfig, VehicleThread};
 
 fn spec(target: [f64; 3], gust_seed: u64) -> EpisodeSpec {
@@ -56,18 +56,8 @@ fn free_port() -> u16 {
         .port()
 }
 
-#[test]
-fn one_seed_gives_the_same_episodes_in_process_and_over_mavlink() {
-    let sc = Scenario::paper();
-    let episodes = eval::evaluation_episodes(&sc, Some(3));
-    // In process.
-    let mut env = InProcess::new(&sc).unwrap();
-    let mut pid = FixedPid::new(&sc.limits);
-    let local: Vec<_> = episodes
-        .iter()
-        .map(|e| run_episode(&mut env, &mut pid, e, &sc, 1.0, 300, false).unwrap())
-        .collect();
-    // Over MAVLink, through a lockstep vehicle on loopback.
+/// A lockstep vehicle thread on loopback and the environment connected to it (armed, OFFBOARD).
+fn lockstep_vehicle(sc: &Scenario) -> (VehicleThread, OverMavlink, std::net::UdpSocket) {
     let client_port = free_port();
     let client_addr: SocketAddr = format!("127.0.0.1:{client_port}").parse().unwrap();
     let gcs_sink = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
@@ -92,8 +82,74 @@ fn one_seed_gives_the_same_episodes_in_process_and_over_mavlink() {
     };
     let ap = Autopilot::new(&ap_cfg, sc.sim.clone()).unwrap();
     let vehicle = VehicleThread::spawn(gcs, offboard, ap, cfg).unwrap();
-    let mut remote_env =
+    let remote_env =
         OverMavlink::connect(client_addr, &sc.limits, Duration::from_secs(10)).unwrap();
+    (vehicle, remote_env, gcs_sink)
+}
+
+/// A crash disarms the vehicle; the next episode's reset re-arms it in OFFBOARD and it starts at
+/// hover, in process and over MAVLink alike (bit for bit).
+#[test]
+fn after_a_crash_the_next_episode_starts_armed_at_hover_on_both_backends() {
+    let mut sc = Scenario::paper();
+    // Limits wide enough to fly into the ground: nearly no thrust, steep roll.
+    sc.limits.max_tilt_rad = 1.2;
+    sc.limits.max_descent_accel_m_s2 = 9.0;
+    let crash = LowLevel {
+        roll_rad: 1.2,
+        pitch_rad: 0.0,
+        thrust_n: 0.0,
+    };
+    let hover = LowLevel {
+        roll_rad: 0.0,
+        pitch_rad: 0.0,
+        thrust_n: sc.limits.mass_kg * sc.limits.gravity_m_s2,
+    };
+    let fly = |env: &mut dyn Backend| -> Vec<[f64; 3]> {
+        env.reset([0.0, 0.0, 3.0], 5).unwrap();
+        for _ in 0..60 {
+            env.step(&crash.clamp(&sc.limits)).unwrap();
+        }
+        let mut obs = env.reset([0.0, 0.0, 3.0], 6).unwrap();
+        let mut track = vec![obs.pos];
+        for _ in 0..40 {
+            obs = env.step(&hover).unwrap();
+            track.push(obs.pos);
+        }
+        track
+    };
+    let mut local = InProcess::new(&sc).unwrap();
+    let a = fly(&mut local);
+    assert!(local.autopilot().armed() && local.autopilot().mode() == FlightMode::Offboard);
+    let z_end = a.last().unwrap()[2];
+    assert!(
+        (z_end - 3.0).abs() < 0.3,
+        "after the crash the vehicle hovers again: z = {z_end}"
+    );
+    let (vehicle, mut remote, sink) = lockstep_vehicle(&sc);
+    let b = fly(&mut remote);
+    vehicle.stop().unwrap();
+    drop(sink);
+    for (p, q) in a.iter().zip(&b) {
+        for i in 0..3 {
+            assert_eq!(p[i].to_bits(), q[i].to_bits(), "{p:?} vs {q:?}");
+        }
+    }
+}
+
+#[test]
+fn one_seed_gives_the_same_episodes_in_process_and_over_mavlink() {
+    let sc = Scenario::paper();
+    let episodes = eval::evaluation_episodes(&sc, Some(3));
+    // In process.
+    let mut env = InProcess::new(&sc).unwrap();
+    let mut pid = FixedPid::new(&sc.limits);
+    let local: Vec<_> = episodes
+        .iter()
+        .map(|e| run_episode(&mut env, &mut pid, e, &sc, 1.0, 300, false).unwrap())
+        .collect();
+    // Over MAVLink, through a lockstep vehicle on loopback.
+    let (vehicle, mut remote_env, gcs_sink) = lockstep_vehicle(&sc);
     let mut pid = FixedPid::new(&sc.limits);
     let remote: Vec<_> = episodes
         .iter()
