@@ -338,44 +338,42 @@ fn truncate_csv(path: &Path, step_col: usize, step: u64) -> Result<()> {
     write_atomic(path, out.as_bytes())
 }
 
-fn read_episodes(path: &Path) -> Vec<EpisodeRow> {
+/// The data rows of one of the run's CSV files (none if it is missing), each parsed by `row`;
+/// a row that does not parse is skipped.
+fn read_rows<T>(path: &Path, row: impl Fn(&[&str]) -> Option<T>) -> Vec<T> {
     let Ok(text) = std::fs::read_to_string(path) else {
         return Vec::new();
     };
     text.lines()
         .skip(1)
-        .filter_map(|l| {
-            let f: Vec<&str> = l.split(',').collect();
-            Some(EpisodeRow {
-                episode: f.first()?.parse().ok()?,
-                step: f.get(1)?.parse().ok()?,
-                steps: f.get(2)?.parse().ok()?,
-                reward: f.get(3)?.parse().ok()?,
-                outcome: (*f.get(4)?).to_owned(),
-                d_reached: f.get(5)?.parse().ok()?,
-                final_distance_m: f.get(6)?.parse().ok()?,
-            })
-        })
+        .filter_map(|l| row(&l.split(',').collect::<Vec<_>>()))
         .collect()
 }
 
-fn read_evals(path: &Path) -> Vec<EvalRow> {
-    let Ok(text) = std::fs::read_to_string(path) else {
-        return Vec::new();
-    };
-    text.lines()
-        .skip(1)
-        .filter_map(|l| {
-            let f: Vec<&str> = l.split(',').collect();
-            Some(EvalRow {
-                step: f.first()?.parse().ok()?,
-                episode: f.get(1)?.parse().ok()?,
-                success: f.get(2)?.parse().ok()?,
-                mean_steps: f.get(3)?.parse().ok()?,
-                mean_reward: f.get(4)?.parse().ok()?,
-            })
+fn read_episodes(path: &Path) -> Vec<EpisodeRow> {
+    read_rows(path, |f| {
+        Some(EpisodeRow {
+            episode: f.first()?.parse().ok()?,
+            step: f.get(1)?.parse().ok()?,
+            steps: f.get(2)?.parse().ok()?,
+            reward: f.get(3)?.parse().ok()?,
+            outcome: (*f.get(4)?).to_owned(),
+            d_reached: f.get(5)?.parse().ok()?,
+            final_distance_m: f.get(6)?.parse().ok()?,
         })
-        .collect()
+    })
+}
+
+fn read_evals(path: &Path) -> Vec<EvalRow> {
+    read_rows(path, |f| {
+        Some(EvalRow {
+            step: f.first()?.parse().ok()?,
+            episode: f.get(1)?.parse().ok()?,
+            success: f.get(2)?.parse().ok()?,
+            mean_steps: f.get(3)?.parse().ok()?,
+            mean_reward: f.get(4)?.parse().ok()?,
+        })
+    })
 }
 
 /// Mean over the last `window` values at each index (the paper's "per 100 episodes over a moving
@@ -684,6 +682,8 @@ pub fn train(opts: &TrainOptions, make_backend: &mut BackendFactory<'_>) -> Resu
         let (mut ep_reward, mut ep_steps) = (0.0, 0u32);
         let outcome = loop {
             st.norm.update(&s);
+            // The statistics of this step, for the action and for the update's batch.
+            let std = Standardizer::from_norm(&st.norm);
             if st.step < cfg.sac.initial_random_steps {
                 for (a, (&lo, &hi)) in action.iter_mut().zip(low.iter().zip(&high)) {
                     let u = (st.learn_rng.next_u64() >> 11) as f64 / (1u64 << 53) as f64;
@@ -691,7 +691,7 @@ pub fn train(opts: &TrainOptions, make_backend: &mut BackendFactory<'_>) -> Resu
                 }
             } else {
                 s_norm.clear();
-                Standardizer::from_norm(&st.norm).extend(&to_f32(&s), &mut s_norm);
+                std.extend(&to_f32(&s), &mut s_norm);
                 let a = sac.act(&s_norm, &mut st.learn_rng);
                 for (x, y) in action.iter_mut().zip(&a) {
                     *x = f64::from(*y);
@@ -714,7 +714,6 @@ pub fn train(opts: &TrainOptions, make_backend: &mut BackendFactory<'_>) -> Resu
                 o.is_terminal(),
             );
             if st.step > cfg.sac.initial_random_steps && replay.len() >= cfg.sac.batch {
-                let std = Standardizer::from_norm(&st.norm);
                 let idx = replay.sample_indices(cfg.sac.batch, cfg.sac.cer, |n| {
                     uniform_index(&mut st.learn_rng, n)
                 });
