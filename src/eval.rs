@@ -271,6 +271,90 @@ pub fn table(rows: &[Summary]) -> String {
     s
 }
 
+/// One bin of a success breakdown: the episodes whose value (distance, altitude) lies in
+/// `[lo, hi)` (the last bin also takes `hi`), and how many of them reached the target.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct SuccessBin {
+    /// Lower edge.
+    pub lo: f64,
+    /// Upper edge.
+    pub hi: f64,
+    /// Episodes in the bin.
+    pub episodes: usize,
+    /// Of them, reached.
+    pub successes: usize,
+}
+
+impl SuccessBin {
+    /// Success rate, % (0 for an empty bin).
+    pub fn rate_pct(&self) -> f64 {
+        if self.episodes == 0 {
+            0.0
+        } else {
+            100.0 * self.successes as f64 / self.episodes as f64
+        }
+    }
+}
+
+/// Bins `(value, reached)` pairs into `width`-wide bins from `lo` to `hi` (the last bin may be
+/// narrower and is closed at `hi`); values outside `[lo, hi]` or NaN are left out.
+pub fn success_bins(points: &[(f64, bool)], lo: f64, hi: f64, width: f64) -> Vec<SuccessBin> {
+    if !(width > 0.0 && lo < hi) {
+        return Vec::new();
+    }
+    let n = ((hi - lo) / width).ceil() as usize;
+    let mut bins: Vec<SuccessBin> = (0..n)
+        .map(|i| SuccessBin {
+            lo: lo + width * i as f64,
+            hi: (lo + width * (i + 1) as f64).min(hi),
+            episodes: 0,
+            successes: 0,
+        })
+        .collect();
+    for &(v, ok) in points {
+        if (lo..=hi).contains(&v) {
+            let b = &mut bins[(((v - lo) / width).floor() as usize).min(n - 1)];
+            b.episodes += 1;
+            b.successes += usize::from(ok);
+        }
+    }
+    bins
+}
+
+/// Success by target altitude in 4 m bands from `z_lo` to `z_hi`, one row per controller, as
+/// Markdown. The fixed-pole PID fails by climbing out of the altitude band when the target is high
+/// (docs/scenario.md); this table shows where each controller fails.
+pub fn altitude_table(results: &[(&str, &[EpisodeResult])], z_lo: f64, z_hi: f64) -> String {
+    let bins: Vec<_> = results
+        .iter()
+        .map(|(c, rs)| {
+            let points: Vec<_> = rs.iter().map(|r| (r.target[2], r.success())).collect();
+            (c, success_bins(&points, z_lo, z_hi, 4.0))
+        })
+        .collect();
+    let Some((_, first)) = bins.first() else {
+        return String::new();
+    };
+    let mut s = String::from("| controller |");
+    for b in first {
+        s.push_str(&format!(" z {:.0}-{:.0} m |", b.lo, b.hi));
+    }
+    s.push_str(&format!("\n|---|{}\n", "---|".repeat(first.len())));
+    for (c, row) in &bins {
+        s.push_str(&format!("| {c} |"));
+        for b in row {
+            s.push_str(&format!(
+                " {:.1}% ({}/{}) |",
+                b.rate_pct(),
+                b.successes,
+                b.episodes
+            ));
+        }
+        s.push('\n');
+    }
+    s
+}
+
 /// Writes `results` as CSV (one row per episode), atomically.
 pub fn write_csv(path: &Path, controller: &str, results: &[EpisodeResult]) -> Result<()> {
     let mut s = String::from(
@@ -303,4 +387,68 @@ pub fn out_paths(dir: &Path) -> (PathBuf, PathBuf, PathBuf, PathBuf) {
         dir.join("trajectories.svg"),
         dir.join("success_vs_distance.svg"),
     )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn result(z: f64, outcome: &str) -> EpisodeResult {
+        EpisodeResult {
+            index: 0,
+            target: [30.0, 30.0, z],
+            steps: 1,
+            total_reward: 0.0,
+            positive_steps: 0,
+            outcome: outcome.to_owned(),
+            final_distance_m: 0.0,
+            trajectory: None,
+        }
+    }
+
+    #[test]
+    fn success_bins_count_each_value_once_and_close_the_last_bin() {
+        let points = [
+            (2.0, true),
+            (5.9, false),
+            (6.0, true),
+            (19.0, true),
+            (20.0, false), // the upper edge belongs to the last bin
+            (20.5, true),  // outside
+            (f64::NAN, true),
+        ];
+        let bins = success_bins(&points, 2.0, 20.0, 4.0);
+        let edges: Vec<_> = bins.iter().map(|b| (b.lo, b.hi)).collect();
+        assert_eq!(
+            edges,
+            [
+                (2.0, 6.0),
+                (6.0, 10.0),
+                (10.0, 14.0),
+                (14.0, 18.0),
+                (18.0, 20.0)
+            ]
+        );
+        let counts: Vec<_> = bins.iter().map(|b| (b.episodes, b.successes)).collect();
+        assert_eq!(counts, [(2, 1), (1, 1), (0, 0), (0, 0), (2, 1)]);
+        assert_eq!(bins[0].rate_pct(), 50.0);
+        assert_eq!(bins[2].rate_pct(), 0.0);
+        assert!(success_bins(&points, 2.0, 2.0, 4.0).is_empty());
+        assert!(success_bins(&points, 2.0, 20.0, 0.0).is_empty());
+    }
+
+    #[test]
+    fn the_altitude_table_has_a_row_per_controller_and_a_column_per_band() {
+        let pid = [result(3.0, "success"), result(15.0, "failure")];
+        let lb = [result(3.0, "success"), result(15.0, "success")];
+        let t = altitude_table(&[("pid", &pid), ("lb", &lb)], 2.0, 20.0);
+        let lines: Vec<_> = t.lines().collect();
+        assert_eq!(lines.len(), 4, "{t}");
+        assert!(lines[0].contains("z 2-6 m") && lines[0].contains("z 18-20 m"));
+        assert!(
+            lines[2].starts_with("| pid | 100.0% (1/1) | 0.0% (0/0) | 0.0% (0/0) | 0.0% (0/1) |")
+        );
+        assert!(lines[3].contains("| 100.0% (1/1) | 0.0% (0/0) |"));
+        assert!(altitude_table(&[], 2.0, 20.0).is_empty());
+    }
 }

@@ -224,7 +224,16 @@ pub fn run(opts: EvalOptions) -> Result<()> {
         )?;
         all.push((c, results));
     }
-    let table = eval::table(&summaries);
+    let area = scenario.task.evaluation_area;
+    let by_altitude: Vec<(&str, &[EpisodeResult])> = all
+        .iter()
+        .map(|(c, rs)| (c.name(), rs.as_slice()))
+        .collect();
+    let table = format!(
+        "{}\nSuccess by target altitude:\n\n{}",
+        eval::table(&summaries),
+        eval::altitude_table(&by_altitude, area.z_lo, area.z_hi)
+    );
     println!(
         "\nscenario `{}`, {} episodes (seed {}), {}:\n\n{table}",
         scenario.name,
@@ -266,11 +275,12 @@ pub fn run(opts: EvalOptions) -> Result<()> {
             })
             .collect();
         let caption = format!(
-            "gustpilot eval: {} in `{}`, first {} of {} episodes (green: reached), side view",
+            "gustpilot eval: {} in `{}`, first {} of {} episodes (green: reached), side view ({})",
             c.name(),
             scenario.name,
             trajs.len(),
-            results.len()
+            results.len(),
+            crate::plot::machine()
         );
         crate::plot::trajectories_over_wind_svg(
             &opts.out.join(format!("trajectories_{}.svg", c.name())),
@@ -280,32 +290,50 @@ pub fn run(opts: EvalOptions) -> Result<()> {
             &caption,
         )?;
     }
-    let series: Vec<(String, Vec<(f64, bool)>)> = all
-        .iter()
-        .map(|(c, rs)| {
-            let start = [0.0, 0.0, scenario.task.start_altitude_m];
-            (
-                c.name().to_owned(),
-                rs.iter()
-                    .map(|r| {
-                        let d = (0..3)
-                            .map(|i| (r.target[i] - start[i]).powi(2))
-                            .sum::<f64>()
-                            .sqrt();
-                        (d, r.success())
-                    })
-                    .collect(),
-            )
-        })
-        .collect();
-    crate::plot::success_vs_distance_svg(
-        &opts.out.join("success_vs_distance.svg"),
-        &series,
-        &format!(
-            "gustpilot eval: success against target distance, `{}`, {} episodes",
+    let start = [0.0, 0.0, scenario.task.start_altitude_m];
+    let binned = |value: &dyn Fn(&eval::EpisodeResult) -> f64, lo: f64, hi: f64, width: f64| {
+        all.iter()
+            .map(|(c, rs)| {
+                let points: Vec<_> = rs.iter().map(|r| (value(r), r.success())).collect();
+                (
+                    c.name().to_owned(),
+                    eval::success_bins(&points, lo, hi, width),
+                )
+            })
+            .collect::<Vec<_>>()
+    };
+    let distance = |r: &eval::EpisodeResult| {
+        (0..3)
+            .map(|i| (r.target[i] - start[i]).powi(2))
+            .sum::<f64>()
+            .sqrt()
+    };
+    let max_distance = (2.0 * area.hi * area.hi
+        + (area.z_hi - start[2])
+            .abs()
+            .max((area.z_lo - start[2]).abs())
+            .powi(2))
+    .sqrt()
+    .ceil();
+    let caption = |what: &str| {
+        format!(
+            "gustpilot eval: success against {what}, `{}`, {} episodes ({})",
             scenario.name,
-            episodes.len()
-        ),
+            episodes.len(),
+            crate::plot::machine()
+        )
+    };
+    crate::plot::success_binned_svg(
+        &opts.out.join("success_vs_distance.svg"),
+        &binned(&distance, (area.lo / 5.0).floor() * 5.0, max_distance, 5.0),
+        "distance from the start to the target [m]",
+        &caption("target distance"),
+    )?;
+    crate::plot::success_binned_svg(
+        &opts.out.join("success_vs_altitude.svg"),
+        &binned(&|r| r.target[2], area.z_lo, area.z_hi, 2.0),
+        "target altitude [m]",
+        &caption("target altitude"),
     )?;
     println!("wrote {}", opts.out.display());
     Ok(())

@@ -215,17 +215,36 @@ pub fn trajectories_over_wind_svg(
     Ok(())
 }
 
-/// Success rate against the target's distance from the start, per controller (5 m bins).
-pub fn success_vs_distance_svg(
+/// "<CPU model>, <n> cores" from /proc/cpuinfo (Linux), or "unknown machine".
+pub fn machine() -> String {
+    let cores = std::thread::available_parallelism().map_or(0, std::num::NonZero::get);
+    let model = std::fs::read_to_string("/proc/cpuinfo").ok().and_then(|t| {
+        t.lines()
+            .find(|l| l.starts_with("model name"))
+            .and_then(|l| l.split_once(':'))
+            .map(|(_, v)| v.trim().to_owned())
+    });
+    match model {
+        Some(m) => format!("{m}, {cores} cores"),
+        None => format!("unknown machine, {cores} cores"),
+    }
+}
+
+/// Success rate per bin (see [`crate::eval::success_bins`]), one line per controller; `x_desc`
+/// labels the binned quantity (distance, altitude).
+pub fn success_binned_svg(
     path: &Path,
-    series: &[(String, Vec<(f64, bool)>)],
+    series: &[(String, Vec<crate::eval::SuccessBin>)],
+    x_desc: &str,
     caption: &str,
 ) -> Result<()> {
     let root = SVGBackend::new(path, (900, 500)).into_drawing_area();
     root.fill(&WHITE).map_err(err)?;
     let root = root.titled(caption, ("sans-serif", 15)).map_err(err)?;
-    let bin = 5.0;
-    let (lo, hi) = (20.0, 75.0);
+    let bins = || series.iter().flat_map(|(_, b)| b.iter());
+    let lo = bins().map(|b| b.lo).fold(f64::INFINITY, f64::min);
+    let hi = bins().map(|b| b.hi).fold(f64::NEG_INFINITY, f64::max);
+    let (lo, hi) = if lo < hi { (lo, hi) } else { (0.0, 1.0) };
     let mut chart = ChartBuilder::on(&root)
         .margin(10)
         .x_label_area_size(35)
@@ -234,26 +253,16 @@ pub fn success_vs_distance_svg(
         .map_err(err)?;
     chart
         .configure_mesh()
-        .x_desc("distance from the start to the target [m]")
+        .x_desc(x_desc)
         .y_desc("success [%]")
         .draw()
         .map_err(err)?;
     let colours = [BLUE, RED, GREEN, MAGENTA, CYAN];
-    for (j, (name, points)) in series.iter().enumerate() {
-        let nb = ((hi - lo) / bin) as usize;
-        let mut counts = vec![(0usize, 0usize); nb];
-        for (d, ok) in points {
-            let b = ((d - lo) / bin).floor();
-            if b >= 0.0 && (b as usize) < nb {
-                counts[b as usize].0 += 1;
-                counts[b as usize].1 += usize::from(*ok);
-            }
-        }
-        let line: Vec<(f64, f64)> = counts
+    for (j, (name, bins)) in series.iter().enumerate() {
+        let line: Vec<(f64, f64)> = bins
             .iter()
-            .enumerate()
-            .filter(|(_, c)| c.0 > 0)
-            .map(|(i, c)| (lo + bin * (i as f64 + 0.5), 100.0 * c.1 as f64 / c.0 as f64))
+            .filter(|b| b.episodes > 0)
+            .map(|b| (0.5 * (b.lo + b.hi), b.rate_pct()))
             .collect();
         let colour = colours[j % colours.len()];
         chart

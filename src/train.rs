@@ -401,23 +401,8 @@ fn run_caption(st: &TrainState) -> String {
         st.cfg.sac.variant,
         st.step,
         st.episodes,
-        machine()
+        crate::plot::machine()
     )
-}
-
-/// "<CPU model>, <n> cores" from /proc/cpuinfo (Linux), or "unknown machine".
-pub fn machine() -> String {
-    let cores = std::thread::available_parallelism().map_or(0, std::num::NonZero::get);
-    let model = std::fs::read_to_string("/proc/cpuinfo").ok().and_then(|t| {
-        t.lines()
-            .find(|l| l.starts_with("model name"))
-            .and_then(|l| l.split_once(':'))
-            .map(|(_, v)| v.trim().to_owned())
-    });
-    match model {
-        Some(m) => format!("{m}, {cores} cores"),
-        None => format!("unknown machine, {cores} cores"),
-    }
 }
 
 /// Redraws `training_curve.svg` from the run's CSVs.
