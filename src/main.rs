@@ -316,8 +316,9 @@ struct EvalArgs {
 
 #[derive(clap::Args)]
 struct DemoArgs {
-    /// Which controller flies the mission.
-    #[arg(long, value_enum, default_value = "pid")]
+    /// Which controller flies the mission (default: the learning-based controller with the shipped
+    /// policy, policies/lb.safetensors).
+    #[arg(long, value_enum, default_value = "lb")]
     controller: gustpilot::policy::ControllerChoice,
     /// Instance number for the UDP ports (5: ports 14545, 14555, 14585, 18575).
     #[arg(long, default_value_t = 5)]

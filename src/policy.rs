@@ -2,7 +2,7 @@
 //! PID's poles) and the model-free controller (a SAC policy flies roll, pitch and thrust). All map the
 //! task's observation of the vehicle and the target to the same low-level command.
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
 
@@ -389,14 +389,30 @@ impl ControllerChoice {
     }
 }
 
+/// Where a learned controller's shipped policy is found: `policies/<name>.safetensors` in the
+/// working directory, else in the source tree the binary was built from (so `gustpilot demo` works
+/// from any directory on the machine that built it).
+fn shipped_policy(relative: &str) -> PathBuf {
+    let here = PathBuf::from(relative);
+    if here.exists() {
+        return here;
+    }
+    let built = Path::new(env!("CARGO_MANIFEST_DIR")).join(relative);
+    if built.exists() { built } else { here }
+}
+
 /// Builds a controller; learned ones load `policy` (or their shipped file).
 pub fn build(
     choice: ControllerChoice,
     policy: Option<&Path>,
     limits: &ControlLimits,
 ) -> Result<Box<dyn Policy>> {
-    let load = |default: &str| -> Result<PolicyNet> {
-        let path = policy.map_or_else(|| Path::new(default).to_path_buf(), Path::to_path_buf);
+    let load = || -> Result<PolicyNet> {
+        let path = match (policy, choice.default_policy_path()) {
+            (Some(p), _) => p.to_path_buf(),
+            (None, Some(shipped)) => shipped_policy(shipped),
+            (None, None) => anyhow::bail!("the {} controller has no policy file", choice.name()),
+        };
         PolicyNet::load(&path).with_context(|| {
             format!(
                 "loading the {} policy {} (train one with `gustpilot train`, or pass --policy)",
@@ -407,10 +423,7 @@ pub fn build(
     };
     Ok(match choice {
         ControllerChoice::Pid => Box::new(FixedPid::new(limits)),
-        ControllerChoice::Lb => Box::new(LearningBased::new(
-            load("policies/lb.safetensors")?,
-            limits,
-        )?),
-        ControllerChoice::Mf => Box::new(ModelFree::new(load("policies/mf.safetensors")?, limits)?),
+        ControllerChoice::Lb => Box::new(LearningBased::new(load()?, limits)?),
+        ControllerChoice::Mf => Box::new(ModelFree::new(load()?, limits)?),
     })
 }

@@ -327,3 +327,45 @@ fn sigterm_stops_training_with_a_checkpoint_that_resumes() {
         "the log continues where it stopped"
     );
 }
+
+#[test]
+fn the_shipped_policies_are_found_from_any_working_directory() {
+    // `policies/*.safetensors` are looked up in the working directory, then in the source tree the
+    // binary was built from; an evaluation started elsewhere still flies the learned controllers.
+    let out = scratch("shipped-policies");
+    std::fs::create_dir_all(&out).unwrap();
+    let status = gustpilot()
+        .current_dir(&out)
+        .args([
+            "eval",
+            "--controllers",
+            "lb,mf",
+            "--episodes",
+            "2",
+            "--out",
+            "eval",
+        ])
+        .output()
+        .unwrap();
+    assert!(
+        status.status.success(),
+        "{}",
+        String::from_utf8_lossy(&status.stderr)
+    );
+    let table = std::fs::read_to_string(out.join("eval/table.md")).unwrap();
+    assert!(table.contains("| lb | gustpilot | 2 |"), "{table}");
+    assert!(table.contains("| mf | gustpilot | 2 |"), "{table}");
+    assert!(table.contains("Success by target altitude"), "{table}");
+    std::fs::remove_dir_all(out).unwrap();
+    // A missing policy file passed explicitly is a clear error.
+    let status = gustpilot()
+        .args(["eval", "--controllers", "lb", "--episodes", "1", "--policy"])
+        .arg("lb=/nonexistent/lb.safetensors")
+        .args(["--out"])
+        .arg(scratch("missing-policy"))
+        .output()
+        .unwrap();
+    assert!(!status.status.success());
+    let stderr = String::from_utf8_lossy(&status.stderr);
+    assert!(stderr.contains("/nonexistent/lb.safetensors"), "{stderr}");
+}
