@@ -125,6 +125,23 @@ mod tests {
     }
 
     #[test]
+    fn the_training_area_file_differs_from_the_paper_only_in_its_evaluation_episodes() {
+        let s = Scenario::load(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/config/scenario.training-area.toml"
+        ))
+        .unwrap();
+        let paper = Scenario::paper();
+        assert_eq!(s.task.evaluation_area, paper.task.training_area);
+        assert_eq!(s.task.eval_max_steps, paper.task.train_max_steps);
+        let mut same = s.clone();
+        same.name = paper.name.clone();
+        same.task.evaluation_area = paper.task.evaluation_area;
+        same.task.eval_max_steps = paper.task.eval_max_steps;
+        assert_eq!(same, paper);
+    }
+
+    #[test]
     fn built_ins_differ_only_in_the_wind() {
         let calm = Scenario::calm();
         assert!(calm.sim.wind.field.is_none() && calm.sim.wind.random_gusts.is_none());
