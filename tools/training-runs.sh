@@ -1,0 +1,92 @@
+#!/usr/bin/env bash
+# The long training runs of issue 6, across sessions: start (or resume) them in the background, see
+# where they are, stop them at an episode boundary with a checkpoint, and publish what they give
+# (shipped policies, training snapshots, Table 1). Run from the repository root.
+#
+#   tools/training-runs.sh start   [SEED]   # resume runs/train-{lb,mf}-s<SEED> (or start them), 1 torch thread each
+#   tools/training-runs.sh status  [SEED]   # steps, episodes, last-100 success, last periodic evaluation
+#   tools/training-runs.sh stop    [SEED]   # SIGTERM: each run checkpoints at its next episode end, then exits
+#   tools/training-runs.sh publish [SEED]   # export policies/{lb,mf}.safetensors, snapshot, Table 1 (+ over MAVLink)
+#
+# `start` copies results/training/train-X-sN to runs/ when runs/ lacks it (the resume then begins with
+# an empty replay buffer: docs/training.md). Logs go to runs/train-X-sN.log.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+cmd=${1:?usage: tools/training-runs.sh start|status|stop|publish [SEED]}
+seed=${2:-0}
+bin=target/release/gustpilot
+controllers=(lb mf)
+
+pids_of() { pgrep -f "gustpilot train --controller $1 .*--out runs/train-$1-s$seed( |$)" || true; }
+
+case "$cmd" in
+start)
+    cargo build --release --features train
+    for c in "${controllers[@]}"; do
+        run=runs/train-$c-s$seed
+        if [[ -n "$(pids_of "$c")" ]]; then
+            echo "$run: already running"
+            continue
+        fi
+        args=(train --controller "$c" --out "$run" --seed "$seed" --threads 1 --quiet)
+        if [[ ! -d "$run" && -d "results/training/train-$c-s$seed" ]]; then
+            mkdir -p runs && cp -r "results/training/train-$c-s$seed" "$run"
+        fi
+        [[ -f "$run/checkpoint.json" ]] && args+=(--resume)
+        setsid nohup "$bin" "${args[@]}" >>"$run.log" 2>&1 </dev/null &
+        echo "$run: started (${args[*]}), log $run.log"
+    done
+    ;;
+status)
+    for c in "${controllers[@]}"; do
+        run=runs/train-$c-s$seed
+        [[ -f "$run/episodes.csv" ]] || { echo "$run: no run"; continue; }
+        state=$([[ -n "$(pids_of "$c")" ]] && echo running || echo stopped)
+        python3 - "$run" "$state" <<'EOF'
+import csv, sys
+run, state = sys.argv[1], sys.argv[2]
+rows = list(csv.DictReader(open(f"{run}/episodes.csv")))
+last = rows[-100:]
+ok = sum(r["outcome"] == "success" for r in last)
+ev = list(csv.DictReader(open(f"{run}/eval.csv")))
+e = f"last evaluation at {ev[-1]['step']}: {100 * float(ev[-1]['success']):.0f}%" if ev else "no evaluation yet"
+step = rows[-1]["step"] if rows else 0
+print(f"{run}: {state}, step {step}, {len(rows)} episodes, last 100: {ok}% success, "
+      f"radius {rows[-1]['d_reached'] if rows else '-'} m; {e}")
+EOF
+    done
+    ;;
+stop)
+    for c in "${controllers[@]}"; do
+        for p in $(pids_of "$c"); do kill -TERM "$p"; done
+    done
+    for c in "${controllers[@]}"; do
+        while [[ -n "$(pids_of "$c")" ]]; do sleep 2; done
+        echo "runs/train-$c-s$seed: stopped at step $(python3 -c 'import json,sys; print(json.load(open(sys.argv[1]))["step"])' "runs/train-$c-s$seed/checkpoint.json")"
+    done
+    ;;
+publish)
+    for c in "${controllers[@]}"; do
+        [[ -z "$(pids_of "$c")" ]] || { echo "runs/train-$c-s$seed is still running: stop it first" >&2; exit 1; }
+    done
+    cargo build --release --features train
+    for c in "${controllers[@]}"; do
+        "$bin" export --run "runs/train-$c-s$seed" --out "policies/$c.safetensors"
+        tools/snapshot-training.sh "runs/train-$c-s$seed"
+    done
+    "$bin" eval --controllers pid,lb,mf --out results/table1
+    "$bin" eval --controllers pid,lb,mf --scenario config/scenario.training-area.toml --out results/training-area
+    "$bin" eval --controllers lb --over-mavlink --out results/table1-lb-over-mavlink
+    for c in lb; do
+        if cmp -s <(cut -d, -f2- results/table1/episodes_$c.csv) <(cut -d, -f2- results/table1-lb-over-mavlink/episodes_$c.csv); then
+            echo "over MAVLink: all episode rows of $c equal the in-process evaluation"
+        else
+            echo "over MAVLink: $c episode rows DIFFER from the in-process evaluation" >&2
+        fi
+    done
+    ;;
+*)
+    echo "unknown command $cmd" >&2
+    exit 2
+    ;;
+esac
