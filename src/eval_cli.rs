@@ -234,17 +234,6 @@ pub fn run(opts: EvalOptions) -> Result<()> {
         eval::table(&summaries),
         eval::altitude_table(&by_altitude, area.z_lo, area.z_hi)
     );
-    println!(
-        "\nscenario `{}`, {} episodes (seed {}), {}:\n\n{table}",
-        scenario.name,
-        episodes.len(),
-        scenario.eval_seed,
-        if opts.over_mavlink {
-            "over MAVLink (lockstep vehicles)"
-        } else {
-            "in process"
-        }
-    );
     let json = serde_json::json!({
         "scenario": scenario.name,
         "episodes": episodes.len(),
@@ -335,6 +324,17 @@ pub fn run(opts: EvalOptions) -> Result<()> {
         "target altitude [m]",
         &caption("target altitude"),
     )?;
+    println!(
+        "\nscenario `{}`, {} episodes (seed {}), {}:\n\n{table}",
+        scenario.name,
+        episodes.len(),
+        scenario.eval_seed,
+        if opts.over_mavlink {
+            "over MAVLink (lockstep vehicles)"
+        } else {
+            "in process"
+        }
+    );
     println!("wrote {}", opts.out.display());
     Ok(())
 }

@@ -678,7 +678,19 @@ fn demo(args: DemoArgs) -> Result<()> {
     Ok(())
 }
 
+/// Restores the default action of SIGPIPE (end the process quietly), as command-line tools do:
+/// `gustpilot eval | head` then stops when `head` does, instead of panicking in `println!`
+/// (Rust ignores SIGPIPE, so a write to a closed pipe is an error that `println!` panics on).
+fn default_sigpipe() {
+    #[cfg(unix)]
+    // SAFETY: called first thing in main, before any thread exists; SIG_DFL is a valid disposition.
+    unsafe {
+        libc::signal(libc::SIGPIPE, libc::SIG_DFL);
+    }
+}
+
 fn main() -> ExitCode {
+    default_sigpipe();
     let cli = Cli::parse();
     init_logging(cli.log.as_deref());
     let result = match cli.command {

@@ -369,3 +369,30 @@ fn the_shipped_policies_are_found_from_any_working_directory() {
     let stderr = String::from_utf8_lossy(&status.stderr);
     assert!(stderr.contains("/nonexistent/lb.safetensors"), "{stderr}");
 }
+
+#[cfg(unix)]
+#[test]
+fn a_closed_stdout_ends_the_process_quietly_after_its_files_are_written() {
+    use std::os::unix::process::ExitStatusExt;
+    use std::process::Stdio;
+    let out = scratch("closed-stdout");
+    let mut child = gustpilot()
+        .args(["eval", "--controllers", "pid", "--episodes", "4", "--out"])
+        .arg(&out)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    drop(child.stdout.take()); // as `gustpilot eval | head -0` would
+    let result = child.wait_with_output().unwrap();
+    let stderr = String::from_utf8_lossy(&result.stderr);
+    assert!(!stderr.contains("panicked"), "{stderr}");
+    assert_eq!(
+        result.status.signal(),
+        Some(libc::SIGPIPE),
+        "{:?}",
+        result.status
+    );
+    assert!(out.join("summary.json").exists() && out.join("table.md").exists());
+    std::fs::remove_dir_all(out).unwrap();
+}
