@@ -1,0 +1,87 @@
+//! Flies one Table 1 evaluation episode with the learning-based controller and prints, every
+//! `--every` steps, the altitude, the vertical speed and the thrust axis's taus, beside the fixed-pole
+//! PID on the same episode: what the LB agent does with the poles.
+//!
+//!   cargo run --release --example lb_probe -- [EPISODE] [EVERY] [POLICY]
+use anyhow::{Context, Result};
+use gustpilot::env::{Backend, InProcess};
+use gustpilot::eval::evaluation_episodes;
+use gustpilot::nn::PolicyNet;
+use gustpilot::policy::{FixedPid, LearningBased, Policy};
+use gustpilot::scenario::Scenario;
+
+fn main() -> Result<()> {
+    let args: Vec<String> = std::env::args().collect();
+    let index: usize = args
+        .get(1)
+        .map_or(Ok(0), |s| s.parse())
+        .context("EPISODE")?;
+    let every: u32 = args.get(2).map_or(Ok(20), |s| s.parse()).context("EVERY")?;
+    let policy = args
+        .get(3)
+        .map_or("policies/lb.safetensors", String::as_str);
+    let scenario = Scenario::paper();
+    let spec = evaluation_episodes(&scenario, Some(index + 1))
+        .pop()
+        .context("no episode")?;
+    println!("episode {index}: target {:.1?}", spec.target);
+    let lb = LearningBased::new(
+        PolicyNet::load(std::path::Path::new(policy))?,
+        &scenario.limits,
+    )?;
+    fly(
+        "lb",
+        lb,
+        |p: &LearningBased| Some(p.taus()),
+        &scenario,
+        &spec,
+        every,
+    )?;
+    fly(
+        "pid",
+        FixedPid::new(&scenario.limits),
+        |_: &FixedPid| None,
+        &scenario,
+        &spec,
+        every,
+    )
+}
+
+fn fly<P: Policy>(
+    name: &str,
+    mut p: P,
+    taus: impl Fn(&P) -> Option<[f64; 9]>,
+    scenario: &Scenario,
+    spec: &gustpilot::task::EpisodeSpec,
+    every: u32,
+) -> Result<()> {
+    let mut env = InProcess::new(scenario)?;
+    let mut obs = env.reset([0.0, 0.0, scenario.task.start_altitude_m], spec.gust_seed)?;
+    p.reset(&obs, spec.target);
+    println!("{name}: step  z[m]  vz[m/s]  horiz[m]  T[N]  (thrust taus)");
+    for step in 1..=scenario.task.eval_max_steps {
+        let cmd = p.act(&obs, spec.target, scenario.task.agent_dt_s);
+        obs = env.step(&cmd)?;
+        let horiz =
+            ((obs.pos[0] - spec.target[0]).powi(2) + (obs.pos[1] - spec.target[1]).powi(2)).sqrt();
+        let d = (horiz.powi(2) + (obs.pos[2] - spec.target[2]).powi(2)).sqrt();
+        let r = &scenario.task.reward;
+        let done = d <= scenario.task.eval_d_reached_m
+            || !(r.min_altitude_m..=r.max_altitude_m).contains(&obs.pos[2]);
+        if step % every == 0 || done {
+            print!(
+                "{name}: {step:4} {:5.2} {:6.2} {:7.2} {:5.2}",
+                obs.pos[2], obs.vel[2], horiz, cmd.thrust_n
+            );
+            if let Some(t) = taus(&p) {
+                print!("  taus {:.3} {:.3} {:.3}", t[6], t[7], t[8]);
+            }
+            println!();
+        }
+        if done {
+            println!("{name}: ended at step {step}, distance {d:.2} m");
+            break;
+        }
+    }
+    Ok(())
+}
