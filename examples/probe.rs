@@ -1,50 +1,48 @@
-//! Flies one Table 1 evaluation episode with the learning-based controller and prints, every
-//! `--every` steps, the altitude, the vertical speed and the thrust axis's taus, beside the fixed-pole
-//! PID on the same episode: what the LB agent does with the poles.
+//! Flies one Table 1 evaluation episode with a learned controller (lb or mf) and prints, every EVERY
+//! steps, the altitude, the vertical speed, the horizontal distance, the thrust and (lb) the thrust
+//! axis's taus, beside the fixed-pole PID on the same episode: what the agent does differently.
 //!
-//!   cargo run --release --example lb_probe -- [EPISODE] [EVERY] [POLICY]
+//!   cargo run --release --example probe -- [EPISODE] [EVERY] [lb|mf] [POLICY]
 use anyhow::{Context, Result};
 use gustpilot::env::{Backend, InProcess};
 use gustpilot::eval::evaluation_episodes;
 use gustpilot::nn::PolicyNet;
-use gustpilot::policy::{FixedPid, LearningBased, Policy};
+use gustpilot::policy::{FixedPid, LearningBased, ModelFree, Policy};
 use gustpilot::scenario::Scenario;
 
 fn main() -> Result<()> {
     let args: Vec<String> = std::env::args().collect();
-    let index: usize = args
-        .get(1)
-        .map_or(Ok(0), |s| s.parse())
-        .context("EPISODE")?;
-    let every: u32 = args.get(2).map_or(Ok(20), |s| s.parse()).context("EVERY")?;
-    let policy = args
-        .get(3)
-        .map_or("policies/lb.safetensors", String::as_str);
+    let arg = |i: usize, default: &str| args.get(i).map_or(default.to_owned(), Clone::clone);
+    let index: usize = arg(1, "0").parse().context("EPISODE")?;
+    let every: u32 = arg(2, "20").parse().context("EVERY")?;
+    let which = arg(3, "lb");
+    let policy = arg(4, &format!("policies/{which}.safetensors"));
     let scenario = Scenario::paper();
     let spec = evaluation_episodes(&scenario, Some(index + 1))
         .pop()
         .context("no episode")?;
     println!("episode {index}: target {:.1?}", spec.target);
-    let lb = LearningBased::new(
-        PolicyNet::load(std::path::Path::new(policy))?,
-        &scenario.limits,
-    )?;
-    fly(
-        "lb",
-        lb,
-        |p: &LearningBased| Some(p.taus()),
-        &scenario,
-        &spec,
-        every,
-    )?;
-    fly(
-        "pid",
-        FixedPid::new(&scenario.limits),
-        |_: &FixedPid| None,
-        &scenario,
-        &spec,
-        every,
-    )
+    let net = PolicyNet::load(std::path::Path::new(&policy))?;
+    match which.as_str() {
+        "lb" => {
+            let lb = LearningBased::new(net, &scenario.limits)?;
+            fly(
+                "lb",
+                lb,
+                |p: &LearningBased| Some(p.taus()),
+                &scenario,
+                &spec,
+                every,
+            )?;
+        }
+        "mf" => {
+            let mf = ModelFree::new(net, &scenario.limits)?;
+            fly("mf", mf, |_: &ModelFree| None, &scenario, &spec, every)?;
+        }
+        other => anyhow::bail!("controller `{other}`: lb or mf"),
+    }
+    let pid = FixedPid::new(&scenario.limits);
+    fly("pid", pid, |_: &FixedPid| None, &scenario, &spec, every)
 }
 
 fn fly<P: Policy>(
