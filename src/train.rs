@@ -73,7 +73,7 @@ impl Default for TrainConfig {
             checkpoint_every: 50_000,
             checkpoint_replay: true,
             eval_every: 25_000,
-            eval_episodes: 20,
+            eval_episodes: 100,
             eval_seed: 7,
             log_every: 1000,
             sac: SacConfig::default(),
