@@ -355,6 +355,24 @@ pub fn altitude_table(results: &[(&str, &[EpisodeResult])], z_lo: f64, z_hi: f64
     s
 }
 
+/// How the episodes ended, one row per controller, as Markdown: reached, left the altitude band
+/// (failure), or cut at the step limit.
+pub fn outcome_table(results: &[(&str, &[EpisodeResult])]) -> String {
+    let mut s = String::from(
+        "| controller | success | failure (left the altitude band) | truncated (step limit) |\n|---|---|---|---|\n",
+    );
+    for (c, rs) in results {
+        let n = |o: &str| rs.iter().filter(|r| r.outcome == o).count();
+        s.push_str(&format!(
+            "| {c} | {} | {} | {} |\n",
+            n("success"),
+            n("failure"),
+            n("truncated")
+        ));
+    }
+    s
+}
+
 /// Writes `results` as CSV (one row per episode), atomically.
 pub fn write_csv(path: &Path, controller: &str, results: &[EpisodeResult]) -> Result<()> {
     let mut s = String::from(
@@ -450,5 +468,10 @@ mod tests {
         );
         assert!(lines[3].contains("| 100.0% (1/1) | 0.0% (0/0) |"));
         assert!(altitude_table(&[], 2.0, 20.0).is_empty());
+        let t = outcome_table(&[("pid", &pid), ("lb", &lb)]);
+        assert!(
+            t.contains("| pid | 1 | 1 | 0 |") && t.contains("| lb | 2 | 0 | 0 |"),
+            "{t}"
+        );
     }
 }

@@ -225,14 +225,15 @@ pub fn run(opts: EvalOptions) -> Result<()> {
         all.push((c, results));
     }
     let area = scenario.task.evaluation_area;
-    let by_altitude: Vec<(&str, &[EpisodeResult])> = all
+    let per_controller: Vec<(&str, &[EpisodeResult])> = all
         .iter()
         .map(|(c, rs)| (c.name(), rs.as_slice()))
         .collect();
     let table = format!(
-        "{}\nSuccess by target altitude:\n\n{}",
+        "{}\nHow the episodes ended:\n\n{}\nSuccess by target altitude:\n\n{}",
         eval::table(&summaries),
-        eval::altitude_table(&by_altitude, area.z_lo, area.z_hi)
+        eval::outcome_table(&per_controller),
+        eval::altitude_table(&per_controller, area.z_lo, area.z_hi)
     );
     let json = serde_json::json!({
         "scenario": scenario.name,
