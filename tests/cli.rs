@@ -6,6 +6,17 @@ fn gustpilot() -> Command {
     Command::new(env!("CARGO_BIN_EXE_gustpilot"))
 }
 
+/// Runs `cmd` and asserts that it succeeded (printing its stderr if not).
+fn succeed(cmd: &mut Command) -> std::process::Output {
+    let out = cmd.output().unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    out
+}
+
 fn scratch(name: &str) -> std::path::PathBuf {
     let dir = std::env::temp_dir().join(format!("gustpilot-cli-{name}-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
@@ -15,15 +26,10 @@ fn scratch(name: &str) -> std::path::PathBuf {
 #[test]
 fn simulate_on_the_defaults_writes_csv_and_svg() {
     let out = scratch("defaults");
-    let status = gustpilot()
-        .args(["simulate", "--duration", "3", "--out"])
-        .arg(&out)
-        .output()
-        .unwrap();
-    assert!(
-        status.status.success(),
-        "{}",
-        String::from_utf8_lossy(&status.stderr)
+    let status = succeed(
+        gustpilot()
+            .args(["simulate", "--duration", "3", "--out"])
+            .arg(&out),
     );
     let stdout = String::from_utf8_lossy(&status.stdout);
     assert!(stdout.contains("after 3.0 s"), "{stdout}");
@@ -334,24 +340,15 @@ fn the_shipped_policies_are_found_from_any_working_directory() {
     // binary was built from; an evaluation started elsewhere still flies the learned controllers.
     let out = scratch("shipped-policies");
     std::fs::create_dir_all(&out).unwrap();
-    let status = gustpilot()
-        .current_dir(&out)
-        .args([
-            "eval",
-            "--controllers",
-            "lb,mf",
-            "--episodes",
-            "2",
-            "--out",
-            "eval",
-        ])
-        .output()
-        .unwrap();
-    assert!(
-        status.status.success(),
-        "{}",
-        String::from_utf8_lossy(&status.stderr)
-    );
+    succeed(gustpilot().current_dir(&out).args([
+        "eval",
+        "--controllers",
+        "lb,mf",
+        "--episodes",
+        "2",
+        "--out",
+        "eval",
+    ]));
     let table = std::fs::read_to_string(out.join("eval/table.md")).unwrap();
     assert!(table.contains("| lb | gustpilot | 2 |"), "{table}");
     assert!(table.contains("| mf | gustpilot | 2 |"), "{table}");
