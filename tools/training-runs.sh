@@ -6,13 +6,19 @@
 #   tools/training-runs.sh start   [SEED]   # resume runs/train-{lb,mf}-s<SEED> (or start them), 1 torch thread each
 #   tools/training-runs.sh status  [SEED]   # steps, episodes, last-100 success, last periodic evaluation
 #   tools/training-runs.sh stop    [SEED]   # SIGTERM: each run checkpoints at its next episode end, then exits
+#   tools/training-runs.sh stop-at TIME [SEED]  # stop cleanly at TIME (anything `date -d` reads, e.g. 21:00),
+#                                           # from a detached watcher: a safety net before a session ends
 #   tools/training-runs.sh publish [SEED]   # export policies/{lb,mf}.safetensors, snapshot, Table 1 (+ over MAVLink)
 #
 # `start` copies results/training/train-X-sN to runs/ when runs/ lacks it (the resume then begins with
 # an empty replay buffer: docs/training.md). Logs go to runs/train-X-sN.log.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-cmd=${1:?usage: tools/training-runs.sh start|status|stop|publish [SEED]}
+cmd=${1:?usage: tools/training-runs.sh start|status|stop|stop-at TIME|publish [SEED]}
+if [[ "$cmd" == stop-at ]]; then
+    at=${2:?usage: tools/training-runs.sh stop-at TIME [SEED]}
+    shift
+fi
 seed=${2:-0}
 bin=target/release/gustpilot
 controllers=(lb mf)
@@ -65,11 +71,18 @@ stop)
         echo "runs/train-$c-s$seed: stopped at step $(python3 -c 'import json,sys; print(json.load(open(sys.argv[1]))["step"])' "runs/train-$c-s$seed/checkpoint.json")"
     done
     ;;
+stop-at)
+    when=$(date -d "$at" +%s) || { echo "cannot read the time '$at'" >&2; exit 2; }
+    wait_s=$((when - $(date +%s)))
+    ((wait_s > 0)) || { echo "$at is not in the future" >&2; exit 2; }
+    setsid nohup bash -c "sleep $wait_s && exec '$0' stop $seed" >>runs/stop-at.log 2>&1 </dev/null &
+    echo "runs of seed $seed will stop at $(date -d "@$when" '+%F %T') (in ${wait_s} s); log runs/stop-at.log"
+    ;;
 publish)
     for c in "${controllers[@]}"; do
         [[ -z "$(pids_of "$c")" ]] || { echo "runs/train-$c-s$seed is still running: stop it first" >&2; exit 1; }
     done
-    cargo build --release --features train
+    cargo build --release --features train --bin gustpilot --example ablate
     for c in "${controllers[@]}"; do
         "$bin" export --run "runs/train-$c-s$seed" --out "policies/$c.safetensors"
         tools/snapshot-training.sh "runs/train-$c-s$seed"
@@ -77,6 +90,18 @@ publish)
     "$bin" eval --controllers pid,lb,mf --out results/table1
     "$bin" eval --controllers pid,lb,mf --scenario config/scenario.training-area.toml --out results/training-area
     "$bin" eval --controllers lb --over-mavlink --out results/table1-lb-over-mavlink
+    # Which of the LB policy's axes help: its tau increments dropped per axis (examples/ablate.rs).
+    {
+        echo "# LB ablation: the shipped LB policy with some axes' tau increments dropped"
+        echo
+        echo "Made by \`tools/training-runs.sh publish\` ($(date -u +%F), $(uname -m), $(nproc) cores)."
+        for args in "paper" "paper 2" "config/scenario.training-area.toml" "config/scenario.training-area.toml 2"; do
+            echo
+            echo "\`cargo run --release --example ablate -- policies/lb.safetensors 500 2 $args\`"
+            echo
+            target/release/examples/ablate policies/lb.safetensors 500 2 $args
+        done
+    } >results/lb-ablation.md.tmp && mv results/lb-ablation.md.tmp results/lb-ablation.md
     for c in lb; do
         if cmp -s <(cut -d, -f2- results/table1/episodes_$c.csv) <(cut -d, -f2- results/table1-lb-over-mavlink/episodes_$c.csv); then
             echo "over MAVLink: all episode rows of $c equal the in-process evaluation"
