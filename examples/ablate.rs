@@ -58,9 +58,18 @@ impl Agent for Frozen {
 
 fn main() -> Result<()> {
     let args: Vec<String> = std::env::args().collect();
-    let policy = args.get(1).map_or("policies/lb.safetensors", String::as_str);
-    let n: Option<usize> = args.get(2).map(|s| s.parse()).transpose().context("EPISODES")?;
-    let threads: usize = args.get(3).map_or(Ok(2), |s| s.parse()).context("THREADS")?;
+    let policy = args
+        .get(1)
+        .map_or("policies/lb.safetensors", String::as_str);
+    let n: Option<usize> = args
+        .get(2)
+        .map(|s| s.parse())
+        .transpose()
+        .context("EPISODES")?;
+    let threads: usize = args
+        .get(3)
+        .map_or(Ok(2), |s| s.parse())
+        .context("THREADS")?;
     let scenario_name = args.get(4).map_or("paper", String::as_str);
     let mut scenario = Scenario::load(scenario_name)?;
     if let Some(d) = args.get(5) {

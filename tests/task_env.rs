@@ -8,7 +8,7 @@ use gustpilot::control::{ControlLimits, LowLevel};
 use gustpilot::env::{Backend, InProcess, OverMavlink};
 use gustpilot::eval::{self, run_episode};
 use gustpilot::nn::{ControllerKind, PolicyNet};
-use gustpilot::policy::{FixedPid, LearningBased, ModelFree, Policy};
+use gustpilot::policy::{Agent, FixedPid, LbAgent, LearningBased, ModelFree, Policy};
 use gustpilot::scenario::Scenario;
 use gustpilot::task::{EpisodeSpec, LB_OBS, MF_OBS};
 use gustpilot_bridge::autopilot::{Autopilot, AutopilotConfig, FlightMode};
@@ -45,6 +45,40 @@ fn the_fixed_pid_reaches_a_target_in_calm_air() {
         (traj[0].pos[2] - 3.0).abs() < 1e-3,
         "starts at 3 m: {:?}",
         traj[0].pos
+    );
+}
+
+#[test]
+fn the_lb_agent_with_zero_increments_flies_exactly_as_the_fixed_pid() {
+    // LB differs from the PID only through the policy's tau increments (the ablation example and
+    // its "all frozen" row rely on this).
+    let sc = Scenario::paper();
+    let target = [-30.0, 25.0, 12.0];
+    let (mut env_pid, mut env_lb) = (InProcess::new(&sc).unwrap(), InProcess::new(&sc).unwrap());
+    let start = [0.0, 0.0, sc.task.start_altitude_m];
+    let (mut o_pid, mut o_lb) = (
+        env_pid.reset(start, 7).unwrap(),
+        env_lb.reset(start, 7).unwrap(),
+    );
+    let mut pid = FixedPid::new(&sc.limits);
+    let mut lb = LbAgent::new(&sc.limits);
+    pid.reset(&o_pid, target);
+    lb.reset(&o_lb, target);
+    let dt = sc.task.agent_dt_s;
+    for step in 0..400 {
+        if step > 0 {
+            lb.observe(&o_lb, target);
+        }
+        let a = pid.act(&o_pid, target, dt);
+        let b = lb.apply(&[0.0; 9], &o_lb, target, dt);
+        assert_eq!(a, b, "step {step}");
+        o_pid = env_pid.step(&a).unwrap();
+        o_lb = env_lb.step(&b).unwrap();
+    }
+    assert!(
+        o_lb.pos[0] < -5.0,
+        "the vehicle flew towards the target: {:?}",
+        o_lb.pos
     );
 }
 

@@ -94,7 +94,7 @@ publish)
     {
         echo "# LB ablation: the shipped LB policy with some axes' tau increments dropped"
         echo
-        echo "Made by \`tools/training-runs.sh publish\` ($(date -u +%F), $(uname -m), $(nproc) cores)."
+        echo "Made by \`tools/training-runs.sh publish\` ($(date -u +%F); $(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2 | xargs), $(nproc) cores)."
         for args in "paper" "paper 2" "config/scenario.training-area.toml" "config/scenario.training-area.toml 2"; do
             echo
             echo "\`cargo run --release --example ablate -- policies/lb.safetensors 500 2 $args\`"
