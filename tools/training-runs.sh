@@ -49,7 +49,7 @@ status)
         [[ -f "$run/episodes.csv" ]] || { echo "$run: no run"; continue; }
         state=$([[ -n "$(pids_of "$c")" ]] && echo running || echo stopped)
         python3 - "$run" "$state" <<'EOF'
-import csv, sys
+import csv, datetime, os, re, sys
 run, state = sys.argv[1], sys.argv[2]
 rows = list(csv.DictReader(open(f"{run}/episodes.csv")))
 last = rows[-100:]
@@ -59,6 +59,28 @@ e = f"last evaluation at {ev[-1]['step']}: {100 * float(ev[-1]['success']):.0f}%
 step = rows[-1]["step"] if rows else 0
 print(f"{run}: {state}, step {step}, {len(rows)} episodes, last 100: {ok}% success, "
       f"radius {rows[-1]['d_reached'] if rows else '-'} m; {e}")
+# Speed of the current process: the log's step-stamped lines since its last start or resume.
+marks = []
+if state == "running" and os.path.exists(f"{run}.log"):
+    for line in open(f"{run}.log", errors="replace"):
+        line = re.sub(r"\x1b\[[0-9;]*m", "", line)
+        m = re.match(r"(\S+Z) .*gustpilot::train: (resuming|starting|checkpoint|periodic evaluation) step=(\d+)", line)
+        if m:
+            if m.group(2) in ("resuming", "starting"):
+                marks = []
+            t = datetime.datetime.fromisoformat(m.group(1).replace("Z", "+00:00"))
+            marks.append((t, int(m.group(3))))
+if len(marks) >= 2:
+    (t0, s0), (t1, s1) = marks[0], marks[-1]
+    rate = (s1 - s0) / max((t1 - t0).total_seconds(), 1e-9)
+    json_total = None
+    try:
+        import json
+        json_total = json.load(open(f"{run}/config.json"))["train"]["steps"]
+    except (OSError, ValueError, KeyError):
+        pass
+    eta = f", {(json_total - int(step)) / rate / 3600:.1f} h to {json_total:,} steps" if json_total and rate > 0 else ""
+    print(f"  {rate:.1f} steps/s since step {s0:,}{eta}")
 EOF
     done
     ;;
