@@ -1,6 +1,6 @@
 //! Flies one Table 1 evaluation episode with a learned controller (lb or mf) and prints, every EVERY
-//! steps, the altitude, the vertical speed, the horizontal distance, the thrust and (lb) the thrust
-//! axis's taus, beside the fixed-pole PID on the same episode: what the agent does differently.
+//! steps, the altitude, the vertical speed, the horizontal distance, the thrust, the horizontal speed
+//! and (lb) the taus of every axis, beside the fixed-pole PID on the same episode: what the agent does differently.
 //!
 //!   cargo run --release --example probe -- [EPISODE] [EVERY] [lb|mf] [POLICY]
 use anyhow::{Context, Result};
@@ -56,7 +56,7 @@ fn fly<P: Policy>(
     let mut env = InProcess::new(scenario)?;
     let mut obs = env.reset([0.0, 0.0, scenario.task.start_altitude_m], spec.gust_seed)?;
     p.reset(&obs, spec.target);
-    println!("{name}: step  z[m]  vz[m/s]  horiz[m]  T[N]  (thrust taus)");
+    println!("{name}: step  z[m]  vz[m/s]  horiz[m]  T[N]  vh[m/s]  (lb: the taus of each axis)");
     for step in 1..=scenario.task.eval_max_steps {
         let cmd = p.act(&obs, spec.target, scenario.task.agent_dt_s);
         obs = env.step(&cmd)?;
@@ -71,8 +71,13 @@ fn fly<P: Policy>(
                 "{name}: {step:4} {:5.2} {:6.2} {:7.2} {:5.2}",
                 obs.pos[2], obs.vel[2], horiz, cmd.thrust_n
             );
+            let vh = obs.vel[0].hypot(obs.vel[1]);
+            print!(" {vh:6.2}");
             if let Some(t) = taus(&p) {
-                print!("  taus {:.3} {:.3} {:.3}", t[6], t[7], t[8]);
+                print!(
+                    "  roll {:.3} {:.3} {:.3}  pitch {:.3} {:.3} {:.3}  thrust {:.3} {:.3} {:.3}",
+                    t[0], t[1], t[2], t[3], t[4], t[5], t[6], t[7], t[8]
+                );
             }
             println!();
         }

@@ -10,6 +10,8 @@
 #                                           # from a detached watcher: a safety net before a session ends
 #   tools/training-runs.sh publish [SEED]   # export policies/{lb,mf}.safetensors, snapshot, Table 1 (+ over MAVLink)
 #
+# CONTROLLERS="mf" (default "lb mf") limits a command to some controllers, e.g. to start seed 1 of one
+# controller while another run finishes.
 # `start` copies results/training/train-X-sN to runs/ when runs/ lacks it (the resume then begins with
 # an empty replay buffer: docs/training.md). Logs go to runs/train-X-sN.log.
 set -euo pipefail
@@ -21,7 +23,7 @@ if [[ "$cmd" == stop-at ]]; then
 fi
 seed=${2:-0}
 bin=target/release/gustpilot
-controllers=(lb mf)
+read -r -a controllers <<<"${CONTROLLERS:-lb mf}"   # CONTROLLERS=mf tools/training-runs.sh start 1: only these
 
 pids_of() { pgrep -f "gustpilot train --controller $1 .*--out runs/train-$1-s$seed( |$)" || true; }
 
