@@ -62,6 +62,14 @@ pub struct SacConfig {
     pub log_std_max: f64,
     /// Combined Experience Replay: the newest transition in every batch.
     pub cer: bool,
+    /// The critics and the entropy see the action in the unit box [-1, 1]^n, whatever the action
+    /// bounds, as in the original SAC (rllab's normalised environments) and Stable-Baselines3. Off,
+    /// the Q networks take the action in its own units and log pi is the density of the scaled
+    /// action: with fixed alpha the entropy term then shifts every reward by -alpha sum log scale
+    /// (for LB's +-0.01 increments, 9 ln 100 = 41.4 nats: about -8.3 per step at alpha 0.2, which
+    /// makes ending an episode early pay). Default on; runs saved before this setting existed
+    /// resume with it off (the seed-0 runs of issue 6).
+    pub unit_actions: bool,
 }
 
 impl Default for SacConfig {
@@ -81,6 +89,7 @@ impl Default for SacConfig {
             log_std_min: -20.0,
             log_std_max: 2.0,
             cer: true,
+            unit_actions: true,
         }
     }
 }
@@ -159,6 +168,7 @@ pub struct Actor {
     low: Tensor,
     scale: Tensor,
     log_std_range: (f64, f64),
+    unit_actions: bool,
 }
 
 /// log N(u; mean, std) summed over the last dimension, minus the tanh correction
@@ -198,11 +208,27 @@ impl Actor {
             scale: (&high_t - &low_t) * 0.5,
             low: low_t,
             log_std_range: (cfg.log_std_min, cfg.log_std_max),
+            unit_actions: cfg.unit_actions,
         }
     }
 
     fn log_scale_sum(&self) -> f64 {
         self.scale.log().sum(Kind::Float).double_value(&[])
+    }
+
+    /// What the log-probabilities subtract for the affine map to the bounds: sum log scale, or 0
+    /// when they are densities of the unit-box action (`unit_actions`).
+    fn logp_offset(&self) -> f64 {
+        if self.unit_actions {
+            0.0
+        } else {
+            self.log_scale_sum()
+        }
+    }
+
+    /// From the action bounds to [-1, 1] (the inverse of [`Actor::scale_action`]).
+    pub fn unscale_action(&self, a: &Tensor) -> Tensor {
+        (a - &self.low) / &self.scale - 1.0
     }
 
     /// Number of actions.
@@ -231,7 +257,7 @@ impl Actor {
     pub fn sample_with(&self, s: &Tensor, noise: &Tensor) -> (Tensor, Tensor, Tensor, Tensor) {
         let (mean, log_std) = self.dist(s);
         let u = &mean + log_std.exp() * noise;
-        let logp = squashed_log_prob(&u, &mean, &log_std, self.log_scale_sum());
+        let logp = squashed_log_prob(&u, &mean, &log_std, self.logp_offset());
         (self.scale_action(&u.tanh()), logp, mean, log_std)
     }
 
@@ -831,8 +857,17 @@ impl Sac {
         }
     }
 
+    /// The critics' input for an action in its own units: itself, or its unit-box image.
+    fn critic_action(&self, a: &Tensor) -> Tensor {
+        if self.cfg.unit_actions {
+            self.actor.unscale_action(a)
+        } else {
+            a.shallow_clone()
+        }
+    }
+
     fn q_of(&self, i: usize, s: &Tensor, a: &Tensor) -> Tensor {
-        self.q[i].forward(&Tensor::cat(&[s, a], 1))
+        self.q[i].forward(&Tensor::cat(&[s, &self.critic_action(a)], 1))
     }
 
     /// The soft value of s' the Q networks regress towards: V_bar(s') in the original variant,
@@ -842,7 +877,7 @@ impl Sac {
             Critic::Original { v_target, .. } => v_target.forward(&b.s2),
             Critic::V2 { q_target, .. } => {
                 let (a2, logp2, _, _) = self.actor.sample_with(&b.s2, &noise.next);
-                let sa = Tensor::cat(&[&b.s2, &a2], 1);
+                let sa = Tensor::cat(&[&b.s2, &self.critic_action(&a2)], 1);
                 q_target[0].forward(&sa).minimum(&q_target[1].forward(&sa))
                     - logp2.unsqueeze(1) * alpha
             }
@@ -892,7 +927,7 @@ impl Sac {
                 target_entropy,
                 ..
             } => {
-                let squashed = logp.detach() + self.actor.log_scale_sum();
+                let squashed = logp.detach() + self.actor.logp_offset();
                 let j = -(log_alpha * (squashed + *target_entropy)).mean(Kind::Float);
                 (None, Some(j))
             }
@@ -1244,6 +1279,73 @@ mod tests {
             ..Default::default()
         };
         Sac::new(5, &[-1.0, -2.0], &[1.0, 2.0], cfg).unwrap()
+    }
+
+    /// Two agents with the same weights, one for actions in [-1, 1]^2 and one for `low..high`, and
+    /// the losses of each on the same transitions (the actions given in each agent's units), before
+    /// and after one update.
+    fn losses_at_two_scales(variant: Variant, unit_actions: bool) -> [(Losses, Losses); 2] {
+        let cfg = SacConfig {
+            variant,
+            hidden: vec![16, 16],
+            lr: 1e-3,
+            unit_actions,
+            ..Default::default()
+        };
+        tch::manual_seed(3);
+        let mut unit = Sac::new(5, &[-1.0, -1.0], &[1.0, 1.0], cfg.clone()).unwrap();
+        let (low, high) = ([-0.01f32, 9.81], [0.01f32, 14.4]);
+        let mut scaled = Sac::new(5, &low, &high, cfg).unwrap();
+        copy_all(&mut scaled, &unit);
+        let b_unit = fixed_batch(5, 2);
+        let to_scaled = |a: &Tensor| scaled.actor.scale_action(a);
+        let b_scaled = Batch {
+            s: b_unit.s.shallow_clone(),
+            a: to_scaled(&b_unit.a),
+            r: b_unit.r.shallow_clone(),
+            s2: b_unit.s2.shallow_clone(),
+            terminated: b_unit.terminated.shallow_clone(),
+        };
+        let noise = Noise::draw(&mut ChaCha8Rng::seed_from_u64(8), 64, 2, variant);
+        let mut out = Vec::new();
+        for (sac, b) in [(&mut unit, &b_unit), (&mut scaled, &b_scaled)] {
+            let before = sac.losses(b, &noise);
+            sac.update_with(b, &noise);
+            out.push((before, sac.losses(b, &noise)));
+        }
+        [out[0], out[1]]
+    }
+
+    fn close(a: f64, b: f64) -> bool {
+        (a - b).abs() <= 1e-3 * (1.0 + a.abs().max(b.abs()))
+    }
+
+    #[test]
+    fn with_unit_actions_learning_does_not_depend_on_the_action_bounds() {
+        for variant in [Variant::Original, Variant::V2] {
+            let [(u0, u1), (s0, s1)] = losses_at_two_scales(variant, true);
+            for (u, s) in [(&u0, &s0), (&u1, &s1)] {
+                for (name, a, b) in [
+                    ("q1", u.q1, s.q1),
+                    ("q2", u.q2, s.q2),
+                    ("v", u.v, s.v),
+                    ("pi", u.pi, s.pi),
+                    ("log_pi", u.log_pi, s.log_pi),
+                    ("alpha_loss", u.alpha_loss, s.alpha_loss),
+                ] {
+                    assert!(close(a, b), "{variant:?} {name}: {a} vs {b}");
+                }
+            }
+            // Without it, log pi carries -sum log scale of the bounds (ln 0.01 + ln 2.3 here).
+            let [(u0, _), (s0, _)] = losses_at_two_scales(variant, false);
+            let shift = -(0.01f64.ln() + ((14.4f64 - 9.81) / 2.0).ln());
+            assert!(
+                close(s0.log_pi - u0.log_pi, shift),
+                "{variant:?}: {} vs {}",
+                s0.log_pi - u0.log_pi,
+                shift
+            );
+        }
     }
 
     fn snapshot(sac: &Sac) -> Vec<(String, Tensor)> {

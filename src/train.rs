@@ -483,11 +483,7 @@ pub fn train(opts: &TrainOptions, make_backend: &mut BackendFactory<'_>) -> Resu
         let p: Pointer = serde_json::from_slice(&std::fs::read(&pointer_path)?)
             .with_context(|| format!("reading {}", pointer_path.display()))?;
         let dir = out.join(&p.dir);
-        let st: TrainState = serde_json::from_slice(
-            &std::fs::read(dir.join("state.json"))
-                .with_context(|| format!("reading {}", dir.join("state.json").display()))?,
-        )
-        .with_context(|| format!("parsing {}", dir.join("state.json").display()))?;
+        let st = read_state(&dir.join("state.json"))?;
         if st.format != STATE_FORMAT {
             bail!(
                 "{}: format {}, expected {STATE_FORMAT}",
@@ -906,6 +902,28 @@ fn checkpoint(
     Ok(())
 }
 
+/// A checkpoint's `state.json`. Settings added since a run was saved take the value that reproduces
+/// how that run trained, not today's default: `sac.unit_actions` is off for runs saved before it
+/// existed.
+fn read_state(path: &Path) -> Result<TrainState> {
+    let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
+    let mut v: serde_json::Value =
+        serde_json::from_slice(&bytes).with_context(|| format!("parsing {}", path.display()))?;
+    legacy_settings(&mut v);
+    serde_json::from_value(v).with_context(|| format!("parsing {}", path.display()))
+}
+
+/// Fills in, on a stored `state.json`, the settings its run trained with before they existed.
+fn legacy_settings(state: &mut serde_json::Value) {
+    if let Some(sac) = state
+        .pointer_mut("/cfg/sac")
+        .and_then(serde_json::Value::as_object_mut)
+    {
+        sac.entry("unit_actions")
+            .or_insert(serde_json::Value::Bool(false));
+    }
+}
+
 /// `gustpilot export`: the policy file of a run's last checkpoint (or its best periodic
 /// evaluation) at `dest`.
 ///
@@ -923,8 +941,7 @@ pub fn export(run: &Path, best: bool, dest: &Path) -> Result<PolicyNet> {
             })?)
             .with_context(|| format!("parsing {}", pointer_path.display()))?;
         let dir = run.join(&p.dir);
-        let st: TrainState = serde_json::from_slice(&std::fs::read(dir.join("state.json"))?)
-            .with_context(|| format!("parsing {}", dir.join("state.json").display()))?;
+        let st = read_state(&dir.join("state.json"))?;
         // The run's figure, redrawn with the current code and caption.
         if let Err(e) = plot_run(run, &run_caption(&st)) {
             tracing::warn!("training curve: {e:#}");
@@ -953,6 +970,18 @@ pub const LINK_TIMEOUT: Duration = Duration::from_secs(10);
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn runs_saved_before_unit_actions_resume_without_them() {
+        let mut old = serde_json::json!({"cfg": {"sac": {"alpha": 0.2}}});
+        legacy_settings(&mut old);
+        assert_eq!(old["cfg"]["sac"]["unit_actions"], false);
+        let mut new = serde_json::json!({"cfg": {"sac": {"unit_actions": true}}});
+        legacy_settings(&mut new);
+        assert_eq!(new["cfg"]["sac"]["unit_actions"], true);
+        // New runs default to the unit box.
+        assert!(TrainConfig::default().sac.unit_actions);
+    }
 
     #[test]
     fn the_example_file_is_the_defaults() {
