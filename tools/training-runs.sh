@@ -25,6 +25,24 @@ seed=${2:-0}
 bin=target/release/gustpilot
 read -r -a controllers <<<"${CONTROLLERS:-lb mf}"   # CONTROLLERS=mf tools/training-runs.sh start 1: only these
 
+# The LB ablation table of POLICY into OUT (Markdown): examples/ablate.rs on Table 1's episodes and
+# on the training area, at the 1 m and the 2 m radius.
+ablation() {
+    local policy=$1 out=$2
+    {
+        echo "# LB ablation: $policy with some axes' tau increments dropped"
+        echo
+        echo "Made by \`tools/training-runs.sh publish\` ($(date -u +%F); $(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2 | xargs), $(nproc) cores)."
+        for args in "paper" "paper 2" "config/scenario.training-area.toml" "config/scenario.training-area.toml 2"; do
+            echo
+            echo "\`cargo run --release --example ablate -- $policy 500 2 $args\`"
+            echo
+            # shellcheck disable=SC2086 # the scenario and the radius are two words
+            target/release/examples/ablate "$policy" 500 2 $args
+        done
+    } >"$out.tmp" && mv "$out.tmp" "$out"
+}
+
 pids_of() { pgrep -f "gustpilot train --controller $1 .*--out runs/train-$1-s$seed( |$)" || true; }
 
 case "$cmd" in
@@ -114,18 +132,13 @@ publish)
     "$bin" eval --controllers pid,lb,mf --out results/table1
     "$bin" eval --controllers pid,lb,mf --scenario config/scenario.training-area.toml --out results/training-area
     "$bin" eval --controllers lb --over-mavlink --out results/table1-lb-over-mavlink
-    # Which of the LB policy's axes help: its tau increments dropped per axis (examples/ablate.rs).
-    {
-        echo "# LB ablation: the shipped LB policy with some axes' tau increments dropped"
-        echo
-        echo "Made by \`tools/training-runs.sh publish\` ($(date -u +%F); $(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2 | xargs), $(nproc) cores)."
-        for args in "paper" "paper 2" "config/scenario.training-area.toml" "config/scenario.training-area.toml 2"; do
-            echo
-            echo "\`cargo run --release --example ablate -- policies/lb.safetensors 500 2 $args\`"
-            echo
-            target/release/examples/ablate policies/lb.safetensors 500 2 $args
-        done
-    } >results/lb-ablation.md.tmp && mv results/lb-ablation.md.tmp results/lb-ablation.md
+    ablation policies/lb.safetensors results/lb-ablation.md
+    legacy=results/training/train-lb-s$seed-legacy/policy.safetensors
+    if [[ -f "$legacy" ]]; then
+        # The first LB run (action-space entropy, docs/training.md), on the same episodes.
+        "$bin" eval --controllers lb --policy "lb=$legacy" --out results/table1-lb-legacy
+        ablation "$legacy" results/lb-legacy-ablation.md
+    fi
     for c in lb; do
         if cmp -s <(cut -d, -f2- results/table1/episodes_$c.csv) <(cut -d, -f2- results/table1-lb-over-mavlink/episodes_$c.csv); then
             echo "over MAVLink: all episode rows of $c equal the in-process evaluation"
