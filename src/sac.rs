@@ -68,7 +68,7 @@ pub struct SacConfig {
     /// action: with fixed alpha the entropy term then shifts every reward by -alpha sum log scale
     /// (for LB's +-0.01 increments, 9 ln 100 = 41.4 nats: about -8.3 per step at alpha 0.2, which
     /// makes ending an episode early pay). Default on; runs saved before this setting existed
-    /// resume with it off (the seed-0 runs of issue 6).
+    /// resume with it off (issue 6: the seed-0 MF run and the first LB run).
     pub unit_actions: bool,
 }
 
