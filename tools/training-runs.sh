@@ -8,7 +8,9 @@
 #   tools/training-runs.sh stop    [SEED]   # SIGTERM: each run checkpoints at its next episode end, then exits
 #   tools/training-runs.sh stop-at TIME [SEED]  # stop cleanly at TIME (anything `date -d` reads, e.g. 21:00),
 #                                           # from a detached watcher: a safety net before a session ends
-#   tools/training-runs.sh publish [SEED]   # export policies/{lb,mf}.safetensors, snapshot, Table 1 (+ over MAVLink)
+#   tools/training-runs.sh publish [SEED]   # seed 0: export policies/{lb,mf}.safetensors, snapshot, Table 1
+#                                           # (+ over MAVLink, ablations); seed N: snapshot and
+#                                           # results/seeds/table1-X-sN; both: results/seeds.md
 #
 # CONTROLLERS="mf" (default "lb mf") limits a command to some controllers, e.g. to start seed 1 of one
 # controller while another run finishes.
@@ -125,6 +127,17 @@ publish)
         [[ -z "$(pids_of "$c")" ]] || { echo "runs/train-$c-s$seed is still running: stop it first" >&2; exit 1; }
     done
     cargo build --release --features train --bin gustpilot --example ablate
+    if ((seed != 0)); then
+        # Another seed: snapshot it and put its policy on Table 1's episodes; the shipped policies
+        # and results/table1 stay seed 0's.
+        for c in "${controllers[@]}"; do
+            tools/snapshot-training.sh "runs/train-$c-s$seed"
+            "$bin" eval --controllers "$c" --policy "$c=results/training/train-$c-s$seed/policy.safetensors" \
+                --out "results/seeds/table1-$c-s$seed"
+        done
+        python3 tools/seeds-table.py
+        exit 0
+    fi
     for c in "${controllers[@]}"; do
         "$bin" export --run "runs/train-$c-s$seed" --out "policies/$c.safetensors"
         tools/snapshot-training.sh "runs/train-$c-s$seed"
@@ -146,6 +159,7 @@ publish)
             echo "over MAVLink: $c episode rows DIFFER from the in-process evaluation" >&2
         fi
     done
+    python3 tools/seeds-table.py
     ;;
 *)
     echo "unknown command $cmd" >&2

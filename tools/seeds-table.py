@@ -1,0 +1,100 @@
+#!/usr/bin/env python3
+"""Table 1 per training seed, with the mean and spread over seeds: results/seeds.md and .json.
+
+Seed 0's rows come from results/table1 (the shipped policies); seed N > 0 from
+results/seeds/table1-<controller>-s<N>, which `tools/training-runs.sh publish N` writes. Every row
+names the training steps its policy saw (results/training/train-<controller>-s<N>/checkpoint.json).
+The PID has no seed: it is one row. The spread is the sample standard deviation over seeds; with one
+seed there is none. Runs from the repository root:
+
+    python3 tools/seeds-table.py
+"""
+
+import glob
+import json
+import os
+import re
+import statistics
+import sys
+
+METRICS = [
+    ("success_rate_pct", "success", "{:.1f}%"),
+    ("mean_steps", "mean steps", "{:.1f}"),
+    ("mean_reward_per_step", "reward/step", "{:.3f}"),
+]
+
+
+def summary_row(path, controller):
+    with open(path) as f:
+        data = json.load(f)
+    for row in data["summaries"]:
+        if row["controller"] == controller:
+            return row
+    raise SystemExit(f"seeds-table: {path} has no row for {controller}")
+
+
+def steps_seen(controller, seed):
+    path = f"results/training/train-{controller}-s{seed}/checkpoint.json"
+    try:
+        with open(path) as f:
+            return int(json.load(f)["step"])
+    except (OSError, ValueError, KeyError):
+        return None
+
+
+def main():
+    table1 = "results/table1/summary.json"
+    if not os.path.exists(table1):
+        sys.exit("seeds-table: results/table1/summary.json is missing: run tools/training-runs.sh publish")
+    rows = {"pid": [(None, summary_row(table1, "pid"))]}
+    for c in ("lb", "mf"):
+        rows[c] = [(0, summary_row(table1, c))]
+        for path in sorted(glob.glob(f"results/seeds/table1-{c}-s*/summary.json")):
+            seed = int(re.search(r"-s(\d+)/summary.json$", path).group(1))
+            rows[c].append((seed, summary_row(path, c)))
+
+    lines = [
+        "# Table 1 per training seed",
+        "",
+        "Made by `python3 tools/seeds-table.py` from `results/table1` (seed 0) and `results/seeds/`",
+        "(seeds 1 and up, written by `tools/training-runs.sh publish SEED`). The same 500 evaluation",
+        "episodes for every row. Spread: the sample standard deviation over seeds.",
+        "",
+        "| controller | seed | training steps | " + " | ".join(m[1] for m in METRICS) + " |",
+        "|---|---|---|" + "---|" * len(METRICS),
+    ]
+    out = {"per_seed": [], "over_seeds": []}
+    for c, entries in rows.items():
+        for seed, r in entries:
+            steps = steps_seen(c, seed) if seed is not None else None
+            cells = [m[2].format(r[m[0]]) for m in METRICS]
+            lines.append(
+                f"| {c} | {'-' if seed is None else seed} | {'-' if steps is None else f'{steps:,}'} | "
+                + " | ".join(cells)
+                + " |"
+            )
+            out["per_seed"].append({"controller": c, "seed": seed, "training_steps": steps, **{m[0]: r[m[0]] for m in METRICS}})
+    lines += ["", "| controller | seeds | " + " | ".join(f"{m[1]} (mean +- sd)" for m in METRICS) + " |",
+              "|---|---|" + "---|" * len(METRICS)]
+    for c in ("lb", "mf"):
+        entries = rows[c]
+        cells = []
+        agg = {"controller": c, "seeds": [s for s, _ in entries]}
+        for key, _, fmt in METRICS:
+            vals = [r[key] for _, r in entries]
+            mean = statistics.fmean(vals)
+            sd = statistics.stdev(vals) if len(vals) > 1 else None
+            cells.append(fmt.format(mean) + ("" if sd is None else " +- " + fmt.format(sd).rstrip("%")))
+            agg[key] = {"mean": mean, "sd": sd}
+        lines.append(f"| {c} | {len(entries)} | " + " | ".join(cells) + " |")
+        out["over_seeds"].append(agg)
+    os.makedirs("results", exist_ok=True)
+    for name, text in (("results/seeds.md", "\n".join(lines) + "\n"), ("results/seeds.json", json.dumps(out, indent=2) + "\n")):
+        with open(name + ".tmp", "w") as f:
+            f.write(text)
+        os.replace(name + ".tmp", name)
+    print("\n".join(lines))
+
+
+if __name__ == "__main__":
+    main()
