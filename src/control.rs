@@ -406,6 +406,11 @@ impl PolePlacementPid {
     pub fn reset(&mut self) {
         *self = Self::nominal();
     }
+
+    /// Integral 0, the taus kept (an LB episode that carries its poles over, [`crate::policy::TauStart`]).
+    pub fn reset_integral(&mut self) {
+        self.integral = [0.0; 3];
+    }
 }
 
 #[cfg(test)]

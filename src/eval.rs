@@ -3,7 +3,7 @@
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicUsize, Ordering};
 
-use anyhow::{Context, Result};
+use anyhow::{Context, Result, bail};
 use serde::{Deserialize, Serialize};
 
 use crate::env::{Backend, EnvError};
@@ -201,6 +201,13 @@ where
             .map(|_| {
                 s.spawn(|| -> Result<Vec<EpisodeResult>> {
                     let (mut backend, mut policy) = make()?;
+                    if threads > 1 && policy.sequential() {
+                        bail!(
+                            "the {} policy carries state from one episode to the next; \
+                             evaluate it on one thread so that the episodes run in order",
+                            policy.name()
+                        );
+                    }
                     let mut out = Vec::new();
                     loop {
                         let i = next.fetch_add(1, Ordering::Relaxed);
@@ -422,6 +429,37 @@ mod tests {
             final_distance_m: 0.0,
             trajectory: None,
         }
+    }
+
+    /// A policy that says its episodes depend on each other.
+    struct Sequential;
+    impl Policy for Sequential {
+        fn name(&self) -> &str {
+            "seq"
+        }
+        fn reset(&mut self, _: &VehicleObs, _: [f64; 3]) {}
+        fn act(&mut self, _: &VehicleObs, _: [f64; 3], _: f64) -> crate::control::LowLevel {
+            crate::control::LowLevel {
+                roll_rad: 0.0,
+                pitch_rad: 0.0,
+                thrust_n: 15.2,
+            }
+        }
+        fn sequential(&self) -> bool {
+            true
+        }
+    }
+
+    #[test]
+    fn a_sequential_policy_is_refused_on_several_threads_and_runs_in_order_on_one() {
+        let scenario = Scenario::paper();
+        let episodes = evaluation_episodes(&scenario, Some(3));
+        let make = || Ok((crate::env::InProcess::new(&scenario)?, Sequential));
+        let e = run_parallel(&episodes, &scenario, 2, |_| false, make, || {}).unwrap_err();
+        assert!(format!("{e:#}").contains("one thread"), "{e:#}");
+        let r = run_parallel(&episodes, &scenario, 1, |_| false, make, || {}).unwrap();
+        let order: Vec<usize> = r.iter().map(|x| x.index).collect();
+        assert_eq!(order, [0, 1, 2]);
     }
 
     #[test]

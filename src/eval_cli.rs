@@ -61,6 +61,9 @@ impl Policy for Boxed {
     ) -> crate::control::LowLevel {
         self.0.act(obs, target, dt_s)
     }
+    fn sequential(&self) -> bool {
+        self.0.sequential()
+    }
 }
 
 fn policy_path(opts: &EvalOptions, c: ControllerChoice) -> Result<Option<PathBuf>> {
@@ -94,9 +97,15 @@ pub fn evaluate(
     runner: &Runner<'_>,
     record: impl Fn(usize) -> bool + Sync,
 ) -> Result<Vec<EpisodeResult>> {
-    let (threads, over_mavlink, bar) = (runner.threads, runner.over_mavlink, runner.bar);
+    let (mut threads, over_mavlink, bar) = (runner.threads, runner.over_mavlink, runner.bar);
     // Fail early (and once) on a missing policy file.
-    policy::build(choice, policy_file, &scenario.limits)?;
+    if policy::build(choice, policy_file, &scenario.limits)?.sequential() && threads > 1 {
+        tracing::info!(
+            controller = choice.name(),
+            "this policy carries its taus from one episode to the next: evaluating in order on one thread"
+        );
+        threads = 1;
+    }
     let progress = || bar.inc(1);
     if !over_mavlink {
         return eval::run_parallel(

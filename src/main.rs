@@ -74,6 +74,10 @@ struct TrainArgs {
     /// SAC variant: original (the paper's, with V and a fixed alpha) or v2 (no V, automatic alpha).
     #[arg(long, value_parser = ["original", "v2"])]
     variant: Option<String>,
+    /// LB: where the taus start each episode: nominal (every episode) or carry (where the previous
+    /// episode left them).
+    #[arg(long, value_enum)]
+    lb_taus: Option<gustpilot::policy::TauStart>,
     /// Run folder (default runs/train-<controller>-s<seed>).
     #[arg(long)]
     out: Option<PathBuf>,
@@ -136,6 +140,9 @@ fn train(args: TrainArgs) -> Result<()> {
     }
     if let Some(n) = args.threads {
         cfg.threads = n;
+    }
+    if let Some(t) = args.lb_taus {
+        cfg.lb_taus = t;
     }
     if let Some(v) = &args.variant {
         cfg.sac.variant = if v == "v2" {

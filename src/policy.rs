@@ -18,6 +18,11 @@ pub trait Policy: Send {
     fn reset(&mut self, first: &VehicleObs, target: [f64; 3]);
     /// The command for this agent step, `dt_s` after the previous one.
     fn act(&mut self, obs: &VehicleObs, target: [f64; 3], dt_s: f64) -> LowLevel;
+    /// Whether an episode depends on the ones flown before it (an LB controller that carries its
+    /// taus over): such a policy is evaluated in order, on one thread.
+    fn sequential(&self) -> bool {
+        false
+    }
 }
 
 fn error(obs: &VehicleObs, target: [f64; 3]) -> [f64; 3] {
@@ -86,6 +91,71 @@ pub trait Agent: Send {
     fn state(&self) -> &StateStack;
     /// Applies the network's action at `obs`: the command for this step.
     fn apply(&mut self, action: &[f64], obs: &VehicleObs, target: [f64; 3], dt_s: f64) -> LowLevel;
+    /// What the agent carries from one episode into the next (the LB taus under
+    /// [`TauStart::Carry`]); `None` when every episode starts afresh.
+    fn carried(&self) -> Option<[f64; 9]> {
+        None
+    }
+    /// Takes back what [`Agent::carried`] gave (a resumed training run).
+    ///
+    /// # Errors
+    /// On values the agent cannot take (a tau out of range).
+    fn restore_carried(&mut self, _values: &[f64; 9]) -> Result<()> {
+        Ok(())
+    }
+}
+
+/// Where the learning-based controller's taus start an episode. The paper says only that they
+/// "are initialized to the nominal configuration" and that the agent auto-tunes them "online".
+#[derive(
+    Debug,
+    Clone,
+    Copy,
+    Default,
+    PartialEq,
+    Eq,
+    clap::ValueEnum,
+    serde::Serialize,
+    serde::Deserialize,
+)]
+#[serde(rename_all = "lowercase")]
+pub enum TauStart {
+    /// Every episode starts from the nominal poles (the default; every run before this option).
+    #[default]
+    Nominal,
+    /// The first episode starts from the nominal poles; each later one from where the previous
+    /// episode left them. Episodes then depend on the ones before, so an evaluation runs them in
+    /// order on one thread.
+    Carry,
+}
+
+impl TauStart {
+    /// The policy-file metadata key that records it.
+    pub const METADATA_KEY: &'static str = "lb_tau_start";
+
+    /// Its name in files (`nominal`, `carry`).
+    pub fn name(self) -> &'static str {
+        match self {
+            TauStart::Nominal => "nominal",
+            TauStart::Carry => "carry",
+        }
+    }
+
+    /// What a policy file's metadata says (nominal when it says nothing: files made before the
+    /// option).
+    ///
+    /// # Errors
+    /// On a value that is neither `nominal` nor `carry`.
+    pub fn from_metadata(meta: &std::collections::BTreeMap<String, String>) -> Result<Self> {
+        match meta.get(Self::METADATA_KEY).map(String::as_str) {
+            None | Some("nominal") => Ok(TauStart::Nominal),
+            Some("carry") => Ok(TauStart::Carry),
+            Some(other) => bail!(
+                "the policy file's {} is `{other}`; expected `nominal` or `carry`",
+                Self::METADATA_KEY
+            ),
+        }
+    }
 }
 
 /// The learning-based agent: the action is 9 tau increments; the PID flies.
@@ -95,17 +165,24 @@ pub struct LbAgent {
     stack: StateStack,
     last_increments: [f64; 9],
     last_output: [f64; 3],
+    start: TauStart,
 }
 
 impl LbAgent {
-    /// With the nominal taus.
+    /// With the nominal taus, back to nominal at every episode.
     pub fn new(limits: &ControlLimits) -> Self {
+        Self::with_tau_start(limits, TauStart::Nominal)
+    }
+
+    /// With the nominal taus; `start` says where later episodes begin.
+    pub fn with_tau_start(limits: &ControlLimits, start: TauStart) -> Self {
         Self {
             pid: PolePlacementPid::nominal(),
             limits: limits.clone(),
             stack: StateStack::new(LB_OBS),
             last_increments: [0.0; 9],
             last_output: [0.0; 3],
+            start,
         }
     }
 
@@ -141,7 +218,10 @@ impl Agent for LbAgent {
     }
 
     fn reset(&mut self, first: &VehicleObs, target: [f64; 3]) {
-        self.pid.reset();
+        match self.start {
+            TauStart::Nominal => self.pid.reset(),
+            TauStart::Carry => self.pid.reset_integral(),
+        }
         self.last_increments = [0.0; 9];
         self.last_output = [0.0; 3];
         let o = self.observation(first, target);
@@ -155,6 +235,17 @@ impl Agent for LbAgent {
 
     fn state(&self) -> &StateStack {
         &self.stack
+    }
+
+    fn carried(&self) -> Option<[f64; 9]> {
+        (self.start == TauStart::Carry).then(|| self.pid.taus())
+    }
+
+    fn restore_carried(&mut self, taus: &[f64; 9]) -> Result<()> {
+        if self.start == TauStart::Carry {
+            self.pid = PolePlacementPid::with_taus(taus)?;
+        }
+        Ok(())
     }
 
     fn apply(&mut self, action: &[f64], obs: &VehicleObs, target: [f64; 3], dt_s: f64) -> LowLevel {
@@ -310,7 +401,8 @@ impl LearningBased {
     /// # Errors
     /// If the network is not an LB policy of the right sizes.
     pub fn new(net: PolicyNet, limits: &ControlLimits) -> Result<Self> {
-        Self::with_agent(net, LbAgent::new(limits))
+        let start = TauStart::from_metadata(&net.metadata)?;
+        Self::with_agent(net, LbAgent::with_tau_start(limits, start))
     }
 
     /// The PID's current taus (for logs).
@@ -340,6 +432,10 @@ impl<A: Agent> Policy for Learned<A> {
     fn reset(&mut self, first: &VehicleObs, target: [f64; 3]) {
         self.agent.reset(first, target);
         self.started = true;
+    }
+
+    fn sequential(&self) -> bool {
+        self.agent.carried().is_some()
     }
 
     fn act(&mut self, obs: &VehicleObs, target: [f64; 3], dt_s: f64) -> LowLevel {
@@ -426,4 +522,74 @@ pub fn build(
         ControllerChoice::Lb => Box::new(LearningBased::new(load()?, limits)?),
         ControllerChoice::Mf => Box::new(ModelFree::new(load()?, limits)?),
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn hover() -> VehicleObs {
+        VehicleObs {
+            pos: [0.0, 0.0, 3.0],
+            ..Default::default()
+        }
+    }
+
+    /// One episode of `steps` steps with all nine increments at `inc`; the taus after it.
+    fn fly(agent: &mut LbAgent, inc: f64, steps: usize) -> [f64; 9] {
+        let target = [10.0, 5.0, 8.0];
+        agent.reset(&hover(), target);
+        for _ in 0..steps {
+            agent.observe(&hover(), target);
+            agent.apply(&[inc; 9], &hover(), target, 0.05);
+        }
+        agent.taus()
+    }
+
+    #[test]
+    fn carried_taus_start_the_next_episode_and_nominal_ones_start_afresh() {
+        let lim = ControlLimits::default();
+        let nominal = PolePlacementPid::nominal().taus();
+        let mut plain = LbAgent::new(&lim);
+        let moved = fly(&mut plain, 0.01, 20);
+        assert_ne!(moved, nominal);
+        plain.reset(&hover(), [1.0, 1.0, 3.0]);
+        assert_eq!(plain.taus(), nominal);
+        assert_eq!(plain.carried(), None);
+
+        let mut carry = LbAgent::with_tau_start(&lim, TauStart::Carry);
+        let after_one = fly(&mut carry, 0.01, 20);
+        assert_eq!(after_one, moved, "the first episode starts from nominal");
+        carry.reset(&hover(), [1.0, 1.0, 3.0]);
+        assert_eq!(carry.taus(), after_one);
+        assert_eq!(carry.carried(), Some(after_one));
+        // The last increments of the previous episode are not part of the new one's observation.
+        assert_eq!(carry.last_increments, [0.0; 9]);
+        // A second episode moves on from there.
+        let after_two = fly(&mut carry, 0.01, 20);
+        assert!(after_two[0] > after_one[0], "{after_two:?} {after_one:?}");
+
+        // A restored agent continues where the saved one was; a bad tau is refused.
+        let mut restored = LbAgent::with_tau_start(&lim, TauStart::Carry);
+        restored.restore_carried(&after_two).unwrap();
+        assert_eq!(restored.taus(), after_two);
+        assert!(restored.restore_carried(&[f64::NAN; 9]).is_err());
+        // Without carrying there is nothing to restore.
+        let mut plain = LbAgent::new(&lim);
+        plain.restore_carried(&after_two).unwrap();
+        assert_eq!(plain.taus(), nominal);
+    }
+
+    #[test]
+    fn the_tau_start_is_read_from_the_policy_metadata() {
+        let mut meta = std::collections::BTreeMap::new();
+        assert_eq!(TauStart::from_metadata(&meta).unwrap(), TauStart::Nominal);
+        meta.insert(TauStart::METADATA_KEY.to_owned(), "carry".to_owned());
+        assert_eq!(TauStart::from_metadata(&meta).unwrap(), TauStart::Carry);
+        meta.insert(TauStart::METADATA_KEY.to_owned(), "nominal".to_owned());
+        assert_eq!(TauStart::from_metadata(&meta).unwrap(), TauStart::Nominal);
+        meta.insert(TauStart::METADATA_KEY.to_owned(), "sometimes".to_owned());
+        let e = TauStart::from_metadata(&meta).unwrap_err();
+        assert!(format!("{e}").contains("sometimes"), "{e}");
+    }
 }

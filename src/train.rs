@@ -31,7 +31,7 @@ use serde::{Deserialize, Serialize};
 use crate::env::{Backend, InProcess};
 use crate::eval::{self, EpisodeResult};
 use crate::nn::PolicyNet;
-use crate::policy::{Agent, ControllerChoice, LbAgent, Learned, MfAgent};
+use crate::policy::{Agent, ControllerChoice, LbAgent, Learned, MfAgent, TauStart};
 use crate::sac::{Replay, Sac, SacConfig, Standardizer, uniform_index};
 use crate::scenario::Scenario;
 use crate::simulate::write_atomic;
@@ -60,6 +60,9 @@ pub struct TrainConfig {
     pub eval_seed: u64,
     /// Updates averaged into one row of `losses.csv`.
     pub log_every: u64,
+    /// Where the LB controller's taus start each episode: `nominal` (every episode, the default)
+    /// or `carry` (from where the previous episode left them). LB only.
+    pub lb_taus: TauStart,
     /// SAC.
     pub sac: SacConfig,
 }
@@ -76,6 +79,7 @@ impl Default for TrainConfig {
             eval_episodes: 100,
             eval_seed: 7,
             log_every: 1000,
+            lb_taus: TauStart::Nominal,
             sac: SacConfig::default(),
         }
     }
@@ -179,6 +183,10 @@ pub struct TrainState {
     pub scenario: String,
     /// The vehicle limits of the run (the MF action bounds).
     pub limits: crate::control::ControlLimits,
+    /// What the agent carries into the next episode (the LB taus under `lb_taus = "carry"`), as
+    /// of this checkpoint.
+    #[serde(default)]
+    pub carried: Option<[f64; 9]>,
 }
 
 const STATE_FORMAT: &str = "gustpilot-train/1";
@@ -226,9 +234,19 @@ pub struct EvalRow {
     pub mean_reward: f64,
 }
 
-fn make_agent(c: ControllerChoice, scenario: &Scenario) -> Result<Box<dyn Agent>> {
+fn make_agent(
+    c: ControllerChoice,
+    scenario: &Scenario,
+    lb_taus: TauStart,
+) -> Result<Box<dyn Agent>> {
     Ok(match c {
-        ControllerChoice::Lb => Box::new(LbAgent::new(&scenario.limits)),
+        ControllerChoice::Lb => Box::new(LbAgent::with_tau_start(&scenario.limits, lb_taus)),
+        ControllerChoice::Mf if lb_taus != TauStart::Nominal => {
+            bail!(
+                "lb_taus = \"{}\" is for the LB controller only",
+                lb_taus.name()
+            )
+        }
         ControllerChoice::Mf => Box::new(MfAgent::new(&scenario.limits)),
         ControllerChoice::Pid => bail!("the fixed-pole PID has nothing to train; use lb or mf"),
     })
@@ -271,7 +289,7 @@ pub fn export_policy(
 
 /// What a policy file says about the run that made it.
 fn run_metadata(st: &TrainState) -> Vec<(&'static str, String)> {
-    vec![
+    let mut meta = vec![
         ("steps", st.step.to_string()),
         ("episodes", st.episodes.to_string()),
         ("seed", st.cfg.seed.to_string()),
@@ -285,7 +303,11 @@ fn run_metadata(st: &TrainState) -> Vec<(&'static str, String)> {
             "trainer",
             format!("gustpilot {}", env!("CARGO_PKG_VERSION")),
         ),
-    ]
+    ];
+    if st.controller == ControllerChoice::Lb {
+        meta.push((TauStart::METADATA_KEY, st.cfg.lb_taus.name().to_owned()));
+    }
+    meta
 }
 
 /// A CSV file that rows are appended to, flushed row by row.
@@ -474,7 +496,7 @@ pub fn train(opts: &TrainOptions, make_backend: &mut BackendFactory<'_>) -> Resu
     let scenario = &opts.scenario;
     let task_cfg = &scenario.task;
 
-    let mut agent = make_agent(opts.controller, scenario)?;
+    let mut agent = make_agent(opts.controller, scenario, opts.cfg.lb_taus)?;
     let (low, high) = agent.action_bounds();
     let obs_dim = 6 * agent.obs_dim();
     let act_dim = low.len();
@@ -579,10 +601,20 @@ pub fn train(opts: &TrainOptions, make_backend: &mut BackendFactory<'_>) -> Resu
             loss_n: 0,
             scenario: opts.scenario_name.clone(),
             limits: scenario.limits.clone(),
+            carried: None,
         };
         (st, sac, replay)
     };
     let cfg = st.cfg.clone();
+    // A resumed run keeps its own tau start, and its taus where they were.
+    if cfg.lb_taus != opts.cfg.lb_taus {
+        agent = make_agent(opts.controller, scenario, cfg.lb_taus)?;
+    }
+    if let Some(taus) = &st.carried {
+        agent
+            .restore_carried(taus)
+            .context("restoring the taus carried over by the checkpoint")?;
+    }
     let mut config_json = serde_json::json!({
         "controller": opts.controller.name(),
         "scenario": opts.scenario_name,
@@ -794,6 +826,7 @@ pub fn train(opts: &TrainOptions, make_backend: &mut BackendFactory<'_>) -> Resu
             }
             st.wall_s += last_wall.elapsed().as_secs_f64();
             last_wall = Instant::now();
+            st.carried = agent.carried();
             checkpoint(out, &mut st, &sac, &replay, &cfg)?;
             export_policy(&sac, opts.controller, &st.norm, &meta(&st))?
                 .save(&out.join("policy.safetensors"))?;
@@ -832,7 +865,7 @@ fn periodic_eval(
     let mut policy: Box<dyn crate::policy::Policy> = match controller {
         ControllerChoice::Lb => Box::new(Learned::with_agent(
             net.clone(),
-            LbAgent::new(&scenario.limits),
+            LbAgent::with_tau_start(&scenario.limits, st.cfg.lb_taus),
         )?),
         _ => Box::new(Learned::with_agent(
             net.clone(),
@@ -950,7 +983,7 @@ pub fn export(run: &Path, best: bool, dest: &Path) -> Result<PolicyNet> {
             limits: st.limits.clone(),
             ..Scenario::paper()
         };
-        let agent = make_agent(st.controller, &scenario)?;
+        let agent = make_agent(st.controller, &scenario, st.cfg.lb_taus)?;
         let (low, high) = agent.action_bounds();
         let mut sac = Sac::new(6 * agent.obs_dim(), &low, &high, st.cfg.sac.clone())?;
         sac.load(&dir.join("agent.safetensors"))?;

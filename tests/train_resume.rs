@@ -7,12 +7,22 @@ use std::path::Path;
 
 use gustpilot::env::{Backend, InProcess};
 use gustpilot::nn::PolicyNet;
-use gustpilot::policy::{ControllerChoice, LearningBased, ModelFree, Policy};
+use gustpilot::policy::{ControllerChoice, LearningBased, ModelFree, Policy, TauStart};
 use gustpilot::sac::SacConfig;
 use gustpilot::scenario::Scenario;
 use gustpilot::train::{TrainConfig, TrainOptions, export, train};
 
 fn opts(controller: ControllerChoice, out: &Path, resume: bool, stop: Option<u64>) -> TrainOptions {
+    opts_taus(controller, out, resume, stop, TauStart::Nominal)
+}
+
+fn opts_taus(
+    controller: ControllerChoice,
+    out: &Path,
+    resume: bool,
+    stop: Option<u64>,
+    lb_taus: TauStart,
+) -> TrainOptions {
     TrainOptions {
         controller,
         scenario: Scenario::paper(),
@@ -27,6 +37,7 @@ fn opts(controller: ControllerChoice, out: &Path, resume: bool, stop: Option<u64
             eval_episodes: 2,
             eval_seed: 7,
             log_every: 50,
+            lb_taus,
             sac: SacConfig {
                 hidden: vec![16, 16],
                 batch: 32,
@@ -178,6 +189,114 @@ fn a_resumed_run_ends_bit_for_bit_where_the_uninterrupted_run_ends() {
         obs = env.step(&cmd).unwrap();
         assert!(obs.pos.iter().all(|v| v.is_finite()));
     }
+}
+
+/// The taus a checkpoint carries into the next episode (`state.json`'s `carried`).
+fn carried_taus(run: &Path) -> Option<Vec<f64>> {
+    let ptr: serde_json::Value = serde_json::from_str(&read(&run.join("checkpoint.json"))).unwrap();
+    let state: serde_json::Value = serde_json::from_str(&read(
+        &run.join(ptr["dir"].as_str().unwrap()).join("state.json"),
+    ))
+    .unwrap();
+    state["carried"]
+        .as_array()
+        .map(|a| a.iter().map(|v| v.as_f64().unwrap()).collect::<Vec<f64>>())
+}
+
+#[test]
+fn an_lb_run_that_carries_its_taus_resumes_bit_for_bit_and_its_policy_flies_in_order() {
+    let dir = tempfile::tempdir().unwrap();
+    let (a, b) = (dir.path().join("a"), dir.path().join("b"));
+    let full = run(&opts_taus(
+        ControllerChoice::Lb,
+        &a,
+        false,
+        None,
+        TauStart::Carry,
+    ));
+    let first = run(&opts_taus(
+        ControllerChoice::Lb,
+        &b,
+        false,
+        Some(350),
+        TauStart::Carry,
+    ));
+    assert!(!first.finished, "{first:?}");
+    // The stopped run's checkpoint holds taus that have moved away from the nominal poles.
+    let mid = carried_taus(&b).expect("a carry run checkpoints its taus");
+    let nominal = [2.5, 1.0, 0.875];
+    assert!(
+        mid.iter()
+            .enumerate()
+            .any(|(i, t)| (t - nominal[i % 3]).abs() > 1e-6),
+        "{mid:?}"
+    );
+    // Resumed with the other setting on the command line: the run keeps its own.
+    let second = run(&opts_taus(
+        ControllerChoice::Lb,
+        &b,
+        true,
+        None,
+        TauStart::Nominal,
+    ));
+    assert_eq!(
+        (second.steps, second.episodes, second.updates),
+        (full.steps, full.episodes, full.updates)
+    );
+    for f in ["episodes.csv", "losses.csv", "eval.csv"] {
+        assert_eq!(read(&a.join(f)), read(&b.join(f)), "{f} differs");
+    }
+    assert_eq!(carried_taus(&a), carried_taus(&b));
+    // The same seed without carrying flies other episodes.
+    let c = dir.path().join("c");
+    run(&opts_taus(
+        ControllerChoice::Lb,
+        &c,
+        false,
+        None,
+        TauStart::Nominal,
+    ));
+    assert_eq!(carried_taus(&c), None);
+    assert_ne!(read(&a.join("episodes.csv")), read(&c.join("episodes.csv")));
+
+    // The exported policy says how it was trained, and flies that way: in order.
+    let net = export(&b, false, &dir.path().join("lb.safetensors")).unwrap();
+    assert_eq!(
+        net.metadata.get(TauStart::METADATA_KEY).map(String::as_str),
+        Some("carry")
+    );
+    let lb = LearningBased::new(net, &Scenario::paper().limits).unwrap();
+    assert!(lb.sequential());
+    let plain = PolicyNet::load(&c.join("policy.safetensors")).unwrap();
+    assert_eq!(
+        plain
+            .metadata
+            .get(TauStart::METADATA_KEY)
+            .map(String::as_str),
+        Some("nominal")
+    );
+    assert!(
+        !LearningBased::new(plain, &Scenario::paper().limits)
+            .unwrap()
+            .sequential()
+    );
+}
+
+#[test]
+fn carrying_taus_is_refused_for_the_model_free_controller() {
+    let dir = tempfile::tempdir().unwrap();
+    let scenario = Scenario::paper();
+    let mut factory =
+        || -> anyhow::Result<Box<dyn Backend>> { Ok(Box::new(InProcess::new(&scenario)?)) };
+    let o = opts_taus(
+        ControllerChoice::Mf,
+        &dir.path().join("mf"),
+        false,
+        None,
+        TauStart::Carry,
+    );
+    let e = train(&o, &mut factory).unwrap_err();
+    assert!(format!("{e:#}").contains("LB controller only"), "{e:#}");
 }
 
 #[test]
