@@ -14,6 +14,11 @@
 #
 # CONTROLLERS="mf" (default "lb mf") limits a command to some controllers, e.g. to start seed 1 of one
 # controller while another run finishes.
+# VARIANTS (default "lb-carry") names variant runs that start, status and stop also handle, where
+# their folder exists in runs/ or results/training/: runs/train-lb-carry-sN is LB with
+# `--lb-taus carry` (the taus carry over between episodes). Start one the first time with
+#   gustpilot train --controller lb --lb-taus carry --out runs/train-lb-carry-s0 --threads 1 --quiet
+# `publish` snapshots it and puts it on Table 1's episodes; the shipped policies stay lb and mf.
 # `start` copies results/training/train-X-sN to runs/ when runs/ lacks it (the resume then begins with
 # an empty replay buffer: docs/training.md). Logs go to runs/train-X-sN.log.
 set -euo pipefail
@@ -45,18 +50,30 @@ ablation() {
     } >"$out.tmp" && mv "$out.tmp" "$out"
 }
 
-pids_of() { pgrep -f "gustpilot train --controller $1 .*--out runs/train-$1-s$seed( |$)" || true; }
+# A run's name is a controller (lb, mf) or a variant (lb-carry): its folder is runs/train-NAME-sSEED.
+pids_of() { pgrep -f "gustpilot train --controller ${1%%-*} .*--out runs/train-$1-s$seed( |$)" || true; }
+# The runs start, status and stop handle: the controllers, then the variants of those that exist.
+runs_of() {
+    local v
+    printf '%s\n' "${controllers[@]}"
+    for v in ${VARIANTS-lb-carry}; do
+        [[ " ${controllers[*]} " == *" ${v%%-*} "* ]] || continue
+        [[ -d runs/train-$v-s$seed || -d results/training/train-$v-s$seed ]] && echo "$v"
+    done
+    return 0
+}
 
 case "$cmd" in
 start)
     cargo build --release --features train
-    for c in "${controllers[@]}"; do
+    for c in $(runs_of); do
         run=runs/train-$c-s$seed
         if [[ -n "$(pids_of "$c")" ]]; then
             echo "$run: already running"
             continue
         fi
-        args=(train --controller "$c" --out "$run" --seed "$seed" --threads 1 --quiet)
+        args=(train --controller "${c%%-*}" --out "$run" --seed "$seed" --threads 1 --quiet)
+        [[ "$c" == *-carry ]] && args+=(--lb-taus carry)
         if [[ ! -d "$run" && -d "results/training/train-$c-s$seed" ]]; then
             mkdir -p runs && cp -r "results/training/train-$c-s$seed" "$run"
         fi
@@ -66,7 +83,7 @@ start)
     done
     ;;
 status)
-    for c in "${controllers[@]}"; do
+    for c in $(runs_of); do
         run=runs/train-$c-s$seed
         [[ -f "$run/episodes.csv" ]] || { echo "$run: no run"; continue; }
         state=$([[ -n "$(pids_of "$c")" ]] && echo running || echo stopped)
@@ -107,10 +124,10 @@ EOF
     done
     ;;
 stop)
-    for c in "${controllers[@]}"; do
+    for c in $(runs_of); do
         for p in $(pids_of "$c"); do kill -TERM "$p"; done
     done
-    for c in "${controllers[@]}"; do
+    for c in $(runs_of); do
         while [[ -n "$(pids_of "$c")" ]]; do sleep 2; done
         echo "runs/train-$c-s$seed: stopped at step $(python3 -c 'import json,sys; print(json.load(open(sys.argv[1]))["step"])' "runs/train-$c-s$seed/checkpoint.json")"
     done
@@ -151,6 +168,17 @@ publish)
         # The first LB run (action-space entropy, docs/training.md), on the same episodes.
         "$bin" eval --controllers lb --policy "lb=$legacy" --out results/table1-lb-legacy
         ablation "$legacy" results/lb-legacy-ablation.md
+    fi
+    carry=runs/train-lb-carry-s$seed
+    if [[ -f "$carry/checkpoint.json" ]]; then
+        # The LB variant whose taus carry over from one episode to the next (lb_taus = "carry").
+        if [[ -n "$(pids_of lb-carry)" ]]; then
+            echo "$carry is still running: its snapshot and Table 1 row are not refreshed" >&2
+        else
+            tools/snapshot-training.sh "$carry"
+            "$bin" eval --controllers lb --policy "lb=results/training/train-lb-carry-s$seed/policy.safetensors" \
+                --out results/table1-lb-carry
+        fi
     fi
     for c in lb; do
         if cmp -s <(cut -d, -f2- results/table1/episodes_$c.csv) <(cut -d, -f2- results/table1-lb-over-mavlink/episodes_$c.csv); then
