@@ -1,0 +1,56 @@
+"""tools/seeds-table.py: Table 1 per training seed, with the mean and the spread over seeds."""
+
+import json
+import os
+import pathlib
+import subprocess
+import sys
+
+import pytest
+
+SCRIPT = pathlib.Path(__file__).resolve().parents[2] / "tools" / "seeds-table.py"
+
+
+def summary(rows):
+    return {"summaries": [
+        {"controller": c, "success_rate_pct": s, "mean_steps": n, "mean_reward_per_step": r}
+        for c, s, n, r in rows
+    ]}
+
+
+def write(root, rel, data):
+    p = root / rel
+    p.parent.mkdir(parents=True, exist_ok=True)
+    p.write_text(json.dumps(data))
+
+
+def run(cwd):
+    return subprocess.run([sys.executable, str(SCRIPT)], cwd=cwd, capture_output=True, text=True)
+
+
+def test_mean_and_sample_spread_over_seeds(tmp_path):
+    write(tmp_path, "results/table1/summary.json",
+          summary([("pid", 45.6, 287.1, 3.4), ("lb", 30.0, 300.0, 2.0), ("mf", 50.0, 400.0, 8.0)]))
+    write(tmp_path, "results/seeds/table1-lb-s1/summary.json", summary([("lb", 40.0, 280.0, 3.0)]))
+    write(tmp_path, "results/seeds/table1-lb-s2/summary.json", summary([("lb", 50.0, 260.0, 4.0)]))
+    write(tmp_path, "results/training/train-lb-s1/checkpoint.json", {"dir": "ckpt-000001234", "step": 1234})
+    r = run(tmp_path)
+    assert r.returncode == 0, r.stderr
+    out = json.loads((tmp_path / "results/seeds.json").read_text())
+    lb = next(a for a in out["over_seeds"] if a["controller"] == "lb")
+    assert lb["seeds"] == [0, 1, 2]
+    assert lb["success_rate_pct"]["mean"] == pytest.approx(40.0)
+    assert lb["success_rate_pct"]["sd"] == pytest.approx(10.0)  # sample sd of 30, 40, 50
+    mf = next(a for a in out["over_seeds"] if a["controller"] == "mf")
+    assert mf["seeds"] == [0] and mf["success_rate_pct"]["sd"] is None
+    steps = {(p["controller"], p["seed"]): p["training_steps"] for p in out["per_seed"]}
+    assert steps[("lb", 1)] == 1234 and steps[("lb", 2)] is None
+    md = (tmp_path / "results/seeds.md").read_text()
+    assert "| lb | 3 | 40.0% +- 10.0 |" in md
+    assert not any(name.endswith(".tmp") for name in os.listdir(tmp_path / "results"))
+
+
+def test_a_missing_table1_is_a_clear_error(tmp_path):
+    r = run(tmp_path)
+    assert r.returncode != 0
+    assert "results/table1/summary.json is missing" in r.stderr
