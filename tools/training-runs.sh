@@ -143,7 +143,7 @@ publish)
     for c in "${controllers[@]}"; do
         [[ -z "$(pids_of "$c")" ]] || { echo "runs/train-$c-s$seed is still running: stop it first" >&2; exit 1; }
     done
-    cargo build --release --features train --bin gustpilot --example ablate
+    cargo build --release --features train --bin gustpilot --example ablate --example carry_eval
     if ((seed != 0)); then
         # Another seed: snapshot it and put its policy on Table 1's episodes; the shipped policies
         # and results/table1 stay seed 0's.
@@ -178,6 +178,19 @@ publish)
             tools/snapshot-training.sh "$carry"
             "$bin" eval --controllers lb --policy "lb=results/training/train-lb-carry-s$seed/policy.safetensors" \
                 --out results/table1-lb-carry
+            # From nominal and from the run's own taus, at the 1 m and the 3 m radius.
+            {
+                echo "# The carry LB policy from two starting points (\`examples/carry_eval.rs\`)"
+                echo
+                echo "Made by \`tools/training-runs.sh publish\` ($(date -u +%F); $(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2 | xargs), $(nproc) cores)."
+                for args in "paper 1" "paper 3" "config/scenario.training-area.toml 1" "config/scenario.training-area.toml 3"; do
+                    echo
+                    echo "\`cargo run --release --example carry_eval -- results/training/train-lb-carry-s$seed $args 500\`"
+                    echo
+                    # shellcheck disable=SC2086 # the scenario and the radius are two words
+                    target/release/examples/carry_eval "results/training/train-lb-carry-s$seed" $args 500
+                done
+            } >results/lb-carry-eval.md.tmp && mv results/lb-carry-eval.md.tmp results/lb-carry-eval.md
         fi
     fi
     for c in lb; do

@@ -1,0 +1,91 @@
+//! An LB policy trained with `lb_taus = "carry"`, evaluated from two starting points: the nominal
+//! poles (what `gustpilot eval` does) and the taus its training run carried at a checkpoint (the
+//! poles the agent had tuned by then). The episodes run in order on one thread, each starting where
+//! the previous one left the taus.
+//!
+//!   cargo run --release --example carry_eval -- RUN [SCENARIO] [D_REACHED] [EPISODES]
+//!
+//! RUN is a training run folder (`runs/train-lb-carry-s0`): its `policy.safetensors` and the
+//! `carried` taus of its newest checkpoint's `state.json`.
+use anyhow::{Context, Result, bail};
+use gustpilot::env::InProcess;
+use gustpilot::eval::{evaluation_episodes, run_parallel, summarize, table};
+use gustpilot::nn::PolicyNet;
+use gustpilot::policy::{Agent, LbAgent, Learned, TauStart};
+use gustpilot::scenario::Scenario;
+use std::path::Path;
+
+fn carried_taus(run: &Path) -> Result<[f64; 9]> {
+    let read = |p: &Path| -> Result<serde_json::Value> {
+        let text =
+            std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
+        serde_json::from_str(&text).with_context(|| format!("parsing {}", p.display()))
+    };
+    let ptr = read(&run.join("checkpoint.json"))?;
+    let dir = ptr["dir"].as_str().context("checkpoint.json has no dir")?;
+    let state = read(&run.join(dir).join("state.json"))?;
+    let Some(values) = state["carried"].as_array() else {
+        bail!("{}: this run does not carry its taus", run.display());
+    };
+    let v: Vec<f64> = values
+        .iter()
+        .filter_map(serde_json::Value::as_f64)
+        .collect();
+    v.try_into()
+        .map_err(|v: Vec<f64>| anyhow::anyhow!("expected 9 carried taus, found {}", v.len()))
+}
+
+fn main() -> Result<()> {
+    let args: Vec<String> = std::env::args().collect();
+    let run = Path::new(
+        args.get(1)
+            .context("usage: carry_eval RUN [SCENARIO] [D_REACHED] [EPISODES]")?,
+    );
+    let scenario_name = args.get(2).map_or("paper", String::as_str);
+    let mut scenario = Scenario::load(scenario_name)?;
+    if let Some(d) = args.get(3) {
+        scenario.task.eval_d_reached_m = d.parse().context("D_REACHED")?;
+    }
+    let n: Option<usize> = args
+        .get(4)
+        .map(|s| s.parse())
+        .transpose()
+        .context("EPISODES")?;
+    let episodes = evaluation_episodes(&scenario, n);
+    let policy = run.join("policy.safetensors");
+    let net = PolicyNet::load(&policy).with_context(|| format!("loading {}", policy.display()))?;
+    let taus = carried_taus(run)?;
+    let mut rows = Vec::new();
+    for (name, start) in [
+        ("lb carry, from nominal", None),
+        ("lb carry, from the run's taus", Some(taus)),
+    ] {
+        let results = run_parallel(
+            &episodes,
+            &scenario,
+            1,
+            |_| false,
+            || {
+                let mut agent = LbAgent::with_tau_start(&scenario.limits, TauStart::Carry);
+                if let Some(t) = &start {
+                    agent.restore_carried(t)?;
+                }
+                Ok((
+                    InProcess::new(&scenario)?,
+                    Learned::with_agent(net.clone(), agent)?,
+                ))
+            },
+            || {},
+        )?;
+        rows.push(summarize(name, &results));
+    }
+    println!(
+        "{}, {} episodes of scenario {scenario_name} in order, reach radius {} m; the run's taus: {:?}",
+        policy.display(),
+        episodes.len(),
+        scenario.task.eval_d_reached_m,
+        taus.map(|t| (t * 1000.0).round() / 1000.0)
+    );
+    print!("{}", table(&rows));
+    Ok(())
+}
