@@ -1,7 +1,7 @@
-//! An LB policy trained with `lb_taus = "carry"`, evaluated from two starting points: the nominal
+//! An LB policy trained with `lb_taus = "carry"` or `"carry-until-failure"`, evaluated from two starting points: the nominal
 //! poles (what `gustpilot eval` does) and the taus its training run carried at a checkpoint (the
 //! poles the agent had tuned by then). The episodes run in order on one thread, each starting where
-//! the previous one left the taus.
+//! the previous one left the taus (or, under `carry-until-failure`, from nominal after a failure).
 //!
 //!   cargo run --release --example carry_eval -- RUN [SCENARIO] [D_REACHED] [EPISODES]
 //!
@@ -55,18 +55,20 @@ fn main() -> Result<()> {
     let policy = run.join("policy.safetensors");
     let net = PolicyNet::load(&policy).with_context(|| format!("loading {}", policy.display()))?;
     let taus = carried_taus(run)?;
+    let setting = TauStart::from_metadata(&net.metadata)?;
+    if setting == TauStart::Nominal {
+        bail!("{}: this policy does not carry its taus", policy.display());
+    }
     let mut rows = Vec::new();
-    for (name, start) in [
-        ("lb carry, from nominal", None),
-        ("lb carry, from the run's taus", Some(taus)),
-    ] {
+    for (from, start) in [("from nominal", None), ("from the run's taus", Some(taus))] {
+        let name = format!("lb {}, {from}", setting.name());
         let results = run_parallel(
             &episodes,
             &scenario,
             1,
             |_| false,
             || {
-                let mut agent = LbAgent::with_tau_start(&scenario.limits, TauStart::Carry);
+                let mut agent = LbAgent::with_tau_start(&scenario.limits, setting);
                 if let Some(t) = &start {
                     agent.restore_carried(t)?;
                 }
@@ -77,7 +79,7 @@ fn main() -> Result<()> {
             },
             || {},
         )?;
-        rows.push(summarize(name, &results));
+        rows.push(summarize(&name, &results));
     }
     println!(
         "{}, {} episodes of scenario {scenario_name} in order, reach radius {} m; the run's taus: {:?}",

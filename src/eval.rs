@@ -103,6 +103,7 @@ pub fn run_episode(
             });
         }
     }
+    policy.end_episode(outcome);
     Ok(EpisodeResult {
         index: spec.index,
         target: spec.target,

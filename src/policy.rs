@@ -8,7 +8,9 @@ use anyhow::{Context, Result, bail};
 
 use crate::control::{ControlLimits, LowLevel, MAX_INCREMENT, PolePlacementPid};
 use crate::nn::{ControllerKind, PolicyNet};
-use crate::task::{LB_OBS, MF_OBS, StateStack, VehicleObs, lb_observation, mf_observation};
+use crate::task::{
+    LB_OBS, MF_OBS, Outcome, StateStack, VehicleObs, lb_observation, mf_observation,
+};
 
 /// A controller that flies the task.
 pub trait Policy: Send {
@@ -18,6 +20,10 @@ pub trait Policy: Send {
     fn reset(&mut self, first: &VehicleObs, target: [f64; 3]);
     /// The command for this agent step, `dt_s` after the previous one.
     fn act(&mut self, obs: &VehicleObs, target: [f64; 3], dt_s: f64) -> LowLevel;
+    /// Ends an episode with its outcome (an LB controller under
+    /// [`TauStart::CarryUntilFailure`] goes back to the nominal poles after a failure). Called by
+    /// the evaluation after the last step; a flight that never ends an episode need not call it.
+    fn end_episode(&mut self, _outcome: Outcome) {}
     /// Whether an episode depends on the ones flown before it (an LB controller that carries its
     /// taus over): such a policy is evaluated in order, on one thread.
     fn sequential(&self) -> bool {
@@ -91,8 +97,11 @@ pub trait Agent: Send {
     fn state(&self) -> &StateStack;
     /// Applies the network's action at `obs`: the command for this step.
     fn apply(&mut self, action: &[f64], obs: &VehicleObs, target: [f64; 3], dt_s: f64) -> LowLevel;
+    /// Ends an episode with its outcome, before what it carries over is read.
+    fn end_episode(&mut self, _outcome: Outcome) {}
     /// What the agent carries from one episode into the next (the LB taus under
-    /// [`TauStart::Carry`]); `None` when every episode starts afresh.
+    /// [`TauStart::Carry`] and [`TauStart::CarryUntilFailure`]); `None` when every episode starts
+    /// afresh.
     fn carried(&self) -> Option<[f64; 9]> {
         None
     }
@@ -118,7 +127,7 @@ pub trait Agent: Send {
     serde::Serialize,
     serde::Deserialize,
 )]
-#[serde(rename_all = "lowercase")]
+#[serde(rename_all = "kebab-case")]
 pub enum TauStart {
     /// Every episode starts from the nominal poles (the default; every run before this option).
     #[default]
@@ -127,6 +136,9 @@ pub enum TauStart {
     /// episode left them. Episodes then depend on the ones before, so an evaluation runs them in
     /// order on one thread.
     Carry,
+    /// As [`TauStart::Carry`], except that an episode that ends in failure (the altitude band
+    /// left) sends the next one back to the nominal poles: a crash does not hand its poles on.
+    CarryUntilFailure,
 }
 
 impl TauStart {
@@ -138,6 +150,7 @@ impl TauStart {
         match self {
             TauStart::Nominal => "nominal",
             TauStart::Carry => "carry",
+            TauStart::CarryUntilFailure => "carry-until-failure",
         }
     }
 
@@ -145,17 +158,29 @@ impl TauStart {
     /// option).
     ///
     /// # Errors
-    /// On a value that is neither `nominal` nor `carry`.
+    /// On a value that names no setting.
     pub fn from_metadata(meta: &std::collections::BTreeMap<String, String>) -> Result<Self> {
-        match meta.get(Self::METADATA_KEY).map(String::as_str) {
-            None | Some("nominal") => Ok(TauStart::Nominal),
-            Some("carry") => Ok(TauStart::Carry),
-            Some(other) => bail!(
-                "the policy file's {} is `{other}`; expected `nominal` or `carry`",
-                Self::METADATA_KEY
-            ),
-        }
+        let Some(value) = meta.get(Self::METADATA_KEY) else {
+            return Ok(TauStart::Nominal);
+        };
+        Self::ALL
+            .into_iter()
+            .find(|t| t.name() == value)
+            .with_context(|| {
+                format!(
+                    "the policy file's {} is `{value}`; expected one of {}",
+                    Self::METADATA_KEY,
+                    Self::ALL.map(TauStart::name).join(", ")
+                )
+            })
     }
+
+    /// Every setting.
+    pub const ALL: [TauStart; 3] = [
+        TauStart::Nominal,
+        TauStart::Carry,
+        TauStart::CarryUntilFailure,
+    ];
 }
 
 /// The learning-based agent: the action is 9 tau increments; the PID flies.
@@ -220,7 +245,7 @@ impl Agent for LbAgent {
     fn reset(&mut self, first: &VehicleObs, target: [f64; 3]) {
         match self.start {
             TauStart::Nominal => self.pid.reset(),
-            TauStart::Carry => self.pid.reset_integral(),
+            TauStart::Carry | TauStart::CarryUntilFailure => self.pid.reset_integral(),
         }
         self.last_increments = [0.0; 9];
         self.last_output = [0.0; 3];
@@ -237,12 +262,18 @@ impl Agent for LbAgent {
         &self.stack
     }
 
+    fn end_episode(&mut self, outcome: Outcome) {
+        if self.start == TauStart::CarryUntilFailure && outcome == Outcome::Failure {
+            self.pid.reset();
+        }
+    }
+
     fn carried(&self) -> Option<[f64; 9]> {
-        (self.start == TauStart::Carry).then(|| self.pid.taus())
+        (self.start != TauStart::Nominal).then(|| self.pid.taus())
     }
 
     fn restore_carried(&mut self, taus: &[f64; 9]) -> Result<()> {
-        if self.start == TauStart::Carry {
+        if self.start != TauStart::Nominal {
             self.pid = PolePlacementPid::with_taus(taus)?;
         }
         Ok(())
@@ -434,6 +465,10 @@ impl<A: Agent> Policy for Learned<A> {
         self.started = true;
     }
 
+    fn end_episode(&mut self, outcome: Outcome) {
+        self.agent.end_episode(outcome);
+    }
+
     fn sequential(&self) -> bool {
         self.agent.carried().is_some()
     }
@@ -581,6 +616,39 @@ mod tests {
     }
 
     #[test]
+    fn carrying_until_failure_keeps_the_taus_until_an_episode_fails() {
+        let lim = ControlLimits::default();
+        let nominal = PolePlacementPid::nominal().taus();
+        let mut agent = LbAgent::with_tau_start(&lim, TauStart::CarryUntilFailure);
+        let after_one = fly(&mut agent, 0.01, 20);
+        assert_ne!(after_one, nominal);
+        // A success and a truncation hand the taus on, as under `carry`.
+        for outcome in [Outcome::Success, Outcome::Truncated] {
+            agent.end_episode(outcome);
+            assert_eq!(agent.carried(), Some(after_one));
+            agent.reset(&hover(), [1.0, 1.0, 3.0]);
+            assert_eq!(agent.taus(), after_one, "{outcome:?}");
+        }
+        let after_two = fly(&mut agent, 0.01, 20);
+        assert!(after_two[0] > after_one[0]);
+        // A failure sends the next episode back to nominal, and a checkpoint taken then says so.
+        agent.end_episode(Outcome::Failure);
+        assert_eq!(agent.carried(), Some(nominal));
+        agent.reset(&hover(), [1.0, 1.0, 3.0]);
+        assert_eq!(agent.taus(), nominal);
+        // Under plain `carry` a failure hands them on too.
+        let mut carry = LbAgent::with_tau_start(&lim, TauStart::Carry);
+        let moved = fly(&mut carry, 0.01, 20);
+        carry.end_episode(Outcome::Failure);
+        carry.reset(&hover(), [1.0, 1.0, 3.0]);
+        assert_eq!(carry.taus(), moved);
+        // Restoring works as under `carry`.
+        let mut restored = LbAgent::with_tau_start(&lim, TauStart::CarryUntilFailure);
+        restored.restore_carried(&after_two).unwrap();
+        assert_eq!(restored.taus(), after_two);
+    }
+
+    #[test]
     fn the_tau_start_is_read_from_the_policy_metadata() {
         let mut meta = std::collections::BTreeMap::new();
         assert_eq!(TauStart::from_metadata(&meta).unwrap(), TauStart::Nominal);
@@ -588,6 +656,14 @@ mod tests {
         assert_eq!(TauStart::from_metadata(&meta).unwrap(), TauStart::Carry);
         meta.insert(TauStart::METADATA_KEY.to_owned(), "nominal".to_owned());
         assert_eq!(TauStart::from_metadata(&meta).unwrap(), TauStart::Nominal);
+        meta.insert(
+            TauStart::METADATA_KEY.to_owned(),
+            "carry-until-failure".to_owned(),
+        );
+        assert_eq!(
+            TauStart::from_metadata(&meta).unwrap(),
+            TauStart::CarryUntilFailure
+        );
         meta.insert(TauStart::METADATA_KEY.to_owned(), "sometimes".to_owned());
         let e = TauStart::from_metadata(&meta).unwrap_err();
         assert!(format!("{e}").contains("sometimes"), "{e}");

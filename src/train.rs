@@ -771,6 +771,7 @@ pub fn train(opts: &TrainOptions, make_backend: &mut BackendFactory<'_>) -> Resu
             }
         };
         st.episodes += 1;
+        agent.end_episode(outcome);
         let outcome_name = match outcome {
             Outcome::Success => "success",
             Outcome::Failure => "failure",

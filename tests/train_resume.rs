@@ -283,6 +283,61 @@ fn an_lb_run_that_carries_its_taus_resumes_bit_for_bit_and_its_policy_flies_in_o
 }
 
 #[test]
+fn an_lb_run_that_carries_its_taus_until_a_failure_resumes_bit_for_bit() {
+    let dir = tempfile::tempdir().unwrap();
+    let setting = TauStart::CarryUntilFailure;
+    let (a, b) = (dir.path().join("a"), dir.path().join("b"));
+    let full = run(&opts_taus(ControllerChoice::Lb, &a, false, None, setting));
+    let first = run(&opts_taus(ControllerChoice::Lb, &b, false, Some(350), setting));
+    assert!(!first.finished, "{first:?}");
+    let second = run(&opts_taus(
+        ControllerChoice::Lb,
+        &b,
+        true,
+        None,
+        TauStart::Carry,
+    ));
+    assert_eq!(
+        (second.steps, second.episodes, second.updates),
+        (full.steps, full.episodes, full.updates)
+    );
+    for f in ["episodes.csv", "losses.csv", "eval.csv"] {
+        assert_eq!(read(&a.join(f)), read(&b.join(f)), "{f} differs");
+    }
+    assert_eq!(carried_taus(&a), carried_taus(&b));
+    // The checkpoint after the last episode holds the nominal poles exactly when it failed.
+    let episodes = read(&a.join("episodes.csv"));
+    let last_failed = episodes.lines().last().unwrap().contains(",failure,");
+    let nominal = gustpilot::control::PolePlacementPid::nominal().taus();
+    assert_eq!(
+        carried_taus(&a).unwrap() == nominal.to_vec(),
+        last_failed,
+        "{episodes}"
+    );
+    // Failures there were, so plain `carry` with the same seed flies other episodes.
+    assert!(episodes.matches(",failure,").count() > 1, "{episodes}");
+    let c = dir.path().join("c");
+    run(&opts_taus(
+        ControllerChoice::Lb,
+        &c,
+        false,
+        None,
+        TauStart::Carry,
+    ));
+    assert_ne!(episodes, read(&c.join("episodes.csv")));
+    let net = export(&a, false, &dir.path().join("lb.safetensors")).unwrap();
+    assert_eq!(
+        net.metadata.get(TauStart::METADATA_KEY).map(String::as_str),
+        Some("carry-until-failure")
+    );
+    assert!(
+        LearningBased::new(net, &Scenario::paper().limits)
+            .unwrap()
+            .sequential()
+    );
+}
+
+#[test]
 fn carrying_taus_is_refused_for_the_model_free_controller() {
     let dir = tempfile::tempdir().unwrap();
     let scenario = Scenario::paper();

@@ -14,11 +14,13 @@
 #
 # CONTROLLERS="mf" (default "lb mf") limits a command to some controllers, e.g. to start seed 1 of one
 # controller while another run finishes.
-# VARIANTS (default "lb-carry") names variant runs that start, status and stop also handle, where
-# their folder exists in runs/ or results/training/: runs/train-lb-carry-sN is LB with
-# `--lb-taus carry` (the taus carry over between episodes). Start one the first time with
+# VARIANTS (default "lb-carry lb-carry-until-failure") names variant runs that start, status and
+# stop also handle, where their folder exists in runs/ or results/training/: runs/train-lb-X-sN is
+# LB with `--lb-taus X` (carry: the taus carry over between episodes; carry-until-failure: the same,
+# back to nominal after a failed episode). Start one the first time with
 #   gustpilot train --controller lb --lb-taus carry --out runs/train-lb-carry-s0 --threads 1 --quiet
-# `publish` snapshots it and puts it on Table 1's episodes; the shipped policies stay lb and mf.
+# `publish` snapshots it and puts it on Table 1's episodes (results/table1-lb-X, results/lb-X-eval.md);
+# the shipped policies stay lb and mf.
 # `start` copies results/training/train-X-sN to runs/ when runs/ lacks it (the resume then begins with
 # an empty replay buffer: docs/training.md). Logs go to runs/train-X-sN.log.
 set -euo pipefail
@@ -56,7 +58,7 @@ pids_of() { pgrep -f "gustpilot train --controller ${1%%-*} .*--out runs/train-$
 runs_of() {
     local v
     printf '%s\n' "${controllers[@]}"
-    for v in ${VARIANTS-lb-carry}; do
+    for v in ${VARIANTS-lb-carry lb-carry-until-failure}; do
         [[ " ${controllers[*]} " == *" ${v%%-*} "* ]] || continue
         [[ -d runs/train-$v-s$seed || -d results/training/train-$v-s$seed ]] && echo "$v"
     done
@@ -73,7 +75,7 @@ start)
             continue
         fi
         args=(train --controller "${c%%-*}" --out "$run" --seed "$seed" --threads 1 --quiet)
-        [[ "$c" == *-carry ]] && args+=(--lb-taus carry)
+        [[ "$c" == *-* ]] && args+=(--lb-taus "${c#*-}")   # lb-carry: --lb-taus carry
         if [[ ! -d "$run" && -d "results/training/train-$c-s$seed" ]]; then
             mkdir -p runs && cp -r "results/training/train-$c-s$seed" "$run"
         fi
@@ -169,30 +171,31 @@ publish)
         "$bin" eval --controllers lb --policy "lb=$legacy" --out results/table1-lb-legacy
         ablation "$legacy" results/lb-legacy-ablation.md
     fi
-    carry=runs/train-lb-carry-s$seed
-    if [[ -f "$carry/checkpoint.json" ]]; then
-        # The LB variant whose taus carry over from one episode to the next (lb_taus = "carry").
-        if [[ -n "$(pids_of lb-carry)" ]]; then
-            echo "$carry is still running: its snapshot and Table 1 row are not refreshed" >&2
-        else
-            tools/snapshot-training.sh "$carry"
-            "$bin" eval --controllers lb --policy "lb=results/training/train-lb-carry-s$seed/policy.safetensors" \
-                --out results/table1-lb-carry
-            # From nominal and from the run's own taus, at the 1 m and the 3 m radius.
-            {
-                echo "# The carry LB policy from two starting points (\`examples/carry_eval.rs\`)"
-                echo
-                echo "Made by \`tools/training-runs.sh publish\` ($(date -u +%F); $(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2 | xargs), $(nproc) cores)."
-                for args in "paper 1" "paper 3" "config/scenario.training-area.toml 1" "config/scenario.training-area.toml 3"; do
-                    echo
-                    echo "\`cargo run --release --example carry_eval -- results/training/train-lb-carry-s$seed $args 500\`"
-                    echo
-                    # shellcheck disable=SC2086 # the scenario and the radius are two words
-                    target/release/examples/carry_eval "results/training/train-lb-carry-s$seed" $args 500
-                done
-            } >results/lb-carry-eval.md.tmp && mv results/lb-carry-eval.md.tmp results/lb-carry-eval.md
+    for v in ${VARIANTS-lb-carry lb-carry-until-failure}; do
+        run=runs/train-$v-s$seed
+        [[ -f "$run/checkpoint.json" ]] || continue
+        # An LB variant whose taus carry over from one episode to the next (lb_taus = "${v#lb-}").
+        if [[ -n "$(pids_of "$v")" ]]; then
+            echo "$run is still running: its snapshot and Table 1 row are not refreshed" >&2
+            continue
         fi
-    fi
+        tools/snapshot-training.sh "$run"
+        "$bin" eval --controllers lb --policy "lb=results/training/train-$v-s$seed/policy.safetensors" \
+            --out "results/table1-$v"
+        # From nominal and from the run's own taus, at the 1 m and the 3 m radius.
+        {
+            echo "# The LB policy of \`$run\` (lb_taus = \"${v#lb-}\") from two starting points (\`examples/carry_eval.rs\`)"
+            echo
+            echo "Made by \`tools/training-runs.sh publish\` ($(date -u +%F); $(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2 | xargs), $(nproc) cores)."
+            for args in "paper 1" "paper 3" "config/scenario.training-area.toml 1" "config/scenario.training-area.toml 3"; do
+                echo
+                echo "\`cargo run --release --example carry_eval -- results/training/train-$v-s$seed $args 500\`"
+                echo
+                # shellcheck disable=SC2086 # the scenario and the radius are two words
+                target/release/examples/carry_eval "results/training/train-$v-s$seed" $args 500
+            done
+        } >"results/$v-eval.md.tmp" && mv "results/$v-eval.md.tmp" "results/$v-eval.md"
+    done
     for c in lb; do
         if cmp -s <(cut -d, -f2- results/table1/episodes_$c.csv) <(cut -d, -f2- results/table1-lb-over-mavlink/episodes_$c.csv); then
             echo "over MAVLink: all episode rows of $c equal the in-process evaluation"
