@@ -9,13 +9,14 @@
 //!
 //! The frozen axes' taus stay nominal, so the policy also sees other taus and gains than it would
 //! have made itself: this is a diagnostic, not a controller.
+mod common;
+
 use anyhow::{Context, Result};
+use common::{Episodes, Positions};
 use gustpilot::control::LowLevel;
-use gustpilot::env::InProcess;
-use gustpilot::eval::{evaluation_episodes, run_parallel, summarize, table};
+use gustpilot::eval::table;
 use gustpilot::nn::{ControllerKind, PolicyNet};
 use gustpilot::policy::{Agent, LbAgent, Learned};
-use gustpilot::scenario::Scenario;
 use gustpilot::task::{StateStack, VehicleObs};
 
 /// The LB agent with the increments of some axes (roll, pitch, thrust) set to zero.
@@ -61,21 +62,13 @@ fn main() -> Result<()> {
     let policy = args
         .get(1)
         .map_or("policies/lb.safetensors", String::as_str);
-    let n: Option<usize> = args
-        .get(2)
-        .map(|s| s.parse())
-        .transpose()
-        .context("EPISODES")?;
-    let threads: usize = args
-        .get(3)
-        .map_or(Ok(2), |s| s.parse())
-        .context("THREADS")?;
-    let scenario_name = args.get(4).map_or("paper", String::as_str);
-    let mut scenario = Scenario::load(scenario_name)?;
-    if let Some(d) = args.get(5) {
-        scenario.task.eval_d_reached_m = d.parse().context("D_REACHED")?;
-    }
-    let episodes = evaluation_episodes(&scenario, n);
+    let at = Positions {
+        episodes: 2,
+        threads: Some(3),
+        scenario: 4,
+        d_reached: 5,
+    };
+    let ep = Episodes::from_args(&args, &at, 2)?;
     let net = PolicyNet::load(std::path::Path::new(policy))
         .with_context(|| format!("loading {policy}"))?;
     let cases: [(&str, [bool; 3]); 5] = [
@@ -87,29 +80,19 @@ fn main() -> Result<()> {
     ];
     let mut rows = Vec::new();
     for (name, frozen) in cases {
-        let results = run_parallel(
-            &episodes,
-            &scenario,
-            threads,
-            |_| false,
-            || {
-                let agent = Frozen {
-                    inner: LbAgent::new(&scenario.limits),
-                    frozen,
-                };
-                Ok((
-                    InProcess::new(&scenario)?,
-                    Learned::with_agent(net.clone(), agent)?,
-                ))
-            },
-            || {},
-        )?;
-        rows.push(summarize(name, &results));
+        rows.push(ep.summary(name, || {
+            let agent = Frozen {
+                inner: LbAgent::new(&ep.scenario.limits),
+                frozen,
+            };
+            Learned::with_agent(net.clone(), agent)
+        })?);
     }
     println!(
-        "{policy}, {} episodes of scenario {scenario_name}, reach radius {} m",
-        episodes.len(),
-        scenario.task.eval_d_reached_m
+        "{policy}, {} episodes of scenario {}, reach radius {} m",
+        ep.episodes.len(),
+        ep.scenario_name,
+        ep.scenario.task.eval_d_reached_m
     );
     print!("{}", table(&rows));
     Ok(())

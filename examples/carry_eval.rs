@@ -7,12 +7,13 @@
 //!
 //! RUN is a training run folder (`runs/train-lb-carry-s0`): its `policy.safetensors` and the
 //! `carried` taus of its newest checkpoint's `state.json`.
+mod common;
+
 use anyhow::{Context, Result, bail};
-use gustpilot::env::InProcess;
-use gustpilot::eval::{evaluation_episodes, run_parallel, summarize, table};
+use common::{Episodes, Positions};
+use gustpilot::eval::table;
 use gustpilot::nn::PolicyNet;
 use gustpilot::policy::{Agent, LbAgent, Learned, TauStart};
-use gustpilot::scenario::Scenario;
 use std::path::Path;
 
 fn carried_taus(run: &Path) -> Result<[f64; 9]> {
@@ -41,17 +42,13 @@ fn main() -> Result<()> {
         args.get(1)
             .context("usage: carry_eval RUN [SCENARIO] [D_REACHED] [EPISODES]")?,
     );
-    let scenario_name = args.get(2).map_or("paper", String::as_str);
-    let mut scenario = Scenario::load(scenario_name)?;
-    if let Some(d) = args.get(3) {
-        scenario.task.eval_d_reached_m = d.parse().context("D_REACHED")?;
-    }
-    let n: Option<usize> = args
-        .get(4)
-        .map(|s| s.parse())
-        .transpose()
-        .context("EPISODES")?;
-    let episodes = evaluation_episodes(&scenario, n);
+    let at = Positions {
+        episodes: 4,
+        threads: None,
+        scenario: 2,
+        d_reached: 3,
+    };
+    let ep = Episodes::from_args(&args, &at, 1)?;
     let policy = run.join("policy.safetensors");
     let net = PolicyNet::load(&policy).with_context(|| format!("loading {}", policy.display()))?;
     let taus = carried_taus(run)?;
@@ -62,30 +59,20 @@ fn main() -> Result<()> {
     let mut rows = Vec::new();
     for (from, start) in [("from nominal", None), ("from the run's taus", Some(taus))] {
         let name = format!("lb {}, {from}", setting.name());
-        let results = run_parallel(
-            &episodes,
-            &scenario,
-            1,
-            |_| false,
-            || {
-                let mut agent = LbAgent::with_tau_start(&scenario.limits, setting);
-                if let Some(t) = &start {
-                    agent.restore_carried(t)?;
-                }
-                Ok((
-                    InProcess::new(&scenario)?,
-                    Learned::with_agent(net.clone(), agent)?,
-                ))
-            },
-            || {},
-        )?;
-        rows.push(summarize(&name, &results));
+        rows.push(ep.summary(&name, || {
+            let mut agent = LbAgent::with_tau_start(&ep.scenario.limits, setting);
+            if let Some(t) = &start {
+                agent.restore_carried(t)?;
+            }
+            Learned::with_agent(net.clone(), agent)
+        })?);
     }
     println!(
-        "{}, {} episodes of scenario {scenario_name} in order, reach radius {} m; the run's taus: {:?}",
+        "{}, {} episodes of scenario {} in order, reach radius {} m; the run's taus: {:?}",
         policy.display(),
-        episodes.len(),
-        scenario.task.eval_d_reached_m,
+        ep.episodes.len(),
+        ep.scenario_name,
+        ep.scenario.task.eval_d_reached_m,
         taus.map(|t| (t * 1000.0).round() / 1000.0)
     );
     print!("{}", table(&rows));

@@ -11,12 +11,13 @@
 //! with repetition from a fixed set of values in [0.1, 3] s, sorted descending (the gains are
 //! symmetric in the taus). The output is the nominal PID's row and the ten best triples by success,
 //! as a Markdown table.
-use anyhow::{Context, Result, bail};
+mod common;
+
+use anyhow::{Result, bail};
+use common::{Episodes, Positions};
 use gustpilot::control::{ControlLimits, LowLevel, PolePlacementPid};
-use gustpilot::env::InProcess;
-use gustpilot::eval::{Summary, evaluation_episodes, run_parallel, summarize, table};
+use gustpilot::eval::{Summary, table};
 use gustpilot::policy::Policy;
-use gustpilot::scenario::Scenario;
 use gustpilot::task::VehicleObs;
 
 /// The tau values a triple is drawn from, s.
@@ -79,21 +80,13 @@ fn triples() -> Vec<[f64; 3]> {
 fn main() -> Result<()> {
     let args: Vec<String> = std::env::args().collect();
     let axes = args.get(1).map_or("thrust", String::as_str);
-    let n: Option<usize> = args
-        .get(2)
-        .map(|s| s.parse())
-        .transpose()
-        .context("EPISODES")?;
-    let threads: usize = args
-        .get(3)
-        .map_or(Ok(1), |s| s.parse())
-        .context("THREADS")?;
-    let scenario_name = args.get(4).map_or("paper", String::as_str);
-    let mut scenario = Scenario::load(scenario_name)?;
-    if let Some(d) = args.get(5) {
-        scenario.task.eval_d_reached_m = d.parse().context("D_REACHED")?;
-    }
-    let episodes = evaluation_episodes(&scenario, n);
+    let at = Positions {
+        episodes: 2,
+        threads: Some(3),
+        scenario: 4,
+        d_reached: 5,
+    };
+    let ep = Episodes::from_args(&args, &at, 1)?;
     let nominal = [2.5, 1.0, 0.875];
     let place = |t: [f64; 3]| -> Result<[f64; 9]> {
         let per_axis = match axes {
@@ -105,20 +98,7 @@ fn main() -> Result<()> {
         Ok(std::array::from_fn(|i| per_axis[i / 3][i % 3]))
     };
     let evaluate = |taus: [f64; 9], name: String| -> Result<Summary> {
-        let results = run_parallel(
-            &episodes,
-            &scenario,
-            threads,
-            |_| false,
-            || {
-                Ok((
-                    InProcess::new(&scenario)?,
-                    ConstantPoles::new(taus, &scenario.limits)?,
-                ))
-            },
-            || {},
-        )?;
-        Ok(summarize(&name, &results))
+        ep.summary(&name, || ConstantPoles::new(taus, &ep.scenario.limits))
     };
     let fmt = |t: [f64; 3]| format!("({}, {}, {})", t[0], t[1], t[2]);
     let nominal_row = evaluate(place(nominal)?, format!("nominal {}", fmt(nominal)))?;
@@ -136,9 +116,10 @@ fn main() -> Result<()> {
     rows.insert(0, nominal_row);
     println!(
         "constant-pole PID, {axes} taus searched over {searched} triples, {} episodes of scenario \
-         {scenario_name}, reach radius {} m",
-        episodes.len(),
-        scenario.task.eval_d_reached_m
+         {}, reach radius {} m",
+        ep.episodes.len(),
+        ep.scenario_name,
+        ep.scenario.task.eval_d_reached_m
     );
     print!("{}", table(&rows));
     Ok(())

@@ -288,7 +288,13 @@ fn an_lb_run_that_carries_its_taus_until_a_failure_resumes_bit_for_bit() {
     let setting = TauStart::CarryUntilFailure;
     let (a, b) = (dir.path().join("a"), dir.path().join("b"));
     let full = run(&opts_taus(ControllerChoice::Lb, &a, false, None, setting));
-    let first = run(&opts_taus(ControllerChoice::Lb, &b, false, Some(350), setting));
+    let first = run(&opts_taus(
+        ControllerChoice::Lb,
+        &b,
+        false,
+        Some(350),
+        setting,
+    ));
     assert!(!first.finished, "{first:?}");
     let second = run(&opts_taus(
         ControllerChoice::Lb,
