@@ -203,41 +203,46 @@ fn carried_taus(run: &Path) -> Option<Vec<f64>> {
         .map(|a| a.iter().map(|v| v.as_f64().unwrap()).collect::<Vec<f64>>())
 }
 
-#[test]
-fn an_lb_run_that_carries_its_taus_resumes_bit_for_bit_and_its_policy_flies_in_order() {
-    let dir = tempfile::tempdir().unwrap();
-    let (a, b) = (dir.path().join("a"), dir.path().join("b"));
-    let full = run(&opts_taus(
-        ControllerChoice::Lb,
-        &a,
-        false,
-        None,
-        TauStart::Carry,
-    ));
+/// A run of `setting` in `dir/a`, and the same run in `dir/b` stopped at 350 steps and resumed
+/// with `resume_with` on the command line: the resumed run keeps its own setting and ends bit for
+/// bit where the uninterrupted one ends (logs and the carried taus). Returns (a, b).
+fn stop_and_resume(
+    dir: &Path,
+    setting: TauStart,
+    resume_with: TauStart,
+) -> (std::path::PathBuf, std::path::PathBuf) {
+    let (a, b) = (dir.join("a"), dir.join("b"));
+    let full = run(&opts_taus(ControllerChoice::Lb, &a, false, None, setting));
     let first = run(&opts_taus(
         ControllerChoice::Lb,
         &b,
         false,
         Some(350),
-        TauStart::Carry,
+        setting,
     ));
     assert!(!first.finished, "{first:?}");
-    // The stopped run's checkpoint holds taus that have moved away from the nominal poles.
+    // The stopped run's checkpoint holds taus that have moved away from the nominal poles (unless
+    // its last episode failed and the setting sends the next one back to nominal).
     let mid = carried_taus(&b).expect("a carry run checkpoints its taus");
     let nominal = [2.5, 1.0, 0.875];
-    assert!(
-        mid.iter()
-            .enumerate()
-            .any(|(i, t)| (t - nominal[i % 3]).abs() > 1e-6),
-        "{mid:?}"
-    );
-    // Resumed with the other setting on the command line: the run keeps its own.
+    let last_failed = read(&b.join("episodes.csv"))
+        .lines()
+        .last()
+        .is_some_and(|l| l.contains(",failure,"));
+    if setting == TauStart::Carry || !last_failed {
+        assert!(
+            mid.iter()
+                .enumerate()
+                .any(|(i, t)| (t - nominal[i % 3]).abs() > 1e-6),
+            "{mid:?}"
+        );
+    }
     let second = run(&opts_taus(
         ControllerChoice::Lb,
         &b,
         true,
         None,
-        TauStart::Nominal,
+        resume_with,
     ));
     assert_eq!(
         (second.steps, second.episodes, second.updates),
@@ -247,6 +252,13 @@ fn an_lb_run_that_carries_its_taus_resumes_bit_for_bit_and_its_policy_flies_in_o
         assert_eq!(read(&a.join(f)), read(&b.join(f)), "{f} differs");
     }
     assert_eq!(carried_taus(&a), carried_taus(&b));
+    (a, b)
+}
+
+#[test]
+fn an_lb_run_that_carries_its_taus_resumes_bit_for_bit_and_its_policy_flies_in_order() {
+    let dir = tempfile::tempdir().unwrap();
+    let (a, b) = stop_and_resume(dir.path(), TauStart::Carry, TauStart::Nominal);
     // The same seed without carrying flies other episodes.
     let c = dir.path().join("c");
     run(&opts_taus(
@@ -285,32 +297,7 @@ fn an_lb_run_that_carries_its_taus_resumes_bit_for_bit_and_its_policy_flies_in_o
 #[test]
 fn an_lb_run_that_carries_its_taus_until_a_failure_resumes_bit_for_bit() {
     let dir = tempfile::tempdir().unwrap();
-    let setting = TauStart::CarryUntilFailure;
-    let (a, b) = (dir.path().join("a"), dir.path().join("b"));
-    let full = run(&opts_taus(ControllerChoice::Lb, &a, false, None, setting));
-    let first = run(&opts_taus(
-        ControllerChoice::Lb,
-        &b,
-        false,
-        Some(350),
-        setting,
-    ));
-    assert!(!first.finished, "{first:?}");
-    let second = run(&opts_taus(
-        ControllerChoice::Lb,
-        &b,
-        true,
-        None,
-        TauStart::Carry,
-    ));
-    assert_eq!(
-        (second.steps, second.episodes, second.updates),
-        (full.steps, full.episodes, full.updates)
-    );
-    for f in ["episodes.csv", "losses.csv", "eval.csv"] {
-        assert_eq!(read(&a.join(f)), read(&b.join(f)), "{f} differs");
-    }
-    assert_eq!(carried_taus(&a), carried_taus(&b));
+    let (a, _) = stop_and_resume(dir.path(), TauStart::CarryUntilFailure, TauStart::Carry);
     // The checkpoint after the last episode holds the nominal poles exactly when it failed.
     let episodes = read(&a.join("episodes.csv"));
     let last_failed = episodes.lines().last().unwrap().contains(",failure,");
