@@ -17,7 +17,7 @@ use gustpilot::control::LowLevel;
 use gustpilot::eval::table;
 use gustpilot::nn::{ControllerKind, PolicyNet};
 use gustpilot::policy::{Agent, LbAgent, Learned};
-use gustpilot::task::{StateStack, VehicleObs};
+use gustpilot::task::{Outcome, StateStack, VehicleObs};
 
 /// The LB agent with the increments of some axes (roll, pitch, thrust) set to zero.
 struct Frozen {
@@ -43,6 +43,9 @@ impl Agent for Frozen {
     }
     fn state(&self) -> &StateStack {
         self.inner.state()
+    }
+    fn end_episode(&mut self, outcome: Outcome) {
+        self.inner.end_episode(outcome);
     }
     fn apply(&mut self, action: &[f64], obs: &VehicleObs, target: [f64; 3], dt_s: f64) -> LowLevel {
         let mut a = action.to_vec();

@@ -61,6 +61,9 @@ impl Policy for Boxed {
     ) -> crate::control::LowLevel {
         self.0.act(obs, target, dt_s)
     }
+    fn end_episode(&mut self, outcome: crate::task::Outcome) {
+        self.0.end_episode(outcome)
+    }
     fn sequential(&self) -> bool {
         self.0.sequential()
     }

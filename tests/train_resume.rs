@@ -7,7 +7,9 @@ use std::path::Path;
 
 use gustpilot::env::{Backend, InProcess};
 use gustpilot::nn::PolicyNet;
-use gustpilot::policy::{ControllerChoice, LearningBased, ModelFree, Policy, TauStart};
+use gustpilot::policy::{
+    ControllerChoice, LbAgent, Learned, LearningBased, ModelFree, Policy, TauStart,
+};
 use gustpilot::sac::SacConfig;
 use gustpilot::scenario::Scenario;
 use gustpilot::train::{TrainConfig, TrainOptions, export, train};
@@ -324,10 +326,59 @@ fn an_lb_run_that_carries_its_taus_until_a_failure_resumes_bit_for_bit() {
         Some("carry-until-failure")
     );
     assert!(
-        LearningBased::new(net, &Scenario::paper().limits)
+        LearningBased::new(net.clone(), &Scenario::paper().limits)
             .unwrap()
             .sequential()
     );
+
+    // `eval` flies it as trained: back to nominal after a failed episode, not on as under `carry`.
+    let scenario = Scenario::paper();
+    let episodes = gustpilot::eval::evaluation_episodes(&scenario, Some(6));
+    let direct = |setting| {
+        gustpilot::eval::run_parallel(
+            &episodes,
+            &scenario,
+            1,
+            |_| false,
+            || {
+                let agent = LbAgent::with_tau_start(&scenario.limits, setting);
+                Ok((
+                    InProcess::new(&scenario)?,
+                    Learned::with_agent(net.clone(), agent)?,
+                ))
+            },
+            || {},
+        )
+        .unwrap()
+    };
+    let rows = |r: &[gustpilot::eval::EpisodeResult]| {
+        r.iter()
+            .map(|e| (e.steps, e.outcome.clone(), e.total_reward.to_bits()))
+            .collect::<Vec<_>>()
+    };
+    let until_failure = direct(TauStart::CarryUntilFailure);
+    assert!(
+        until_failure[..5].iter().any(|e| e.outcome == "failure"),
+        "{:?}",
+        rows(&until_failure)
+    );
+    assert_ne!(rows(&until_failure), rows(&direct(TauStart::Carry)));
+    let bar = indicatif::ProgressBar::hidden();
+    let runner = gustpilot::eval_cli::Runner {
+        threads: 2,
+        over_mavlink: false,
+        bar: &bar,
+    };
+    let via_cli = gustpilot::eval_cli::evaluate(
+        &scenario,
+        ControllerChoice::Lb,
+        Some(&dir.path().join("lb.safetensors")),
+        &episodes,
+        &runner,
+        |_| false,
+    )
+    .unwrap();
+    assert_eq!(rows(&via_cli), rows(&until_failure));
 }
 
 #[test]
