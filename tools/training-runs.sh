@@ -14,8 +14,9 @@
 #
 # CONTROLLERS="mf" (default "lb mf") limits a command to some controllers, e.g. to start seed 1 of one
 # controller while another run finishes.
-# VARIANTS (default "lb-carry lb-carry-until-failure") names variant runs that start, status and
-# stop also handle, where their folder exists in runs/ or results/training/: runs/train-lb-X-sN is
+# VARIANTS (default "lb-carry-until-failure"; lb-carry is paused since the fifth training session,
+# add it to resume it) names variant runs that start, status, stop and publish also handle, where
+# their folder exists in runs/ or results/training/: runs/train-lb-X-sN is
 # LB with `--lb-taus X` (carry: the taus carry over between episodes; carry-until-failure: the same,
 # back to nominal after a failed episode). Start one the first time with
 #   gustpilot train --controller lb --lb-taus carry --out runs/train-lb-carry-s0 --threads 1 --quiet
@@ -58,7 +59,7 @@ pids_of() { pgrep -f "gustpilot train --controller ${1%%-*} .*--out runs/train-$
 runs_of() {
     local v
     printf '%s\n' "${controllers[@]}"
-    for v in ${VARIANTS-lb-carry lb-carry-until-failure}; do
+    for v in ${VARIANTS-lb-carry-until-failure}; do
         [[ " ${controllers[*]} " == *" ${v%%-*} "* ]] || continue
         [[ -d runs/train-$v-s$seed || -d results/training/train-$v-s$seed ]] && echo "$v"
     done
@@ -171,7 +172,7 @@ publish)
         "$bin" eval --controllers lb --policy "lb=$legacy" --out results/table1-lb-legacy
         ablation "$legacy" results/lb-legacy-ablation.md
     fi
-    for v in ${VARIANTS-lb-carry lb-carry-until-failure}; do
+    for v in ${VARIANTS-lb-carry-until-failure}; do
         run=runs/train-$v-s$seed
         [[ -f "$run/checkpoint.json" ]] || continue
         # An LB variant whose taus carry over from one episode to the next (lb_taus = "${v#lb-}").
