@@ -163,6 +163,17 @@ publish)
         tools/snapshot-training.sh "runs/train-$c-s$seed"
     done
     "$bin" eval --controllers pid,lb,mf --out results/table1
+    # The best periodic-evaluation policies (chosen on the periodic evaluation's own episodes,
+    # seed 7, not on Table 1's): SB3's EvalCallback best_model, on Table 1's episodes.
+    best=()
+    for c in "${controllers[@]}"; do
+        b=results/training/train-$c-s$seed/best.safetensors
+        [[ -f "$b" ]] && best+=("$c=$b")
+    done
+    if ((${#best[@]})); then
+        "$bin" eval --controllers "$(IFS=,; echo "${best[*]%%=*}")" --policy "$(IFS=,; echo "${best[*]}")" \
+            --out results/table1-best
+    fi
     "$bin" eval --controllers pid,lb,mf --scenario config/scenario.training-area.toml --out results/training-area
     "$bin" eval --controllers lb --over-mavlink --out results/table1-lb-over-mavlink
     ablation policies/lb.safetensors results/lb-ablation.md
