@@ -4,8 +4,10 @@
 Seed 0's rows come from results/table1 (the shipped policies); seed N > 0 from
 results/seeds/table1-<controller>-s<N>, which `tools/training-runs.sh publish N` writes. Every row
 names the training steps its policy saw (results/training/train-<controller>-s<N>/checkpoint.json).
-The PID has no seed: it is one row. The spread is the sample standard deviation over seeds; with one
-seed there is none. Runs from the repository root:
+The PID has no seed: it is one row. The mean and the spread (the sample standard deviation; with one
+seed there is none) are over the seeds whose run has finished its protocol (steps >= `train.steps` in
+the run's config.json); an unfinished seed is listed with its steps and left out of them. Runs from
+the repository root:
 
     python3 tools/seeds-table.py
 """
@@ -33,13 +35,29 @@ def summary_row(path, controller):
     raise SystemExit(f"seeds-table: {path} has no row for {controller}")
 
 
-def steps_seen(controller, seed):
-    path = f"results/training/train-{controller}-s{seed}/checkpoint.json"
+def read_json_field(path, *keys):
     try:
         with open(path) as f:
-            return int(json.load(f)["step"])
-    except (OSError, ValueError, KeyError):
+            value = json.load(f)
+        for k in keys:
+            value = value[k]
+        return int(value)
+    except (OSError, ValueError, KeyError, TypeError):
         return None
+
+
+def steps_seen(controller, seed):
+    return read_json_field(f"results/training/train-{controller}-s{seed}/checkpoint.json", "step")
+
+
+def protocol_steps(controller, seed):
+    return read_json_field(f"results/training/train-{controller}-s{seed}/config.json", "train", "steps")
+
+
+def finished(controller, seed):
+    """True when the seed's run has seen every step of its protocol; unknown counts as unfinished."""
+    steps, total = steps_seen(controller, seed), protocol_steps(controller, seed)
+    return steps is not None and total is not None and steps >= total
 
 
 def main():
@@ -58,7 +76,8 @@ def main():
         "",
         "Made by `python3 tools/seeds-table.py` from `results/table1` (seed 0) and `results/seeds/`",
         "(seeds 1 and up, written by `tools/training-runs.sh publish SEED`). The same 500 evaluation",
-        "episodes for every row. Spread: the sample standard deviation over seeds.",
+        "episodes for every row. Mean and spread (the sample standard deviation) over the seeds whose",
+        "run has finished its protocol; an unfinished seed is marked and left out of them.",
         "",
         "| controller | seed | training steps | " + " | ".join(m[1] for m in METRICS) + " |",
         "|---|---|---|" + "---|" * len(METRICS),
@@ -67,24 +86,29 @@ def main():
     for c, entries in rows.items():
         for seed, r in entries:
             steps = steps_seen(c, seed) if seed is not None else None
+            done = seed is None or finished(c, seed)
+            steps_cell = ("-" if seed is None else "unknown") if steps is None else f"{steps:,}"
+            if not done:
+                steps_cell += " (unfinished)"
             cells = [m[2].format(r[m[0]]) for m in METRICS]
             lines.append(
-                f"| {c} | {'-' if seed is None else seed} | {'-' if steps is None else f'{steps:,}'} | "
+                f"| {c} | {'-' if seed is None else seed} | {steps_cell} | "
                 + " | ".join(cells)
                 + " |"
             )
-            out["per_seed"].append({"controller": c, "seed": seed, "training_steps": steps, **{m[0]: r[m[0]] for m in METRICS}})
-    lines += ["", "| controller | seeds | " + " | ".join(f"{m[1]} (mean +- sd)" for m in METRICS) + " |",
+            out["per_seed"].append({"controller": c, "seed": seed, "training_steps": steps, "finished": done,
+                                    **{m[0]: r[m[0]] for m in METRICS}})
+    lines += ["", "| controller | finished seeds | " + " | ".join(f"{m[1]} (mean +- sd)" for m in METRICS) + " |",
               "|---|---|" + "---|" * len(METRICS)]
     for c in ("lb", "mf"):
-        entries = rows[c]
+        entries = [(s, r) for s, r in rows[c] if finished(c, s)]
         cells = []
         agg = {"controller": c, "seeds": [s for s, _ in entries]}
         for key, _, fmt in METRICS:
             vals = [r[key] for _, r in entries]
-            mean = statistics.fmean(vals)
+            mean = statistics.fmean(vals) if vals else None
             sd = statistics.stdev(vals) if len(vals) > 1 else None
-            cells.append(fmt.format(mean) + ("" if sd is None else " +- " + fmt.format(sd).rstrip("%")))
+            cells.append("-" if mean is None else fmt.format(mean) + ("" if sd is None else " +- " + fmt.format(sd).rstrip("%")))
             agg[key] = {"mean": mean, "sd": sd}
         lines.append(f"| {c} | {len(entries)} | " + " | ".join(cells) + " |")
         out["over_seeds"].append(agg)

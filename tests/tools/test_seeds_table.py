@@ -28,12 +28,23 @@ def run(cwd):
     return subprocess.run([sys.executable, str(SCRIPT)], cwd=cwd, capture_output=True, text=True)
 
 
-def test_mean_and_sample_spread_over_seeds(tmp_path):
+def trained(root, controller, seed, step, total=1_000_000):
+    """A run snapshot that has seen `step` of its protocol's `total` steps."""
+    write(root, f"results/training/train-{controller}-s{seed}/checkpoint.json", {"dir": f"ckpt-{step:09}", "step": step})
+    write(root, f"results/training/train-{controller}-s{seed}/config.json", {"train": {"steps": total}})
+
+
+def test_mean_and_sample_spread_over_finished_seeds(tmp_path):
     write(tmp_path, "results/table1/summary.json",
           summary([("pid", 45.6, 287.1, 3.4), ("lb", 30.0, 300.0, 2.0), ("mf", 50.0, 400.0, 8.0)]))
     write(tmp_path, "results/seeds/table1-lb-s1/summary.json", summary([("lb", 40.0, 280.0, 3.0)]))
     write(tmp_path, "results/seeds/table1-lb-s2/summary.json", summary([("lb", 50.0, 260.0, 4.0)]))
-    write(tmp_path, "results/training/train-lb-s1/checkpoint.json", {"dir": "ckpt-000001234", "step": 1234})
+    write(tmp_path, "results/seeds/table1-lb-s3/summary.json", summary([("lb", 90.0, 200.0, 9.0)]))
+    write(tmp_path, "results/seeds/table1-mf-s1/summary.json", summary([("mf", 10.0, 100.0, 1.0)]))
+    for seed in (0, 1, 2):
+        trained(tmp_path, "lb", seed, 1_000_077)
+    trained(tmp_path, "lb", 3, 1234)        # unfinished: listed, not averaged
+    trained(tmp_path, "mf", 0, 1_000_000)   # mf seed 1 has no snapshot: unknown, not averaged
     r = run(tmp_path)
     assert r.returncode == 0, r.stderr
     out = json.loads((tmp_path / "results/seeds.json").read_text())
@@ -43,11 +54,28 @@ def test_mean_and_sample_spread_over_seeds(tmp_path):
     assert lb["success_rate_pct"]["sd"] == pytest.approx(10.0)  # sample sd of 30, 40, 50
     mf = next(a for a in out["over_seeds"] if a["controller"] == "mf")
     assert mf["seeds"] == [0] and mf["success_rate_pct"]["sd"] is None
-    steps = {(p["controller"], p["seed"]): p["training_steps"] for p in out["per_seed"]}
-    assert steps[("lb", 1)] == 1234 and steps[("lb", 2)] is None
+    assert mf["success_rate_pct"]["mean"] == pytest.approx(50.0)
+    per = {(p["controller"], p["seed"]): p for p in out["per_seed"]}
+    assert per[("lb", 3)]["training_steps"] == 1234 and not per[("lb", 3)]["finished"]
+    assert per[("mf", 1)]["training_steps"] is None and not per[("mf", 1)]["finished"]
+    assert per[("lb", 0)]["finished"]
     md = (tmp_path / "results/seeds.md").read_text()
     assert "| lb | 3 | 40.0% +- 10.0 |" in md
+    assert "| lb | 3 | 1,234 (unfinished) | 90.0% |" in md
+    assert "| mf | 1 | unknown (unfinished) |" in md
     assert not any(name.endswith(".tmp") for name in os.listdir(tmp_path / "results"))
+
+
+def test_no_finished_seed_gives_no_mean(tmp_path):
+    write(tmp_path, "results/table1/summary.json",
+          summary([("pid", 45.6, 287.1, 3.4), ("lb", 30.0, 300.0, 2.0), ("mf", 50.0, 400.0, 8.0)]))
+    trained(tmp_path, "lb", 0, 500_000)
+    r = run(tmp_path)
+    assert r.returncode == 0, r.stderr
+    out = json.loads((tmp_path / "results/seeds.json").read_text())
+    lb = next(a for a in out["over_seeds"] if a["controller"] == "lb")
+    assert lb["seeds"] == [] and lb["success_rate_pct"]["mean"] is None
+    assert "| lb | 0 | - | - | - |" in (tmp_path / "results/seeds.md").read_text()
 
 
 def test_a_missing_table1_is_a_clear_error(tmp_path):
