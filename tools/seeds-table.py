@@ -54,6 +54,16 @@ def protocol_steps(controller, seed):
     return read_json_field(f"results/training/train-{controller}-s{seed}/config.json", "train", "steps")
 
 
+def convention(controller, seed):
+    """The SAC action convention of the seed's run: unit-box (`sac.unit_actions`) or scaled."""
+    try:
+        with open(f"results/training/train-{controller}-s{seed}/config.json") as f:
+            unit = json.load(f)["train"]["sac"].get("unit_actions", False)
+    except (OSError, ValueError, KeyError, TypeError, AttributeError):
+        return "unknown"
+    return "unit-box" if unit else "scaled"
+
+
 def finished(controller, seed):
     """True when the seed's run has seen every step of its protocol; unknown counts as unfinished."""
     steps, total = steps_seen(controller, seed), protocol_steps(controller, seed)
@@ -79,8 +89,8 @@ def main():
         "episodes for every row. Mean and spread (the sample standard deviation) over the seeds whose",
         "run has finished its protocol; an unfinished seed is marked and left out of them.",
         "",
-        "| controller | seed | training steps | " + " | ".join(m[1] for m in METRICS) + " |",
-        "|---|---|---|" + "---|" * len(METRICS),
+        "| controller | seed | training steps | SAC actions | " + " | ".join(m[1] for m in METRICS) + " |",
+        "|---|---|---|---|" + "---|" * len(METRICS),
     ]
     out = {"per_seed": [], "over_seeds": []}
     for c, entries in rows.items():
@@ -90,27 +100,31 @@ def main():
             steps_cell = ("-" if seed is None else "unknown") if steps is None else f"{steps:,}"
             if not done:
                 steps_cell += " (unfinished)"
+            conv = "-" if seed is None else convention(c, seed)
             cells = [m[2].format(r[m[0]]) for m in METRICS]
             lines.append(
-                f"| {c} | {'-' if seed is None else seed} | {steps_cell} | "
+                f"| {c} | {'-' if seed is None else seed} | {steps_cell} | {conv} | "
                 + " | ".join(cells)
                 + " |"
             )
             out["per_seed"].append({"controller": c, "seed": seed, "training_steps": steps, "finished": done,
+                                    "sac_actions": conv,
                                     **{m[0]: r[m[0]] for m in METRICS}})
-    lines += ["", "| controller | finished seeds | " + " | ".join(f"{m[1]} (mean +- sd)" for m in METRICS) + " |",
-              "|---|---|" + "---|" * len(METRICS)]
+    lines += ["", "| controller | finished seeds | SAC actions | " + " | ".join(f"{m[1]} (mean +- sd)" for m in METRICS) + " |",
+              "|---|---|---|" + "---|" * len(METRICS)]
     for c in ("lb", "mf"):
         entries = [(s, r) for s, r in rows[c] if finished(c, s)]
         cells = []
-        agg = {"controller": c, "seeds": [s for s, _ in entries]}
+        convs = sorted({convention(c, s) for s, _ in entries})
+        conv = "-" if not convs else convs[0] if len(convs) == 1 else "mixed: " + ", ".join(convs)
+        agg = {"controller": c, "seeds": [s for s, _ in entries], "sac_actions": conv}
         for key, _, fmt in METRICS:
             vals = [r[key] for _, r in entries]
             mean = statistics.fmean(vals) if vals else None
             sd = statistics.stdev(vals) if len(vals) > 1 else None
             cells.append("-" if mean is None else fmt.format(mean) + ("" if sd is None else " +- " + fmt.format(sd).rstrip("%")))
             agg[key] = {"mean": mean, "sd": sd}
-        lines.append(f"| {c} | {len(entries)} | " + " | ".join(cells) + " |")
+        lines.append(f"| {c} | {len(entries)} | {conv} | " + " | ".join(cells) + " |")
         out["over_seeds"].append(agg)
     os.makedirs("results", exist_ok=True)
     for name, text in (("results/seeds.md", "\n".join(lines) + "\n"), ("results/seeds.json", json.dumps(out, indent=2) + "\n")):

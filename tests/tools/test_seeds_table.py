@@ -28,10 +28,11 @@ def run(cwd):
     return subprocess.run([sys.executable, str(SCRIPT)], cwd=cwd, capture_output=True, text=True)
 
 
-def trained(root, controller, seed, step, total=1_000_000):
+def trained(root, controller, seed, step, total=1_000_000, unit_actions=True):
     """A run snapshot that has seen `step` of its protocol's `total` steps."""
     write(root, f"results/training/train-{controller}-s{seed}/checkpoint.json", {"dir": f"ckpt-{step:09}", "step": step})
-    write(root, f"results/training/train-{controller}-s{seed}/config.json", {"train": {"steps": total}})
+    write(root, f"results/training/train-{controller}-s{seed}/config.json",
+          {"train": {"steps": total, "sac": {"unit_actions": unit_actions}}})
 
 
 def test_mean_and_sample_spread_over_finished_seeds(tmp_path):
@@ -41,7 +42,8 @@ def test_mean_and_sample_spread_over_finished_seeds(tmp_path):
     write(tmp_path, "results/seeds/table1-lb-s2/summary.json", summary([("lb", 50.0, 260.0, 4.0)]))
     write(tmp_path, "results/seeds/table1-lb-s3/summary.json", summary([("lb", 90.0, 200.0, 9.0)]))
     write(tmp_path, "results/seeds/table1-mf-s1/summary.json", summary([("mf", 10.0, 100.0, 1.0)]))
-    for seed in (0, 1, 2):
+    trained(tmp_path, "lb", 0, 1_000_077, unit_actions=False)
+    for seed in (1, 2):
         trained(tmp_path, "lb", seed, 1_000_077)
     trained(tmp_path, "lb", 3, 1234)        # unfinished: listed, not averaged
     trained(tmp_path, "mf", 0, 1_000_000)   # mf seed 1 has no snapshot: unknown, not averaged
@@ -50,19 +52,22 @@ def test_mean_and_sample_spread_over_finished_seeds(tmp_path):
     out = json.loads((tmp_path / "results/seeds.json").read_text())
     lb = next(a for a in out["over_seeds"] if a["controller"] == "lb")
     assert lb["seeds"] == [0, 1, 2]
+    assert lb["sac_actions"] == "mixed: scaled, unit-box"
     assert lb["success_rate_pct"]["mean"] == pytest.approx(40.0)
     assert lb["success_rate_pct"]["sd"] == pytest.approx(10.0)  # sample sd of 30, 40, 50
     mf = next(a for a in out["over_seeds"] if a["controller"] == "mf")
     assert mf["seeds"] == [0] and mf["success_rate_pct"]["sd"] is None
+    assert mf["sac_actions"] == "unit-box"
     assert mf["success_rate_pct"]["mean"] == pytest.approx(50.0)
     per = {(p["controller"], p["seed"]): p for p in out["per_seed"]}
     assert per[("lb", 3)]["training_steps"] == 1234 and not per[("lb", 3)]["finished"]
     assert per[("mf", 1)]["training_steps"] is None and not per[("mf", 1)]["finished"]
     assert per[("lb", 0)]["finished"]
     md = (tmp_path / "results/seeds.md").read_text()
-    assert "| lb | 3 | 40.0% +- 10.0 |" in md
-    assert "| lb | 3 | 1,234 (unfinished) | 90.0% |" in md
-    assert "| mf | 1 | unknown (unfinished) |" in md
+    assert "| lb | 3 | mixed: scaled, unit-box | 40.0% +- 10.0 |" in md
+    assert "| lb | 0 | 1,000,077 | scaled | 30.0% |" in md
+    assert "| lb | 3 | 1,234 (unfinished) | unit-box | 90.0% |" in md
+    assert "| mf | 1 | unknown (unfinished) | unknown |" in md
     assert not any(name.endswith(".tmp") for name in os.listdir(tmp_path / "results"))
 
 
@@ -75,7 +80,7 @@ def test_no_finished_seed_gives_no_mean(tmp_path):
     out = json.loads((tmp_path / "results/seeds.json").read_text())
     lb = next(a for a in out["over_seeds"] if a["controller"] == "lb")
     assert lb["seeds"] == [] and lb["success_rate_pct"]["mean"] is None
-    assert "| lb | 0 | - | - | - |" in (tmp_path / "results/seeds.md").read_text()
+    assert "| lb | 0 | - | - | - | - |" in (tmp_path / "results/seeds.md").read_text()
 
 
 def test_a_missing_table1_is_a_clear_error(tmp_path):
