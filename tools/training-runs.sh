@@ -132,6 +132,7 @@ stop)
     done
     for c in $(runs_of); do
         while [[ -n "$(pids_of "$c")" ]]; do sleep 2; done
+        [[ -f "runs/train-$c-s$seed/checkpoint.json" ]] || { echo "runs/train-$c-s$seed: no run"; continue; }
         echo "runs/train-$c-s$seed: stopped at step $(python3 -c 'import json,sys; print(json.load(open(sys.argv[1]))["step"])' "runs/train-$c-s$seed/checkpoint.json")"
     done
     ;;
