@@ -8,7 +8,7 @@
 #   tools/training-runs.sh stop    [SEED]   # SIGTERM: each run checkpoints at its next episode end, then exits
 #   tools/training-runs.sh stop-at TIME [SEED]  # stop cleanly at TIME (anything `date -d` reads, e.g. 21:00),
 #                                           # from a detached watcher: a safety net before a session ends
-#   tools/training-runs.sh publish [SEED]   # seed 0: export policies/{lb,mf}.safetensors, snapshot, Table 1
+#   tools/training-runs.sh publish [SEED]   # seed 0: export policies/{lb,mf}.safetensors, snapshot, Table 1 (and of the best checkpoints)
 #                                           # (+ over MAVLink, ablations); seed N: snapshot and
 #                                           # results/seeds/table1-X-sN; both: results/seeds.md
 #
