@@ -35,33 +35,39 @@ def summary_row(path, controller):
     raise SystemExit(f"seeds-table: {path} has no row for {controller}")
 
 
-def read_json_field(path, *keys):
+def run_field(controller, seed, name, *keys):
+    """A field of results/training/train-<controller>-s<seed>/<name>, or None where it is missing."""
     try:
-        with open(path) as f:
+        with open(f"results/training/train-{controller}-s{seed}/{name}") as f:
             value = json.load(f)
         for k in keys:
             value = value[k]
-        return int(value)
+        return value
     except (OSError, ValueError, KeyError, TypeError):
         return None
 
 
+def as_int(value):
+    try:
+        return int(value)
+    except (TypeError, ValueError):
+        return None
+
+
 def steps_seen(controller, seed):
-    return read_json_field(f"results/training/train-{controller}-s{seed}/checkpoint.json", "step")
+    return as_int(run_field(controller, seed, "checkpoint.json", "step"))
 
 
 def protocol_steps(controller, seed):
-    return read_json_field(f"results/training/train-{controller}-s{seed}/config.json", "train", "steps")
+    return as_int(run_field(controller, seed, "config.json", "train", "steps"))
 
 
 def convention(controller, seed):
     """The SAC action convention of the seed's run: unit-box (`sac.unit_actions`) or scaled."""
-    try:
-        with open(f"results/training/train-{controller}-s{seed}/config.json") as f:
-            unit = json.load(f)["train"]["sac"].get("unit_actions", False)
-    except (OSError, ValueError, KeyError, TypeError, AttributeError):
+    sac = run_field(controller, seed, "config.json", "train", "sac")
+    if not isinstance(sac, dict):
         return "unknown"
-    return "unit-box" if unit else "scaled"
+    return "unit-box" if sac.get("unit_actions", False) else "scaled"
 
 
 def finished(controller, seed):
