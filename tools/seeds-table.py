@@ -6,12 +6,18 @@ results/seeds/table1-<controller>-s<N>, which `tools/training-runs.sh publish N`
 names the training steps its policy saw (results/training/train-<controller>-s<N>/checkpoint.json).
 The PID has no seed: it is one row. The mean and the spread (the sample standard deviation; with one
 seed there is none) are over the seeds whose run has finished its protocol (steps >= `train.steps` in
-the run's config.json); an unfinished seed is listed with its steps and left out of them. Runs from
-the repository root:
+the run's config.json); an unfinished seed is listed with its steps and left out of them.
+
+A second table compares the seeds at matched training budgets, from every run's periodic evaluations
+(results/training/train-<controller>-s<N>/eval.csv: 100 held-out episodes every 25,000 steps, the
+same episodes, seed 7, for every run): at each budget B, a seed's success is the mean of its
+evaluations in (B - 100,000, B], so unfinished seeds count up to where they are. The same curves are
+drawn in results/seeds_curves.svg. Runs from the repository root:
 
     python3 tools/seeds-table.py
 """
 
+import csv
 import glob
 import json
 import os
@@ -76,6 +82,114 @@ def finished(controller, seed):
     return steps is not None and total is not None and steps >= total
 
 
+EVAL_EVERY = 25_000
+WINDOW = 100_000  # a budget's success: the mean of the periodic evaluations in (B - WINDOW, B]
+BUDGETS = [100_000, 250_000, 500_000, 750_000, 1_000_000]
+
+
+def seeds_of(controller):
+    """The seeds with a run snapshot of the controller (variants such as train-lb-carry-s0 are not seeds)."""
+    seeds = []
+    for path in glob.glob(f"results/training/train-{controller}-s*"):
+        m = re.fullmatch(rf"train-{controller}-s(\d+)", os.path.basename(path))
+        if m:
+            seeds.append(int(m.group(1)))
+    return sorted(seeds)
+
+
+def evaluations(controller, seed):
+    """The run's periodic evaluations as (step, success in [0, 1]); [] where there are none."""
+    path = f"results/training/train-{controller}-s{seed}/eval.csv"
+    try:
+        with open(path) as f:
+            rows = list(csv.DictReader(f))
+        return [(int(r["step"]), float(r["success"])) for r in rows]
+    except OSError:
+        return []
+    except (KeyError, TypeError, ValueError) as e:
+        sys.exit(f"seeds-table: {path} is not a periodic-evaluation log: {e}")
+
+
+def at_budget(evals, steps, budget):
+    """Mean success (%) of the evaluations due in (budget - WINDOW, budget] (each is due at a multiple
+    of 25,000 steps and runs at the first episode end after it), or None where the run has not seen
+    `budget` steps (`steps`, from its checkpoint) or has no evaluation in the window."""
+    if steps is None or steps < budget:
+        return None
+    vals = [ok for step, ok in evals if budget - WINDOW < step // EVAL_EVERY * EVAL_EVERY <= budget]
+    return 100.0 * statistics.fmean(vals) if vals else None
+
+
+def budget_table(curves):
+    """Markdown lines and JSON rows of success at matched budgets, per controller."""
+    lines = [
+        "",
+        "## Periodic evaluation at matched training budgets",
+        "",
+        f"Success on the periodic evaluation's 100 held-out episodes (1 m, 1000 steps), the mean of a run's",
+        f"evaluations in the last {WINDOW:,} steps up to each budget; mean +- sample sd over the seeds that",
+        "have reached it. Not Table 1's episodes: this compares seeds at equal budgets, unfinished ones included.",
+        "",
+        "| controller | budget | " + " | ".join(f"seed {s}" for s in sorted({s for c in curves for s in curves[c]})) + " | mean +- sd |",
+    ]
+    all_seeds = sorted({s for c in curves for s in curves[c]})
+    lines.append("|---|---|" + "---|" * len(all_seeds) + "---|")
+    rows = []
+    for c, by_seed in curves.items():
+        for b in BUDGETS:
+            vals = {s: at_budget(ev, steps_seen(c, s), b) for s, ev in by_seed.items()}
+            have = [v for v in vals.values() if v is not None]
+            if not have:
+                continue
+            mean = statistics.fmean(have)
+            sd = statistics.stdev(have) if len(have) > 1 else None
+            cells = ["-" if vals.get(s) is None else f"{vals[s]:.1f}%" for s in all_seeds]
+            agg = f"{mean:.1f}%" + ("" if sd is None else f" +- {sd:.1f}") + f" (n={len(have)})"
+            lines.append(f"| {c} | {b:,} | " + " | ".join(cells) + f" | {agg} |")
+            rows.append({"controller": c, "budget": b, "per_seed": {str(s): v for s, v in vals.items()},
+                         "mean": mean, "sd": sd, "seeds": len(have)})
+    return lines, rows
+
+
+def curves_svg(curves, path):
+    """Periodic-evaluation success over training steps: one panel per controller, a line per seed."""
+    w, h, ml, mr, mt, mb = 900, 300, 60, 130, 30, 40
+    colours = ["#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#17becf"]
+    xmax = max([1_000_000] + [st for by in curves.values() for ev in by.values() for st, _ in ev])
+    out = [f'<svg xmlns="http://www.w3.org/2000/svg" width="{w}" height="{h * len(curves) + 30}" font-family="sans-serif" font-size="12">',
+           f'<rect width="100%" height="100%" fill="white"/>',
+           f'<text x="{w / 2}" y="18" text-anchor="middle" font-size="14">Periodic evaluation (100 held-out episodes, 1 m) per training seed; '
+           f'made by python3 tools/seeds-table.py</text>']
+    for i, (c, by_seed) in enumerate(curves.items()):
+        top = 30 + i * h
+        pw, ph = w - ml - mr, h - mt - mb
+        x = lambda st: ml + pw * st / xmax
+        y = lambda ok: top + mt + ph * (1 - ok)
+        out.append(f'<text x="{ml}" y="{top + mt - 8}" font-size="13">{c.upper()}</text>')
+        out.append(f'<rect x="{ml}" y="{top + mt}" width="{pw}" height="{ph}" fill="none" stroke="black"/>')
+        for k in range(0, 11, 2):
+            yy = y(k / 10)
+            out.append(f'<line x1="{ml}" x2="{ml + pw}" y1="{yy:.1f}" y2="{yy:.1f}" stroke="#ddd"/>')
+            out.append(f'<text x="{ml - 6}" y="{yy + 4:.1f}" text-anchor="end">{10 * k}%</text>')
+        for k in range(0, xmax + 1, 250_000):
+            xx = x(k)
+            out.append(f'<text x="{xx:.1f}" y="{top + mt + ph + 16}" text-anchor="middle">{k // 1000}k</text>')
+        out.append(f'<text x="{ml + pw / 2}" y="{top + h - 4}" text-anchor="middle">training step</text>')
+        for j, (s, ev) in enumerate(sorted(by_seed.items())):
+            col = colours[j % len(colours)]
+            pts = " ".join(f"{x(st):.1f},{y(ok):.1f}" for st, ok in ev)
+            if pts:
+                out.append(f'<polyline points="{pts}" fill="none" stroke="{col}" stroke-width="1.5"/>')
+            ly = top + mt + 16 * j + 10
+            out.append(f'<line x1="{ml + pw + 10}" x2="{ml + pw + 30}" y1="{ly}" y2="{ly}" stroke="{col}" stroke-width="2"/>')
+            last = f", {ev[-1][0] // 1000}k" if ev else ", none"
+            out.append(f'<text x="{ml + pw + 35}" y="{ly + 4}">seed {s}{last}</text>')
+    out.append("</svg>")
+    with open(path + ".tmp", "w") as f:
+        f.write("\n".join(out) + "\n")
+    os.replace(path + ".tmp", path)
+
+
 def main():
     table1 = "results/table1/summary.json"
     if not os.path.exists(table1):
@@ -132,7 +246,11 @@ def main():
             agg[key] = {"mean": mean, "sd": sd}
         lines.append(f"| {c} | {len(entries)} | {conv} | " + " | ".join(cells) + " |")
         out["over_seeds"].append(agg)
+    curves = {c: {s: evaluations(c, s) for s in seeds_of(c)} for c in ("lb", "mf")}
+    more, out["at_budget"] = budget_table(curves)
+    lines += more
     os.makedirs("results", exist_ok=True)
+    curves_svg(curves, "results/seeds_curves.svg")
     for name, text in (("results/seeds.md", "\n".join(lines) + "\n"), ("results/seeds.json", json.dumps(out, indent=2) + "\n")):
         with open(name + ".tmp", "w") as f:
             f.write(text)

@@ -6,8 +6,11 @@
 #   tools/training-runs.sh start   [SEED]   # resume runs/train-{lb,mf}-s<SEED> (or start them), 1 torch thread each
 #   tools/training-runs.sh status  [SEED]   # steps, episodes, last-100 success, last periodic evaluation
 #   tools/training-runs.sh stop    [SEED]   # SIGTERM: each run checkpoints at its next episode end, then exits
+#   tools/training-runs.sh snapshot [SEED]  # copy each stopped run's small files to results/training (no evaluation)
 #   tools/training-runs.sh stop-at TIME [SEED]  # stop cleanly at TIME (anything `date -d` reads, e.g. 21:00),
-#                                           # from a detached watcher: a safety net before a session ends
+#                                           # then snapshot, from a detached watcher: a safety net before a
+#                                           # session ends (runs/ is git-ignored and a new session's checkout
+#                                           # lacks it: only what is in results/training carries over)
 #   tools/training-runs.sh publish [SEED]   # seed 0: export policies/{lb,mf}.safetensors, snapshot, Table 1 (and of the best checkpoints)
 #                                           # (+ over MAVLink, ablations); seed N: snapshot and
 #                                           # results/seeds/table1-X-sN; both: results/seeds.md
@@ -136,11 +139,22 @@ stop)
         echo "runs/train-$c-s$seed: stopped at step $(python3 -c 'import json,sys; print(json.load(open(sys.argv[1]))["step"])' "runs/train-$c-s$seed/checkpoint.json")"
     done
     ;;
+snapshot)
+    for c in $(runs_of); do
+        run=runs/train-$c-s$seed
+        [[ -f "$run/checkpoint.json" ]] || continue
+        if [[ -n "$(pids_of "$c")" ]]; then
+            echo "$run is still running: not snapshotted" >&2
+            continue
+        fi
+        tools/snapshot-training.sh "$run"
+    done
+    ;;
 stop-at)
     when=$(date -d "$at" +%s) || { echo "cannot read the time '$at'" >&2; exit 2; }
     wait_s=$((when - $(date +%s)))
     ((wait_s > 0)) || { echo "$at is not in the future" >&2; exit 2; }
-    setsid nohup bash -c "sleep $wait_s && exec '$0' stop $seed" >>runs/stop-at.log 2>&1 </dev/null &
+    setsid nohup bash -c "sleep $wait_s && '$0' stop $seed && exec '$0' snapshot $seed" >>runs/stop-at.log 2>&1 </dev/null &
     echo "runs of seed $seed will stop at $(date -d "@$when" '+%F %T') (in ${wait_s} s); log runs/stop-at.log"
     ;;
 publish)

@@ -87,3 +87,52 @@ def test_a_missing_table1_is_a_clear_error(tmp_path):
     r = run(tmp_path)
     assert r.returncode != 0
     assert "results/table1/summary.json is missing" in r.stderr
+
+
+def evals(root, controller, seed, rows):
+    p = root / f"results/training/train-{controller}-s{seed}/eval.csv"
+    p.parent.mkdir(parents=True, exist_ok=True)
+    p.write_text("step,episode,success,mean_steps,mean_reward\n"
+                 + "".join(f"{st},{i},{ok},300.0,0.0\n" for i, (st, ok) in enumerate(rows)))
+
+
+def test_matched_budgets_average_each_seeds_last_window(tmp_path):
+    write(tmp_path, "results/table1/summary.json",
+          summary([("pid", 45.6, 287.1, 3.4), ("lb", 30.0, 300.0, 2.0), ("mf", 50.0, 400.0, 8.0)]))
+    # Seed 0 saw 260k steps, seed 1 only 110k: each evaluation runs at the first episode end after
+    # its 25,000-step multiple.
+    trained(tmp_path, "lb", 0, 260_000)
+    evals(tmp_path, "lb", 0, [(25_000 * k + 113, 0.1 * k) for k in range(1, 11)])
+    trained(tmp_path, "lb", 1, 110_000)
+    evals(tmp_path, "lb", 1, [(25_050, 0.0), (50_020, 0.2), (75_300, 0.2), (100_001, 0.4)])
+    # A variant of seed 0 is not a seed.
+    evals(tmp_path, "lb", "0-legacy", [(100_000, 1.0)])
+    r = run(tmp_path)
+    assert r.returncode == 0, r.stderr
+    out = json.loads((tmp_path / "results/seeds.json").read_text())
+    rows = {(a["controller"], a["budget"]): a for a in out["at_budget"]}
+    at100 = rows[("lb", 100_000)]
+    assert at100["per_seed"]["0"] == pytest.approx(25.0)   # 10, 20, 30, 40 %
+    assert at100["per_seed"]["1"] == pytest.approx(20.0)   # 0, 20, 20, 40 %
+    assert at100["seeds"] == 2 and at100["mean"] == pytest.approx(22.5)
+    assert at100["sd"] == pytest.approx(3.5355, abs=1e-3)
+    at250 = rows[("lb", 250_000)]
+    assert at250["per_seed"] == {"0": pytest.approx(85.0), "1": None}   # 70, 80, 90, 100 %; seed 1 not there yet
+    assert at250["seeds"] == 1 and at250["sd"] is None
+    assert ("lb", 500_000) not in rows and not any(a["controller"] == "mf" for a in out["at_budget"])
+    md = (tmp_path / "results/seeds.md").read_text()
+    assert "| lb | 100,000 | 25.0% | 20.0% | 22.5% +- 3.5 (n=2) |" in md
+    assert "| lb | 250,000 | 85.0% | - | 85.0% (n=1) |" in md
+    svg = (tmp_path / "results/seeds_curves.svg").read_text()
+    assert svg.count("<polyline") == 2 and "seed 1, 100k" in svg
+
+
+def test_a_broken_eval_log_is_a_clear_error(tmp_path):
+    write(tmp_path, "results/table1/summary.json",
+          summary([("pid", 45.6, 287.1, 3.4), ("lb", 30.0, 300.0, 2.0), ("mf", 50.0, 400.0, 8.0)]))
+    trained(tmp_path, "lb", 0, 100_000)
+    p = tmp_path / "results/training/train-lb-s0/eval.csv"
+    p.write_text("step,success\n25000,not-a-number\n")
+    r = run(tmp_path)
+    assert r.returncode != 0
+    assert "train-lb-s0/eval.csv is not a periodic-evaluation log" in r.stderr
