@@ -126,9 +126,12 @@ def budget_table(curves):
         "",
         "## Periodic evaluation at matched training budgets",
         "",
-        f"Success on the periodic evaluation's 100 held-out episodes (1 m, 1000 steps), the mean of a run's",
-        f"evaluations in the last {WINDOW:,} steps up to each budget; mean +- sample sd over the seeds that",
-        "have reached it. Not Table 1's episodes: this compares seeds at equal budgets, unfinished ones included.",
+        "Success on the periodic evaluation's held-out episodes (evaluation area, seed 7, 1 m, 1000 steps),",
+        f"the mean of a run's evaluations in the last {WINDOW:,} steps up to each budget; mean +- sample sd over",
+        "the seeds that have reached it. Not Table 1's episodes: this compares seeds at equal budgets,",
+        "unfinished ones included. Episodes per evaluation (`train.eval_episodes`): "
+        + (", ".join(f"{c} seed {s} {run_field(c, s, 'config.json', 'train', 'eval_episodes') or 'unknown'}"
+                     for c in curves for s in curves[c]) or "no runs") + ".",
         "",
         "| controller | budget | " + " | ".join(f"seed {s}" for s in sorted({s for c in curves for s in curves[c]})) + " | mean +- sd |",
     ]
@@ -158,7 +161,7 @@ def curves_svg(curves, path):
     xmax = max([1_000_000] + [st for by in curves.values() for ev in by.values() for st, _ in ev])
     out = [f'<svg xmlns="http://www.w3.org/2000/svg" width="{w}" height="{h * len(curves) + 30}" font-family="sans-serif" font-size="12">',
            f'<rect width="100%" height="100%" fill="white"/>',
-           f'<text x="{w / 2}" y="18" text-anchor="middle" font-size="14">Periodic evaluation (100 held-out episodes, 1 m) per training seed; '
+           f'<text x="{w / 2}" y="18" text-anchor="middle" font-size="14">Periodic evaluation (held-out episodes of the evaluation area, 1 m) per training seed; '
            f'made by python3 tools/seeds-table.py</text>']
     for i, (c, by_seed) in enumerate(curves.items()):
         top = 30 + i * h
