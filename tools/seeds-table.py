@@ -9,8 +9,8 @@ seed there is none) are over the seeds whose run has finished its protocol (step
 the run's config.json); an unfinished seed is listed with its steps and left out of them.
 
 A second table compares the seeds at matched training budgets, from every run's periodic evaluations
-(results/training/train-<controller>-s<N>/eval.csv: 100 held-out episodes every 25,000 steps, the
-same episodes, seed 7, for every run): at each budget B, a seed's success is the mean of its
+(results/training/train-<controller>-s<N>/eval.csv: held-out episodes every 25,000 steps, seed 7
+for every run, `train.eval_episodes` of them: 100, or 20 in the oldest runs): at each budget B, a seed's success is the mean of its
 evaluations in (B - 100,000, B], so unfinished seeds count up to where they are. The same curves are
 drawn in results/seeds_curves.svg. Runs from the repository root:
 
@@ -122,6 +122,7 @@ def at_budget(evals, steps, budget):
 
 def budget_table(curves):
     """Markdown lines and JSON rows of success at matched budgets, per controller."""
+    all_seeds = sorted({s for c in curves for s in curves[c]})
     lines = [
         "",
         "## Periodic evaluation at matched training budgets",
@@ -133,10 +134,9 @@ def budget_table(curves):
         + (", ".join(f"{c} seed {s} {run_field(c, s, 'config.json', 'train', 'eval_episodes') or 'unknown'}"
                      for c in curves for s in curves[c]) or "no runs") + ".",
         "",
-        "| controller | budget | " + " | ".join(f"seed {s}" for s in sorted({s for c in curves for s in curves[c]})) + " | mean +- sd |",
+        "| controller | budget | " + " | ".join(f"seed {s}" for s in all_seeds) + " | mean +- sd |",
+        "|---|---|" + "---|" * len(all_seeds) + "---|",
     ]
-    all_seeds = sorted({s for c in curves for s in curves[c]})
-    lines.append("|---|---|" + "---|" * len(all_seeds) + "---|")
     rows = []
     for c, by_seed in curves.items():
         for b in BUDGETS:
@@ -160,7 +160,7 @@ def curves_svg(curves, path):
     colours = ["#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#17becf"]
     xmax = max([1_000_000] + [st for by in curves.values() for ev in by.values() for st, _ in ev])
     out = [f'<svg xmlns="http://www.w3.org/2000/svg" width="{w}" height="{h * len(curves) + 30}" font-family="sans-serif" font-size="12">',
-           f'<rect width="100%" height="100%" fill="white"/>',
+           '<rect width="100%" height="100%" fill="white"/>',
            f'<text x="{w / 2}" y="18" text-anchor="middle" font-size="14">Periodic evaluation (held-out episodes of the evaluation area, 1 m) per training seed; '
            f'made by python3 tools/seeds-table.py</text>']
     for i, (c, by_seed) in enumerate(curves.items()):

@@ -69,6 +69,18 @@ runs_of() {
     return 0
 }
 
+# Snapshots runs/train-NAME-sSEED (tools/snapshot-training.sh) where it has a checkpoint and is not
+# running; otherwise fails, saying WHY_NOT where the run is still running.
+snapshot_if_stopped() {
+    local run=runs/train-$1-s$seed
+    [[ -f "$run/checkpoint.json" ]] || return 1
+    if [[ -n "$(pids_of "$1")" ]]; then
+        echo "$run is still running: $2" >&2
+        return 1
+    fi
+    tools/snapshot-training.sh "$run"
+}
+
 case "$cmd" in
 start)
     cargo build --release --features train
@@ -140,15 +152,7 @@ stop)
     done
     ;;
 snapshot)
-    for c in $(runs_of); do
-        run=runs/train-$c-s$seed
-        [[ -f "$run/checkpoint.json" ]] || continue
-        if [[ -n "$(pids_of "$c")" ]]; then
-            echo "$run is still running: not snapshotted" >&2
-            continue
-        fi
-        tools/snapshot-training.sh "$run"
-    done
+    for c in $(runs_of); do snapshot_if_stopped "$c" "not snapshotted" || true; done
     ;;
 stop-at)
     when=$(date -d "$at" +%s) || { echo "cannot read the time '$at'" >&2; exit 2; }
@@ -200,13 +204,8 @@ publish)
     fi
     for v in ${VARIANTS-lb-carry-until-failure}; do
         run=runs/train-$v-s$seed
-        [[ -f "$run/checkpoint.json" ]] || continue
         # An LB variant whose taus carry over from one episode to the next (lb_taus = "${v#lb-}").
-        if [[ -n "$(pids_of "$v")" ]]; then
-            echo "$run is still running: its snapshot and Table 1 row are not refreshed" >&2
-            continue
-        fi
-        tools/snapshot-training.sh "$run"
+        snapshot_if_stopped "$v" "its snapshot and Table 1 row are not refreshed" || continue
         "$bin" eval --controllers lb --policy "lb=results/training/train-$v-s$seed/policy.safetensors" \
             --out "results/table1-$v"
         # From nominal and from the run's own taus, at the 1 m and the 3 m radius.
