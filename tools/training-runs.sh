@@ -70,7 +70,7 @@ runs_of() {
 }
 
 # Snapshots runs/train-NAME-sSEED (tools/snapshot-training.sh) where it has a checkpoint and is not
-# running; otherwise fails, saying WHY_NOT where the run is still running.
+# running; otherwise fails, printing its second argument (why nothing was done) where the run is still running.
 snapshot_if_stopped() {
     local run=runs/train-$1-s$seed
     [[ -f "$run/checkpoint.json" ]] || return 1
