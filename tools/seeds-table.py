@@ -193,6 +193,24 @@ def curves_svg(curves, path):
     os.replace(path + ".tmp", path)
 
 
+def over_seeds(c, entries, only):
+    """The mean +- sample sd row (Markdown, JSON) of controller c over the finished seeds `entries`;
+    `only` names their common convention where the row is one convention's subset of mixed seeds."""
+    convs = sorted({convention(c, s) for s, _ in entries})
+    conv = "-" if not convs else convs[0] if len(convs) == 1 else "mixed: " + ", ".join(convs)
+    if only is not None:
+        conv += " only"
+    agg = {"controller": c, "seeds": [s for s, _ in entries], "sac_actions": conv, "subset": only}
+    cells = []
+    for key, _, fmt in METRICS:
+        vals = [r[key] for _, r in entries]
+        mean = statistics.fmean(vals) if vals else None
+        sd = statistics.stdev(vals) if len(vals) > 1 else None
+        cells.append("-" if mean is None else fmt.format(mean) + ("" if sd is None else " +- " + fmt.format(sd).rstrip("%")))
+        agg[key] = {"mean": mean, "sd": sd}
+    return f"| {c} | {len(entries)} | {conv} | " + " | ".join(cells) + " |", agg
+
+
 def main():
     table1 = "results/table1/summary.json"
     if not os.path.exists(table1):
@@ -210,7 +228,8 @@ def main():
         "Made by `python3 tools/seeds-table.py` from `results/table1` (seed 0) and `results/seeds/`",
         "(seeds 1 and up, written by `tools/training-runs.sh publish SEED`). The same 500 evaluation",
         "episodes for every row. Mean and spread (the sample standard deviation) over the seeds whose",
-        "run has finished its protocol; an unfinished seed is marked and left out of them.",
+        "run has finished its protocol; an unfinished seed is marked and left out of them. Where a",
+        "controller's finished seeds mix SAC action conventions, a row per convention (\"X only\") follows.",
         "",
         "| controller | seed | training steps | SAC actions | " + " | ".join(m[1] for m in METRICS) + " |",
         "|---|---|---|---|" + "---|" * len(METRICS),
@@ -237,18 +256,15 @@ def main():
               "|---|---|---|" + "---|" * len(METRICS)]
     for c in ("lb", "mf"):
         entries = [(s, r) for s, r in rows[c] if finished(c, s)]
-        cells = []
         convs = sorted({convention(c, s) for s, _ in entries})
-        conv = "-" if not convs else convs[0] if len(convs) == 1 else "mixed: " + ", ".join(convs)
-        agg = {"controller": c, "seeds": [s for s, _ in entries], "sac_actions": conv}
-        for key, _, fmt in METRICS:
-            vals = [r[key] for _, r in entries]
-            mean = statistics.fmean(vals) if vals else None
-            sd = statistics.stdev(vals) if len(vals) > 1 else None
-            cells.append("-" if mean is None else fmt.format(mean) + ("" if sd is None else " +- " + fmt.format(sd).rstrip("%")))
-            agg[key] = {"mean": mean, "sd": sd}
-        lines.append(f"| {c} | {len(entries)} | {conv} | " + " | ".join(cells) + " |")
-        out["over_seeds"].append(agg)
+        groups = [(None, entries)]
+        if len(convs) > 1:
+            # Mixed conventions: also each convention's seeds on their own, a consistent comparison.
+            groups += [(v, [(s, r) for s, r in entries if convention(c, s) == v]) for v in convs]
+        for only, group in groups:
+            line, agg = over_seeds(c, group, only)
+            lines.append(line)
+            out["over_seeds"].append(agg)
     curves = {c: {s: evaluations(c, s) for s in seeds_of(c)} for c in ("lb", "mf")}
     more, out["at_budget"] = budget_table(curves)
     lines += more

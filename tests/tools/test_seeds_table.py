@@ -55,7 +55,16 @@ def test_mean_and_sample_spread_over_finished_seeds(tmp_path):
     assert lb["sac_actions"] == "mixed: scaled, unit-box"
     assert lb["success_rate_pct"]["mean"] == pytest.approx(40.0)
     assert lb["success_rate_pct"]["sd"] == pytest.approx(10.0)  # sample sd of 30, 40, 50
+    assert lb["subset"] is None
+    # Mixed conventions: each convention's seeds also on their own.
+    subsets = {a["subset"]: a for a in out["over_seeds"] if a["controller"] == "lb" and a["subset"]}
+    assert sorted(subsets) == ["scaled", "unit-box"]
+    assert subsets["unit-box"]["seeds"] == [1, 2]
+    assert subsets["unit-box"]["success_rate_pct"]["mean"] == pytest.approx(45.0)
+    assert subsets["unit-box"]["success_rate_pct"]["sd"] == pytest.approx(7.0711, abs=1e-3)
+    assert subsets["scaled"]["seeds"] == [0] and subsets["scaled"]["success_rate_pct"]["sd"] is None
     mf = next(a for a in out["over_seeds"] if a["controller"] == "mf")
+    assert [a["subset"] for a in out["over_seeds"] if a["controller"] == "mf"] == [None]   # one convention: no subset rows
     assert mf["seeds"] == [0] and mf["success_rate_pct"]["sd"] is None
     assert mf["sac_actions"] == "unit-box"
     assert mf["success_rate_pct"]["mean"] == pytest.approx(50.0)
@@ -65,6 +74,8 @@ def test_mean_and_sample_spread_over_finished_seeds(tmp_path):
     assert per[("lb", 0)]["finished"]
     md = (tmp_path / "results/seeds.md").read_text()
     assert "| lb | 3 | mixed: scaled, unit-box | 40.0% +- 10.0 |" in md
+    assert "| lb | 2 | unit-box only | 45.0% +- 7.1 |" in md
+    assert "| lb | 1 | scaled only | 30.0% |" in md
     assert "| lb | 0 | 1,000,077 | scaled | 30.0% |" in md
     assert "| lb | 3 | 1,234 (unfinished) | unit-box | 90.0% |" in md
     assert "| mf | 1 | unknown (unfinished) | unknown |" in md
