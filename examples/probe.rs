@@ -17,7 +17,7 @@ fn main() -> Result<()> {
     let every: u32 = arg(2, "20").parse().context("EVERY")?;
     let which = arg(3, "lb");
     let policy = arg(4, &format!("policies/{which}.safetensors"));
-    let scenario = Scenario::paper();
+    let scenario = Scenario::paper_literal();
     let spec = evaluation_episodes(&scenario, Some(index + 1))
         .pop()
         .context("no episode")?;

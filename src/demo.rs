@@ -112,10 +112,10 @@ pub fn run(opts: &DemoOptions) -> Result<FlySummary> {
     ])
     .arg("--tlog")
     .arg(&tlog)
-    // The vehicle's local origin: the paper scenario's mission origin in the lee.
+    // The vehicle's local origin: the scenarios' mission origin in the lee.
     .arg("--start")
     .arg({
-        let o = crate::scenario::Scenario::paper().origin_enu;
+        let o = crate::scenario::Scenario::default().origin_enu;
         format!("{},{},0", o[0], o[1])
     })
     .stdout(Stdio::null());

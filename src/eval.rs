@@ -37,15 +37,51 @@ pub struct EpisodeResult {
     pub outcome: String,
     /// Distance to the target at the end, m.
     pub final_distance_m: f64,
+    /// Closest approach to the target during the episode, m.
+    #[serde(default)]
+    pub closest_m: f64,
+    /// Altitude above the mission origin at the end, m.
+    #[serde(default)]
+    pub final_altitude_m: f64,
     /// The trajectory, when recorded.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub trajectory: Option<Vec<TrajPoint>>,
+}
+
+/// An episode that did not reach its target came "near" it when its closest approach was within this
+/// distance, m (the first curriculum stage's reach radius): the paper's "close to the steady-state but
+/// deviated by the wind gust", as against failing "on the way".
+pub const NEAR_TARGET_M: f64 = 3.0;
+
+/// How an episode ended, in more detail than [`Outcome`]: which side of the altitude band a failure
+/// left, and whether an unsuccessful episode had come near its target first.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Ending {
+    /// Reached.
+    Success,
+    /// Left the band above (`near`: it had come within [`NEAR_TARGET_M`]).
+    Above { near: bool },
+    /// Left the band below.
+    Below { near: bool },
+    /// Cut at the step limit.
+    Truncated { near: bool },
 }
 
 impl EpisodeResult {
     /// Whether the target was reached.
     pub fn success(&self) -> bool {
         self.outcome == "success"
+    }
+
+    /// How it ended; `max_altitude_m` is the band's top (a failure above or below it).
+    pub fn ending(&self, max_altitude_m: f64) -> Ending {
+        let near = self.closest_m <= NEAR_TARGET_M;
+        match self.outcome.as_str() {
+            "success" => Ending::Success,
+            "failure" if self.final_altitude_m > max_altitude_m => Ending::Above { near },
+            "failure" => Ending::Below { near },
+            _ => Ending::Truncated { near },
+        }
     }
 }
 
@@ -71,6 +107,7 @@ pub fn run_episode(
     let mut obs = backend.reset(start, spec.gust_seed)?;
     policy.reset(&obs, spec.target);
     let mut d_prev = distance(&obs, spec.target);
+    let mut closest = d_prev;
     let mut total = 0.0;
     let mut positive = 0;
     let mut steps = 0;
@@ -89,6 +126,7 @@ pub fn run_episode(
         let d = distance(&obs, spec.target);
         let (r, o) = reward(d_prev, d, obs.pos[2], d_reached, &task.reward);
         d_prev = d;
+        closest = closest.min(d);
         total += r;
         positive += u32::from(r > 0.0);
         outcome = if o == Outcome::Running && steps >= max_steps {
@@ -117,6 +155,8 @@ pub fn run_episode(
         }
         .to_owned(),
         final_distance_m: d_prev,
+        closest_m: closest,
+        final_altitude_m: obs.pos[2],
         trajectory: traj,
     })
 }
@@ -363,19 +403,22 @@ pub fn altitude_table(results: &[(&str, &[EpisodeResult])], z_lo: f64, z_hi: f64
     s
 }
 
-/// How the episodes ended, one row per controller, as Markdown: reached, left the altitude band
-/// (failure), or cut at the step limit.
-pub fn outcome_table(results: &[(&str, &[EpisodeResult])]) -> String {
+/// How the episodes ended, one row per controller, as Markdown: reached; left the altitude band
+/// above or below; cut at the step limit; each unsuccessful kind split into "near" (the episode had
+/// come within [`NEAR_TARGET_M`] of its target) and "on the way". `max_altitude_m`: the band's top.
+pub fn outcome_table(results: &[(&str, &[EpisodeResult])], max_altitude_m: f64) -> String {
     let mut s = String::from(
-        "| controller | success | failure (left the altitude band) | truncated (step limit) |\n|---|---|---|---|\n",
+        "| controller | success | above the band: near / on the way | below the band: near / on the way | truncated: near / on the way |\n|---|---|---|---|---|\n",
     );
     for (c, rs) in results {
-        let n = |o: &str| rs.iter().filter(|r| r.outcome == o).count();
+        let n = |e: Ending| rs.iter().filter(|r| r.ending(max_altitude_m) == e).count();
+        let pair = |f: fn(bool) -> Ending| format!("{} / {}", n(f(true)), n(f(false)));
         s.push_str(&format!(
-            "| {c} | {} | {} | {} |\n",
-            n("success"),
-            n("failure"),
-            n("truncated")
+            "| {c} | {} | {} | {} | {} |\n",
+            n(Ending::Success),
+            pair(|near| Ending::Above { near }),
+            pair(|near| Ending::Below { near }),
+            pair(|near| Ending::Truncated { near }),
         ));
     }
     s
@@ -384,12 +427,12 @@ pub fn outcome_table(results: &[(&str, &[EpisodeResult])]) -> String {
 /// Writes `results` as CSV (one row per episode), atomically.
 pub fn write_csv(path: &Path, controller: &str, results: &[EpisodeResult]) -> Result<()> {
     let mut s = String::from(
-        "controller,episode,target_x_m,target_y_m,target_z_m,target_distance_m,steps,total_reward,positive_steps,outcome,final_distance_m\n",
+        "controller,episode,target_x_m,target_y_m,target_z_m,target_distance_m,steps,total_reward,positive_steps,outcome,final_distance_m,closest_m,final_altitude_m\n",
     );
     for r in results {
         let dist = r.target.iter().map(|v| v * v).sum::<f64>().sqrt();
         s.push_str(&format!(
-            "{controller},{},{:.4},{:.4},{:.4},{:.4},{},{:.4},{},{},{:.4}\n",
+            "{controller},{},{:.4},{:.4},{:.4},{:.4},{},{:.4},{},{},{:.4},{:.4},{:.4}\n",
             r.index,
             r.target[0],
             r.target[1],
@@ -399,7 +442,9 @@ pub fn write_csv(path: &Path, controller: &str, results: &[EpisodeResult]) -> Re
             r.total_reward,
             r.positive_steps,
             r.outcome,
-            r.final_distance_m
+            r.final_distance_m,
+            r.closest_m,
+            r.final_altitude_m
         ));
     }
     crate::simulate::write_atomic(path, s.as_bytes())
@@ -428,6 +473,8 @@ mod tests {
             positive_steps: 0,
             outcome: outcome.to_owned(),
             final_distance_m: 0.0,
+            closest_m: 10.0,
+            final_altitude_m: z,
             trajectory: None,
         }
     }
@@ -453,7 +500,7 @@ mod tests {
 
     #[test]
     fn a_sequential_policy_is_refused_on_several_threads_and_runs_in_order_on_one() {
-        let scenario = Scenario::paper();
+        let scenario = Scenario::paper_literal();
         let episodes = evaluation_episodes(&scenario, Some(3));
         let make = || Ok((crate::env::InProcess::new(&scenario)?, Sequential));
         let e = run_parallel(&episodes, &scenario, 2, |_| false, make, || {}).unwrap_err();
@@ -507,10 +554,25 @@ mod tests {
         );
         assert!(lines[3].contains("| 100.0% (1/1) | 0.0% (0/0) |"));
         assert!(altitude_table(&[], 2.0, 20.0).is_empty());
-        let t = outcome_table(&[("pid", &pid), ("lb", &lb)]);
+        let t = outcome_table(&[("pid", &pid), ("lb", &lb)], 20.0);
         assert!(
-            t.contains("| pid | 1 | 1 | 0 |") && t.contains("| lb | 2 | 0 | 0 |"),
+            t.contains("| pid | 1 | 0 / 0 | 0 / 1 | 0 / 0 |") && t.contains("| lb | 2 | 0 / 0 |"),
             "{t}"
         );
+    }
+
+    #[test]
+    fn endings_tell_the_side_of_the_band_and_near_from_on_the_way() {
+        let mut r = result(15.0, "failure");
+        r.final_altitude_m = 20.3;
+        assert_eq!(r.ending(20.0), Ending::Above { near: false });
+        r.closest_m = NEAR_TARGET_M;
+        assert_eq!(r.ending(20.0), Ending::Above { near: true });
+        r.final_altitude_m = 0.1;
+        assert_eq!(r.ending(20.0), Ending::Below { near: true });
+        let mut t = result(5.0, "truncated");
+        t.closest_m = 1.2;
+        assert_eq!(t.ending(20.0), Ending::Truncated { near: true });
+        assert_eq!(result(5.0, "success").ending(20.0), Ending::Success);
     }
 }

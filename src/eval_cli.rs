@@ -19,6 +19,8 @@ pub struct EvalOptions {
     pub controllers: Vec<ControllerChoice>,
     /// Scenario name or file.
     pub scenario: String,
+    /// Fly the scenario with every wind source off.
+    pub calm: bool,
     /// Episodes (default: the scenario's).
     pub episodes: Option<usize>,
     /// Episode-set seed (default: the scenario's).
@@ -102,7 +104,7 @@ pub fn evaluate(
 ) -> Result<Vec<EpisodeResult>> {
     let (mut threads, over_mavlink, bar) = (runner.threads, runner.over_mavlink, runner.bar);
     // Fail early (and once) on a missing policy file.
-    if policy::build(choice, policy_file, &scenario.limits)?.sequential() && threads > 1 {
+    if policy::build(choice, policy_file, scenario)?.sequential() && threads > 1 {
         tracing::info!(
             controller = choice.name(),
             "this policy carries its taus from one episode to the next: evaluating in order on one thread"
@@ -119,7 +121,7 @@ pub fn evaluate(
             || {
                 Ok((
                     InProcess::new(scenario)?,
-                    Boxed(policy::build(choice, policy_file, &scenario.limits)?),
+                    Boxed(policy::build(choice, policy_file, scenario)?),
                 ))
             },
             progress,
@@ -148,7 +150,7 @@ pub fn evaluate(
             }
             Ok((
                 backend,
-                Boxed(policy::build(choice, policy_file, &scenario.limits)?),
+                Boxed(policy::build(choice, policy_file, scenario)?),
             ))
         },
         progress,
@@ -195,6 +197,9 @@ pub fn spawn_lockstep(
 /// Runs `gustpilot eval`.
 pub fn run(opts: EvalOptions) -> Result<()> {
     let mut scenario = Scenario::load(&opts.scenario)?;
+    if opts.calm {
+        scenario = scenario.calm_twin();
+    }
     if let Some(s) = opts.seed {
         scenario.eval_seed = s;
     }
@@ -242,9 +247,10 @@ pub fn run(opts: EvalOptions) -> Result<()> {
         .map(|(c, rs)| (c.name(), rs.as_slice()))
         .collect();
     let table = format!(
-        "{}\nHow the episodes ended:\n\n{}\nSuccess by target altitude:\n\n{}",
+        "{}\nHow the episodes ended (near: the episode came within {} m of its target first):\n\n{}\nSuccess by target altitude:\n\n{}",
         eval::table(&summaries),
-        eval::outcome_table(&per_controller),
+        eval::NEAR_TARGET_M,
+        eval::outcome_table(&per_controller, scenario.task.reward.max_altitude_m),
         eval::altitude_table(&per_controller, area.z_lo, area.z_hi)
     );
     let json = serde_json::json!({

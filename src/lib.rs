@@ -20,6 +20,7 @@ pub mod eval_cli;
 pub mod fly;
 pub mod nn;
 pub mod plot;
+pub mod pole_search;
 pub mod policy;
 #[cfg(feature = "train")]
 pub mod sac;

@@ -46,6 +46,9 @@ enum Cmd {
     /// 1,000,000 steps, reach radius 3 -> 2 -> 1 m). Checkpoints, CSV logs and the training curve go
     /// to --out; --resume continues a stopped run. Needs the `train` feature (libtorch).
     Train(TrainArgs),
+    /// The best constant poles of a scenario (grid search on its search episodes, never Table 1's):
+    /// what `pid-best` and `lb-script` fly once written into the scenario's `[baselines] best_taus`.
+    PoleSearch(PoleSearchArgs),
     /// Write the policy file `fly` and `eval` load from a training run (its last checkpoint, or with
     /// --best its best periodic evaluation).
     Export(ExportArgs),
@@ -65,8 +68,7 @@ struct TrainArgs {
     /// Training settings (TOML; see config/train.example.toml). Flags override it.
     #[arg(long)]
     config: Option<PathBuf>,
-    /// Scenario: paper, field-only, calm, or a TOML file.
-    #[arg(long, default_value = "paper")]
+    #[arg(long, default_value = "lee-gust", help = gustpilot::scenario::scenario_help())]
     scenario: String,
     /// Torch threads (default 2).
     #[arg(long)]
@@ -273,8 +275,9 @@ struct FlyArgs {
     /// The vehicle runs --lockstep: every setpoint is one step.
     #[arg(long)]
     lockstep: bool,
-    /// Scenario for the controller's model and limits: paper, field-only, calm, or a TOML file.
-    #[arg(long, default_value = "paper")]
+    /// The scenario whose controller limits and baseline poles the controller uses (a preset or a TOML
+    /// file; see `gustpilot eval --help` for the presets).
+    #[arg(long, default_value = "lee-gust")]
     scenario: String,
     /// Reach radius, metres.
     #[arg(long, default_value_t = 1.0)]
@@ -295,12 +298,15 @@ struct FlyArgs {
 
 #[derive(clap::Args)]
 struct EvalArgs {
-    /// Controllers, comma-separated: pid, lb, mf.
+    /// Controllers, comma-separated: pid (nominal poles), pid-best (the scenario's best constant poles),
+    /// lb-script (the scripted tau schedule towards them), lb, mf.
     #[arg(long, value_enum, value_delimiter = ',', default_value = "pid")]
     controllers: Vec<gustpilot::policy::ControllerChoice>,
-    /// Scenario: paper, field-only, calm, or a TOML file.
-    #[arg(long, default_value = "paper")]
+    #[arg(long, default_value = "lee-gust", help = gustpilot::scenario::scenario_help())]
     scenario: String,
+    /// Fly the scenario with every wind source off (field, gusts, turbulence): the calm-air twin.
+    #[arg(long)]
+    calm: bool,
     /// Number of episodes (default: the scenario's, 500).
     #[arg(long)]
     episodes: Option<usize>,
@@ -319,6 +325,51 @@ struct EvalArgs {
     /// Output folder for summary.json, episodes.csv and the plots.
     #[arg(long, default_value = "runs/eval")]
     out: PathBuf,
+}
+
+#[derive(clap::Args)]
+struct PoleSearchArgs {
+    #[arg(long, default_value = "lee-gust", help = gustpilot::scenario::scenario_help())]
+    scenario: String,
+    /// Worker threads.
+    #[arg(long, default_value_t = 2)]
+    threads: usize,
+    /// Output folder for search.md (the report) and baselines.toml (the lines for the scenario).
+    #[arg(long, default_value = "runs/pole-search")]
+    out: PathBuf,
+}
+
+fn pole_search(args: PoleSearchArgs) -> Result<()> {
+    use gustpilot::pole_search;
+    let scenario = gustpilot::scenario::Scenario::load(&args.scenario)?;
+    let total = (pole_search::triples().len() * pole_search::Stage::ORDER.len()) as u64;
+    let bar = indicatif::ProgressBar::new(total);
+    bar.set_style(
+        indicatif::ProgressStyle::with_template(
+            "pole search [{bar:40}] {pos}/{len} candidates {elapsed} (eta {eta})",
+        )
+        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
+        .progress_chars("=> "),
+    );
+    let report = pole_search::search(&scenario, args.threads, |done, _| {
+        bar.set_position(done as u64)
+    })?;
+    bar.finish();
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("creating {}", args.out.display()))?;
+    let command = format!("gustpilot pole-search --scenario {}", args.scenario);
+    let md = report.markdown(&scenario, &command);
+    gustpilot::simulate::write_atomic(&args.out.join("search.md"), md.as_bytes())?;
+    let toml_lines = format!(
+        "# gustpilot pole-search --scenario {}: {}\n[baselines]\nbest_taus = {:?}\n",
+        args.scenario,
+        pole_search::describe(&report.best.taus),
+        report.best.taus
+    );
+    gustpilot::simulate::write_atomic(&args.out.join("baselines.toml"), toml_lines.as_bytes())?;
+    println!("{md}");
+    println!("wrote {}", args.out.display());
+    Ok(())
 }
 
 #[derive(clap::Args)]
@@ -577,8 +628,7 @@ fn sim_vehicle(args: SimArgs) -> Result<()> {
 fn fly(args: FlyArgs) -> Result<(), gustpilot::fly::FlyError> {
     use gustpilot::fly::{self, FlyOptions};
     let scenario = gustpilot::scenario::Scenario::load(&args.scenario)?;
-    let mut policy =
-        gustpilot::policy::build(args.controller, args.policy.as_deref(), &scenario.limits)?;
+    let mut policy = gustpilot::policy::build(args.controller, args.policy.as_deref(), &scenario)?;
     if args.target.is_empty() && !args.mission {
         return Err(anyhow::anyhow!("give --target X,Y,Z (one or more) or --mission").into());
     }
@@ -633,6 +683,7 @@ impl From<EvalArgs> for gustpilot::eval_cli::EvalOptions {
         Self {
             controllers: a.controllers,
             scenario: a.scenario,
+            calm: a.calm,
             episodes: a.episodes,
             seed: a.seed,
             threads: a.threads,
@@ -707,6 +758,7 @@ fn main() -> ExitCode {
         Cmd::Demo(args) => demo(args),
         Cmd::Train(args) => train(args),
         Cmd::Export(args) => export(args),
+        Cmd::PoleSearch(args) => pole_search(args),
         Cmd::Fly(args) => {
             return match fly(args) {
                 Ok(()) => ExitCode::SUCCESS,

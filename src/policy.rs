@@ -39,8 +39,11 @@ fn error(obs: &VehicleObs, target: [f64; 3]) -> [f64; 3] {
     ]
 }
 
-/// The PID with the paper's nominal ("fixed") poles.
+/// The PID with constant poles: the paper's nominal ("fixed") ones, or the best constant ones of a
+/// scenario's pole search (`pid-best`).
 pub struct FixedPid {
+    name: &'static str,
+    taus: [f64; 9],
     pid: PolePlacementPid,
     limits: ControlLimits,
 }
@@ -48,16 +51,88 @@ pub struct FixedPid {
 impl FixedPid {
     /// With the paper's nominal taus (1, 2.5, 0.875) on every axis.
     pub fn new(limits: &ControlLimits) -> Self {
+        let pid = PolePlacementPid::nominal();
         Self {
-            pid: PolePlacementPid::nominal(),
+            name: ControllerChoice::Pid.name(),
+            taus: pid.taus(),
+            pid,
             limits: limits.clone(),
         }
+    }
+
+    /// With constant `taus` (`[roll.., pitch.., thrust..]`, s), reported as `name`.
+    ///
+    /// # Errors
+    /// On a tau outside `[TAU_MIN, TAU_MAX]`.
+    pub fn with_taus(name: &'static str, taus: &[f64; 9], limits: &ControlLimits) -> Result<Self> {
+        let pid = PolePlacementPid::with_taus(taus)?;
+        Ok(Self {
+            name,
+            taus: pid.taus(),
+            pid,
+            limits: limits.clone(),
+        })
     }
 }
 
 impl Policy for FixedPid {
     fn name(&self) -> &str {
-        "pid"
+        self.name
+    }
+
+    fn reset(&mut self, _first: &VehicleObs, _target: [f64; 3]) {
+        self.pid.reset();
+        // Valid by construction: the same taus were accepted when this was built.
+        if let Ok(pid) = PolePlacementPid::with_taus(&self.taus) {
+            self.pid = pid;
+        }
+    }
+
+    fn act(&mut self, obs: &VehicleObs, target: [f64; 3], dt_s: f64) -> LowLevel {
+        self.pid
+            .step(
+                error(obs, target),
+                obs.vel,
+                obs.euler[2],
+                dt_s,
+                &self.limits,
+            )
+            .0
+    }
+}
+
+/// The scripted tau schedule (`lb-script`): the learning-based controller's PID whose taus start every
+/// episode at the nominal poles and move, open loop, at the LB action's limit ([`MAX_INCREMENT`] per
+/// step) towards `target` taus, then stay there. What a learned pole schedule must beat.
+pub struct ScriptedTaus {
+    target: [f64; 9],
+    pid: PolePlacementPid,
+    limits: ControlLimits,
+}
+
+impl ScriptedTaus {
+    /// Towards `target` (`[roll.., pitch.., thrust..]`, s; each axis sorted descending on use).
+    ///
+    /// # Errors
+    /// On a tau outside `[TAU_MIN, TAU_MAX]`.
+    pub fn new(target: &[f64; 9], limits: &ControlLimits) -> Result<Self> {
+        let sorted = PolePlacementPid::with_taus(target)?.taus();
+        Ok(Self {
+            target: sorted,
+            pid: PolePlacementPid::nominal(),
+            limits: limits.clone(),
+        })
+    }
+
+    /// The taus now.
+    pub fn taus(&self) -> [f64; 9] {
+        self.pid.taus()
+    }
+}
+
+impl Policy for ScriptedTaus {
+    fn name(&self) -> &str {
+        ControllerChoice::LbScript.name()
     }
 
     fn reset(&mut self, _first: &VehicleObs, _target: [f64; 3]) {
@@ -65,6 +140,10 @@ impl Policy for FixedPid {
     }
 
     fn act(&mut self, obs: &VehicleObs, target: [f64; 3], dt_s: f64) -> LowLevel {
+        // The increments an LB action would carry, applied before the PID step as LbAgent does.
+        let now = self.pid.taus();
+        let inc: [f64; 9] = std::array::from_fn(|i| self.target[i] - now[i]);
+        self.pid.apply_increments(&inc);
         self.pid
             .step(
                 error(obs, target),
@@ -490,10 +569,16 @@ impl<A: Agent> Policy for Learned<A> {
 #[derive(
     Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum, serde::Serialize, serde::Deserialize,
 )]
-#[serde(rename_all = "lowercase")]
+#[serde(rename_all = "kebab-case")]
 pub enum ControllerChoice {
-    /// The fixed-pole PID.
+    /// The fixed-pole PID (the paper's nominal poles).
     Pid,
+    /// The PID with the scenario's best constant poles (`[baselines] best_taus`, found by
+    /// `gustpilot pole-search`).
+    PidBest,
+    /// The scripted tau schedule: from the nominal poles towards the best constant ones at the LB
+    /// action's limit, every episode.
+    LbScript,
     /// Learning-based: SAC tunes the PID's poles.
     Lb,
     /// Model-free: SAC flies roll, pitch and thrust.
@@ -501,21 +586,28 @@ pub enum ControllerChoice {
 }
 
 impl ControllerChoice {
-    /// The name used in reports and file names.
+    /// The name used in reports, file names and on the command line.
     pub fn name(self) -> &'static str {
         match self {
             ControllerChoice::Pid => "pid",
+            ControllerChoice::PidBest => "pid-best",
+            ControllerChoice::LbScript => "lb-script",
             ControllerChoice::Lb => "lb",
             ControllerChoice::Mf => "mf",
         }
     }
 
+    /// Whether SAC trains it (LB, MF); the others are scripted.
+    pub fn learned(self) -> bool {
+        matches!(self, ControllerChoice::Lb | ControllerChoice::Mf)
+    }
+
     /// The shipped policy file of a learned controller.
     pub fn default_policy_path(self) -> Option<&'static str> {
         match self {
-            ControllerChoice::Pid => None,
             ControllerChoice::Lb => Some("policies/lb.safetensors"),
             ControllerChoice::Mf => Some("policies/mf.safetensors"),
+            _ => None,
         }
     }
 }
@@ -532,12 +624,15 @@ fn shipped_policy(relative: &str) -> PathBuf {
     if built.exists() { built } else { here }
 }
 
-/// Builds a controller; learned ones load `policy` (or their shipped file).
+/// Builds a controller for `scenario` (its limits for that controller, its baselines' poles); learned
+/// ones load `policy` (or their shipped file).
 pub fn build(
     choice: ControllerChoice,
     policy: Option<&Path>,
-    limits: &ControlLimits,
+    scenario: &crate::scenario::Scenario,
 ) -> Result<Box<dyn Policy>> {
+    let limits = scenario.limits_for(choice);
+    let best = &scenario.baselines.best_taus;
     let load = || -> Result<PolicyNet> {
         let path = match (policy, choice.default_policy_path()) {
             (Some(p), _) => p.to_path_buf(),
@@ -554,6 +649,8 @@ pub fn build(
     };
     Ok(match choice {
         ControllerChoice::Pid => Box::new(FixedPid::new(limits)),
+        ControllerChoice::PidBest => Box::new(FixedPid::with_taus(choice.name(), best, limits)?),
+        ControllerChoice::LbScript => Box::new(ScriptedTaus::new(best, limits)?),
         ControllerChoice::Lb => Box::new(LearningBased::new(load()?, limits)?),
         ControllerChoice::Mf => Box::new(ModelFree::new(load()?, limits)?),
     })

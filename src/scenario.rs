@@ -1,14 +1,50 @@
-//! Scenarios: where the mission happens in the wind, which wind, which limits. TOML through serde,
-//! with the paper's defaults in code (see `config/scenario.paper.toml`).
+//! Scenarios: where the mission happens in the wind, which wind, which limits, which baselines. TOML
+//! through serde, with the presets in code (`config/scenario.lee-gust.toml` and
+//! `config/scenario.paper-literal.toml` write them out). docs/scenario.md sets every choice the paper
+//! leaves open beside the paper's words.
 
 use std::path::Path;
 
-use anyhow::{Context, Result};
-use gustpilot_sim::{FieldSource, RandomGustConfig, SimConfig};
+use anyhow::{Context, Result, bail};
+use gustpilot_sim::{DrydenConfig, FieldSource, RandomGustConfig, SimConfig};
 use serde::{Deserialize, Serialize};
 
-use crate::control::ControlLimits;
+use crate::control::{ControlLimits, NOMINAL_TAUS};
 use crate::task::TaskConfig;
+
+/// The scripted baselines every evaluation can show beside a learned controller.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Baselines {
+    /// The best constant poles (`[roll tau1..3, pitch tau1..3, thrust tau1..3]`, s) that
+    /// `gustpilot pole-search` found on the search episodes: `pid-best` flies them, `lb-script` moves
+    /// the nominal poles towards them.
+    pub best_taus: [f64; 9],
+    /// Seed of the search's episode set (drawn like the evaluation's, never Table 1's own seed).
+    pub search_seed: u64,
+    /// Episodes in the search's set.
+    pub search_episodes: usize,
+}
+
+impl Default for Baselines {
+    fn default() -> Self {
+        Self {
+            best_taus: [
+                NOMINAL_TAUS[0],
+                NOMINAL_TAUS[1],
+                NOMINAL_TAUS[2],
+                NOMINAL_TAUS[0],
+                NOMINAL_TAUS[1],
+                NOMINAL_TAUS[2],
+                NOMINAL_TAUS[0],
+                NOMINAL_TAUS[1],
+                NOMINAL_TAUS[2],
+            ],
+            search_seed: 2023,
+            search_episodes: 200,
+        }
+    }
+}
 
 /// A scenario.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -19,19 +55,93 @@ pub struct Scenario {
     /// The mission origin in the simulator's ENU world, m (on flat ground: z = 0). Episodes start
     /// `task.start_altitude_m` above it; targets are relative to it.
     pub origin_enu: [f64; 3],
-    /// The simulator: airframe, physics, wind field, gusts.
+    /// The simulator: airframe, physics, wind field, gusts, turbulence.
     pub sim: SimConfig,
-    /// The controllers' vehicle model and action limits.
+    /// The model-based controllers' (PID and LB) vehicle model and limits: tilt, thrust box,
+    /// integrator. The paper states none of these for them.
     pub limits: ControlLimits,
+    /// The model-free controller's action box: roll, pitch in `+-max_tilt_rad`, thrust in
+    /// `[m (g - max_descent), m (g + max_extra)]` (the paper's `[m g, m (g + 3)]`, +-pi/6 in every
+    /// preset). `anti_windup` means nothing here.
+    pub mf_limits: ControlLimits,
     /// The task: protocol lengths, reward, target areas.
     pub task: TaskConfig,
+    /// The scripted baselines' poles and the search that found them.
+    pub baselines: Baselines,
     /// Seed of the evaluation episode set (the same episodes for every controller).
     pub eval_seed: u64,
     /// Episodes in the evaluation protocol.
     pub eval_episodes: usize,
 }
 
-/// The gust ranges of the "paper" scenario (see docs/scenario.md for how they were chosen).
+/// The built-in scenarios.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Preset {
+    /// The default: a vertical loop that works in calm air (thrust down to `m (g - 3)`, conditional
+    /// integration), and wind that defeats the fixed-pole PID: the hemicyl field, Dryden turbulence
+    /// and RotorS-style gusts in 3-D.
+    #[default]
+    LeeGust,
+    /// The paper's words taken literally where they are given and the project's first guesses where
+    /// they are not (thrust floor `T >= m g` for every controller, plain integral, horizontal step
+    /// gusts of 2-6 N): the scenario of the results measured before the presets existed.
+    PaperLiteral,
+}
+
+impl Preset {
+    /// Every preset, the default first.
+    pub const ALL: [Preset; 2] = [Preset::LeeGust, Preset::PaperLiteral];
+
+    /// The name `--scenario` takes.
+    pub fn name(self) -> &'static str {
+        match self {
+            Preset::LeeGust => "lee-gust",
+            Preset::PaperLiteral => "paper-literal",
+        }
+    }
+
+    /// One line for `--help`.
+    pub fn about(self) -> &'static str {
+        match self {
+            Preset::LeeGust => {
+                "default: sane vertical loop; hemicyl field, Dryden turbulence, 3-D gusts"
+            }
+            Preset::PaperLiteral => {
+                "the first reading: T >= m g, no anti-windup, horizontal 2-6 N gusts"
+            }
+        }
+    }
+
+    /// A preset by name; `paper`, the name `paper-literal` had before the presets, is accepted too (run
+    /// folders written then record it).
+    pub fn from_name(name: &str) -> Option<Self> {
+        match name {
+            "lee-gust" => Some(Preset::LeeGust),
+            "paper-literal" | "paper" => Some(Preset::PaperLiteral),
+            _ => None,
+        }
+    }
+
+    /// The scenario.
+    pub fn scenario(self) -> Scenario {
+        match self {
+            Preset::LeeGust => Scenario::lee_gust(),
+            Preset::PaperLiteral => Scenario::paper_literal(),
+        }
+    }
+}
+
+/// `--help` text of a `--scenario` option: the presets, the default, files.
+pub fn scenario_help() -> String {
+    let mut s = String::from("Scenario: a preset or a TOML file (docs/scenario.md). Presets:");
+    for p in Preset::ALL {
+        s.push_str(&format!(" `{}` ({})", p.name(), p.about()));
+        s.push(if p == Preset::PaperLiteral { '.' } else { ';' });
+    }
+    s
+}
+
+/// The gust ranges of the `paper-literal` scenario (see docs/scenario.md for how they were chosen).
 pub fn paper_gusts() -> RandomGustConfig {
     RandomGustConfig {
         first_start_s: [2.0, 10.0],
@@ -43,73 +153,168 @@ pub fn paper_gusts() -> RandomGustConfig {
     }
 }
 
+/// The 3-D gusts of the `lee-gust` scenario: RotorS's gust (a force along a 3-D direction for a
+/// duration) as a seeded schedule; the ranges are calibrated in docs/scenario.md.
+pub fn lee_gusts() -> RandomGustConfig {
+    RandomGustConfig {
+        first_start_s: [4.0, 12.0],
+        gap_s: [1.0, 4.0],
+        duration_s: [1.0, 4.0],
+        force_n: [5.0, 12.0],
+        azimuth_deg: [0.0, 360.0],
+        elevation_deg: Some([-90.0, 90.0]),
+        ..Default::default()
+    }
+}
+
 impl Default for Scenario {
     fn default() -> Self {
-        Self::paper()
+        Preset::default().scenario()
     }
 }
 
 impl Scenario {
-    /// The default: origin on flat ground in the hemicyl ridge's lee at x = 250 m (the training area,
-    /// 5-20 m around it, lies in x = 230..270; the evaluation area reaches x = 200..300, from the
-    /// downdraft behind the ridge to the steadier flow further out); wind field and gusts on.
-    pub fn paper() -> Self {
+    /// `paper-literal`: origin on flat ground in the hemicyl ridge's lee at x = 250 m (the training
+    /// area, 5-20 m around it, lies in x = 230..270; the evaluation area reaches x = 200..300, from the
+    /// downdraft behind the ridge to the steadier flow further out); wind field and horizontal step
+    /// gusts on; every controller within the paper's `[m g, m (g + 3)]` and +-pi/6, no anti-windup.
+    pub fn paper_literal() -> Self {
         let mut sim = SimConfig::default();
         sim.wind.field = Some(FieldSource::Hemicyl);
         sim.wind.random_gusts = Some(paper_gusts());
         Self {
-            name: "paper".to_owned(),
+            name: Preset::PaperLiteral.name().to_owned(),
             origin_enu: [250.0, 0.0, 0.0],
             sim,
             limits: ControlLimits::default(),
+            mf_limits: ControlLimits::default(),
             task: TaskConfig::default(),
+            baselines: Baselines {
+                best_taus: [3.0, 3.0, 0.1, 3.0, 3.0, 0.1, 3.0, 3.0, 0.1],
+                ..Baselines::default()
+            },
             eval_seed: 2022,
             eval_episodes: 500,
         }
     }
 
-    /// The paper scenario without gusts (the wind field only).
-    pub fn field_only() -> Self {
-        let mut s = Self::paper();
-        s.name = "field-only".to_owned();
-        s.sim.wind.random_gusts = None;
+    /// `lee-gust`, the default: the same mission, field and task as `paper-literal`; the model-based
+    /// controllers may command thrust down to `m (g - 3)` (as far below hover as the paper's box
+    /// reaches above it) and integrate conditionally; Dryden turbulence and the 3-D gusts of
+    /// [`lee_gusts`] on top of the field. The model-free action box stays the paper's.
+    pub fn lee_gust() -> Self {
+        let mut s = Self::paper_literal();
+        s.name = Preset::LeeGust.name().to_owned();
+        s.limits.max_descent_accel_m_s2 = 3.0;
+        s.limits.anti_windup = true;
+        s.sim.wind.random_gusts = Some(lee_gusts());
+        s.sim.wind.dryden = Some(DrydenConfig::default());
+        s.baselines = Baselines {
+            best_taus: [3.0, 3.0, 0.1, 3.0, 3.0, 0.1, 3.0, 3.0, 0.1],
+            ..Baselines::default()
+        };
         s
     }
 
-    /// The paper scenario in calm air.
-    pub fn calm() -> Self {
-        let mut s = Self::paper();
-        s.name = "calm".to_owned();
-        s.sim.wind.random_gusts = None;
-        s.sim.wind.field = None;
+    /// The same scenario with every wind source off (no field, no constant wind, no gusts, no
+    /// turbulence): `eval --calm`. The name gets ` (calm)`.
+    pub fn calm_twin(&self) -> Self {
+        let mut s = self.clone();
+        s.name = format!("{} (calm)", self.name);
+        s.sim.wind = self.sim.wind.calm();
         s
     }
 
-    /// A built-in scenario by name: "paper", "field-only", "calm".
-    pub fn builtin(name: &str) -> Option<Self> {
-        match name {
-            "paper" => Some(Self::paper()),
-            "field-only" => Some(Self::field_only()),
-            "calm" => Some(Self::calm()),
-            _ => None,
+    /// The limits a controller flies with: the model-free box for MF, the model-based limits for the
+    /// rest.
+    pub fn limits_for(&self, choice: crate::policy::ControllerChoice) -> &ControlLimits {
+        match choice {
+            crate::policy::ControllerChoice::Mf => &self.mf_limits,
+            _ => &self.limits,
         }
     }
 
-    /// A built-in name, or a TOML file.
+    /// Checks the parts that have their own validation.
+    ///
+    /// # Errors
+    /// Naming the first bad field.
+    pub fn validate(&self) -> Result<()> {
+        self.sim.validate().context("[sim]")?;
+        self.limits.validate().context("[limits]")?;
+        self.mf_limits.validate().context("[mf_limits]")?;
+        crate::control::PolePlacementPid::with_taus(&self.baselines.best_taus)
+            .context("[baselines] best_taus")?;
+        if self.baselines.search_episodes == 0 {
+            bail!("[baselines] search_episodes must be at least 1");
+        }
+        if self.baselines.search_seed == self.eval_seed {
+            bail!(
+                "[baselines] search_seed {} is the evaluation's own seed: the pole search must not \
+                 tune on the episodes it is judged on",
+                self.eval_seed
+            );
+        }
+        Ok(())
+    }
+
+    /// Parses a scenario file: `base = "PRESET"` (default: the default preset) and the tables that
+    /// change it, merged key by key over the preset (a file can change or add settings; it cannot
+    /// remove a wind source the base has: use `--calm` or another base for that).
+    ///
+    /// # Errors
+    /// On TOML errors, unknown keys, an unknown base and invalid values.
+    pub fn from_toml(text: &str) -> Result<Self> {
+        let mut file: toml::Table = toml::from_str(text).context("not valid TOML")?;
+        let base = match file.remove("base") {
+            None => Preset::default(),
+            Some(toml::Value::String(name)) => Preset::from_name(&name).with_context(|| {
+                format!(
+                    "base = \"{name}\" is not a preset ({})",
+                    preset_names().join(", ")
+                )
+            })?,
+            Some(v) => bail!("base must be a preset name, not {v}"),
+        };
+        let mut merged =
+            toml::Table::try_from(base.scenario()).context("encoding the base preset")?;
+        merge(&mut merged, file);
+        let s: Scenario = merged.try_into()?;
+        s.validate()?;
+        Ok(s)
+    }
+
+    /// A preset name, or a TOML file (see [`Scenario::from_toml`]).
+    ///
+    /// # Errors
+    /// If it is neither, or the file is broken.
     pub fn load(name_or_path: &str) -> Result<Self> {
-        if let Some(s) = Self::builtin(name_or_path) {
-            return Ok(s);
+        if let Some(p) = Preset::from_name(name_or_path) {
+            return Ok(p.scenario());
         }
         let path = Path::new(name_or_path);
         let text = std::fs::read_to_string(path).with_context(|| {
-            format!("scenario `{name_or_path}` is neither a built-in (paper, field-only, calm) nor a readable file")
+            format!(
+                "scenario `{name_or_path}` is neither a preset ({}) nor a readable file",
+                preset_names().join(", ")
+            )
         })?;
-        let s: Scenario = toml::from_str(&text)
-            .with_context(|| format!("parsing scenario {}", path.display()))?;
-        s.sim
-            .validate()
-            .with_context(|| format!("scenario {}: [sim]", path.display()))?;
-        Ok(s)
+        Self::from_toml(&text).with_context(|| format!("scenario {}", path.display()))
+    }
+}
+
+fn preset_names() -> Vec<&'static str> {
+    Preset::ALL.iter().map(|p| p.name()).collect()
+}
+
+/// Merges `over` into `into`: tables recursively, every other value replaced.
+fn merge(into: &mut toml::Table, over: toml::Table) {
+    for (k, v) in over {
+        match (into.get_mut(&k), v) {
+            (Some(toml::Value::Table(a)), toml::Value::Table(b)) => merge(a, b),
+            (_, v) => {
+                into.insert(k, v);
+            }
+        }
     }
 }
 
@@ -118,20 +323,85 @@ mod tests {
     use super::*;
 
     #[test]
-    fn the_example_file_is_the_paper_scenario() {
-        let text = include_str!("../config/scenario.paper.toml");
-        let s: Scenario = toml::from_str(text).unwrap();
-        assert_eq!(s, Scenario::paper());
+    fn the_preset_files_write_out_the_presets() {
+        let text = include_str!("../config/scenario.paper-literal.toml");
+        assert_eq!(
+            Scenario::from_toml(text).unwrap(),
+            Scenario::paper_literal()
+        );
+        let text = include_str!("../config/scenario.lee-gust.toml");
+        assert_eq!(Scenario::from_toml(text).unwrap(), Scenario::lee_gust());
     }
 
     #[test]
-    fn the_training_area_file_differs_from_the_paper_only_in_its_evaluation_episodes() {
+    fn paper_literal_is_the_scenario_of_the_earlier_results() {
+        // Field, horizontal 2-6 N step gusts, T >= m g, plain integral, the paper's MF box.
+        let s = Scenario::paper_literal();
+        assert_eq!(s.sim.wind.field, Some(FieldSource::Hemicyl));
+        assert_eq!(s.sim.wind.random_gusts, Some(paper_gusts()));
+        assert!(s.sim.wind.dryden.is_none() && s.sim.wind.gust.is_none());
+        assert_eq!(s.limits, ControlLimits::default());
+        assert_eq!(s.mf_limits, ControlLimits::default());
+        assert_eq!(Scenario::load("paper").unwrap(), s);
+        assert_eq!(s.eval_seed, 2022);
+    }
+
+    #[test]
+    fn lee_gust_differs_in_the_vertical_loop_and_the_wind_only() {
+        let lee = Scenario::lee_gust();
+        let paper = Scenario::paper_literal();
+        assert_eq!(lee, Scenario::default());
+        assert_eq!(
+            lee.mf_limits, paper.mf_limits,
+            "the MF box stays the paper's"
+        );
+        assert!(lee.limits.anti_windup && lee.limits.max_descent_accel_m_s2 > 0.0);
+        let mut same = lee.clone();
+        same.name = paper.name.clone();
+        same.limits = paper.limits.clone();
+        same.sim.wind = paper.sim.wind.clone();
+        same.baselines = paper.baselines.clone();
+        assert_eq!(same, paper);
+        lee.validate().unwrap();
+        paper.validate().unwrap();
+    }
+
+    #[test]
+    fn a_file_changes_its_base_and_nothing_else() {
+        let s = Scenario::from_toml(
+            "base = \"paper-literal\"\nname = \"x\"\n[task]\neval_max_steps = 300\n",
+        )
+        .unwrap();
+        let mut want = Scenario::paper_literal();
+        want.name = "x".into();
+        want.task.eval_max_steps = 300;
+        assert_eq!(s, want);
+        // Without a base: the default preset.
+        let s = Scenario::from_toml("[sim.wind]\nfield_scale = 0.5\n").unwrap();
+        assert_eq!(s.sim.wind.field_scale, 0.5);
+        assert_eq!(s.limits, Scenario::lee_gust().limits);
+    }
+
+    #[test]
+    fn broken_files_get_clear_errors() {
+        let e = |t: &str| format!("{:#}", Scenario::from_toml(t).unwrap_err());
+        assert!(e("base = \"nope\"").contains("not a preset"));
+        assert!(e("[limits]\nmass_kg = -1.0\n").contains("mass_kg"));
+        assert!(e("[task]\nbogus = 1\n").contains("bogus"));
+        assert!(e("eval_seed = 2023\n").contains("search_seed"));
+        assert!(e("[baselines]\nbest_taus = [9.0, 1, 1, 1, 1, 1, 1, 1, 1]\n").contains("tau"));
+        assert!(e("[sim.wind.dryden]\nairspeed_m_s = 0.0\n").contains("airspeed"));
+        assert!(Scenario::load("nonexistent-scenario").is_err());
+    }
+
+    #[test]
+    fn the_training_area_file_differs_from_paper_literal_only_in_its_evaluation_episodes() {
         let s = Scenario::load(concat!(
             env!("CARGO_MANIFEST_DIR"),
             "/config/scenario.training-area.toml"
         ))
         .unwrap();
-        let paper = Scenario::paper();
+        let paper = Scenario::paper_literal();
         assert_eq!(s.task.evaluation_area, paper.task.training_area);
         assert_eq!(s.task.eval_max_steps, paper.task.train_max_steps);
         let mut same = s.clone();
@@ -142,11 +412,23 @@ mod tests {
     }
 
     #[test]
-    fn built_ins_differ_only_in_the_wind() {
-        let calm = Scenario::calm();
-        assert!(calm.sim.wind.field.is_none() && calm.sim.wind.random_gusts.is_none());
-        let f = Scenario::field_only();
-        assert!(f.sim.wind.field.is_some() && f.sim.wind.random_gusts.is_none());
-        assert!(Scenario::load("nonexistent-scenario").is_err());
+    fn the_calm_twin_has_no_wind_and_the_same_rest() {
+        let lee = Scenario::lee_gust();
+        let calm = lee.calm_twin();
+        assert!(calm.sim.wind.is_calm());
+        assert!(!lee.sim.wind.is_calm());
+        let mut same = calm.clone();
+        same.sim.wind = lee.sim.wind.clone();
+        same.name = lee.name.clone();
+        assert_eq!(same, lee);
+    }
+
+    #[test]
+    fn the_help_lists_every_preset() {
+        let h = scenario_help();
+        for p in Preset::ALL {
+            assert!(h.contains(p.name()), "{h}");
+            assert_eq!(Preset::from_name(p.name()), Some(p));
+        }
     }
 }

@@ -247,8 +247,11 @@ fn make_agent(
                 lb_taus.name()
             )
         }
-        ControllerChoice::Mf => Box::new(MfAgent::new(&scenario.limits)),
-        ControllerChoice::Pid => bail!("the fixed-pole PID has nothing to train; use lb or mf"),
+        ControllerChoice::Mf => Box::new(MfAgent::new(&scenario.mf_limits)),
+        c => bail!(
+            "the {} controller is scripted and has nothing to train; use lb or mf",
+            c.name()
+        ),
     })
 }
 
@@ -273,7 +276,7 @@ pub fn export_policy(
     let kind = match controller {
         ControllerChoice::Lb => crate::nn::ControllerKind::Lb,
         ControllerChoice::Mf => crate::nn::ControllerKind::Mf,
-        ControllerChoice::Pid => bail!("no policy for the PID"),
+        c => bail!("no policy for the scripted {} controller", c.name()),
     };
     let (mean, var): (Vec<f32>, Vec<f32>) = if norm.count > 0.0 {
         (to_f32(&norm.mean), to_f32(&norm.var))
@@ -521,6 +524,21 @@ pub fn train(opts: &TrainOptions, make_backend: &mut BackendFactory<'_>) -> Resu
                 opts.controller.name()
             );
         }
+        let preset = crate::scenario::Preset::from_name;
+        let same_scenario = st.scenario == opts.scenario_name
+            || matches!(
+                (preset(&st.scenario), preset(&opts.scenario_name)),
+                (Some(a), Some(b)) if a == b
+            );
+        if !same_scenario {
+            bail!(
+                "{} was trained in scenario `{}`, not `{}`: resume it with --scenario {}",
+                out.display(),
+                st.scenario,
+                opts.scenario_name,
+                st.scenario
+            );
+        }
         st.norm.validate(obs_dim)?;
         tch::set_num_threads(st.cfg.threads as i32);
         let mut sac = Sac::new(obs_dim, &low, &high, st.cfg.sac.clone())?;
@@ -600,7 +618,7 @@ pub fn train(opts: &TrainOptions, make_backend: &mut BackendFactory<'_>) -> Resu
             loss_acc: [0.0; 7],
             loss_n: 0,
             scenario: opts.scenario_name.clone(),
-            limits: scenario.limits.clone(),
+            limits: scenario.limits_for(opts.controller).clone(),
             carried: None,
         };
         (st, sac, replay)
@@ -620,7 +638,7 @@ pub fn train(opts: &TrainOptions, make_backend: &mut BackendFactory<'_>) -> Resu
         "scenario": opts.scenario_name,
         "train": cfg,
         "task": scenario.task,
-        "limits": scenario.limits,
+        "limits": scenario.limits_for(opts.controller),
     });
     if let Some(o) = config_json.as_object_mut() {
         o.insert("gustpilot".into(), env!("CARGO_PKG_VERSION").into());
@@ -870,7 +888,7 @@ fn periodic_eval(
         )?),
         _ => Box::new(Learned::with_agent(
             net.clone(),
-            MfAgent::new(&scenario.limits),
+            MfAgent::new(&scenario.mf_limits),
         )?),
     };
     let t = &scenario.task;
@@ -982,7 +1000,8 @@ pub fn export(run: &Path, best: bool, dest: &Path) -> Result<PolicyNet> {
         }
         let scenario = Scenario {
             limits: st.limits.clone(),
-            ..Scenario::paper()
+            mf_limits: st.limits.clone(),
+            ..Scenario::paper_literal()
         };
         let agent = make_agent(st.controller, &scenario, st.cfg.lb_taus)?;
         let (low, high) = agent.action_bounds();

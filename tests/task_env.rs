@@ -24,7 +24,7 @@ fn spec(target: [f64; 3], gust_seed: u64) -> EpisodeSpec {
 
 #[test]
 fn the_fixed_pid_reaches_a_target_in_calm_air() {
-    let sc = Scenario::calm();
+    let sc = Scenario::paper_literal().calm_twin();
     let mut env = InProcess::new(&sc).unwrap();
     let mut pid = FixedPid::new(&sc.limits);
     let r = run_episode(
@@ -52,7 +52,7 @@ fn the_fixed_pid_reaches_a_target_in_calm_air() {
 fn the_lb_agent_with_zero_increments_flies_exactly_as_the_fixed_pid() {
     // LB differs from the PID only through the policy's tau increments (the ablation example and
     // its "all frozen" row rely on this).
-    let sc = Scenario::paper();
+    let sc = Scenario::paper_literal();
     let target = [-30.0, 25.0, 12.0];
     let (mut env_pid, mut env_lb) = (InProcess::new(&sc).unwrap(), InProcess::new(&sc).unwrap());
     let start = [0.0, 0.0, sc.task.start_altitude_m];
@@ -125,7 +125,7 @@ fn lockstep_vehicle(sc: &Scenario) -> (VehicleThread, OverMavlink, std::net::Udp
 /// hover, in process and over MAVLink alike (bit for bit).
 #[test]
 fn after_a_crash_the_next_episode_starts_armed_at_hover_on_both_backends() {
-    let mut sc = Scenario::paper();
+    let mut sc = Scenario::paper_literal();
     // Limits wide enough to fly into the ground: nearly no thrust, steep roll.
     sc.limits.max_tilt_rad = 1.2;
     sc.limits.max_descent_accel_m_s2 = 9.0;
@@ -173,7 +173,7 @@ fn after_a_crash_the_next_episode_starts_armed_at_hover_on_both_backends() {
 
 #[test]
 fn one_seed_gives_the_same_episodes_in_process_and_over_mavlink() {
-    let sc = Scenario::paper();
+    let sc = Scenario::paper_literal();
     let episodes = eval::evaluation_episodes(&sc, Some(3));
     // In process.
     let mut env = InProcess::new(&sc).unwrap();
@@ -205,7 +205,7 @@ fn one_seed_gives_the_same_episodes_in_process_and_over_mavlink() {
 
 #[test]
 fn an_evaluation_repeats_exactly_with_one_seed() {
-    let sc = Scenario::paper();
+    let sc = Scenario::paper_literal();
     let episodes = eval::evaluation_episodes(&sc, Some(6));
     let run = || {
         let rs = eval::run_parallel(
@@ -248,7 +248,7 @@ fn write_policy(
 
 #[test]
 fn learned_controllers_load_a_policy_file_and_fly_within_their_limits() {
-    let sc = Scenario::paper();
+    let sc = Scenario::paper_literal();
     let lim = ControlLimits::default();
     let lb_path = write_policy(
         ControllerKind::Lb,

@@ -27,7 +27,7 @@ fn opts_taus(
 ) -> TrainOptions {
     TrainOptions {
         controller,
-        scenario: Scenario::paper(),
+        scenario: Scenario::paper_literal(),
         scenario_name: "paper".into(),
         cfg: TrainConfig {
             steps: 700,
@@ -98,7 +98,7 @@ fn a_resumed_run_ends_bit_for_bit_where_the_uninterrupted_run_ends() {
         "{first:?}"
     );
     // Without --resume, an existing run is refused.
-    let scenario = Scenario::paper();
+    let scenario = Scenario::paper_literal();
     let mut factory =
         || -> anyhow::Result<Box<dyn Backend>> { Ok(Box::new(InProcess::new(&scenario)?)) };
     let e = train(&opts(ControllerChoice::Lb, &b, false, None), &mut factory).unwrap_err();
@@ -182,8 +182,8 @@ fn a_resumed_run_ends_bit_for_bit_where_the_uninterrupted_run_ends() {
     );
     let latest = PolicyNet::load(&b.join("policy.safetensors")).unwrap();
     assert_eq!(latest.to_bytes().unwrap(), loaded.to_bytes().unwrap());
-    let mut lb = LearningBased::new(loaded, &Scenario::paper().limits).unwrap();
-    let mut env = InProcess::new(&Scenario::paper()).unwrap();
+    let mut lb = LearningBased::new(loaded, &Scenario::paper_literal().limits).unwrap();
+    let mut env = InProcess::new(&Scenario::paper_literal()).unwrap();
     let mut obs = env.reset([0.0, 0.0, 3.0], 1).unwrap();
     lb.reset(&obs, [10.0, 5.0, 6.0]);
     for _ in 0..50 {
@@ -279,7 +279,7 @@ fn an_lb_run_that_carries_its_taus_resumes_bit_for_bit_and_its_policy_flies_in_o
         net.metadata.get(TauStart::METADATA_KEY).map(String::as_str),
         Some("carry")
     );
-    let lb = LearningBased::new(net, &Scenario::paper().limits).unwrap();
+    let lb = LearningBased::new(net, &Scenario::paper_literal().limits).unwrap();
     assert!(lb.sequential());
     let plain = PolicyNet::load(&c.join("policy.safetensors")).unwrap();
     assert_eq!(
@@ -290,7 +290,7 @@ fn an_lb_run_that_carries_its_taus_resumes_bit_for_bit_and_its_policy_flies_in_o
         Some("nominal")
     );
     assert!(
-        !LearningBased::new(plain, &Scenario::paper().limits)
+        !LearningBased::new(plain, &Scenario::paper_literal().limits)
             .unwrap()
             .sequential()
     );
@@ -326,13 +326,13 @@ fn an_lb_run_that_carries_its_taus_until_a_failure_resumes_bit_for_bit() {
         Some("carry-until-failure")
     );
     assert!(
-        LearningBased::new(net.clone(), &Scenario::paper().limits)
+        LearningBased::new(net.clone(), &Scenario::paper_literal().limits)
             .unwrap()
             .sequential()
     );
 
     // `eval` flies it as trained: back to nominal after a failed episode, not on as under `carry`.
-    let scenario = Scenario::paper();
+    let scenario = Scenario::paper_literal();
     let episodes = gustpilot::eval::evaluation_episodes(&scenario, Some(6));
     let direct = |setting| {
         gustpilot::eval::run_parallel(
@@ -384,7 +384,7 @@ fn an_lb_run_that_carries_its_taus_until_a_failure_resumes_bit_for_bit() {
 #[test]
 fn carrying_taus_is_refused_for_the_model_free_controller() {
     let dir = tempfile::tempdir().unwrap();
-    let scenario = Scenario::paper();
+    let scenario = Scenario::paper_literal();
     let mut factory =
         || -> anyhow::Result<Box<dyn Backend>> { Ok(Box::new(InProcess::new(&scenario)?)) };
     let o = opts_taus(
@@ -416,7 +416,7 @@ fn a_model_free_v2_run_trains_and_exports_within_its_action_limits() {
     let dest = dir.path().join("mf.safetensors");
     export(&out, false, &dest).unwrap();
     let net = PolicyNet::load(&dest).unwrap();
-    let lim = Scenario::paper().limits;
+    let lim = Scenario::paper_literal().limits;
     assert_eq!((net.obs_dim(), net.act_dim()), (114, 3));
     assert!((f64::from(net.action_low[2]) - lim.min_thrust_n()).abs() < 1e-4);
     assert!((f64::from(net.action_high[2]) - lim.max_thrust_n()).abs() < 1e-4);

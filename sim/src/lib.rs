@@ -78,5 +78,6 @@ pub use sim::{
     Command, GroundConfig, InitialState, RotorStart, Sim, SimConfig, SimModel, StepReport,
     Touchdown, VehicleState,
 };
+pub use wind::dryden::{DrydenConfig, DrydenState};
 pub use wind::field::{WindField, WindFieldError};
 pub use wind::{FieldSource, GustConfig, GustShape, RandomGustConfig, WindConfig, WindModel};

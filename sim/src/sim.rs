@@ -8,6 +8,7 @@ use serde::{Deserialize, Serialize};
 use crate::airframe::{Airframe, MAX_ROTORS, finite, positive};
 use crate::controller::{AttitudeCommand, AttitudeController, ControllerConfig};
 use crate::error::{ConfigError, SimError};
+use crate::wind::dryden::DrydenState;
 use crate::wind::field::WindField;
 use crate::wind::{GustState, WindConfig, WindModel};
 
@@ -368,6 +369,7 @@ pub struct Sim {
     model: Arc<SimModel>,
     state: VehicleState,
     gusts: Option<GustState>,
+    turbulence: Option<DrydenState>,
     steps: u64,
     seed: u64,
 }
@@ -393,6 +395,7 @@ impl Sim {
             },
             model,
             gusts: None,
+            turbulence: None,
             steps: 0,
             seed,
         };
@@ -443,6 +446,7 @@ impl Sim {
         self.steps = 0;
         self.seed = seed;
         self.gusts = m.wind.gust_state(seed, 0.0);
+        self.turbulence = m.wind.turbulence_state(seed, m.dt);
         self.refresh_wind();
         Ok(())
     }
@@ -518,9 +522,18 @@ impl Sim {
         Ok(report)
     }
 
+    /// The wind velocity at the vehicle now: the mean wind plus the turbulence.
+    fn wind_velocity(&self, m: &SimModel) -> Vector3<f64> {
+        let mean = m.wind.velocity_at(&self.state.position_enu);
+        match &self.turbulence {
+            Some(t) => mean + t.velocity_enu(),
+            None => mean,
+        }
+    }
+
     fn refresh_wind(&mut self) {
         let m = &*self.model;
-        self.state.wind_velocity_enu = m.wind.velocity_at(&self.state.position_enu);
+        self.state.wind_velocity_enu = self.wind_velocity(m);
         self.state.wind_force_enu = m.wind.force_at(self.state.time_s, self.gusts.as_mut());
     }
 
@@ -543,7 +556,10 @@ impl Sim {
         let cfg = &m.config;
         let dt = m.dt;
         let t = self.state.time_s;
-        let wind_v = m.wind.velocity_at(&self.state.position_enu);
+        let wind_v = self.wind_velocity(m);
+        if let Some(turbulence) = &mut self.turbulence {
+            turbulence.advance();
+        }
         let f_ext = m.wind.force_at(t, self.gusts.as_mut());
         let speeds = self.rotor_profiles(m);
         let y0 = Body {

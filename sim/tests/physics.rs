@@ -372,3 +372,67 @@ fn a_nan_command_is_refused_and_nothing_moves() {
         "not a whole tick"
     );
 }
+
+fn turbulent_config() -> SimConfig {
+    let mut cfg = busy_config();
+    let gusts = cfg.wind.random_gusts.as_mut().unwrap();
+    gusts.elevation_deg = Some([-60.0, 60.0]);
+    cfg.wind.dryden = Some(gustpilot_sim::DrydenConfig::default());
+    cfg
+}
+
+#[test]
+fn turbulence_and_3d_gusts_replay_bit_for_bit_and_change_the_flight() {
+    let model = Arc::new(SimModel::new(&turbulent_config()).unwrap());
+    let init = at(250.0, 0.0, 3.0);
+    let mut a = Sim::new(model.clone(), &init, 42).unwrap();
+    let mut b = Sim::new(model.clone(), &init, 42).unwrap();
+    let ta = fly_pattern(&mut a, 30.0);
+    let tb = fly_pattern(&mut b, 30.0);
+    for (sa, sb) in ta.iter().zip(&tb) {
+        assert_eq!(bits(sa), bits(sb));
+    }
+    a.reset(&init, 42).unwrap();
+    let tc = fly_pattern(&mut a, 30.0);
+    assert_eq!(bits(ta.last().unwrap()), bits(tc.last().unwrap()));
+    // The turbulence is in the reported wind and moves the vehicle; some gust pushes vertically.
+    let plain = Arc::new(SimModel::new(&busy_config()).unwrap());
+    let mut p = Sim::new(plain, &init, 42).unwrap();
+    let tp = fly_pattern(&mut p, 30.0);
+    let dv = ta
+        .iter()
+        .zip(&tp)
+        .map(|(x, y)| (x.wind_velocity_enu - y.wind_velocity_enu).norm())
+        .fold(0.0, f64::max);
+    assert!(dv > 0.1, "turbulence adds to the wind: {dv}");
+    assert!(
+        ta.iter().any(|s| s.wind_force_enu.z.abs() > 0.1),
+        "3-D gusts"
+    );
+    assert!(
+        tp.iter().all(|s| s.wind_force_enu.z == 0.0),
+        "horizontal gusts"
+    );
+    assert_ne!(bits(ta.last().unwrap()), bits(tp.last().unwrap()));
+}
+
+#[test]
+fn a_horizontal_schedule_is_unchanged_by_the_new_wind_fields() {
+    // `elevation_deg` absent and `field_scale` 1 leave the random stream and the field as they were:
+    // the same trajectory as a config that never heard of them, and a scaled field changes it.
+    let model = Arc::new(SimModel::new(&busy_config()).unwrap());
+    let init = at(250.0, 0.0, 3.0);
+    let mut cfg = busy_config();
+    cfg.wind.field_scale = 1.0;
+    let same = Arc::new(SimModel::new(&cfg).unwrap());
+    let ta = fly_pattern(&mut Sim::new(model, &init, 9).unwrap(), 10.0);
+    let tb = fly_pattern(&mut Sim::new(same, &init, 9).unwrap(), 10.0);
+    assert_eq!(bits(ta.last().unwrap()), bits(tb.last().unwrap()));
+    cfg.wind.field_scale = 2.0;
+    let scaled = Arc::new(SimModel::new(&cfg).unwrap());
+    let plain = Arc::new(SimModel::new(&busy_config()).unwrap());
+    let at_start = |m| *Sim::new(m, &init, 9).unwrap().state();
+    let ratio =
+        at_start(scaled).wind_velocity_enu.norm() / at_start(plain).wind_velocity_enu.norm();
+    assert!((ratio - 2.0).abs() < 1e-9, "{ratio}");
+}

@@ -5,12 +5,15 @@
 //! - the **wind velocity** at the body origin, which enters only the rotor drag and rolling moment
 //!   (and the optional body drag): from the custom static wind field where one is configured and the
 //!   vehicle is inside its grid, otherwise `wind_speed_mean_m_s * wind_direction`;
+//!   plus, optionally, [`dryden`] turbulence on top of it;
 //! - **wind forces** on the body: RotorS's constant force `wind_force_mean_n * direction`, its single gust
-//!   `force_n * direction` for `start_s <= t < start_s + duration_s`, and the random gusts.
+//!   `force_n * direction` for `start_s <= t < start_s + duration_s`, and the random gusts (a seeded
+//!   schedule of such gusts, horizontal or, with `elevation_deg`, in 3-D).
 //!
 //! RotorS uses either the field or the constant wind and gust; here any mix is allowed (a field with
 //! gusts is the "under wind gust" scenario).
 
+pub mod dryden;
 pub mod field;
 
 use std::path::PathBuf;
@@ -23,6 +26,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::airframe::{finite, non_negative, positive};
 use crate::error::ConfigError;
+use dryden::{DrydenConfig, DrydenState};
 use field::WindField;
 
 /// Where the custom static wind field comes from.
@@ -72,7 +76,9 @@ pub enum GustShape {
 }
 
 /// A seeded random gust schedule: gusts one after another, each with a random start, duration,
-/// magnitude and horizontal direction drawn uniformly from the ranges (`[min, max]`).
+/// magnitude and direction drawn uniformly from the ranges (`[min, max]`). Each gust is RotorS's gust
+/// (a constant force along a 3-D direction for its duration); RotorS applies one, configured by hand,
+/// and reads but never uses its variance parameters, so the schedule is this project's extension.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct RandomGustConfig {
@@ -86,6 +92,11 @@ pub struct RandomGustConfig {
     pub force_n: [f64; 2],
     /// Horizontal direction the gust pushes towards, degrees counter-clockwise from east (ENU +x).
     pub azimuth_deg: [f64; 2],
+    /// Elevation of the push above the horizontal plane, degrees (positive: upwards), drawn uniformly
+    /// from the range after the azimuth; absent: horizontal gusts (and the random stream of a
+    /// horizontal schedule stays what it was without this field).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub elevation_deg: Option<[f64; 2]>,
     /// Time profile of each gust.
     pub shape: GustShape,
 }
@@ -98,6 +109,7 @@ impl Default for RandomGustConfig {
             duration_s: [0.5, 3.0],
             force_n: [1.0, 4.0],
             azimuth_deg: [0.0, 360.0],
+            elevation_deg: None,
             shape: GustShape::Step,
         }
     }
@@ -109,6 +121,9 @@ impl Default for RandomGustConfig {
 pub struct WindConfig {
     /// Custom static wind field (`"hemicyl"` or `{ file = "path" }`); absent: no field.
     pub field: Option<FieldSource>,
+    /// Multiplies the custom field's velocities (1: the file as RotorS reads it). Not applied to the
+    /// wind outside the field's grid.
+    pub field_scale: f64,
     /// RotorS `windSpeedMean`, m/s: the constant wind velocity without a field, and the wind outside the
     /// field's grid with one.
     pub wind_speed_mean_m_s: f64,
@@ -123,18 +138,23 @@ pub struct WindConfig {
     pub gust: Option<GustConfig>,
     /// A seeded random gust schedule; absent: none.
     pub random_gusts: Option<RandomGustConfig>,
+    /// Dryden turbulence added to the wind velocity; absent: none.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub dryden: Option<DrydenConfig>,
 }
 
 impl Default for WindConfig {
     fn default() -> Self {
         Self {
             field: None,
+            field_scale: 1.0,
             wind_speed_mean_m_s: 0.0,
             wind_direction: [1.0, 0.0, 0.0],
             wind_force_mean_n: 0.0,
             xyz_offset_m: [0.0; 3],
             gust: None,
             random_gusts: None,
+            dryden: None,
         }
     }
 }
@@ -169,8 +189,28 @@ fn unit_or_error(field: &str, v: [f64; 3]) -> Result<Vector3<f64>, ConfigError> 
 }
 
 impl WindConfig {
+    /// The same wind with every source off: no field, no constant wind or force, no gusts, no
+    /// turbulence (the calm-air twin of a scenario).
+    pub fn calm(&self) -> Self {
+        Self {
+            xyz_offset_m: self.xyz_offset_m,
+            ..Self::default()
+        }
+    }
+
+    /// Whether any source of wind is on.
+    pub fn is_calm(&self) -> bool {
+        self.field.is_none()
+            && self.wind_speed_mean_m_s == 0.0
+            && self.wind_force_mean_n == 0.0
+            && self.gust.is_none()
+            && self.random_gusts.is_none()
+            && self.dryden.is_none()
+    }
+
     /// Checks every field; the error names the first offending one.
     pub fn validate(&self) -> Result<(), ConfigError> {
+        non_negative("wind.field_scale", self.field_scale)?;
         finite("wind.wind_speed_mean_m_s", self.wind_speed_mean_m_s)?;
         check_vec("wind.wind_direction", self.wind_direction)?;
         finite("wind.wind_force_mean_n", self.wind_force_mean_n)?;
@@ -195,6 +235,18 @@ impl WindConfig {
             check_range("wind.random_gusts.azimuth_deg", r.azimuth_deg)?;
             non_negative("wind.random_gusts.gap_s[0]", r.gap_s[0])?;
             positive("wind.random_gusts.duration_s[0]", r.duration_s[0])?;
+            if let Some(e) = r.elevation_deg {
+                check_range("wind.random_gusts.elevation_deg", e)?;
+                if e[0] < -90.0 || e[1] > 90.0 {
+                    return Err(ConfigError::invalid(
+                        "wind.random_gusts.elevation_deg",
+                        "must lie within [-90, 90] degrees",
+                    ));
+                }
+            }
+        }
+        if let Some(d) = &self.dryden {
+            d.validate("wind.dryden")?;
         }
         Ok(())
     }
@@ -230,10 +282,17 @@ impl GustState {
         let duration = uniform(rng, cfg.duration_s);
         let force = uniform(rng, cfg.force_n);
         let azimuth = uniform(rng, cfg.azimuth_deg).to_radians();
+        let direction = match cfg.elevation_deg {
+            None => Vector3::new(azimuth.cos(), azimuth.sin(), 0.0),
+            Some(range) => {
+                let (se, ce) = uniform(rng, range).to_radians().sin_cos();
+                Vector3::new(ce * azimuth.cos(), ce * azimuth.sin(), se)
+            }
+        };
         Gust {
             start_s,
             end_s: start_s + duration,
-            force_enu: Vector3::new(azimuth.cos(), azimuth.sin(), 0.0) * force,
+            force_enu: direction * force,
         }
     }
 
@@ -261,6 +320,8 @@ pub struct WindModel {
     constant_force: Vector3<f64>,
     gust: Option<Gust>,
     random: Option<RandomGustConfig>,
+    dryden: Option<DrydenConfig>,
+    field_scale: f64,
     offset_flu: Vector3<f64>,
 }
 
@@ -304,6 +365,8 @@ impl WindModel {
             constant_force: dir_unit * cfg.wind_force_mean_n,
             gust,
             random: cfg.random_gusts.clone(),
+            dryden: cfg.dryden.clone(),
+            field_scale: cfg.field_scale,
             offset_flu: Vector3::from(cfg.xyz_offset_m),
         })
     }
@@ -313,13 +376,25 @@ impl WindModel {
         self.field.as_deref()
     }
 
-    /// Wind velocity (ENU, m/s) at the body origin `p_enu`.
+    /// Mean wind velocity (ENU, m/s) at the body origin `p_enu`: the field (scaled by `field_scale`)
+    /// or the constant wind, without turbulence.
     #[inline]
     pub fn velocity_at(&self, p_enu: &Vector3<f64>) -> Vector3<f64> {
         match &self.field {
-            Some(f) => f.velocity_at(p_enu).unwrap_or(self.outside_velocity),
+            Some(f) => f
+                .velocity_at(p_enu)
+                .map(|v| v * self.field_scale)
+                .unwrap_or(self.outside_velocity),
             None => self.constant_velocity,
         }
+    }
+
+    /// A fresh turbulence state for an episode seeded with `seed`, advanced in steps of `dt_s`, or None
+    /// without Dryden turbulence.
+    pub fn turbulence_state(&self, seed: u64, dt_s: f64) -> Option<DrydenState> {
+        self.dryden
+            .as_ref()
+            .map(|c| DrydenState::new(c, seed, dt_s))
     }
 
     /// Total wind force (ENU, N) on the body at time `t_s`.
@@ -443,6 +518,73 @@ mod tests {
         let t_gap = 0.5 * (ga[1].end_s + ga[2].start_s);
         let k = (t_gap / 0.01).round() as usize;
         assert_eq!(fa[k], Vector3::zeros());
+    }
+
+    #[test]
+    fn a_long_3d_schedule_has_the_configured_statistics() {
+        // 3-D gusts, elevation uniform in [-30, 60] degrees: over 20,000 s, the share of time in a
+        // gust, the mean force magnitude and the mean vertical share match the ranges' expectations.
+        let rg = RandomGustConfig {
+            first_start_s: [0.0, 1.0],
+            gap_s: [1.0, 3.0],
+            duration_s: [0.5, 1.5],
+            force_n: [2.0, 4.0],
+            azimuth_deg: [0.0, 360.0],
+            elevation_deg: Some([-30.0, 60.0]),
+            shape: GustShape::Step,
+        };
+        let cfg = WindConfig {
+            random_gusts: Some(rg),
+            ..Default::default()
+        };
+        let m = WindModel::new(&cfg).unwrap();
+        let mut st = m.gust_state(5, 0.0).unwrap();
+        let (dt, n) = (0.01, 2_000_000);
+        let (mut on, mut sum_f, mut sum_z, mut sum_h) = (0usize, 0.0, 0.0, 0.0);
+        for k in 0..n {
+            let f = m.force_at(k as f64 * dt, Some(&mut st));
+            if f.norm() > 0.0 {
+                on += 1;
+                sum_f += f.norm();
+                sum_z += f.z / f.norm();
+                sum_h += f.x / f.norm();
+            }
+        }
+        let duty = on as f64 / n as f64;
+        assert!((duty - 1.0 / 3.0).abs() < 0.01, "duty {duty}"); // E[d] / (E[d] + E[gap]) = 1 / 3
+        let mean_f = sum_f / on as f64;
+        assert!((mean_f - 3.0).abs() < 0.03, "mean force {mean_f}");
+        // E[sin(e)] for e uniform in [-30, 60] deg: (cos(-30) - cos(60)) / (90 deg in rad).
+        let want_z = ((-30f64).to_radians().cos() - 60f64.to_radians().cos()) / 90f64.to_radians();
+        let mean_z = sum_z / on as f64;
+        assert!(
+            (mean_z - want_z).abs() < 0.02,
+            "vertical share {mean_z} vs {want_z}"
+        );
+        assert!((sum_h / on as f64).abs() < 0.03, "no preferred azimuth");
+    }
+
+    #[test]
+    fn turbulence_is_in_the_config_and_validated() {
+        let cfg = WindConfig {
+            dryden: Some(DrydenConfig {
+                airspeed_m_s: 0.0,
+                ..Default::default()
+            }),
+            ..Default::default()
+        };
+        let e = WindModel::new(&cfg).unwrap_err().to_string();
+        assert!(e.contains("wind.dryden.airspeed_m_s"), "{e}");
+        let cfg = WindConfig {
+            random_gusts: Some(RandomGustConfig {
+                elevation_deg: Some([-100.0, 0.0]),
+                ..Default::default()
+            }),
+            ..Default::default()
+        };
+        let e = WindModel::new(&cfg).unwrap_err().to_string();
+        assert!(e.contains("elevation_deg"), "{e}");
+        assert!(!cfg.is_calm() && cfg.calm().is_calm());
     }
 
     #[test]
