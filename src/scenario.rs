@@ -190,7 +190,7 @@ impl Scenario {
             mf_limits: ControlLimits::default(),
             task: TaskConfig::default(),
             baselines: Baselines {
-                best_taus: [3.0, 3.0, 0.1, 3.0, 3.0, 0.1, 3.0, 3.0, 0.1],
+                best_taus: [3.0, 3.0, 0.1, 3.0, 3.0, 0.1, 3.0, 3.0, 0.875],
                 ..Baselines::default()
             },
             eval_seed: 2022,
@@ -210,7 +210,7 @@ impl Scenario {
         s.sim.wind.random_gusts = Some(lee_gusts());
         s.sim.wind.dryden = Some(DrydenConfig::default());
         s.baselines = Baselines {
-            best_taus: [3.0, 3.0, 0.1, 3.0, 3.0, 0.1, 3.0, 3.0, 0.1],
+            best_taus: [1.0, 1.0, 0.5, 1.0, 1.0, 0.5, 1.5, 1.5, 0.1],
             ..Baselines::default()
         };
         s

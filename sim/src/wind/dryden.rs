@@ -51,9 +51,15 @@ pub struct DrydenConfig {
 
 impl Default for DrydenConfig {
     /// MIL-F-8785C low-altitude turbulence at 10 m for a wind of 7.7 m/s (15 kt, "moderate") at 6 m
-    /// (20 ft), swept past at 5 m/s: see [`DrydenConfig::low_altitude`].
+    /// (20 ft), swept past at 5 m/s ([`DrydenConfig::low_altitude`]`(7.7, 10.0, 5.0)`, rounded to the
+    /// digits written here so that a TOML file can state it exactly).
     fn default() -> Self {
-        Self::low_altitude(7.7, 10.0, 5.0)
+        Self {
+            sigma_m_s: [1.45, 1.45, 0.77],
+            length_m: [67.4, 67.4, 10.0],
+            airspeed_m_s: 5.0,
+            azimuth_deg: 0.0,
+        }
     }
 }
 
@@ -380,6 +386,18 @@ mod tests {
         assert!((c.sigma_m_s[0] - 1.0 / k.powf(0.4)).abs() < 1e-12);
         assert!((c.length_m[2] - 50.0 * FT).abs() < 1e-9);
         assert!((c.length_m[0] - 50.0 / k.powf(1.2) * FT).abs() < 1e-9);
+        // The default is the moderate low-altitude case, rounded.
+        let (d, m) = (
+            DrydenConfig::default(),
+            DrydenConfig::low_altitude(7.7, 10.0, 5.0),
+        );
+        for i in 0..3 {
+            assert!(
+                (d.sigma_m_s[i] - m.sigma_m_s[i]).abs() < 0.01,
+                "{d:?} {m:?}"
+            );
+            assert!((d.length_m[i] - m.length_m[i]).abs() < 0.05, "{d:?} {m:?}");
+        }
         let bad = DrydenConfig {
             length_m: [1.0, 0.0, 1.0],
             ..Default::default()
