@@ -765,4 +765,68 @@ mod tests {
         let e = TauStart::from_metadata(&meta).unwrap_err();
         assert!(format!("{e}").contains("sometimes"), "{e}");
     }
+
+    #[test]
+    fn the_tau_script_moves_at_the_lb_limit_holds_and_restarts_each_episode() {
+        let lim = ControlLimits::default();
+        let target = [3.0, 3.0, 0.1, 3.0, 3.0, 0.1, 1.5, 1.5, 0.1];
+        let mut script = ScriptedTaus::new(&target, &lim).unwrap();
+        let goal = [10.0, 5.0, 8.0];
+        script.reset(&hover(), goal);
+        let nominal = PolePlacementPid::nominal().taus();
+        script.act(&hover(), goal, 0.05);
+        for (i, (now, start)) in script.taus().iter().zip(nominal).enumerate() {
+            let want = (target[i] - start).clamp(-MAX_INCREMENT, MAX_INCREMENT);
+            assert!(
+                (now - start - want).abs() < 1e-12,
+                "tau {i}: {now} from {start}"
+            );
+        }
+        // tau2 of roll and pitch needs the longest way: 2.0 s at 0.01 per step = 200 steps.
+        for _ in 1..199 {
+            script.act(&hover(), goal, 0.05);
+        }
+        assert!(script.taus()[1] < 3.0 - 1e-9, "{:?}", script.taus());
+        for _ in 0..5 {
+            script.act(&hover(), goal, 0.05);
+        }
+        let held = script.taus();
+        for (a, b) in held.iter().zip(target) {
+            assert!((a - b).abs() < 1e-9, "{held:?}");
+        }
+        script.reset(&hover(), goal);
+        assert_eq!(
+            script.taus(),
+            nominal,
+            "every episode starts at the nominal poles"
+        );
+        assert_eq!(script.name(), "lb-script");
+        assert!(ScriptedTaus::new(&[9.0; 9], &lim).is_err());
+    }
+
+    #[test]
+    fn every_controller_builds_from_a_scenario_with_its_own_limits() {
+        let s = crate::scenario::Scenario::lee_gust();
+        for c in [
+            ControllerChoice::Pid,
+            ControllerChoice::PidBest,
+            ControllerChoice::LbScript,
+        ] {
+            let p = build(c, None, &s).unwrap();
+            assert_eq!(p.name(), c.name());
+            assert!(!c.learned());
+        }
+        assert_eq!(s.limits_for(ControllerChoice::Mf), &s.mf_limits);
+        assert_eq!(s.limits_for(ControllerChoice::Lb), &s.limits);
+        // pid-best flies the scenario's best poles, the same from every reset.
+        let mut best = FixedPid::with_taus("pid-best", &s.baselines.best_taus, &s.limits).unwrap();
+        let goal = [10.0, 5.0, 8.0];
+        best.reset(&hover(), goal);
+        let first = best.act(&hover(), goal, 0.05);
+        best.reset(&hover(), goal);
+        assert_eq!(best.act(&hover(), goal, 0.05), first);
+        let mut nominal = FixedPid::new(&s.limits);
+        nominal.reset(&hover(), goal);
+        assert_ne!(nominal.act(&hover(), goal, 0.05), first);
+    }
 }

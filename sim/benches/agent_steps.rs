@@ -1,5 +1,6 @@
 //! Agent steps per second on one core: each agent step is 0.05 s of simulated time (5 controller ticks)
-//! at the default physics step, with the hemicyl wind field and random gusts on.
+//! at the default physics step, with the hemicyl wind field and random gusts on, with the `lee-gust`
+//! scenario's wind (field, 3-D gusts, Dryden turbulence), and in calm air.
 //!
 //! `cargo bench -p gustpilot-sim --bench agent_steps`
 
@@ -8,10 +9,11 @@ use std::sync::Arc;
 
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
 use gustpilot_sim::{
-    AttitudeCommand, Command, FieldSource, InitialState, RandomGustConfig, Sim, SimConfig, SimModel,
+    AttitudeCommand, Command, DrydenConfig, FieldSource, InitialState, RandomGustConfig, Sim,
+    SimConfig, SimModel,
 };
 
-fn config(field: bool, gusts: bool) -> SimConfig {
+fn config(field: bool, gusts: bool, turbulence: bool) -> SimConfig {
     let mut cfg = SimConfig::default();
     if field {
         cfg.wind.field = Some(FieldSource::Hemicyl);
@@ -19,14 +21,27 @@ fn config(field: bool, gusts: bool) -> SimConfig {
     if gusts {
         cfg.wind.random_gusts = Some(RandomGustConfig::default());
     }
+    if turbulence {
+        let g = cfg
+            .wind
+            .random_gusts
+            .get_or_insert_with(RandomGustConfig::default);
+        g.elevation_deg = Some([-90.0, 90.0]);
+        cfg.wind.dryden = Some(DrydenConfig::default());
+    }
     cfg
 }
 
 fn bench_agent_steps(c: &mut Criterion) {
     let mut group = c.benchmark_group("agent_step_0.05s");
     group.throughput(Throughput::Elements(1));
-    for (name, field, gusts) in [("hemicyl+gusts", true, true), ("calm", false, false)] {
-        let model = Arc::new(SimModel::new(&config(field, gusts)).expect("valid config"));
+    for (name, field, gusts, turbulence) in [
+        ("hemicyl+gusts", true, true, false),
+        ("hemicyl+3d-gusts+dryden", true, true, true),
+        ("calm", false, false, false),
+    ] {
+        let model =
+            Arc::new(SimModel::new(&config(field, gusts, turbulence)).expect("valid config"));
         // Episodes of 300 agent steps from the paper's start height, in the ridge's lee.
         let init = InitialState {
             position_enu: [260.0, 0.0, 3.0],

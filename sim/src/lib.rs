@@ -15,7 +15,8 @@
 //!       -> RotorS RollPitchYawrateThrustController -> allocation A^T (A A^T)^-1 diag(J, 1) -> rotor speed commands
 //!       (or Command::RotorSpeeds straight to the motors), clamped to [0, max_rot_velocity]
 //!   then physics_dt_s steps (0.005 s by default, 2 per tick); each step:
-//!       wind: velocity at the body origin (field or constant) for the rotor drag; forces (constant + gusts)
+//!       wind: velocity at the body origin (field or constant, plus turbulence) for the rotor drag;
+//!       forces (constant + gusts)
 //!       motors: first-order lag towards the command (tau up 0.0125 s / down 0.025 s), exact in time
 //!       forces and torques: thrust k_T w^2 at each rotor, rotor drag -|w| c_D v_perp against (rotor-point
 //!       velocity - wind), rolling moment, yaw torque -dir c_M T, wind forces, gravity
@@ -50,8 +51,10 @@
 //!   upward, and a touchdown faster than `crash_speed_m_s` (2 m/s) or more tilted than `crash_tilt_deg`
 //!   (45 deg) is reported as a crash. The hemicyl ridge is not a collision surface.
 //! - **Wind modes combined**: RotorS uses either the custom field (no body force) or the constant wind
-//!   and one gust; here any combination, plus a seeded random gust schedule (force pulses with random
-//!   start, duration, magnitude and horizontal direction; step or 1-cos shape).
+//!   and one gust; here any combination, plus a seeded random schedule of RotorS's gusts (force pulses
+//!   with random start, duration, magnitude and direction, horizontal or in 3-D; step or 1-cos shape),
+//!   plus Dryden turbulence ([`wind::dryden`], MIL-F-8785C forms) on the wind velocity, plus a scale
+//!   factor on the field's velocities. All off by default.
 //! - **Wind field arithmetic in f64**: RotorS parses the field into `f32` and computes the column factors
 //!   in `f32`; differences stay below 1e-5 m/s (see [`wind::field`]). Points less than one cell left of
 //!   `min_x` (or below `min_y`) are outside; RotorS's unsigned index arithmetic reads out of bounds there.

@@ -31,6 +31,15 @@ fn wind_sections_parse() {
     assert_eq!(cfg.wind.field, Some(FieldSource::Hemicyl));
     assert_eq!(cfg.wind.gust.unwrap().start_s, 1.0);
     assert_eq!(cfg.wind.random_gusts.unwrap().force_n, [0.5, 2.0]);
+    let cfg = SimConfig::from_toml_str(
+        "[wind.random_gusts]\nelevation_deg = [-30.0, 30.0]\n[wind.dryden]\nairspeed_m_s = 8.0\n",
+    )
+    .unwrap();
+    assert_eq!(
+        cfg.wind.random_gusts.unwrap().elevation_deg,
+        Some([-30.0, 30.0])
+    );
+    assert_eq!(cfg.wind.dryden.unwrap().airspeed_m_s, 8.0);
     let cfg = SimConfig::from_toml_str("[wind]\nfield = { file = \"/x/y.txt\" }").unwrap();
     assert_eq!(cfg.wind.field, Some(FieldSource::File("/x/y.txt".into())));
 }
