@@ -820,7 +820,7 @@ mod tests {
         assert_eq!(s.limits_for(ControllerChoice::Lb), &s.limits);
         // pid-best flies the scenario's best poles, the same from every reset.
         let mut best = FixedPid::with_taus("pid-best", &s.baselines.best_taus, &s.limits).unwrap();
-        let goal = [10.0, 5.0, 8.0];
+        let goal = [0.3, 0.2, 3.1]; // near: no command saturates
         best.reset(&hover(), goal);
         let first = best.act(&hover(), goal, 0.05);
         best.reset(&hover(), goal);

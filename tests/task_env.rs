@@ -173,7 +173,16 @@ fn after_a_crash_the_next_episode_starts_armed_at_hover_on_both_backends() {
 
 #[test]
 fn one_seed_gives_the_same_episodes_in_process_and_over_mavlink() {
-    let sc = Scenario::paper_literal();
+    same_episodes_in_process_and_over_mavlink(&Scenario::paper_literal());
+}
+
+#[test]
+fn the_turbulent_3d_wind_of_lee_gust_is_the_same_over_mavlink() {
+    same_episodes_in_process_and_over_mavlink(&Scenario::lee_gust());
+}
+
+fn same_episodes_in_process_and_over_mavlink(sc: &Scenario) {
+    let sc = sc.clone();
     let episodes = eval::evaluation_episodes(&sc, Some(3));
     // In process.
     let mut env = InProcess::new(&sc).unwrap();
