@@ -19,6 +19,7 @@ pub mod eval;
 pub mod eval_cli;
 pub mod fly;
 pub mod nn;
+pub mod pendulum;
 pub mod plot;
 pub mod pole_search;
 pub mod policy;
