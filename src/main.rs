@@ -448,8 +448,12 @@ struct SimArgs {
 struct SimulateArgs {
     /// Simulator config (TOML, see config/sim.example.toml). Without it: the built-in defaults plus the
     /// hemicyl field and random gusts.
-    #[arg(long)]
+    #[arg(long, conflicts_with = "scenario")]
     config: Option<PathBuf>,
+    /// Take the simulator settings (wind field, gusts, turbulence) of a scenario instead: a preset
+    /// (lee-gust, paper-literal) or a scenario file.
+    #[arg(long)]
+    scenario: Option<String>,
     /// Start position "x,y,z" in metres, world ENU (x east, y north, z up).
     #[arg(long, default_value = "260,0,3", value_parser = parse_vec3)]
     start: [f64; 3],
@@ -459,7 +463,11 @@ struct SimulateArgs {
     /// Simulated time, seconds.
     #[arg(long, default_value_t = 20.0)]
     duration: f64,
-    /// Output folder for trajectory.csv and trajectory.svg.
+    /// No vehicle: log the wind alone at the start point (velocity: field and turbulence; force:
+    /// gusts) to wind.csv and wind.svg.
+    #[arg(long)]
+    probe: bool,
+    /// Output folder for trajectory.csv and trajectory.svg (wind.csv and wind.svg with --probe).
     #[arg(long, default_value = "runs/simulate")]
     out: PathBuf,
 }
@@ -491,7 +499,10 @@ fn init_logging(filter: Option<&str>) {
 }
 
 fn simulate(args: SimulateArgs) -> Result<()> {
-    let config = load_sim_config(args.config.as_ref())?;
+    let config = match &args.scenario {
+        Some(name) => gustpilot::scenario::Scenario::load(name)?.sim,
+        None => load_sim_config(args.config.as_ref())?,
+    };
     if !(args.duration > 0.0 && args.duration.is_finite()) {
         bail!("--duration must be a positive number of seconds");
     }
@@ -506,6 +517,16 @@ fn simulate(args: SimulateArgs) -> Result<()> {
         sample_s: 0.05,
         out_dir: args.out,
     };
+    if args.probe {
+        let p = simulate::probe(&opts)?;
+        println!(
+            "{} samples of the wind; wrote {} and {}",
+            p.samples.len(),
+            p.csv.display(),
+            p.svg.display()
+        );
+        return Ok(());
+    }
     tracing::info!(start = ?opts.initial.position_enu, seed = opts.seed, "simulating {} s", opts.duration_s);
     let summary = simulate::run(&opts)?;
     let first = summary.samples.first().map(|s| s.state.position_enu);

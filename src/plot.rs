@@ -18,40 +18,30 @@ fn range(values: impl Iterator<Item = f64> + Clone) -> (f64, f64) {
     (lo - pad, hi + pad)
 }
 
-/// Three panels over time: position (ENU), wind velocity at the vehicle, wind force on it.
-pub fn trajectory_svg(path: &Path, samples: &[Sample], caption: &str) -> Result<()> {
-    let root = SVGBackend::new(path, (1000, 900)).into_drawing_area();
+/// One panel of [`panels_svg`]: a title, a unit and an ENU 3-vector over time.
+pub struct Panel {
+    /// Title above the panel.
+    pub title: &'static str,
+    /// Unit of the y axis.
+    pub unit: &'static str,
+    /// `(time s, [x, y, z])` points.
+    pub series: Vec<(f64, [f64; 3])>,
+}
+
+/// Panels stacked over a shared time axis, each with its x (east), y (north) and z (up) line.
+pub fn panels_svg(path: &Path, panels: &[Panel], caption: &str) -> Result<()> {
+    let root = SVGBackend::new(path, (1000, 300 * panels.len().max(1) as u32)).into_drawing_area();
     root.fill(&WHITE).map_err(err)?;
     let root = root.titled(caption, ("sans-serif", 16)).map_err(err)?;
-    let panels = root.split_evenly((3, 1));
-    let t_max = samples.last().map_or(1.0, |s| s.state.time_s).max(1e-3);
-    type Getter = fn(&Sample) -> [f64; 3];
-    let specs: [(&str, &str, Getter); 3] = [
-        ("position offset from start (ENU)", "m", |s| {
-            s.state.position_enu.into()
-        }),
-        ("wind velocity at the vehicle (ENU)", "m/s", |s| {
-            s.state.wind_velocity_enu.into()
-        }),
-        ("wind force on the body (ENU)", "N", |s| {
-            s.state.wind_force_enu.into()
-        }),
-    ];
-    let origin = samples
-        .first()
-        .map_or([0.0; 3], |s| s.state.position_enu.into());
-    for (i, (panel, (title, unit, get))) in panels.iter().zip(specs).enumerate() {
-        let value = |s: &Sample, axis: usize| {
-            let v = get(s)[axis];
-            if i == 0 { v - origin[axis] } else { v }
-        };
-        let (lo, hi) = range(
-            samples
-                .iter()
-                .flat_map(|s| (0..3).map(move |a| value(s, a))),
-        );
-        let mut chart = ChartBuilder::on(panel)
-            .caption(title, ("sans-serif", 14))
+    let areas = root.split_evenly((panels.len().max(1), 1));
+    let t_max = panels
+        .iter()
+        .filter_map(|p| p.series.last().map(|x| x.0))
+        .fold(1e-3, f64::max);
+    for (area, panel) in areas.iter().zip(panels) {
+        let (lo, hi) = range(panel.series.iter().flat_map(|(_, v)| v.iter().copied()));
+        let mut chart = ChartBuilder::on(area)
+            .caption(panel.title, ("sans-serif", 14))
             .margin(8)
             .x_label_area_size(30)
             .y_label_area_size(50)
@@ -60,7 +50,7 @@ pub fn trajectory_svg(path: &Path, samples: &[Sample], caption: &str) -> Result<
         chart
             .configure_mesh()
             .x_desc("time [s]")
-            .y_desc(unit)
+            .y_desc(panel.unit)
             .draw()
             .map_err(err)?;
         for (axis, (name, color)) in [("x (east)", RED), ("y (north)", GREEN), ("z (up)", BLUE)]
@@ -69,7 +59,7 @@ pub fn trajectory_svg(path: &Path, samples: &[Sample], caption: &str) -> Result<
         {
             chart
                 .draw_series(LineSeries::new(
-                    samples.iter().map(|s| (s.state.time_s, value(s, axis))),
+                    panel.series.iter().map(|(t, v)| (*t, v[axis])),
                     color,
                 ))
                 .map_err(err)?
@@ -85,6 +75,37 @@ pub fn trajectory_svg(path: &Path, samples: &[Sample], caption: &str) -> Result<
     }
     root.present().map_err(err)?;
     Ok(())
+}
+
+/// Three panels over time: position (ENU), wind velocity at the vehicle, wind force on it.
+pub fn trajectory_svg(path: &Path, samples: &[Sample], caption: &str) -> Result<()> {
+    let origin: [f64; 3] = samples
+        .first()
+        .map_or([0.0; 3], |s| s.state.position_enu.into());
+    let series = |get: &dyn Fn(&Sample) -> [f64; 3]| -> Vec<(f64, [f64; 3])> {
+        samples.iter().map(|s| (s.state.time_s, get(s))).collect()
+    };
+    let panels = [
+        Panel {
+            title: "position offset from start (ENU)",
+            unit: "m",
+            series: series(&|s| {
+                let p: [f64; 3] = s.state.position_enu.into();
+                [p[0] - origin[0], p[1] - origin[1], p[2] - origin[2]]
+            }),
+        },
+        Panel {
+            title: "wind velocity at the vehicle (ENU)",
+            unit: "m/s",
+            series: series(&|s| s.state.wind_velocity_enu.into()),
+        },
+        Panel {
+            title: "wind force on the body (ENU)",
+            unit: "N",
+            series: series(&|s| s.state.wind_force_enu.into()),
+        },
+    ];
+    panels_svg(path, &panels, caption)
 }
 
 /// A flight: top view (x east, y north) and side view (x east, z up), with the targets.

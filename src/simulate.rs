@@ -81,6 +81,79 @@ pub fn run(opts: &SimulateOptions) -> Result<SimulateSummary> {
     })
 }
 
+/// What a wind probe produced.
+#[derive(Debug, Clone)]
+pub struct ProbeSummary {
+    /// `(time s, wind velocity ENU, wind force ENU)` every sample period.
+    pub samples: Vec<(f64, [f64; 3], [f64; 3])>,
+    /// The CSV file written.
+    pub csv: PathBuf,
+    /// The SVG plot written.
+    pub svg: PathBuf,
+}
+
+/// The wind alone at the start point, without a vehicle (`gustpilot simulate --probe`): the velocity
+/// (mean wind plus turbulence) and the force (gusts) the simulator would apply there, advanced at the
+/// physics step and logged every `sample_s`; writes `wind.csv` and `wind.svg` into `out_dir`.
+///
+/// # Errors
+/// On an invalid config or an unwritable folder.
+pub fn probe(opts: &SimulateOptions) -> Result<ProbeSummary> {
+    let model = SimModel::new(&opts.config).context("building the simulator model")?;
+    let dt = model.physics_dt_s();
+    let per_sample = (opts.sample_s / dt).round().max(1.0) as usize;
+    let steps = (opts.duration_s / dt).round() as usize;
+    let at = nalgebra::Vector3::from(opts.initial.position_enu);
+    let mut probe = gustpilot_sim::WindProbe::new(model.wind(), opts.seed, dt);
+    let mut samples: Vec<(f64, [f64; 3], [f64; 3])> = Vec::with_capacity(steps / per_sample + 1);
+    for k in 0..=steps {
+        let (t, v, f) = probe.sample(&at);
+        if k % per_sample == 0 {
+            samples.push((t, v.into(), f.into()));
+        }
+    }
+    std::fs::create_dir_all(&opts.out_dir)
+        .with_context(|| format!("creating {}", opts.out_dir.display()))?;
+    let mut text =
+        String::from("time_s,wind_x_m_s,wind_y_m_s,wind_z_m_s,force_x_n,force_y_n,force_z_n\n");
+    for (t, v, f) in &samples {
+        let cols: Vec<String> = std::iter::once(*t)
+            .chain(v.iter().copied())
+            .chain(f.iter().copied())
+            .map(|x| format!("{x:.6}"))
+            .collect();
+        text.push_str(&cols.join(","));
+        text.push('\n');
+    }
+    let csv = opts.out_dir.join("wind.csv");
+    write_atomic(&csv, text.as_bytes())?;
+    let svg = opts.out_dir.join("wind.svg");
+    let p = opts.initial.position_enu;
+    let caption = format!(
+        "gustpilot simulate --probe: the wind at ({:.0}, {:.0}, {:.0}) m ENU, seed {} ({})",
+        p[0],
+        p[1],
+        p[2],
+        opts.seed,
+        crate::plot::machine()
+    );
+    let panels = [
+        crate::plot::Panel {
+            title: "wind velocity: field + turbulence (ENU)",
+            unit: "m/s",
+            series: samples.iter().map(|(t, v, _)| (*t, *v)).collect(),
+        },
+        crate::plot::Panel {
+            title: "wind force on the body: gusts (ENU)",
+            unit: "N",
+            series: samples.iter().map(|(t, _, f)| (*t, *f)).collect(),
+        },
+    ];
+    crate::plot::panels_svg(&svg, &panels, &caption)
+        .with_context(|| format!("plotting {}", svg.display()))?;
+    Ok(ProbeSummary { samples, csv, svg })
+}
+
 fn caption(opts: &SimulateOptions) -> String {
     let p = opts.initial.position_enu;
     format!(
@@ -166,6 +239,39 @@ mod tests {
         assert_eq!(csv.lines().count(), 82, "header + samples");
         let svg = std::fs::read_to_string(&s.svg).unwrap();
         assert!(svg.starts_with("<svg") && svg.contains("polyline"));
+        std::fs::remove_dir_all(dir).unwrap();
+    }
+
+    #[test]
+    fn a_probe_logs_the_wind_where_the_vehicle_would_be_and_nothing_moves() {
+        let dir = std::env::temp_dir().join(format!("gustpilot-probe-{}", std::process::id()));
+        let scenario = crate::scenario::Scenario::lee_gust();
+        let opts = SimulateOptions {
+            config: scenario.sim.clone(),
+            initial: InitialState {
+                position_enu: [250.0, 0.0, 10.0],
+                ..Default::default()
+            },
+            seed: 3,
+            duration_s: 30.0,
+            sample_s: 0.05,
+            out_dir: dir.clone(),
+        };
+        let p = probe(&opts).unwrap();
+        assert_eq!(p.samples.len(), 601);
+        assert!((p.samples[1].0 - 0.05).abs() < 1e-9);
+        // The 3-D gusts push up or down at some point in 30 s; the turbulence moves the field's wind.
+        assert!(p.samples.iter().any(|s| s.2[2].abs() > 1.0));
+        let vx: Vec<f64> = p.samples.iter().map(|s| s.1[0]).collect();
+        assert!(vx.windows(2).any(|w| w[0] != w[1]));
+        assert_eq!(probe(&opts).unwrap().samples, p.samples, "seeded");
+        let csv = std::fs::read_to_string(&p.csv).unwrap();
+        assert_eq!(csv.lines().count(), 602);
+        assert!(
+            std::fs::read_to_string(&p.svg)
+                .unwrap()
+                .contains("polyline")
+        );
         std::fs::remove_dir_all(dir).unwrap();
     }
 }

@@ -83,4 +83,6 @@ pub use sim::{
 };
 pub use wind::dryden::{DrydenConfig, DrydenState};
 pub use wind::field::{WindField, WindFieldError};
-pub use wind::{FieldSource, GustConfig, GustShape, RandomGustConfig, WindConfig, WindModel};
+pub use wind::{
+    FieldSource, GustConfig, GustShape, RandomGustConfig, WindConfig, WindModel, WindProbe,
+};

@@ -438,6 +438,45 @@ impl WindModel {
     }
 }
 
+/// The wind at a fixed point over time, as a simulation of the same model and seed would apply it
+/// there: the mean wind plus the turbulence (velocity) and the constant force plus the gusts (force),
+/// sampled and advanced every `dt_s` (the physics step). For plots and checks of a scenario's wind
+/// without a vehicle moving through it.
+#[derive(Debug, Clone)]
+pub struct WindProbe<'a> {
+    model: &'a WindModel,
+    gusts: Option<GustState>,
+    turbulence: Option<DrydenState>,
+    dt_s: f64,
+    t_s: f64,
+}
+
+impl<'a> WindProbe<'a> {
+    /// A probe of `model` for an episode seeded with `seed`, from time 0, in steps of `dt_s`.
+    pub fn new(model: &'a WindModel, seed: u64, dt_s: f64) -> Self {
+        Self {
+            model,
+            gusts: model.gust_state(seed, 0.0),
+            turbulence: model.turbulence_state(seed, dt_s),
+            dt_s,
+            t_s: 0.0,
+        }
+    }
+
+    /// `(time s, wind velocity ENU m/s, wind force ENU N)` at `p_enu` now, then one step on.
+    pub fn sample(&mut self, p_enu: &Vector3<f64>) -> (f64, Vector3<f64>, Vector3<f64>) {
+        let mut v = self.model.velocity_at(p_enu);
+        if let Some(t) = &mut self.turbulence {
+            v += t.velocity_enu();
+            t.advance();
+        }
+        let f = self.model.force_at(self.t_s, self.gusts.as_mut());
+        let out = (self.t_s, v, f);
+        self.t_s += self.dt_s;
+        out
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -585,6 +624,35 @@ mod tests {
         let e = WindModel::new(&cfg).unwrap_err().to_string();
         assert!(e.contains("elevation_deg"), "{e}");
         assert!(!cfg.is_calm() && cfg.calm().is_calm());
+    }
+
+    #[test]
+    fn a_probe_replays_with_its_seed_and_sees_every_source() {
+        let cfg = WindConfig {
+            wind_speed_mean_m_s: 2.0,
+            random_gusts: Some(RandomGustConfig {
+                first_start_s: [0.0, 0.0],
+                ..Default::default()
+            }),
+            dryden: Some(DrydenConfig::default()),
+            ..Default::default()
+        };
+        let m = WindModel::new(&cfg).unwrap();
+        let run = |seed| {
+            let mut p = WindProbe::new(&m, seed, 0.005);
+            (0..2000)
+                .map(|_| p.sample(&Vector3::zeros()))
+                .collect::<Vec<_>>()
+        };
+        let (a, b) = (run(1), run(1));
+        assert_eq!(a, b);
+        assert_ne!(a, run(2));
+        assert!((a[1].0 - 0.005).abs() < 1e-15);
+        // The mean wind is 2 m/s along x; the turbulence moves it; the first gust starts at 0.
+        let mean_x = a.iter().map(|s| s.1.x).sum::<f64>() / a.len() as f64;
+        assert!(a.iter().any(|s| (s.1.x - 2.0).abs() > 0.05), "turbulence");
+        assert!((mean_x - 2.0).abs() < 1.5, "{mean_x}");
+        assert!(a[0].2.norm() > 0.0, "the gust");
     }
 
     #[test]
