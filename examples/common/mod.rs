@@ -1,4 +1,4 @@
-//! What the diagnostic examples (`ablate`, `pole_search`, `carry_eval`) share: reading their
+//! What the diagnostic examples (`ablate`, `carry_eval`) share: reading their
 //! EPISODES, THREADS, SCENARIO and D_REACHED arguments, and flying one controller over the
 //! evaluation episodes in process. (A folder without `main.rs`, so Cargo does not take it for an
 //! example of its own.)
@@ -32,7 +32,7 @@ pub struct Positions {
 
 impl Episodes {
     /// Reads the arguments at `at`: EPISODES (default all), THREADS (default `threads`),
-    /// SCENARIO (default `paper`), D_REACHED (default the scenario's), each optional.
+    /// SCENARIO (default `paper`, i.e. `paper-literal`), D_REACHED (default the scenario's), each optional.
     pub fn from_args(args: &[String], at: &Positions, threads: usize) -> Result<Self> {
         let n: Option<usize> = args
             .get(at.episodes)
