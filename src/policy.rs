@@ -39,6 +39,18 @@ fn error(obs: &VehicleObs, target: [f64; 3]) -> [f64; 3] {
     ]
 }
 
+/// One step of `pid` towards `target` from `obs`: the clamped command.
+fn pid_command(
+    pid: &mut PolePlacementPid,
+    obs: &VehicleObs,
+    target: [f64; 3],
+    dt_s: f64,
+    limits: &ControlLimits,
+) -> LowLevel {
+    pid.step(error(obs, target), obs.vel, obs.euler[2], dt_s, limits)
+        .0
+}
+
 /// The PID with constant poles: the paper's nominal ("fixed") ones, or the best constant ones of a
 /// scenario's pole search (`pid-best`).
 pub struct FixedPid {
@@ -89,15 +101,7 @@ impl Policy for FixedPid {
     }
 
     fn act(&mut self, obs: &VehicleObs, target: [f64; 3], dt_s: f64) -> LowLevel {
-        self.pid
-            .step(
-                error(obs, target),
-                obs.vel,
-                obs.euler[2],
-                dt_s,
-                &self.limits,
-            )
-            .0
+        pid_command(&mut self.pid, obs, target, dt_s, &self.limits)
     }
 }
 
@@ -144,15 +148,7 @@ impl Policy for ScriptedTaus {
         let now = self.pid.taus();
         let inc: [f64; 9] = std::array::from_fn(|i| self.target[i] - now[i]);
         self.pid.apply_increments(&inc);
-        self.pid
-            .step(
-                error(obs, target),
-                obs.vel,
-                obs.euler[2],
-                dt_s,
-                &self.limits,
-            )
-            .0
+        pid_command(&mut self.pid, obs, target, dt_s, &self.limits)
     }
 }
 

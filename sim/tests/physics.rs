@@ -231,21 +231,28 @@ fn bits(s: &VehicleState) -> Vec<u64> {
     v
 }
 
-#[test]
-fn two_runs_with_one_seed_are_bit_identical() {
-    let model = Arc::new(SimModel::new(&busy_config()).unwrap());
-    let init = at(250.0, 0.0, 3.0);
-    let mut a = Sim::new(model.clone(), &init, 42).unwrap();
-    let mut b = Sim::new(model.clone(), &init, 42).unwrap();
+/// Two simulations of `model` from `init` with `seed` fly 30 s bit for bit alike, and a reset of one
+/// replays it; returns the trajectory.
+fn assert_replays(model: &Arc<SimModel>, init: &InitialState, seed: u64) -> Vec<VehicleState> {
+    let mut a = Sim::new(model.clone(), init, seed).unwrap();
+    let mut b = Sim::new(model.clone(), init, seed).unwrap();
     let ta = fly_pattern(&mut a, 30.0);
     let tb = fly_pattern(&mut b, 30.0);
     for (sa, sb) in ta.iter().zip(&tb) {
         assert_eq!(bits(sa), bits(sb));
     }
     // A reset replays the episode exactly, too.
-    a.reset(&init, 42).unwrap();
+    a.reset(init, seed).unwrap();
     let tc = fly_pattern(&mut a, 30.0);
     assert_eq!(bits(ta.last().unwrap()), bits(tc.last().unwrap()));
+    ta
+}
+
+#[test]
+fn two_runs_with_one_seed_are_bit_identical() {
+    let model = Arc::new(SimModel::new(&busy_config()).unwrap());
+    let init = at(250.0, 0.0, 3.0);
+    let ta = assert_replays(&model, &init, 42);
     // Another seed gives other gusts.
     let mut c = Sim::new(model, &init, 43).unwrap();
     let td = fly_pattern(&mut c, 30.0);
@@ -385,16 +392,7 @@ fn turbulent_config() -> SimConfig {
 fn turbulence_and_3d_gusts_replay_bit_for_bit_and_change_the_flight() {
     let model = Arc::new(SimModel::new(&turbulent_config()).unwrap());
     let init = at(250.0, 0.0, 3.0);
-    let mut a = Sim::new(model.clone(), &init, 42).unwrap();
-    let mut b = Sim::new(model.clone(), &init, 42).unwrap();
-    let ta = fly_pattern(&mut a, 30.0);
-    let tb = fly_pattern(&mut b, 30.0);
-    for (sa, sb) in ta.iter().zip(&tb) {
-        assert_eq!(bits(sa), bits(sb));
-    }
-    a.reset(&init, 42).unwrap();
-    let tc = fly_pattern(&mut a, 30.0);
-    assert_eq!(bits(ta.last().unwrap()), bits(tc.last().unwrap()));
+    let ta = assert_replays(&model, &init, 42);
     // The turbulence is in the reported wind and moves the vehicle; some gust pushes vertically.
     let plain = Arc::new(SimModel::new(&busy_config()).unwrap());
     let mut p = Sim::new(plain, &init, 42).unwrap();
