@@ -43,8 +43,11 @@ pub enum LinkId {
 pub enum Dest {
     /// Every link.
     All,
-    /// One link.
+    /// One link (its remote address and every live peer).
     Link(LinkId),
+    /// The sender of the message being handled, on its link (COMMAND_ACK and other direct answers);
+    /// the whole link when there is no such sender.
+    Reply(LinkId),
 }
 
 /// An outgoing message.

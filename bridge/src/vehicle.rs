@@ -173,12 +173,27 @@ impl TlogWriter {
     }
 }
 
+/// The largest datagram the vehicle sends: frames bound for the same peers are packed into datagrams
+/// of at most this many bytes (a loopback or Ethernet MTU holds it), as MAVLink over UDP allows.
+pub const MAX_DATAGRAM: usize = 1400;
+
+/// Who a queued datagram goes to on its link.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Recipients {
+    /// The link's remote address and every live peer.
+    Link,
+    /// One peer (the sender of the message being answered).
+    One(SocketAddr),
+}
+
 struct Shell {
     links: Links,
     peers: [HashMap<SocketAddr, Instant>; 2],
     tlog: Option<TlogWriter>,
     peer_timeout: Duration,
     buf: Vec<u8>,
+    /// Frames queued per link, all for the same recipients, sent as one datagram by [`Shell::send_queued`].
+    queued: [(Recipients, Vec<u8>); 2],
 }
 
 impl Shell {
@@ -192,14 +207,54 @@ impl Shell {
         t
     }
 
-    async fn send_bytes(&mut self, link: usize, bytes: &[u8]) {
-        for addr in self.targets(link) {
+    async fn send_bytes(&mut self, link: usize, to: Recipients, bytes: &[u8]) {
+        let targets = match to {
+            Recipients::Link => self.targets(link),
+            Recipients::One(addr) => vec![addr],
+        };
+        for addr in targets {
             // Nobody listening (ICMP port unreachable) is normal before a client starts.
             let _ = self.links.sockets[link].send_to(bytes, addr).await;
         }
     }
 
-    async fn flush(&mut self, ap: &mut Autopilot, out: &mut Vec<Out>) {
+    /// Sends what is queued on `link`.
+    async fn send_link(&mut self, link: usize) {
+        if self.queued[link].1.is_empty() {
+            return;
+        }
+        let (to, bytes) = std::mem::replace(&mut self.queued[link], (Recipients::Link, Vec::new()));
+        self.send_bytes(link, to, &bytes).await;
+        let mut bytes = bytes;
+        bytes.clear();
+        self.queued[link].1 = bytes;
+    }
+
+    /// Sends everything queued.
+    async fn send_queued(&mut self) {
+        self.send_link(0).await;
+        self.send_link(1).await;
+    }
+
+    /// Queues one encoded frame for `to` on `link`; a datagram goes out when the recipients change or
+    /// the frame would not fit.
+    async fn queue(&mut self, link: usize, to: Recipients, frame: &[u8]) {
+        let (q_to, q) = &self.queued[link];
+        if !q.is_empty() && (*q_to != to || q.len() + frame.len() > MAX_DATAGRAM) {
+            self.send_link(link).await;
+        }
+        self.queued[link].0 = to;
+        self.queued[link].1.extend_from_slice(frame);
+    }
+
+    /// Encodes and sends `out` (packed into as few datagrams as possible); `reply_to` is the sender
+    /// of the datagram being answered, if any, for [`Dest::Reply`].
+    async fn flush(
+        &mut self,
+        ap: &mut Autopilot,
+        out: &mut Vec<Out>,
+        reply_to: Option<SocketAddr>,
+    ) {
         for o in out.drain(..) {
             self.buf.clear();
             codec::encode(ap.next_header(), &o.msg, &mut self.buf);
@@ -209,13 +264,18 @@ impl Shell {
             }
             match o.to {
                 Dest::All => {
-                    self.send_bytes(0, &bytes).await;
-                    self.send_bytes(1, &bytes).await;
+                    self.queue(0, Recipients::Link, &bytes).await;
+                    self.queue(1, Recipients::Link, &bytes).await;
                 }
-                Dest::Link(l) => self.send_bytes(l as usize, &bytes).await,
+                Dest::Link(l) => self.queue(l as usize, Recipients::Link, &bytes).await,
+                Dest::Reply(l) => {
+                    let to = reply_to.map_or(Recipients::Link, Recipients::One);
+                    self.queue(l as usize, to, &bytes).await;
+                }
             }
             self.buf = bytes;
         }
+        self.send_queued().await;
     }
 
     async fn send_unsupported_ack(
@@ -224,13 +284,15 @@ impl Shell {
         link: usize,
         cmd: u16,
         to: MavHeader,
+        reply_to: SocketAddr,
     ) {
         let mut bytes = Vec::new();
         codec::encode_unsupported_ack(ap.next_header(), cmd, &to, &mut bytes);
         if let Some(t) = &mut self.tlog {
             t.write(&bytes);
         }
-        self.send_bytes(link, &bytes).await;
+        self.send_bytes(link, Recipients::One(reply_to), &bytes)
+            .await;
     }
 }
 
@@ -248,6 +310,10 @@ pub async fn run(
         tlog,
         peer_timeout: Duration::from_secs_f64(config.peer_timeout_s),
         buf: Vec::with_capacity(300),
+        queued: [
+            (Recipients::Link, Vec::new()),
+            (Recipients::Link, Vec::new()),
+        ],
     };
     let mut summary = RunSummary::default();
     let mut out: Vec<Out> = Vec::new();
@@ -275,7 +341,7 @@ pub async fn run(
         to: Dest::All,
         msg: ap.heartbeat(),
     });
-    shell.flush(&mut ap, &mut out).await;
+    shell.flush(&mut ap, &mut out, None).await;
     loop {
         if config.duration_s.is_some_and(|d| ap.time_s() - t0 >= d) {
             break;
@@ -293,7 +359,7 @@ pub async fn run(
             _ = heartbeat.tick() => {
                 out.push(Out { to: Dest::All, msg: ap.heartbeat() });
                 ap.poll(&mut out);
-                shell.flush(&mut ap, &mut out).await;
+                shell.flush(&mut ap, &mut out, None).await;
                 continue;
             }
             _ = pacer.tick(), if realtime => {
@@ -309,8 +375,9 @@ pub async fn run(
                             summary.setpoint_delays_s.push((now - t).as_secs_f64());
                         }
                     }
-                    shell.flush(&mut ap, &mut out).await;
                 }
+                // One flush per wake-up: a tick's streams leave packed in one datagram per link.
+                shell.flush(&mut ap, &mut out, None).await;
                 continue;
             }
         };
@@ -337,8 +404,10 @@ pub async fn run(
         for inc in incoming.drain(..) {
             let handled = ap.handle(link_id, inc, &mut out);
             if let Some((cmd, to)) = handled.unsupported_command {
-                shell.flush(&mut ap, &mut out).await;
-                shell.send_unsupported_ack(&mut ap, link, cmd, to).await;
+                shell.flush(&mut ap, &mut out, Some(from)).await;
+                shell
+                    .send_unsupported_ack(&mut ap, link, cmd, to, from)
+                    .await;
             }
             if handled.setpoint {
                 if realtime {
@@ -352,7 +421,7 @@ pub async fn run(
                 }
             }
         }
-        shell.flush(&mut ap, &mut out).await;
+        shell.flush(&mut ap, &mut out, Some(from)).await;
     }
     if let Some(t) = &mut shell.tlog {
         t.out.flush().map_err(|e| BridgeError::Io {

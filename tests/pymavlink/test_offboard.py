@@ -139,3 +139,32 @@ def test_offboard_loss_failsafe(vehicle):
             mav.mode_name(hb_after.custom_mode),
             mav.mode_name(expected),
         )
+
+
+def test_commands_are_acked_while_setpoints_stream(vehicle):
+    """A PX4 offboard program: stream setpoints for a while (without reading), then arm and wait for the
+    ACK. The vehicle's telemetry must not crowd the ACK out of the client's socket buffer."""
+    conn = mav.connect(vehicle.offboard_port, source_system=245, source_component=190)
+    vehicle._conns.append(conn)
+    with mav.SetpointStream(conn, thrust=0.0) as stream:
+        time.sleep(1.0)  # streaming, not reading: telemetry piles up in the socket buffer
+        assert stream.sent >= 10
+        mav.send_command_long(conn, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+        seen = []
+        ack = None
+        armed_text = None
+        deadline = time.monotonic() + 3.0
+        while time.monotonic() < deadline and (ack is None or armed_text is None):
+            m = mav.recv(conn, ["COMMAND_ACK", "STATUSTEXT"], deadline - time.monotonic())
+            if m is None:
+                break
+            seen.append(str(m))
+            if m.get_type() == "COMMAND_ACK" and m.command == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
+                ack = m
+            elif m.get_type() == "STATUSTEXT" and "Armed" in m.text:
+                armed_text = m
+        assert ack is not None, "no COMMAND_ACK for ARM within 3 s while setpoints stream; got %r" % seen
+        assert ack.result == mavlink.MAV_RESULT_ACCEPTED, mav.result_name(ack.result)
+        assert (ack.target_system, ack.target_component) == (245, 190), str(ack)
+        assert armed_text is not None, "no 'Armed' STATUSTEXT on the offboard link; got %r" % seen
+        mav.expect_ack(conn, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0)
