@@ -220,6 +220,9 @@ struct MissionProgress {
     /// Where the current item flies to (ENU), set when the item starts.
     target: Option<Vector3<f64>>,
     landing: bool,
+    /// The current item was reached and MISSION_ITEM_REACHED sent (a land item stays current on the
+    /// ground until the land detector disarms).
+    reached: bool,
 }
 
 /// RTL phases.
@@ -601,6 +604,7 @@ impl Autopilot {
                         if let Some(p) = &mut self.progress {
                             p.seq = seq;
                             p.target = None;
+                            p.reached = false;
                         }
                     }
                     None => {}
@@ -649,6 +653,7 @@ impl Autopilot {
                 seq: self.mission.current(),
                 target: None,
                 landing: false,
+                reached: false,
             });
         }
         if mode != FlightMode::Mission {
@@ -656,6 +661,20 @@ impl Autopilot {
         }
         self.pos_ctl.reset();
         self.mode = mode;
+    }
+
+    /// Enters (or restarts) AUTO.MISSION at the mission's current item.
+    fn mode_for_mission_start(&mut self, out: &mut Vec<Out>) {
+        if self.mode == FlightMode::Mission {
+            self.progress = Some(MissionProgress {
+                seq: self.mission.current(),
+                target: None,
+                landing: false,
+                reached: false,
+            });
+        } else {
+            self.set_mode(FlightMode::Mission, out);
+        }
     }
 
     fn arm(&mut self, arm: bool, force: bool, out: &mut Vec<Out>) -> MavResult {
@@ -783,6 +802,7 @@ impl Autopilot {
                 if let Some(pr) = &mut self.progress {
                     pr.seq = seq;
                     pr.target = None;
+                    pr.reached = false;
                 }
                 out.push(Out {
                     to: Dest::All,
@@ -791,10 +811,35 @@ impl Autopilot {
                 MAV_RESULT_ACCEPTED
             }
             MavCmd::MAV_CMD_MISSION_START => {
-                if self.mission.items().is_empty() {
+                let count = self.mission.items().len();
+                if count == 0 {
                     return MAV_RESULT_DENIED;
                 }
-                self.set_mode(FlightMode::Mission, out);
+                // param1: the first item (-1 or NaN: the current one), as PX4.
+                let first = p[0];
+                if first.is_finite() && first >= 0.0 {
+                    if first.fract() != 0.0 || first as usize >= count {
+                        self.say(
+                            MavSeverity::MAV_SEVERITY_WARNING,
+                            &format!("Mission start: no item {first} (the mission has {count})"),
+                            out,
+                        );
+                        return MAV_RESULT_DENIED;
+                    }
+                    self.mission.set_current(first as u16);
+                    self.progress = None;
+                    out.push(Out {
+                        to: Dest::All,
+                        msg: self.mission.mission_current_msg(),
+                    });
+                } else if !(first.is_nan() || first == -1.0) {
+                    return MAV_RESULT_DENIED;
+                }
+                if self.mode == FlightMode::Mission {
+                    self.progress = None;
+                    self.pos_ctl.reset();
+                }
+                self.mode_for_mission_start(out);
                 MAV_RESULT_ACCEPTED
             }
             MavCmd::MAV_CMD_GET_HOME_POSITION => {
@@ -934,6 +979,7 @@ impl Autopilot {
                 seq: self.mission.current(),
                 target: None,
                 landing: false,
+                reached: false,
             });
         }
     }
@@ -1112,6 +1158,17 @@ impl Autopilot {
                     t
                 }
             };
+            if progress.reached && item.command == MavCmd::MAV_CMD_NAV_LAND {
+                // Touched down: keep pushing down at the land speed over the landing point (no hold
+                // target from the air: that would lift off again) until the land detector disarms.
+                self.progress = Some(progress);
+                return Some(Target {
+                    xy: [target.x, target.y],
+                    vertical: Vertical::Speed(-land_speed),
+                    yaw_rad: None,
+                    max_speed_xy: vmax,
+                });
+            }
             let reached = match item.command {
                 MavCmd::MAV_CMD_NAV_TAKEOFF => (s.position_enu.z - target.z).abs() < 0.5,
                 MavCmd::MAV_CMD_NAV_WAYPOINT => {
@@ -1147,12 +1204,13 @@ impl Autopilot {
                 msg: MissionManager::item_reached_msg(progress.seq),
             });
             if item.command == MavCmd::MAV_CMD_NAV_LAND {
-                // Landed: the land detector disarms.
-                self.progress = Some(progress);
-                return None;
+                // Landed: reported once; the land detector disarms.
+                progress.reached = true;
+                continue;
             }
             progress.seq += 1;
             progress.target = None;
+            progress.reached = false;
             if (progress.seq as usize) < items.len() {
                 self.mission.set_current(progress.seq);
                 out.push(Out {
@@ -1270,6 +1328,10 @@ impl Autopilot {
                 || preflight_idle
             {
                 self.disarm("Disarmed by auto disarm on land", out);
+                if self.mode == FlightMode::Mission && self.progress.is_some_and(|p| p.reached) {
+                    // A mission that landed is over: the next MISSION_START flies it from the top.
+                    self.mission.set_current(0);
+                }
                 if self.mode == FlightMode::Mission || self.mode == FlightMode::Rtl {
                     self.set_mode(FlightMode::Hold, out);
                 }

@@ -357,3 +357,131 @@ fn wind_parameters_take_effect_at_the_reset_and_time_runs_on() {
     }
     assert!(forced, "gusts after the reset");
 }
+
+/// Uploads `items` (MISSION_INT protocol, answered in order) and checks the MISSION_ACK.
+fn upload_mission(ap: &mut Autopilot, items: &[MISSION_ITEM_INT_DATA]) {
+    let mut out = Vec::new();
+    let count = MavMessage::MISSION_COUNT(MISSION_COUNT_DATA {
+        count: items.len() as u16,
+        target_system: 1,
+        target_component: 1,
+        mission_type: MavMissionType::MAV_MISSION_TYPE_MISSION,
+        opaque_id: 0,
+    });
+    ap.handle(LinkId::Gcs, Incoming::Message(GCS, count), &mut out);
+    for item in items {
+        let msg = MavMessage::MISSION_ITEM_INT(item.clone());
+        ap.handle(LinkId::Gcs, Incoming::Message(GCS, msg), &mut out);
+    }
+    let acked = out.iter().any(|o| {
+        matches!(&o.msg, MavMessage::MISSION_ACK(a)
+            if a.mavtype == MavMissionResult::MAV_MISSION_ACCEPTED)
+    });
+    assert!(acked, "mission accepted: {out:?}");
+}
+
+fn mission_item(ap: &Autopilot, seq: u16, command: MavCmd, ned: [f64; 3]) -> MISSION_ITEM_INT_DATA {
+    let (lat, lon, _) = ap.frame().geo.to_global(ned);
+    MISSION_ITEM_INT_DATA {
+        param1: 0.0,
+        param2: 0.0,
+        param3: 0.0,
+        param4: f32::NAN,
+        x: (lat * 1e7).round() as i32,
+        y: (lon * 1e7).round() as i32,
+        z: -ned[2] as f32,
+        seq,
+        command,
+        target_system: 1,
+        target_component: 1,
+        frame: MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+        current: u8::from(seq == 0),
+        autocontinue: 1,
+        mission_type: MavMissionType::MAV_MISSION_TYPE_MISSION,
+    }
+}
+
+fn items_reached(out: &[Out], seq: u16) -> usize {
+    out.iter()
+        .filter(|o| matches!(&o.msg, MavMessage::MISSION_ITEM_REACHED(r) if r.seq == seq))
+        .count()
+}
+
+#[test]
+fn a_mission_ending_in_nav_land_lands_disarms_and_reports_the_item_once() {
+    let mut ap = new_ap();
+    let arm = [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0];
+    command(&mut ap, MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, arm);
+    command(&mut ap, MavCmd::MAV_CMD_NAV_TAKEOFF, [0.0; 7]);
+    run(&mut ap, 8.0);
+    let items = [
+        mission_item(&ap, 0, MavCmd::MAV_CMD_NAV_WAYPOINT, [6.0, 0.0, -3.0]),
+        mission_item(&ap, 1, MavCmd::MAV_CMD_NAV_LAND, [6.0, 0.0, 0.0]),
+    ];
+    upload_mission(&mut ap, &items);
+    let (r, _) = command(
+        &mut ap,
+        MavCmd::MAV_CMD_DO_SET_MODE,
+        [1.0, 4.0, 4.0, 0.0, 0.0, 0.0, 0.0],
+    );
+    assert_eq!(r, MavResult::MAV_RESULT_ACCEPTED);
+    let mut out = Vec::new();
+    for _ in 0..60 {
+        out.extend(run(&mut ap, 1.0));
+        if !ap.armed() {
+            break;
+        }
+    }
+    assert!(
+        !ap.armed(),
+        "disarmed after the land item: {:?}",
+        texts(&out)
+    );
+    assert!(ap.state().on_ground && !ap.state().crashed);
+    assert!(texts(&out).iter().any(|t| t.contains("auto disarm")));
+    assert_eq!(items_reached(&out, 0), 1);
+    assert_eq!(items_reached(&out, 1), 1, "the land item is reported once");
+    // The landing point is the item's (6 m north of the origin = ENU y).
+    let p = ap.state().position_enu;
+    assert!((p.y - 6.0).abs() < 1.0 && (p.x - 260.0).abs() < 1.0, "{p}");
+    // It stays down: still on the ground, disarmed, a while later.
+    run(&mut ap, 5.0);
+    assert!(ap.state().on_ground && !ap.armed());
+}
+
+#[test]
+fn mission_start_begins_at_its_first_item_parameter() {
+    let mut ap = new_ap();
+    let arm = [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0];
+    command(&mut ap, MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, arm);
+    command(&mut ap, MavCmd::MAV_CMD_NAV_TAKEOFF, [0.0; 7]);
+    run(&mut ap, 8.0);
+    let items = [
+        mission_item(&ap, 0, MavCmd::MAV_CMD_NAV_WAYPOINT, [30.0, 0.0, -3.0]),
+        mission_item(&ap, 1, MavCmd::MAV_CMD_NAV_WAYPOINT, [0.0, 5.0, -3.0]),
+        mission_item(&ap, 2, MavCmd::MAV_CMD_NAV_LOITER_UNLIM, [0.0, 5.0, -3.0]),
+    ];
+    upload_mission(&mut ap, &items);
+    // Out of range: refused.
+    let (r, _) = command(
+        &mut ap,
+        MavCmd::MAV_CMD_MISSION_START,
+        [3.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+    );
+    assert_eq!(r, MavResult::MAV_RESULT_DENIED);
+    let (r, _) = command(
+        &mut ap,
+        MavCmd::MAV_CMD_MISSION_START,
+        [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+    );
+    assert_eq!(r, MavResult::MAV_RESULT_ACCEPTED);
+    assert_eq!(ap.mode(), FlightMode::Mission);
+    let out = run(&mut ap, 15.0);
+    assert_eq!(items_reached(&out, 0), 0, "item 0 skipped");
+    assert_eq!(items_reached(&out, 1), 1);
+    let p = ap.state().position_enu;
+    assert!(
+        (p.x - 265.0).abs() < 1.5 && p.y.abs() < 1.5,
+        "at item 1: {p}"
+    );
+}
