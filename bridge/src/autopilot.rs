@@ -28,6 +28,8 @@ pub const SYSTEM_ID: u8 = 1;
 pub const COMPONENT_ID: u8 = 1;
 /// The simulation-reset command (MAV_CMD_USER_1).
 pub const CMD_RESET: u16 = 31010;
+/// A reset position must be closer to home than this, m (the flight envelope is 5 km).
+pub const RESET_MAX_DISTANCE_M: f64 = 4999.0;
 
 /// The two links, as PX4 SITL has them.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -267,6 +269,44 @@ pub struct Autopilot {
     start_altitude_m: f64,
     seq: u8,
     boot: std::time::Instant,
+    texts: TextLimiter,
+}
+
+/// STATUSTEXT flood control (sim time, so lockstep stays deterministic): the same text again within
+/// [`TextLimiter::REPEAT_S`] is dropped, and at most [`TextLimiter::BURST`] texts go out at once,
+/// refilled at [`TextLimiter::RATE_HZ`]. Dropped texts are counted.
+#[derive(Debug, Clone, Default)]
+struct TextLimiter {
+    tokens: f64,
+    last_s: f64,
+    started: bool,
+    recent: Vec<(f64, String)>,
+    dropped: u64,
+}
+
+impl TextLimiter {
+    const BURST: f64 = 10.0;
+    const RATE_HZ: f64 = 2.0;
+    const REPEAT_S: f64 = 1.0;
+
+    fn allow(&mut self, now_s: f64, text: &str) -> bool {
+        if !self.started {
+            self.started = true;
+            self.tokens = Self::BURST;
+            self.last_s = now_s;
+        }
+        let dt = (now_s - self.last_s).max(0.0);
+        self.tokens = (self.tokens + dt * Self::RATE_HZ).min(Self::BURST);
+        self.last_s = now_s;
+        self.recent.retain(|(t, _)| now_s - t < Self::REPEAT_S);
+        if self.tokens < 1.0 || self.recent.iter().any(|(_, r)| r == text) {
+            self.dropped += 1;
+            return false;
+        }
+        self.tokens -= 1.0;
+        self.recent.push((now_s, text.to_owned()));
+        true
+    }
 }
 
 fn cmd_ack(command: MavCmd, result: MavResult, to: &MavHeader) -> MavMessage {
@@ -338,6 +378,7 @@ impl Autopilot {
             start_altitude_m: config.start_altitude_m,
             seq: 0,
             boot: std::time::Instant::now(),
+            texts: TextLimiter::default(),
             sim,
             sim_config,
             field,
@@ -438,8 +479,43 @@ impl Autopilot {
             .is_some_and(|t| self.time_s() - t <= timeout + 1e-9)
     }
 
+    /// STATUSTEXTs dropped by the flood control so far.
+    pub fn statustexts_dropped(&self) -> u64 {
+        self.texts.dropped
+    }
+
+    /// Applies the STATUSTEXT flood control to what was appended to `out` after `mark`.
+    fn limit_texts(&mut self, out: &mut Vec<Out>, mark: usize) {
+        let now = self.time_s();
+        let mut i = mark;
+        while i < out.len() {
+            let keep = match &out[i].msg {
+                MavMessage::STATUSTEXT(t) => {
+                    let text = String::from_utf8_lossy(t.text.as_slice())
+                        .trim_end_matches('\0')
+                        .to_owned();
+                    // Later chunks of one long text go with the first.
+                    t.chunk_seq > 0 || self.texts.allow(now, &text)
+                }
+                _ => true,
+            };
+            if keep {
+                i += 1;
+            } else {
+                out.remove(i);
+            }
+        }
+    }
+
     /// Handles one received frame from `link`.
     pub fn handle(&mut self, link: LinkId, incoming: Incoming, out: &mut Vec<Out>) -> Handled {
+        let mark = out.len();
+        let handled = self.handle_inner(link, incoming, out);
+        self.limit_texts(out, mark);
+        handled
+    }
+
+    fn handle_inner(&mut self, link: LinkId, incoming: Incoming, out: &mut Vec<Out>) -> Handled {
         match incoming {
             Incoming::UnknownCommand {
                 header,
@@ -481,7 +557,7 @@ impl Autopilot {
             confirmation: 0,
         });
         let mut out = Vec::new();
-        self.handle_message(link, from, msg, &mut out);
+        self.handle(link, Incoming::Message(from, msg), &mut out);
         let result = out
             .iter()
             .find_map(|o| match &o.msg {
@@ -795,8 +871,11 @@ impl Autopilot {
                 MAV_RESULT_ACCEPTED
             }
             MavCmd::MAV_CMD_DO_SET_MISSION_CURRENT => {
+                if !(p[0].is_finite() && p[0] >= 0.0 && p[0].fract() == 0.0 && p[0] <= 65535.0) {
+                    return MAV_RESULT_DENIED;
+                }
                 let seq = p[0] as u16;
-                if p[0] < 0.0 || !self.mission.set_current(seq) {
+                if !self.mission.set_current(seq) {
                     return MAV_RESULT_DENIED;
                 }
                 if let Some(pr) = &mut self.progress {
@@ -898,11 +977,44 @@ impl Autopilot {
             }
             MavCmd::MAV_CMD_USER_1 => {
                 let _ = from;
+                if let Err(why) = self.check_reset(&p) {
+                    self.say(
+                        MavSeverity::MAV_SEVERITY_WARNING,
+                        &format!("Simulation reset refused: {why}"),
+                        out,
+                    );
+                    return MAV_RESULT_DENIED;
+                }
                 self.reset(p, out);
                 MAV_RESULT_ACCEPTED
             }
             _ => MAV_RESULT_UNSUPPORTED,
         }
+    }
+
+    /// Whether USER_1's parameters make a reset: each one NaN (the default) or finite, the position
+    /// inside the flight envelope and not below the ground, the seed a whole number below 2^24.
+    fn check_reset(&self, p: &[f32; 7]) -> Result<(), String> {
+        for (i, v) in p.iter().take(5).enumerate() {
+            if v.is_infinite() {
+                return Err(format!("param{} is infinite", i + 1));
+            }
+        }
+        let or0 = |v: f32| if v.is_nan() { 0.0 } else { f64::from(v) };
+        let (n, e, d) = (or0(p[0]), or0(p[1]), or0(p[2]));
+        if (n * n + e * e + d * d).sqrt() >= RESET_MAX_DISTANCE_M {
+            return Err(format!(
+                "position ({n:.0}, {e:.0}, {d:.0}) m is {RESET_MAX_DISTANCE_M:.0} m or more from home"
+            ));
+        }
+        if d > 0.0 {
+            return Err(format!("down = {d} m is below the ground"));
+        }
+        let seed = p[4];
+        if !seed.is_nan() && !(seed >= 0.0 && seed < 16_777_216.0 && seed.fract() == 0.0) {
+            return Err(format!("seed {seed} is not a whole number in [0, 2^24)"));
+        }
+        Ok(())
     }
 
     /// The simulation reset (MAV_CMD_USER_1): see docs/vehicle.md.
@@ -914,7 +1026,7 @@ impl Autopilot {
         self.seed = if p[4].is_finite() && p[4] >= 0.0 {
             p[4] as u64
         } else {
-            self.seed + 1
+            self.seed.wrapping_add(1)
         };
         // Sim time of the episode that ends: telemetry time runs on across resets.
         let elapsed = self.sim.state().time_s;
@@ -1261,6 +1373,12 @@ impl Autopilot {
     /// One controller tick: mode logic, one simulator tick, events. Telemetry is separate
     /// ([`Autopilot::telemetry`]).
     pub fn tick(&mut self, out: &mut Vec<Out>) {
+        let mark = out.len();
+        self.tick_inner(out);
+        self.limit_texts(out, mark);
+    }
+
+    fn tick_inner(&mut self, out: &mut Vec<Out>) {
         let cmd = self.control(out);
         if let Command::Attitude(c) = cmd {
             self.last_cmd = c;

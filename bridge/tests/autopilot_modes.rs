@@ -485,3 +485,101 @@ fn mission_start_begins_at_its_first_item_parameter() {
         "at item 1: {p}"
     );
 }
+
+#[test]
+fn a_reset_outside_the_envelope_or_with_infinities_is_refused() {
+    let mut ap = new_ap();
+    let before = ap.state().position_enu;
+    let nan = f32::NAN;
+    for p in [
+        [1e9, 0.0, -3.0, 0.0, 1.0, 0.0, 0.0],
+        [0.0, 6000.0, -3.0, 0.0, 1.0, 0.0, 0.0],
+        [f32::INFINITY, 0.0, -3.0, 0.0, 1.0, 0.0, 0.0],
+        [0.0, 0.0, f32::NEG_INFINITY, 0.0, 1.0, 0.0, 0.0],
+        [0.0, 0.0, -3.0, f32::INFINITY, 1.0, 0.0, 0.0],
+        [0.0, 0.0, 5.0, 0.0, 1.0, 0.0, 0.0],
+        [0.0, 0.0, -3.0, 0.0, -1.0, 0.0, 0.0],
+        [0.0, 0.0, -3.0, 0.0, 2.5, 0.0, 0.0],
+        [0.0, 0.0, -3.0, 0.0, 3e7, 0.0, 0.0],
+        [0.0, 0.0, -3.0, 0.0, f32::INFINITY, 0.0, 0.0],
+    ] {
+        let (r, out) = command(&mut ap, MavCmd::MAV_CMD_USER_1, p);
+        assert_eq!(r, MavResult::MAV_RESULT_DENIED, "{p:?}");
+        assert!(
+            texts(&out).iter().any(|t| t.contains("reset refused")),
+            "{p:?}: {:?}",
+            texts(&out)
+        );
+        assert_eq!(ap.state().position_enu, before, "{p:?} moved the vehicle");
+    }
+    // NaN still means "the default", and a position in range is taken.
+    let (r, _) = command(
+        &mut ap,
+        MavCmd::MAV_CMD_USER_1,
+        [nan, nan, nan, nan, nan, nan, nan],
+    );
+    assert_eq!(r, MavResult::MAV_RESULT_ACCEPTED);
+    let (r, _) = command(
+        &mut ap,
+        MavCmd::MAV_CMD_USER_1,
+        [100.0, -50.0, -20.0, 0.0, 3.0, 0.0, 0.0],
+    );
+    assert_eq!(r, MavResult::MAV_RESULT_ACCEPTED);
+    let p = ap.state().position_enu;
+    assert!((p.x - 210.0).abs() < 1e-6 && (p.y - 100.0).abs() < 1e-6 && (p.z - 20.0).abs() < 1e-6);
+}
+
+#[test]
+fn do_set_mission_current_refuses_nan_and_fractions() {
+    let mut ap = new_ap();
+    let items = [
+        mission_item(&ap, 0, MavCmd::MAV_CMD_NAV_WAYPOINT, [5.0, 0.0, -3.0]),
+        mission_item(&ap, 1, MavCmd::MAV_CMD_NAV_WAYPOINT, [0.0, 5.0, -3.0]),
+    ];
+    upload_mission(&mut ap, &items);
+    for bad in [f32::NAN, f32::INFINITY, 0.5, -1.0, 2.0, 70000.0] {
+        let (r, _) = command(
+            &mut ap,
+            MavCmd::MAV_CMD_DO_SET_MISSION_CURRENT,
+            [bad, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+        );
+        assert_eq!(r, MavResult::MAV_RESULT_DENIED, "param1 {bad}");
+    }
+    let (r, out) = command(
+        &mut ap,
+        MavCmd::MAV_CMD_DO_SET_MISSION_CURRENT,
+        [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+    );
+    assert_eq!(r, MavResult::MAV_RESULT_ACCEPTED);
+    assert!(
+        out.iter()
+            .any(|o| matches!(&o.msg, MavMessage::MISSION_CURRENT(c) if c.seq == 1))
+    );
+}
+
+#[test]
+fn a_flood_of_refused_commands_yields_few_statustexts_but_every_ack() {
+    let mut ap = new_ap();
+    let mut all = Vec::new();
+    // 200 refused mode changes and parameter writes at one instant (as in lockstep between steps).
+    for i in 0..200 {
+        let (r, out) = command(
+            &mut ap,
+            MavCmd::MAV_CMD_DO_SET_MODE,
+            [1.0, 1.0 + (i % 2) as f32 * 6.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+        );
+        assert_eq!(r, MavResult::MAV_RESULT_DENIED);
+        all.extend(out);
+    }
+    let n = texts(&all).len();
+    assert!((1..=10).contains(&n), "{n} STATUSTEXTs for 200 refusals");
+    assert!(ap.statustexts_dropped() >= 190);
+    // Later, texts flow again.
+    run(&mut ap, 3.0);
+    let (_, out) = command(
+        &mut ap,
+        MavCmd::MAV_CMD_DO_SET_MODE,
+        [1.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+    );
+    assert_eq!(texts(&out).len(), 1);
+}
