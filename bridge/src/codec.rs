@@ -53,6 +53,16 @@ pub struct ParseStats {
 /// Decodes every MAVLink frame (v1 or v2) in a datagram, skipping junk, bad checksums and unknown ids.
 /// Never panics, whatever the bytes.
 pub fn parse_datagram(buf: &[u8], out: &mut Vec<Incoming>) -> ParseStats {
+    parse_datagram_spans(buf, out, None)
+}
+
+/// [`parse_datagram`], also recording in `spans` where each frame that went to `out` lies in `buf`:
+/// complete frames with a good checksum, for the telemetry log.
+pub fn parse_datagram_spans(
+    buf: &[u8],
+    out: &mut Vec<Incoming>,
+    mut spans: Option<&mut Vec<std::ops::Range<usize>>>,
+) -> ParseStats {
     let mut stats = ParseStats::default();
     let mut i = 0;
     while i < buf.len() {
@@ -66,6 +76,9 @@ pub fn parse_datagram(buf: &[u8], out: &mut Vec<Incoming>) -> ParseStats {
             FrameResult::Frame(len, incoming) => {
                 if let Some(m) = incoming {
                     out.push(m);
+                    if let Some(spans) = spans.as_deref_mut() {
+                        spans.push(i..i + len);
+                    }
                 }
                 i += len;
             }
@@ -718,6 +731,41 @@ mod tests {
         let mut out = Vec::new();
         let stats = parse_datagram(&bad, &mut out);
         assert!(out.is_empty() && stats.bad_crc == 1);
+    }
+
+    #[test]
+    fn spans_cover_exactly_the_good_frames() {
+        let h = MavHeader {
+            system_id: 255,
+            component_id: 190,
+            sequence: 1,
+        };
+        let msg = MavMessage::PING(PING_DATA {
+            time_usec: 5,
+            seq: 1,
+            target_system: 0,
+            target_component: 0,
+        });
+        let mut good = Vec::new();
+        encode(h, &msg, &mut good);
+        let mut bad = good.clone();
+        bad[11] ^= 0x10;
+        let mut unknown = good.clone();
+        unknown[7] = 0xEE;
+        unknown[8] = 0xEE;
+        let mut buf = vec![0x00, 0x42];
+        buf.extend_from_slice(&bad);
+        let a = buf.len();
+        buf.extend_from_slice(&good);
+        let b = buf.len();
+        buf.extend_from_slice(&unknown);
+        buf.extend_from_slice(&good[..good.len() - 3]);
+        let mut out = Vec::new();
+        let mut spans = Vec::new();
+        parse_datagram_spans(&buf, &mut out, Some(&mut spans));
+        assert_eq!(out.len(), 1);
+        assert_eq!(spans, vec![a..b]);
+        assert_eq!(&buf[a..b], &good[..]);
     }
 
     #[test]

@@ -318,6 +318,7 @@ pub async fn run(
     let mut summary = RunSummary::default();
     let mut out: Vec<Out> = Vec::new();
     let mut incoming: Vec<Incoming> = Vec::new();
+    let mut spans: Vec<std::ops::Range<usize>> = Vec::new();
     let mut heartbeat = tokio::time::interval(Duration::from_secs(1));
     heartbeat.set_missed_tick_behavior(MissedTickBehavior::Delay);
     let mut pacer = tokio::time::interval(Duration::from_millis(1));
@@ -387,19 +388,26 @@ pub async fn run(
         } else {
             LinkId::Offboard
         };
-        shell.peers[link].insert(from, Instant::now());
         let data = if link == 0 {
             &buf_gcs[..n]
         } else {
             &buf_off[..n]
         };
-        let stats = codec::parse_datagram(data, &mut incoming);
+        spans.clear();
+        let stats = codec::parse_datagram_spans(data, &mut incoming, Some(&mut spans));
+        // Only a sender of valid MAVLink becomes a peer (junk must not buy telemetry).
+        if !incoming.is_empty() {
+            shell.peers[link].insert(from, Instant::now());
+        }
         summary.frames.ok += stats.ok;
         summary.frames.bad_crc += stats.bad_crc;
         summary.frames.undecodable += stats.undecodable;
         summary.frames.junk_bytes += stats.junk_bytes;
         if let Some(t) = &mut shell.tlog {
-            t.write(data);
+            // Complete frames with good checksums only, each a record of its own.
+            for r in &spans {
+                t.write(&data[r.clone()]);
+            }
         }
         for inc in incoming.drain(..) {
             let handled = ap.handle(link_id, inc, &mut out);

@@ -176,3 +176,71 @@ fn the_vehicle_survives_100k_malformed_datagrams_in_offboard() {
     );
     assert!(summary.frames.bad_crc > 10_000 && summary.frames.junk_bytes > 100_000);
 }
+
+/// Datagrams a socket receives within `secs`.
+fn datagrams_within(sock: &std::net::UdpSocket, secs: f64) -> usize {
+    sock.set_read_timeout(Some(std::time::Duration::from_millis(50)))
+        .unwrap();
+    let mut buf = [0u8; 2048];
+    let mut n = 0;
+    let end = std::time::Instant::now() + std::time::Duration::from_secs_f64(secs);
+    while std::time::Instant::now() < end {
+        if sock.recv_from(&mut buf).is_ok() {
+            n += 1;
+        }
+    }
+    n
+}
+
+#[test]
+fn junk_does_not_make_its_sender_a_peer_but_a_valid_frame_does() {
+    let v = TestVehicle::start(
+        Clock::RealTime { speedup: 1.0 },
+        SimConfig::default(),
+        AutopilotConfig::default(),
+    );
+    let stranger = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+    // 20 bytes of junk, a bad checksum and an id the dialect does not know: no telemetry back.
+    let mut rng = Rng(7);
+    let mut bad = Vec::new();
+    codec::encode(
+        MavHeader::default(),
+        &setpoint(1, 0.5, [1.0, 0.0, 0.0, 0.0]),
+        &mut bad,
+    );
+    bad[12] ^= 0x55;
+    let mut unknown = Vec::new();
+    codec::encode(
+        MavHeader::default(),
+        &setpoint(1, 0.5, [1.0, 0.0, 0.0, 0.0]),
+        &mut unknown,
+    );
+    unknown[7] = 0xEE;
+    unknown[8] = 0xEE;
+    let junk: Vec<u8> = (0..20).map(|_| rng.next() as u8).collect();
+    for d in [&junk, &bad, &unknown] {
+        stranger.send_to(d, v.gcs_addr).unwrap();
+    }
+    assert_eq!(datagrams_within(&stranger, 1.5), 0, "junk bought telemetry");
+    // One valid frame (a HEARTBEAT of a ground station) makes it a peer.
+    let mut hb = Vec::new();
+    codec::encode(
+        MavHeader {
+            system_id: 255,
+            component_id: 190,
+            sequence: 0,
+        },
+        &MavMessage::HEARTBEAT(HEARTBEAT_DATA {
+            custom_mode: 0,
+            mavtype: MavType::MAV_TYPE_GCS,
+            autopilot: MavAutopilot::MAV_AUTOPILOT_INVALID,
+            base_mode: MavModeFlag::empty(),
+            system_status: MavState::MAV_STATE_ACTIVE,
+            mavlink_version: 3,
+        }),
+        &mut hb,
+    );
+    stranger.send_to(&hb, v.gcs_addr).unwrap();
+    assert!(datagrams_within(&stranger, 1.5) > 5);
+    v.stop();
+}
