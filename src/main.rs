@@ -532,6 +532,13 @@ fn sim_vehicle(args: SimArgs) -> Result<()> {
         },
         seed: args.seed,
         start_altitude_m: args.start[2].max(0.0),
+        // PX4 SITL: MAV_SYS_ID = instance + 1.
+        system_id: u8::try_from(u32::from(n) + 1)
+            .ok()
+            .filter(|id| *id <= 250)
+            .with_context(|| {
+                format!("--instance {n}: the system id {n} + 1 must be at most 250")
+            })?,
     };
     let autopilot = Autopilot::new(&ap_config, sim_config).context("building the vehicle")?;
     let clock = if args.lockstep {

@@ -22,7 +22,7 @@ use crate::position::{Gains, PositionController, Target, Vertical, wrap_pi};
 /// Heading P gain, 1/s, on top of RotorS's slow yaw-rate loop (critically damped near 0.13).
 const YAW_P: f64 = 0.15;
 
-/// Our identity.
+/// The default system id (PX4 SITL instance 0; `gustpilot sim --instance N` is N + 1, as PX4).
 pub const SYSTEM_ID: u8 = 1;
 /// MAV_COMP_ID_AUTOPILOT1.
 pub const COMPONENT_ID: u8 = 1;
@@ -134,6 +134,8 @@ pub struct AutopilotConfig {
     pub seed: u64,
     /// Altitude of the start point above the local origin, m (0: on the ground).
     pub start_altitude_m: f64,
+    /// MAVLink system id (MAV_SYS_ID): PX4 SITL uses instance + 1.
+    pub system_id: u8,
 }
 
 impl Default for AutopilotConfig {
@@ -143,6 +145,7 @@ impl Default for AutopilotConfig {
             geo: GeoOrigin::default(),
             seed: 0,
             start_altitude_m: 0.0,
+            system_id: SYSTEM_ID,
         }
     }
 }
@@ -270,6 +273,7 @@ pub struct Autopilot {
     seq: u8,
     boot: std::time::Instant,
     texts: TextLimiter,
+    sysid: u8,
 }
 
 /// STATUSTEXT flood control (sim time, so lockstep stays deterministic): the same text again within
@@ -328,7 +332,19 @@ impl Autopilot {
         let origin = Vector3::from(config.origin_enu);
         let af = &sim_config.airframe;
         let hover = (af.mass_kg * sim_config.gravity_m_s2 / af.max_thrust_n()) as f32;
-        let params = Params::new(vehicle_params(hover, &sim_config.wind));
+        if !(1..=250).contains(&config.system_id) {
+            return Err(BridgeError::Param(format!(
+                "system id {} outside MAV_SYS_ID's range 1..250",
+                config.system_id
+            )));
+        }
+        let mut params = Params::new(vehicle_params(hover, &sim_config.wind));
+        params.set_system_id(config.system_id);
+        params
+            .set("MAV_SYS_ID", ParamValue::I32(i32::from(config.system_id)))
+            .map_err(|e| BridgeError::Param(e.to_string()))?;
+        let mut mission = MissionManager::default();
+        mission.set_system_id(config.system_id);
         let start = InitialState {
             position_enu: [origin.x, origin.y, origin.z + config.start_altitude_m],
             rotors: if config.start_altitude_m > 0.0 {
@@ -352,7 +368,7 @@ impl Autopilot {
                 geo: config.geo,
             },
             params,
-            mission: MissionManager::default(),
+            mission,
             mode: FlightMode::Hold,
             armed: false,
             failsafe: false,
@@ -379,6 +395,7 @@ impl Autopilot {
             seq: 0,
             boot: std::time::Instant::now(),
             texts: TextLimiter::default(),
+            sysid: config.system_id,
             sim,
             sim_config,
             field,
@@ -415,10 +432,20 @@ impl Autopilot {
         &self.frame
     }
 
+    /// The MAVLink system id (MAV_SYS_ID).
+    pub fn system_id(&self) -> u8 {
+        self.sysid
+    }
+
+    /// Whether a message addressed to (system, component) is for this autopilot (0 = broadcast).
+    fn addressed(&self, system: u8, component: u8) -> bool {
+        crate::params::addressed_to(self.sysid, system, component)
+    }
+
     /// The next outgoing sequence number.
     pub fn next_header(&mut self) -> MavHeader {
         let h = MavHeader {
-            system_id: u32::from(SYSTEM_ID),
+            system_id: u32::from(self.sysid),
             component_id: COMPONENT_ID,
             sequence: self.seq,
         };
@@ -524,7 +551,8 @@ impl Autopilot {
                 target_component,
             } => Handled {
                 setpoint: false,
-                unsupported_command: addressed(target_system, target_component)
+                unsupported_command: self
+                    .addressed(target_system, target_component)
                     .then_some((command, header)),
             },
             Incoming::Message(header, msg) => Handled {
@@ -552,7 +580,7 @@ impl Autopilot {
             param6: p[5],
             param7: p[6],
             command,
-            target_system: SYSTEM_ID,
+            target_system: self.sysid,
             target_component: 0,
             confirmation: 0,
         });
@@ -575,13 +603,19 @@ impl Autopilot {
         msg: MavMessage,
         out: &mut Vec<Out>,
     ) -> bool {
+        // Answers (COMMAND_ACK, PING, TIMESYNC, MAVFTP, the mission protocol) go to the sender only;
+        // PARAM_VALUE to the whole link, as PX4 (every ground station keeps its list in sync).
         let reply = |msg| Out {
+            to: Dest::Reply(link),
+            msg,
+        };
+        let to_link = |msg| Out {
             to: Dest::Link(link),
             msg,
         };
         match &msg {
             MavMessage::SET_ATTITUDE_TARGET(d) => {
-                if !addressed(d.target_system, d.target_component) {
+                if !self.addressed(d.target_system, d.target_component) {
                     return false;
                 }
                 match codec::decode_attitude_target(d) {
@@ -594,7 +628,7 @@ impl Autopilot {
                 }
             }
             MavMessage::COMMAND_LONG(c) => {
-                if addressed(c.target_system, c.target_component) {
+                if self.addressed(c.target_system, c.target_component) {
                     let p = [
                         c.param1, c.param2, c.param3, c.param4, c.param5, c.param6, c.param7,
                     ];
@@ -606,7 +640,7 @@ impl Autopilot {
                 false
             }
             MavMessage::COMMAND_INT(c) => {
-                if addressed(c.target_system, c.target_component) {
+                if self.addressed(c.target_system, c.target_component) {
                     let p = [
                         c.param1, c.param2, c.param3, c.param4, c.x as f32, c.y as f32, c.z,
                     ];
@@ -641,7 +675,7 @@ impl Autopilot {
                 false
             }
             MavMessage::FILE_TRANSFER_PROTOCOL(f) => {
-                if addressed(f.target_system, f.target_component) {
+                if self.addressed(f.target_system, f.target_component) {
                     out.push(reply(ftp_nak(f, &header)));
                 }
                 false
@@ -650,9 +684,12 @@ impl Autopilot {
             | MavMessage::PARAM_REQUEST_READ(_)
             | MavMessage::PARAM_SET(_) => {
                 let o = self.params.handle(&msg);
-                out.extend(o.replies.into_iter().map(reply));
+                out.extend(o.replies.into_iter().map(to_link));
                 if let Some(name) = o.changed {
                     tracing::info!(param = name, "parameter changed");
+                    if name == "MAV_SYS_ID" {
+                        self.apply_system_id(out);
+                    }
                 }
                 false
             }
@@ -688,6 +725,28 @@ impl Autopilot {
                 false
             }
             _ => false,
+        }
+    }
+
+    /// MAV_SYS_ID changed: the vehicle takes the new id at once (PX4 at the next boot).
+    fn apply_system_id(&mut self, out: &mut Vec<Out>) {
+        let Some(id) = self
+            .params
+            .get_i32("MAV_SYS_ID")
+            .and_then(|v| u8::try_from(v).ok())
+            .filter(|v| (1..=250).contains(v))
+        else {
+            return;
+        };
+        if id != self.sysid {
+            self.sysid = id;
+            self.params.set_system_id(id);
+            self.mission.set_system_id(id);
+            self.say(
+                MavSeverity::MAV_SEVERITY_INFO,
+                &format!("MAVLink system id is now {id}"),
+                out,
+            );
         }
     }
 
@@ -923,7 +982,7 @@ impl Autopilot {
             }
             MavCmd::MAV_CMD_GET_HOME_POSITION => {
                 out.push(Out {
-                    to: Dest::Link(link),
+                    to: Dest::Reply(link),
                     msg: self.home_position(),
                 });
                 MAV_RESULT_ACCEPTED
@@ -961,7 +1020,7 @@ impl Autopilot {
             MavCmd::MAV_CMD_REQUEST_MESSAGE => match self.message(p[0] as u32) {
                 Some(msg) => {
                     out.push(Out {
-                        to: Dest::Link(link),
+                        to: Dest::Reply(link),
                         msg,
                     });
                     MAV_RESULT_ACCEPTED
@@ -970,7 +1029,7 @@ impl Autopilot {
             },
             MavCmd::MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES => {
                 out.push(Out {
-                    to: Dest::Link(link),
+                    to: Dest::Reply(link),
                     msg: autopilot_version(),
                 });
                 MAV_RESULT_ACCEPTED
@@ -1689,11 +1748,6 @@ impl Autopilot {
             .set(name, value)
             .map_err(|e| BridgeError::Param(e.to_string()))
     }
-}
-
-/// Whether a message addressed to (system, component) is for this autopilot (0 = broadcast).
-fn addressed(system: u8, component: u8) -> bool {
-    (system == 0 || system == SYSTEM_ID) && (component == 0 || component == COMPONENT_ID)
 }
 
 /// MAVFTP: every request is answered with a NAK (ERR_FileNotFound), so clients fall back at once.

@@ -71,6 +71,8 @@ pub struct Client {
     vehicle: Option<SocketAddr>,
     target_system: u8,
     target_component: u8,
+    /// Whether `target_system` came from the vehicle's HEARTBEAT (it is 1 until then).
+    locked: bool,
     seq: u8,
     /// What the vehicle has reported.
     pub telemetry: Telemetry,
@@ -95,6 +97,7 @@ impl Client {
             vehicle: None,
             target_system: 1,
             target_component: 1,
+            locked: false,
             seq: 0,
             telemetry: Telemetry::default(),
             rx: vec![0; 65_536],
@@ -115,6 +118,11 @@ impl Client {
         self.sock
             .local_addr()
             .map_err(Self::io("reading the local address"))
+    }
+
+    /// The vehicle's system id: from its HEARTBEAT once heard (1 before).
+    pub fn target_system(&self) -> u8 {
+        self.target_system
     }
 
     /// Where the vehicle's datagrams come from, once heard.
@@ -177,11 +185,21 @@ impl Client {
             codec::parse_datagram(&self.rx[..n], &mut frames);
             for f in frames {
                 let Incoming::Message(h, m) = f else { continue };
-                if h.system_id != u32::from(self.target_system) {
+                if let MavMessage::HEARTBEAT(hb) = &m {
+                    let autopilot = hb.mavtype != MavType::MAV_TYPE_GCS
+                        && hb.autopilot != MavAutopilot::MAV_AUTOPILOT_INVALID;
+                    // The vehicle is the first autopilot heard (PX4 SITL: system id instance + 1);
+                    // it may change its id (MAV_SYS_ID) from the same address.
+                    if autopilot && (!self.locked || self.vehicle == Some(from)) {
+                        self.target_system = h.system_id as u8;
+                        self.locked = true;
+                    }
+                }
+                if self.locked && h.system_id != u32::from(self.target_system) {
                     continue;
                 }
                 if let MavMessage::HEARTBEAT(hb) = &m {
-                    if hb.mavtype == MavType::MAV_TYPE_GCS {
+                    if hb.mavtype == MavType::MAV_TYPE_GCS || !self.locked {
                         continue;
                     }
                     self.vehicle.get_or_insert(from);

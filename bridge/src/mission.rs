@@ -25,7 +25,7 @@ use mavlink::dialects::common::{
     MavMessage, MavMissionResult, MavMissionType, MavSeverity, MissionState,
 };
 
-use crate::params::{addressed_to_vehicle, statustext};
+use crate::params::{VEHICLE_SYSTEM_ID, addressed_to, statustext};
 
 /// Seconds without an answer before an upload request is sent again.
 pub const REQUEST_TIMEOUT_S: f64 = 0.25;
@@ -91,6 +91,7 @@ pub struct MissionManager {
     upload: Option<Upload>,
     /// Partner and count of the last completed upload: a repeat of its last item re-sends the ACK.
     last_upload: Option<(u8, u8, u16)>,
+    system_id: u8,
 }
 
 impl Default for MissionManager {
@@ -213,6 +214,11 @@ fn from_legacy(d: &MISSION_ITEM_DATA) -> (MISSION_ITEM_INT_DATA, Option<MavMissi
 }
 
 impl MissionManager {
+    /// The system id the requests must address (the vehicle's own).
+    pub fn set_system_id(&mut self, system_id: u8) {
+        self.system_id = system_id;
+    }
+
     /// An empty mission, no upload in progress.
     pub fn new() -> Self {
         Self {
@@ -222,6 +228,7 @@ impl MissionManager {
             mission_mode: 0,
             upload: None,
             last_upload: None,
+            system_id: VEHICLE_SYSTEM_ID,
         }
     }
 
@@ -305,48 +312,48 @@ impl MissionManager {
         let from = (from_system, from_component);
         match msg {
             MavMessage::MISSION_REQUEST_LIST(d)
-                if addressed_to_vehicle(d.target_system, d.target_component) =>
+                if addressed_to(self.system_id, d.target_system, d.target_component) =>
             {
                 self.on_request_list(d.mission_type, from)
             }
             MavMessage::MISSION_REQUEST_INT(d)
-                if addressed_to_vehicle(d.target_system, d.target_component) =>
+                if addressed_to(self.system_id, d.target_system, d.target_component) =>
             {
                 self.on_request_item(d.seq, d.mission_type, from)
             }
             MavMessage::MISSION_REQUEST(d)
-                if addressed_to_vehicle(d.target_system, d.target_component) =>
+                if addressed_to(self.system_id, d.target_system, d.target_component) =>
             {
                 self.on_request_item(d.seq, d.mission_type, from)
             }
             MavMessage::MISSION_COUNT(d)
-                if addressed_to_vehicle(d.target_system, d.target_component) =>
+                if addressed_to(self.system_id, d.target_system, d.target_component) =>
             {
                 self.on_count(d, from, now_s)
             }
             MavMessage::MISSION_ITEM_INT(d)
-                if addressed_to_vehicle(d.target_system, d.target_component) =>
+                if addressed_to(self.system_id, d.target_system, d.target_component) =>
             {
                 self.on_item(d.clone(), None, from, now_s)
             }
             MavMessage::MISSION_ITEM(d)
-                if addressed_to_vehicle(d.target_system, d.target_component) =>
+                if addressed_to(self.system_id, d.target_system, d.target_component) =>
             {
                 let (item, err) = from_legacy(d);
                 self.on_item(item, err, from, now_s)
             }
             MavMessage::MISSION_ACK(d)
-                if addressed_to_vehicle(d.target_system, d.target_component) =>
+                if addressed_to(self.system_id, d.target_system, d.target_component) =>
             {
                 self.on_ack(d, from)
             }
             MavMessage::MISSION_CLEAR_ALL(d)
-                if addressed_to_vehicle(d.target_system, d.target_component) =>
+                if addressed_to(self.system_id, d.target_system, d.target_component) =>
             {
                 self.on_clear(d.mission_type, from)
             }
             MavMessage::MISSION_SET_CURRENT(d)
-                if addressed_to_vehicle(d.target_system, d.target_component) =>
+                if addressed_to(self.system_id, d.target_system, d.target_component) =>
             {
                 self.on_set_current(d.seq)
             }

@@ -17,7 +17,7 @@ use mavlink::dialects::common::{
 };
 use mavlink::types::CharArray;
 
-/// The vehicle's MAVLink system id.
+/// The vehicle's default MAVLink system id (PX4 SITL instance 0; instance N is N + 1).
 pub const VEHICLE_SYSTEM_ID: u8 = 1;
 /// The vehicle's MAVLink component id (`MAV_COMP_ID_AUTOPILOT1`).
 pub const VEHICLE_COMPONENT_ID: u8 = 1;
@@ -29,7 +29,13 @@ pub const STATUSTEXT_LEN: usize = 50;
 /// Whether a message with these target fields is meant for the vehicle: system 1 or broadcast (0),
 /// component 1 or broadcast (0). pymavlink addresses most requests to component 0.
 pub fn addressed_to_vehicle(target_system: u8, target_component: u8) -> bool {
-    (target_system == 0 || target_system == VEHICLE_SYSTEM_ID)
+    addressed_to(VEHICLE_SYSTEM_ID, target_system, target_component)
+}
+
+/// Whether a message with these target fields is meant for the autopilot with system id `system_id`
+/// (component 1; 0 is broadcast for either).
+pub fn addressed_to(system_id: u8, target_system: u8, target_component: u8) -> bool {
+    (target_system == 0 || target_system == system_id)
         && (target_component == 0 || target_component == VEHICLE_COMPONENT_ID)
 }
 
@@ -451,13 +457,22 @@ pub struct ParamOutcome {
 #[derive(Debug, Clone, PartialEq)]
 pub struct Params {
     defs: Vec<ParamDef>,
+    system_id: u8,
 }
 
 impl Params {
+    /// The system id the requests must address (the vehicle's own).
+    pub fn set_system_id(&mut self, system_id: u8) {
+        self.system_id = system_id;
+    }
+
     /// A table in the given order. Names are expected to be unique and at most 16 bytes (as
     /// [`vehicle_params`] makes them); [`Params::try_new`] checks that.
     pub fn new(defs: Vec<ParamDef>) -> Self {
-        Self { defs }
+        Self {
+            defs,
+            system_id: VEHICLE_SYSTEM_ID,
+        }
     }
 
     /// [`Params::new`], after checking every entry: a name of 1 to 16 ASCII characters, unique;
@@ -484,7 +499,10 @@ impl Params {
                 )));
             }
         }
-        Ok(Self { defs })
+        Ok(Self {
+            defs,
+            system_id: VEHICLE_SYSTEM_ID,
+        })
     }
 
     /// Number of parameters.
@@ -642,7 +660,7 @@ impl Params {
     pub fn handle(&mut self, msg: &MavMessage) -> ParamOutcome {
         match msg {
             MavMessage::PARAM_REQUEST_LIST(d)
-                if addressed_to_vehicle(d.target_system, d.target_component) =>
+                if addressed_to(self.system_id, d.target_system, d.target_component) =>
             {
                 ParamOutcome {
                     replies: (0..self.len()).filter_map(|k| self.value_msg(k)).collect(),
@@ -650,7 +668,7 @@ impl Params {
                 }
             }
             MavMessage::PARAM_REQUEST_READ(d)
-                if addressed_to_vehicle(d.target_system, d.target_component) =>
+                if addressed_to(self.system_id, d.target_system, d.target_component) =>
             {
                 let reply = if d.param_index >= 0 {
                     let k = d.param_index as usize;
@@ -671,7 +689,7 @@ impl Params {
                 }
             }
             MavMessage::PARAM_SET(d)
-                if addressed_to_vehicle(d.target_system, d.target_component) =>
+                if addressed_to(self.system_id, d.target_system, d.target_component) =>
             {
                 self.handle_set(d)
             }

@@ -111,3 +111,30 @@ fn a_nose_up_frd_attitude_target_moves_the_vehicle_backwards() {
     assert!(o.x < -0.5);
     v.stop();
 }
+
+#[test]
+fn the_client_flies_a_vehicle_of_any_system_id() {
+    let ap = AutopilotConfig {
+        system_id: 7,
+        ..Default::default()
+    };
+    let mut v = TestVehicle::start(lockstep(), SimConfig::default(), ap);
+    let c = &mut v.client;
+    assert_eq!(c.target_system(), 7, "learnt from the HEARTBEAT");
+    let hover = c.param_read("MPC_THR_HOVER", T).unwrap() as f64;
+    let level = UnitQuaternion::identity();
+    let start = c.lockstep_step(&level, hover, T).unwrap();
+    c.arm(T).unwrap();
+    c.set_px4_mode(6, 0, T).unwrap();
+    let mut odo = start.clone();
+    for _ in 0..40 {
+        odo = c.lockstep_step(&level, hover + 0.1, T).unwrap();
+    }
+    assert!(odo.z < start.z - 0.3, "z {} -> {}", start.z, odo.z);
+    assert_eq!(
+        c.param_read("MAV_SYS_ID", T).unwrap().to_bits(),
+        7,
+        "MAV_SYS_ID (INT32, bytewise) is the id in use"
+    );
+    v.stop();
+}

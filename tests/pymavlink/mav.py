@@ -16,7 +16,7 @@ from pymavlink import mavutil
 
 mavlink = mavutil.mavlink
 
-VEHICLE_SYSID = 1
+VEHICLE_SYSID = 1  # instance 0; `--instance N` is system N + 1 (PX4 SITL), read from the HEARTBEAT
 VEHICLE_COMPID = 1  # MAV_COMP_ID_AUTOPILOT1
 GCS_SYSID = 255
 
@@ -74,25 +74,37 @@ def result_name(result: int) -> str:
 def connect(port: int, timeout: float = 10.0, source_system: int = GCS_SYSID, source_component: int = 0):
     """Listen on 127.0.0.1:port (the vehicle sends first) and wait for the vehicle's heartbeat.
 
-    Returns a pymavlink connection whose target is the vehicle (1, 1), with a send lock attached
-    (`conn.send_lock`) so that a setpoint thread and the test can both send.
+    Returns a pymavlink connection whose target is the vehicle (system id from its HEARTBEAT:
+    instance + 1; component 1), with a send lock attached (`conn.send_lock`) so that a setpoint
+    thread and the test can both send.
     """
     conn = mavutil.mavlink_connection(
         "udpin:127.0.0.1:%d" % port, source_system=source_system, source_component=source_component
     )
     conn.send_lock = threading.RLock()
+    conn.vehicle_sysid = None
     hb = wait_heartbeat(conn, timeout=timeout)
     if hb is None:
         conn.close()
         raise AssertionError("no HEARTBEAT from the vehicle on udp port %d within %.0f s" % (port, timeout))
     conn.target_system = hb.get_srcSystem()
     conn.target_component = hb.get_srcComponent()
+    conn.vehicle_sysid = conn.target_system
     conn.first_heartbeat = hb
     return conn
 
 
-def from_vehicle(msg) -> bool:
-    return msg.get_srcSystem() == VEHICLE_SYSID and msg.get_srcComponent() == VEHICLE_COMPID
+def from_vehicle(msg, conn=None) -> bool:
+    """From the autopilot: component 1 of the connection's vehicle (before its first HEARTBEAT: any
+    system whose HEARTBEAT names an autopilot)."""
+    if msg.get_srcComponent() != VEHICLE_COMPID:
+        return False
+    sysid = getattr(conn, "vehicle_sysid", None)
+    if sysid is not None:
+        return msg.get_srcSystem() == sysid
+    if msg.get_type() == "HEARTBEAT":
+        return msg.autopilot != mavlink.MAV_AUTOPILOT_INVALID and msg.type != mavlink.MAV_TYPE_GCS
+    return conn is None and msg.get_srcSystem() == VEHICLE_SYSID
 
 
 def recv(conn, types, timeout: float, cond: Optional[Callable] = None):
@@ -108,7 +120,7 @@ def recv(conn, types, timeout: float, cond: Optional[Callable] = None):
         msg = conn.recv_match(type=types, blocking=True, timeout=min(left, 0.5))
         if msg is None:
             continue
-        if msg.get_type() == "BAD_DATA" or not from_vehicle(msg):
+        if msg.get_type() == "BAD_DATA" or not from_vehicle(msg, conn):
             continue
         if cond is None or cond(msg):
             return msg
@@ -125,7 +137,7 @@ def messages(conn, types, duration: float):
         if left <= 0:
             return
         msg = conn.recv_match(type=types, blocking=True, timeout=min(left, 0.2))
-        if msg is not None and msg.get_type() != "BAD_DATA" and from_vehicle(msg):
+        if msg is not None and msg.get_type() != "BAD_DATA" and from_vehicle(msg, conn):
             yield msg
 
 

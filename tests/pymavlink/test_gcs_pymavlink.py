@@ -13,7 +13,7 @@ def test_heartbeat_identity(vehicle):
     conn = vehicle.connect_gcs()
     hb = conn.first_heartbeat
     assert hb.get_msgbuf()[:1] == b"\xfd", "HEARTBEAT is not MAVLink 2"
-    assert (hb.get_srcSystem(), hb.get_srcComponent()) == (1, 1)
+    assert (hb.get_srcSystem(), hb.get_srcComponent()) == (vehicle.instance + 1, 1), "PX4 SITL: system id = instance + 1"
     assert hb.type == mavlink.MAV_TYPE_HEXAROTOR, "type %d, expected HEXAROTOR (13)" % hb.type
     assert hb.autopilot == mavlink.MAV_AUTOPILOT_PX4, "autopilot %d, expected PX4 (12)" % hb.autopilot
     assert hb.base_mode & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, "base_mode 0x%x lacks CUSTOM_MODE_ENABLED" % (

@@ -29,7 +29,7 @@ def step(conn, thrust, timeout=2.0):
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
         m = conn.recv_match(blocking=True, timeout=0.1)
-        if m is None or m.get_type() == "BAD_DATA" or not mav.from_vehicle(m):
+        if m is None or m.get_type() == "BAD_DATA" or not mav.from_vehicle(m, conn):
             continue
         if m.get_type() == "ODOMETRY":
             return m, before

@@ -124,7 +124,7 @@ class MAVProxy:
 def test_mavproxy_headless(vehicle, tmp_path):
     mp = MAVProxy(vehicle.gcs_url, tmp_path)
     try:
-        mp.expect(r"online system 1\b", 15)
+        mp.expect(r"online system %d\b" % (vehicle.instance + 1), 15)
         m = mp.expect(r"Received (\d+) parameters", 40)
         count = int(m.group(1))
         assert count >= 4, "MAVProxy received only %d parameters" % count

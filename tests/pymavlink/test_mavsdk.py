@@ -36,7 +36,7 @@ def test_mavsdk_offboard_attitude_then_land(vehicle):
         system = sdk.first_autopilot(10.0)
         assert system is not None, "MAVSDK found no autopilot on udp port %d within 10 s" % vehicle.offboard_port
         assert system.is_connected()
-        assert system.get_system_id() == 1
+        assert system.get_system_id() == vehicle.instance + 1, "PX4 SITL: system id = instance + 1"
 
         telemetry = Telemetry(system)
         action = Action(system)
