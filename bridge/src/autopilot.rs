@@ -13,7 +13,7 @@ use mavlink::dialects::common::*;
 use nalgebra::{UnitQuaternion, Vector3};
 
 use crate::BridgeError;
-use crate::codec::{self, AttitudeSetpoint, Incoming, LocalFrame, NedState, statustext};
+use crate::codec::{self, AttitudeSetpoint, Incoming, LocalFrame, NedState};
 use crate::geo::GeoOrigin;
 use crate::mission::{MissionEvent, MissionManager};
 use crate::params::{ParamValue, Params, vehicle_params};
@@ -274,6 +274,12 @@ pub struct Autopilot {
     boot: std::time::Instant,
     texts: TextLimiter,
     sysid: u8,
+    /// Where AUTO.TAKEOFF climbs to (ENU z), m.
+    takeoff_alt_enu: f64,
+    /// Unix time at boot, us: SYSTEM_TIME's Unix time runs on sim time from here (as PX4 lockstep SITL).
+    unix_boot_us: u64,
+    /// The id of the last chunked STATUSTEXT (0: none yet).
+    text_id: u16,
 }
 
 /// STATUSTEXT flood control (sim time, so lockstep stays deterministic): the same text again within
@@ -396,6 +402,11 @@ impl Autopilot {
             boot: std::time::Instant::now(),
             texts: TextLimiter::default(),
             sysid: config.system_id,
+            takeoff_alt_enu: origin.z + 2.5,
+            unix_boot_us: std::time::SystemTime::now()
+                .duration_since(std::time::UNIX_EPOCH)
+                .map_or(0, |d| d.as_micros() as u64),
+            text_id: 0,
             sim,
             sim_config,
             field,
@@ -488,12 +499,17 @@ impl Autopilot {
         })
     }
 
-    fn say(&self, severity: MavSeverity, text: &str, out: &mut Vec<Out>) {
+    fn say(&mut self, severity: MavSeverity, text: &str, out: &mut Vec<Out>) {
         tracing::info!("STATUSTEXT: {text}");
-        out.push(Out {
-            to: Dest::All,
-            msg: statustext(severity, text),
-        });
+        let id = if text.len() > 50 {
+            self.text_id = self.text_id.wrapping_add(1).max(1);
+            self.text_id
+        } else {
+            0
+        };
+        for msg in codec::statustext_chunks(severity, text, id) {
+            out.push(Out { to: Dest::All, msg });
+        }
     }
 
     fn param_f(&self, name: &str, default: f64) -> f64 {
@@ -515,14 +531,22 @@ impl Autopilot {
     fn limit_texts(&mut self, out: &mut Vec<Out>, mark: usize) {
         let now = self.time_s();
         let mut i = mark;
+        let mut dropped_ids: Vec<u16> = Vec::new();
         while i < out.len() {
             let keep = match &out[i].msg {
+                MavMessage::STATUSTEXT(t) if t.chunk_seq > 0 => {
+                    // Later chunks of one long text go (or are dropped) with the first.
+                    !dropped_ids.contains(&t.id)
+                }
                 MavMessage::STATUSTEXT(t) => {
                     let text = String::from_utf8_lossy(t.text.as_slice())
                         .trim_end_matches('\0')
                         .to_owned();
-                    // Later chunks of one long text go with the first.
-                    t.chunk_seq > 0 || self.texts.allow(now, &text)
+                    let ok = self.texts.allow(now, &text);
+                    if !ok && t.id != 0 {
+                        dropped_ids.push(t.id);
+                    }
+                    ok
                 }
                 _ => true,
             };
@@ -783,6 +807,9 @@ impl Autopilot {
         if mode == FlightMode::Rtl {
             self.rtl = RtlPhase::Climb;
         }
+        if mode == FlightMode::Takeoff {
+            self.takeoff_alt_enu = self.home_enu.z + self.param_f("MIS_TAKEOFF_ALT", 2.5);
+        }
         if mode == FlightMode::Mission && self.progress.is_none() {
             self.progress = Some(MissionProgress {
                 seq: self.mission.current(),
@@ -917,8 +944,28 @@ impl Autopilot {
                 MAV_RESULT_ACCEPTED
             }
             MavCmd::MAV_CMD_NAV_TAKEOFF => {
+                if p[6].is_infinite() {
+                    return MAV_RESULT_DENIED;
+                }
                 self.failsafe = false;
                 self.set_mode(FlightMode::Takeoff, out);
+                // param7: the altitude AMSL (NaN: MIS_TAKEOFF_ALT above home); never below
+                // MIS_TAKEOFF_ALT above home, as PX4.
+                let min = self.home_enu.z + self.param_f("MIS_TAKEOFF_ALT", 2.5);
+                if p[6].is_finite() {
+                    let wanted = self.frame.origin_enu.z + f64::from(p[6]) - self.frame.geo.alt_m;
+                    if wanted < min - 0.1 {
+                        self.say(
+                            MavSeverity::MAV_SEVERITY_WARNING,
+                            &format!(
+                                "Using minimum takeoff altitude: {:.2} m",
+                                self.param_f("MIS_TAKEOFF_ALT", 2.5)
+                            ),
+                            out,
+                        );
+                    }
+                    self.takeoff_alt_enu = wanted.max(min);
+                }
                 MAV_RESULT_ACCEPTED
             }
             MavCmd::MAV_CMD_NAV_LAND => {
@@ -988,6 +1035,9 @@ impl Autopilot {
                 MAV_RESULT_ACCEPTED
             }
             MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL => {
+                if !(p[0].is_finite() && p[0] >= 0.0 && p[0].fract() == 0.0 && p[1].is_finite()) {
+                    return MAV_RESULT_DENIED;
+                }
                 let id = p[0] as u32;
                 let interval_us = p[1];
                 let Some(stream) = self.streams[link as usize].iter_mut().find(|s| s.id == id)
@@ -1015,6 +1065,32 @@ impl Autopilot {
                     f64::from(interval_us) * 1e-6
                 };
                 stream.next_s = 0.0;
+                MAV_RESULT_ACCEPTED
+            }
+            MavCmd::MAV_CMD_GET_MESSAGE_INTERVAL => {
+                if !(p[0].is_finite() && p[0] >= 0.0 && p[0].fract() == 0.0) {
+                    return MAV_RESULT_DENIED;
+                }
+                let id = p[0] as u32;
+                let interval_us = if id == 0 {
+                    1_000_000 // HEARTBEAT, on wall time
+                } else {
+                    match self.streams[link as usize].iter().find(|s| s.id == id) {
+                        Some(s) if s.interval_s.is_finite() => {
+                            (s.interval_s * 1e6).round().min(f64::from(i32::MAX)) as i32
+                        }
+                        Some(_) => -1,
+                        None if self.message(id).is_some() => -1,
+                        None => 0,
+                    }
+                };
+                out.push(Out {
+                    to: Dest::Reply(link),
+                    msg: MavMessage::MESSAGE_INTERVAL(MESSAGE_INTERVAL_DATA {
+                        interval_us,
+                        message_id: id.min(u32::from(u16::MAX)) as u16,
+                    }),
+                });
                 MAV_RESULT_ACCEPTED
             }
             MavCmd::MAV_CMD_REQUEST_MESSAGE => match self.message(p[0] as u32) {
@@ -1070,7 +1146,8 @@ impl Autopilot {
             return Err(format!("down = {d} m is below the ground"));
         }
         let seed = p[4];
-        if !seed.is_nan() && !(seed >= 0.0 && seed < 16_777_216.0 && seed.fract() == 0.0) {
+        let whole_below_2_24 = (0.0..16_777_216.0).contains(&seed) && seed.fract() == 0.0;
+        if !seed.is_nan() && !whole_below_2_24 {
             return Err(format!("seed {seed} is not a whole number in [0, 2^24)"));
         }
         Ok(())
@@ -1183,7 +1260,7 @@ impl Autopilot {
             }
             FlightMode::Hold | FlightMode::Position => self.hold_target(),
             FlightMode::Takeoff => {
-                let alt = self.home_enu.z + self.param_f("MIS_TAKEOFF_ALT", 2.5);
+                let alt = self.takeoff_alt_enu;
                 if (s.position_enu.z - alt).abs() < 0.2 && s.velocity_enu.z.abs() < 0.3 {
                     self.say(MavSeverity::MAV_SEVERITY_INFO, "Takeoff complete", out);
                     self.hold_enu = Vector3::new(self.hold_enu.x, self.hold_enu.y, alt);
@@ -1601,7 +1678,7 @@ impl Autopilot {
             0 => self.heartbeat(),
             1 => self.sys_status(),
             2 => MavMessage::SYSTEM_TIME(SYSTEM_TIME_DATA {
-                time_unix_usec: 0,
+                time_unix_usec: self.unix_boot_us + n.time_usec,
                 time_boot_ms: n.time_boot_ms,
             }),
             24 => n.gps_raw_int(),

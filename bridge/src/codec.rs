@@ -226,6 +226,39 @@ pub fn statustext(severity: MavSeverity, text: &str) -> MavMessage {
     })
 }
 
+/// A text as STATUSTEXT chunks (MAVLink 2): one message with id 0 when it fits in 50 bytes, else
+/// chunks of 50 bytes (cut at character boundaries) with `id` and chunk_seq 0, 1, ...; the last chunk
+/// holds a NUL (an empty chunk follows a text that fills its last one exactly), as the spec asks.
+pub fn statustext_chunks(severity: MavSeverity, text: &str, id: u16) -> Vec<MavMessage> {
+    if text.len() <= 50 {
+        return vec![statustext(severity, text)];
+    }
+    let mut chunks = Vec::new();
+    let mut rest = text;
+    let mut seq = 0u8;
+    loop {
+        let mut end = rest.len().min(50);
+        while !rest.is_char_boundary(end) {
+            end -= 1;
+        }
+        let (head, tail) = rest.split_at(end);
+        let mut bytes = [0u8; 50];
+        bytes[..head.len()].copy_from_slice(head.as_bytes());
+        chunks.push(MavMessage::STATUSTEXT(STATUSTEXT_DATA {
+            severity,
+            text: bytes.into(),
+            id,
+            chunk_seq: seq,
+        }));
+        if head.len() < 50 || seq == u8::MAX {
+            break;
+        }
+        rest = tail;
+        seq += 1;
+    }
+    chunks
+}
+
 /// Where the local NED frame sits in the simulator's ENU world, and its geodetic origin.
 #[derive(Debug, Clone, Copy)]
 pub struct LocalFrame {
@@ -766,6 +799,26 @@ mod tests {
         assert_eq!(out.len(), 1);
         assert_eq!(spans, vec![a..b]);
         assert_eq!(&buf[a..b], &good[..]);
+    }
+
+    #[test]
+    fn statustext_chunks_split_at_50_bytes_and_end_with_a_nul() {
+        let one = statustext_chunks(MavSeverity::MAV_SEVERITY_INFO, "short", 9);
+        assert!(matches!(&one[..], [MavMessage::STATUSTEXT(t)] if t.id == 0));
+        let exact = "x".repeat(100);
+        let c = statustext_chunks(MavSeverity::MAV_SEVERITY_INFO, &exact, 3);
+        assert_eq!(c.len(), 3, "two full chunks and an empty last one");
+        let long = "é".repeat(40); // 80 bytes, never split inside a character
+        let c = statustext_chunks(MavSeverity::MAV_SEVERITY_INFO, &long, 4);
+        let text: Vec<u8> = c
+            .iter()
+            .flat_map(|m| match m {
+                MavMessage::STATUSTEXT(t) => t.text.as_slice().to_vec(),
+                _ => Vec::new(),
+            })
+            .filter(|b| *b != 0)
+            .collect();
+        assert_eq!(String::from_utf8(text).unwrap(), long);
     }
 
     #[test]

@@ -380,6 +380,7 @@ fn upload_mission(ap: &mut Autopilot, items: &[MISSION_ITEM_INT_DATA]) {
     assert!(acked, "mission accepted: {out:?}");
 }
 
+#[allow(deprecated)] // GLOBAL_RELATIVE_ALT_INT: what pymavlink and QGroundControl send
 fn mission_item(ap: &Autopilot, seq: u16, command: MavCmd, ned: [f64; 3]) -> MISSION_ITEM_INT_DATA {
     let (lat, lon, _) = ap.frame().geo.to_global(ned);
     MISSION_ITEM_INT_DATA {
@@ -582,4 +583,82 @@ fn a_flood_of_refused_commands_yields_few_statustexts_but_every_ack() {
         [1.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0],
     );
     assert_eq!(texts(&out).len(), 1);
+}
+
+#[test]
+fn nav_takeoff_climbs_to_param7_amsl_and_never_below_the_minimum() {
+    let home_amsl = ap_home_amsl();
+    let mut ap = new_ap();
+    let arm = [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0];
+    command(&mut ap, MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, arm);
+    let nan = f32::NAN;
+    let (r, _) = command(
+        &mut ap,
+        MavCmd::MAV_CMD_NAV_TAKEOFF,
+        [nan, nan, nan, nan, nan, nan, home_amsl + 6.0],
+    );
+    assert_eq!(r, MavResult::MAV_RESULT_ACCEPTED);
+    let out = run(&mut ap, 20.0);
+    assert!(texts(&out).iter().any(|t| t.contains("Takeoff complete")));
+    assert!((altitude(&ap) - 6.0).abs() < 0.3, "z {}", altitude(&ap));
+    // Below MIS_TAKEOFF_ALT (2.5 m) above home: the minimum, with a warning.
+    let mut ap = new_ap();
+    command(&mut ap, MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, arm);
+    let (r, out) = command(
+        &mut ap,
+        MavCmd::MAV_CMD_NAV_TAKEOFF,
+        [nan, nan, nan, nan, nan, nan, home_amsl + 0.5],
+    );
+    assert_eq!(r, MavResult::MAV_RESULT_ACCEPTED);
+    assert!(
+        texts(&out)
+            .iter()
+            .any(|t| t.contains("minimum takeoff altitude")),
+        "{:?}",
+        texts(&out)
+    );
+    run(&mut ap, 15.0);
+    assert!((altitude(&ap) - 2.5).abs() < 0.3, "z {}", altitude(&ap));
+    let (r, _) = command(
+        &mut ap,
+        MavCmd::MAV_CMD_NAV_TAKEOFF,
+        [nan, nan, nan, nan, nan, nan, f32::INFINITY],
+    );
+    assert_eq!(r, MavResult::MAV_RESULT_DENIED);
+}
+
+fn ap_home_amsl() -> f32 {
+    new_ap().frame().geo.alt_m as f32
+}
+
+#[test]
+fn a_long_statustext_is_sent_in_chunks() {
+    let mut ap = new_ap();
+    let (_, out) = command(
+        &mut ap,
+        MavCmd::MAV_CMD_USER_1,
+        [1e9, 0.0, -3.0, 0.0, 1.0, 0.0, 0.0],
+    );
+    let chunks: Vec<&STATUSTEXT_DATA> = out
+        .iter()
+        .filter_map(|o| match &o.msg {
+            MavMessage::STATUSTEXT(t) => Some(t),
+            _ => None,
+        })
+        .collect();
+    assert!(chunks.len() >= 2, "{chunks:?}");
+    assert!(chunks.iter().all(|c| c.id == chunks[0].id && c.id != 0));
+    let seqs: Vec<u8> = chunks.iter().map(|c| c.chunk_seq).collect();
+    assert_eq!(seqs, (0..chunks.len() as u8).collect::<Vec<_>>());
+    let text: String = chunks
+        .iter()
+        .map(|c| String::from_utf8_lossy(c.text.as_slice()).into_owned())
+        .collect::<String>()
+        .trim_end_matches('\0')
+        .to_owned();
+    assert!(
+        text.starts_with("Simulation reset refused: position") && text.ends_with("from home"),
+        "{text}"
+    );
+    assert!(chunks.last().unwrap().text.as_slice().contains(&0));
 }

@@ -89,3 +89,53 @@ def test_request_autopilot_version(vehicle):
     assert (home.latitude, home.longitude) == (473977420, 85455940), "HOME_POSITION %r, default --home" % (
         (home.latitude, home.longitude),
     )
+
+
+def test_get_message_interval_and_nan_intervals(vehicle):
+    conn = vehicle.connect_gcs()
+    att = mavlink.MAVLINK_MSG_ID_ATTITUDE
+
+    def interval_of(msg_id):
+        mav.expect_ack(conn, mavlink.MAV_CMD_GET_MESSAGE_INTERVAL, msg_id)
+        m = mav.recv(conn, "MESSAGE_INTERVAL", 3.0, lambda m: m.message_id == msg_id)
+        assert m is not None, "no MESSAGE_INTERVAL for %d after GET_MESSAGE_INTERVAL" % msg_id
+        return m.interval_us
+
+    assert abs(interval_of(att) - 1e6 / 15) <= 1, "ATTITUDE: PX4's GCS default of 15 Hz"
+    assert interval_of(mavlink.MAVLINK_MSG_ID_HEARTBEAT) == 1_000_000
+    mav.expect_ack(conn, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, att, 250_000)
+    assert interval_of(att) == 250_000
+    # NaN is refused and changes nothing (the stream keeps going).
+    mav.expect_ack(conn, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, att, float("nan"), result=mavlink.MAV_RESULT_DENIED)
+    mav.expect_ack(conn, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, float("nan"), 1000, result=mavlink.MAV_RESULT_DENIED)
+    assert interval_of(att) == 250_000
+    rate = measure(conn, 2.0).get("ATTITUDE", 0.0)
+    assert 2.5 <= rate <= 5.5, "ATTITUDE at %.1f Hz after a refused NaN interval (4 Hz set before)" % rate
+    mav.expect_ack(conn, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, att, -1)
+    assert interval_of(att) == -1
+
+
+def test_system_time_carries_unix_time(vehicle):
+    import time
+
+    conn = vehicle.connect_offboard()
+    m = mav.recv(conn, "SYSTEM_TIME", 3.0)
+    assert m is not None, "no SYSTEM_TIME on the offboard link within 3 s"
+    assert abs(m.time_unix_usec / 1e6 - time.time()) < 60, "SYSTEM_TIME.time_unix_usec %d" % m.time_unix_usec
+
+
+def test_long_statustext_is_chunked(vehicle):
+    conn = vehicle.connect_gcs()
+    # A refused reset explains itself in more than 50 characters.
+    mav.expect_ack(conn, 31010, 1e9, 0, -3, 0, 1, result=mavlink.MAV_RESULT_DENIED)
+    chunks = []
+    for m in mav.messages(conn, "STATUSTEXT", 2.0):
+        if m.id != 0:
+            chunks.append(m)
+            if "\x00" in m.text or len(m.text) < 50:
+                break
+    assert len(chunks) >= 2, "no chunked STATUSTEXT (id != 0) for a long text"
+    assert len({c.id for c in chunks}) == 1
+    assert [c.chunk_seq for c in chunks] == list(range(len(chunks)))
+    text = "".join(c.text for c in chunks)
+    assert text.startswith("Simulation reset refused") and "from home" in text, text
