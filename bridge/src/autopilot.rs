@@ -230,6 +230,20 @@ struct MissionProgress {
     reached: bool,
 }
 
+/// A position / velocity offboard setpoint in the simulator's frame.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct PositionSetpoint {
+    /// Horizontal position (ENU), or None to fly `velocity_xy`.
+    xy: Option<[f64; 2]>,
+    /// Horizontal velocity (ENU), when no position is given (None with no position: hold where the
+    /// setpoint arrived).
+    velocity_xy: Option<[f64; 2]>,
+    /// Where the vehicle was when the setpoint arrived (for axes the setpoint leaves free).
+    here: Vector3<f64>,
+    vertical: Vertical,
+    yaw: Option<f64>,
+}
+
 /// RTL phases.
 #[derive(Debug, Clone, Copy, PartialEq)]
 enum RtlPhase {
@@ -251,6 +265,9 @@ pub struct Autopilot {
     failsafe: bool,
     crashed: bool,
     setpoint: Option<AttitudeSetpoint>,
+    /// The last SET_POSITION_TARGET_LOCAL_NED, resolved (ENU); flown instead of `setpoint` when it
+    /// is the newer one.
+    position_setpoint: Option<PositionSetpoint>,
     last_setpoint_s: Option<f64>,
     pos_ctl: PositionController,
     hold_enu: Vector3<f64>,
@@ -276,6 +293,12 @@ pub struct Autopilot {
     sysid: u8,
     /// Where AUTO.TAKEOFF climbs to (ENU z), m.
     takeoff_alt_enu: f64,
+    /// Horizontal cruise speed set by DO_CHANGE_SPEED or DO_REPOSITION, m/s (None: MPC_XY_VEL_MAX).
+    cruise_speed: Option<f64>,
+    /// The mode DO_PAUSE_CONTINUE paused (continue returns to it).
+    paused_from: Option<FlightMode>,
+    /// While a COMMAND_INT is handled: its x, y (degrees * 1e7 in global frames) and frame.
+    int_xy: Option<(i32, i32, MavFrame)>,
     /// Unix time at boot, us: SYSTEM_TIME's Unix time runs on sim time from here (as PX4 lockstep SITL).
     unix_boot_us: u64,
     /// The id of the last chunked STATUSTEXT (0: none yet).
@@ -380,6 +403,7 @@ impl Autopilot {
             failsafe: false,
             crashed: false,
             setpoint: None,
+            position_setpoint: None,
             last_setpoint_s: None,
             pos_ctl,
             hold_enu: p0,
@@ -403,6 +427,9 @@ impl Autopilot {
             texts: TextLimiter::default(),
             sysid: config.system_id,
             takeoff_alt_enu: origin.z + 2.5,
+            cruise_speed: None,
+            paused_from: None,
+            int_xy: None,
             unix_boot_us: std::time::SystemTime::now()
                 .duration_since(std::time::UNIX_EPOCH)
                 .map_or(0, |d| d.as_micros() as u64),
@@ -645,6 +672,20 @@ impl Autopilot {
                 match codec::decode_attitude_target(d) {
                     Some(sp) => {
                         self.setpoint = Some(sp);
+                        self.position_setpoint = None;
+                        self.last_setpoint_s = Some(self.time_s());
+                        true
+                    }
+                    None => false,
+                }
+            }
+            MavMessage::SET_POSITION_TARGET_LOCAL_NED(d) => {
+                if !self.addressed(d.target_system, d.target_component) {
+                    return false;
+                }
+                match self.decode_position_target(d) {
+                    Some(sp) => {
+                        self.position_setpoint = Some(sp);
                         self.last_setpoint_s = Some(self.time_s());
                         true
                     }
@@ -670,7 +711,9 @@ impl Autopilot {
                     ];
                     // The ACK goes first, then whatever the command produced (as PX4 does).
                     let mark = out.len();
+                    self.int_xy = Some((c.x, c.y, c.frame));
                     let result = self.command(link, &header, c.command, p, out);
+                    self.int_xy = None;
                     out.insert(mark, reply(cmd_ack(c.command, result, &header)));
                 }
                 false
@@ -972,6 +1015,57 @@ impl Autopilot {
                 self.set_mode(FlightMode::Land, out);
                 MAV_RESULT_ACCEPTED
             }
+            MavCmd::MAV_CMD_DO_REPOSITION => self.reposition(&p, out),
+            MavCmd::MAV_CMD_DO_CHANGE_SPEED => {
+                // param1: 0 airspeed, 1 ground speed (both the horizontal speed of a multicopter);
+                // param2: m/s, -1 the default, -2 unchanged.
+                let (kind, speed) = (p[0], p[1]);
+                if !(kind == 0.0 || kind == 1.0) {
+                    return MAV_RESULT_UNSUPPORTED;
+                }
+                if speed == -1.0 {
+                    self.cruise_speed = None;
+                } else if speed == -2.0 {
+                } else if speed.is_finite() && speed > 0.0 {
+                    self.cruise_speed = Some(f64::from(speed));
+                } else {
+                    return MAV_RESULT_DENIED;
+                }
+                MAV_RESULT_ACCEPTED
+            }
+            MavCmd::MAV_CMD_DO_PAUSE_CONTINUE => {
+                if p[0] == 0.0 {
+                    // Pause: hold where it is (PX4: AUTO.LOITER).
+                    if !self.armed || self.sim.state().on_ground {
+                        return MAV_RESULT_DENIED;
+                    }
+                    if matches!(
+                        self.mode,
+                        FlightMode::Mission
+                            | FlightMode::Rtl
+                            | FlightMode::Land
+                            | FlightMode::Takeoff
+                    ) {
+                        self.paused_from = Some(self.mode);
+                    }
+                    self.set_mode(FlightMode::Hold, out);
+                    MAV_RESULT_ACCEPTED
+                } else if p[0] == 1.0 {
+                    match self.paused_from.take() {
+                        Some(FlightMode::Mission) if self.mode == FlightMode::Hold => {
+                            self.set_mode(FlightMode::Mission, out);
+                            MAV_RESULT_ACCEPTED
+                        }
+                        Some(m) if self.mode == FlightMode::Hold => {
+                            self.set_mode(m, out);
+                            MAV_RESULT_ACCEPTED
+                        }
+                        _ => MAV_RESULT_DENIED,
+                    }
+                } else {
+                    MAV_RESULT_DENIED
+                }
+            }
             MavCmd::MAV_CMD_NAV_RETURN_TO_LAUNCH => {
                 self.set_mode(FlightMode::Rtl, out);
                 MAV_RESULT_ACCEPTED
@@ -1232,12 +1326,158 @@ impl Autopilot {
         }
     }
 
+    /// The horizontal speed limit of Hold, Mission, RTL and DO_REPOSITION, m/s.
+    fn cruise_speed(&self) -> f64 {
+        let max = self.param_f("MPC_XY_VEL_MAX", 5.0);
+        self.cruise_speed.map_or(max, |v| v.min(max))
+    }
+
+    /// SET_POSITION_TARGET_LOCAL_NED (MAV_FRAME_LOCAL_NED) as a setpoint, if its used fields are
+    /// finite: x/y/z position (type_mask bits 0-2 clear), else vx/vy/vz (bits 3-5), yaw (bit 10).
+    /// Accelerations, forces and the yaw rate are ignored.
+    fn decode_position_target(
+        &self,
+        d: &SET_POSITION_TARGET_LOCAL_NED_DATA,
+    ) -> Option<PositionSetpoint> {
+        if d.coordinate_frame != MavFrame::MAV_FRAME_LOCAL_NED {
+            return None;
+        }
+        let m = d.type_mask.bits();
+        let used = |bit: u16| m & bit == 0;
+        let fin = |v: f32| v.is_finite().then_some(f64::from(v));
+        let here = self.sim.state().position_enu;
+        let xy = if used(1) && used(2) {
+            let ned = Vector3::new(fin(d.x)?, fin(d.y)?, 0.0);
+            let enu = self.frame.position_enu(&ned);
+            Some([enu.x, enu.y])
+        } else {
+            None
+        };
+        let velocity_xy = if xy.is_none() && used(8) && used(16) {
+            let v = gustpilot_sim::frames::ned_to_enu(&Vector3::new(fin(d.vx)?, fin(d.vy)?, 0.0));
+            Some([v.x, v.y])
+        } else {
+            None
+        };
+        let vertical = if used(4) {
+            let z = self
+                .frame
+                .position_enu(&Vector3::new(0.0, 0.0, fin(d.z)?))
+                .z;
+            Vertical::Altitude(z)
+        } else if used(32) {
+            Vertical::Speed(-fin(d.vz)?)
+        } else {
+            Vertical::Altitude(here.z)
+        };
+        if xy.is_none() && velocity_xy.is_none() && !used(4) && !used(32) {
+            return None; // neither position nor velocity
+        }
+        let yaw = if used(1024) {
+            // NED yaw psi (clockwise from north) is ENU yaw pi/2 - psi.
+            Some(wrap_pi(std::f64::consts::FRAC_PI_2 - fin(d.yaw)?))
+        } else {
+            None
+        };
+        Some(PositionSetpoint {
+            xy,
+            velocity_xy,
+            here,
+            vertical,
+            yaw,
+        })
+    }
+
+    fn offboard_position_target(&self, sp: &PositionSetpoint) -> Target {
+        Target {
+            xy: sp.xy.unwrap_or([sp.here.x, sp.here.y]),
+            vertical: sp.vertical,
+            yaw_rad: sp.yaw,
+            max_speed_xy: self.param_f("MPC_XY_VEL_MAX", 5.0),
+            xy_velocity: sp.velocity_xy,
+        }
+    }
+
+    /// DO_REPOSITION: fly to (lat, lon, alt AMSL) in Hold and stay there; NaN keeps the current
+    /// coordinate; param1 the ground speed (-1 or NaN: unchanged), param4 the yaw (NaN: unchanged).
+    fn reposition(&mut self, p: &[f32; 7], out: &mut Vec<Out>) -> MavResult {
+        if !self.armed || self.sim.state().on_ground {
+            self.say(
+                MavSeverity::MAV_SEVERITY_WARNING,
+                "Reposition refused: not flying",
+                out,
+            );
+            return MavResult::MAV_RESULT_DENIED;
+        }
+        let here = self.sim.state().position_enu;
+        let (lat, lon) = match self.int_xy {
+            Some((x, y, _)) if x != 0 || y != 0 => (f64::from(x) * 1e-7, f64::from(y) * 1e-7),
+            Some(_) => (f64::NAN, f64::NAN),
+            None => (f64::from(p[4]), f64::from(p[5])),
+        };
+        if lat.is_infinite() || lon.is_infinite() || p[6].is_infinite() || p[3].is_infinite() {
+            return MavResult::MAV_RESULT_DENIED;
+        }
+        if lat.is_finite() != lon.is_finite() || lat.abs() > 90.0 || lon.abs() > 180.0 {
+            return MavResult::MAV_RESULT_DENIED;
+        }
+        let mut target = here;
+        if lat.is_finite() {
+            let ned = self.frame.geo.to_local_ned(lat, lon, self.frame.geo.alt_m);
+            let enu = self.frame.position_enu(&Vector3::new(ned[0], ned[1], 0.0));
+            target.x = enu.x;
+            target.y = enu.y;
+        }
+        let relative = matches!(
+            self.int_xy,
+            Some((
+                _,
+                _,
+                MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT
+                    | MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
+            ))
+        );
+        if p[6].is_finite() {
+            target.z = if relative {
+                self.home_enu.z + f64::from(p[6])
+            } else {
+                self.frame.origin_enu.z + f64::from(p[6]) - self.frame.geo.alt_m
+            };
+        }
+        if (target - self.frame.origin_enu).norm() >= RESET_MAX_DISTANCE_M
+            || target.z < self.frame.origin_enu.z
+        {
+            self.say(
+                MavSeverity::MAV_SEVERITY_WARNING,
+                "Reposition refused: outside the flight envelope",
+                out,
+            );
+            return MavResult::MAV_RESULT_DENIED;
+        }
+        if p[0].is_finite() && p[0] > 0.0 {
+            self.cruise_speed = Some(f64::from(p[0]));
+        }
+        let yaw = if p[3].is_finite() {
+            Some(wrap_pi(std::f64::consts::FRAC_PI_2 - f64::from(p[3])))
+        } else {
+            None
+        };
+        self.failsafe = false;
+        self.set_mode(FlightMode::Hold, out);
+        self.hold_enu = target;
+        if let Some(y) = yaw {
+            self.hold_yaw = y;
+        }
+        MavResult::MAV_RESULT_ACCEPTED
+    }
+
     fn hold_target(&self) -> Target {
         Target {
             xy: [self.hold_enu.x, self.hold_enu.y],
             vertical: Vertical::Altitude(self.hold_enu.z),
             yaw_rad: Some(self.hold_yaw),
-            max_speed_xy: self.param_f("MPC_XY_VEL_MAX", 5.0),
+            max_speed_xy: self.cruise_speed(),
+            xy_velocity: None,
         }
     }
 
@@ -1248,15 +1488,19 @@ impl Autopilot {
         }
         let s = *self.sim.state();
         let dt = self.tick_s();
-        let vmax = self.param_f("MPC_XY_VEL_MAX", 5.0);
+        let vmax = self.cruise_speed();
         let land_speed = self.param_f("MPC_LAND_SPEED", 0.7);
         let target = match self.mode {
             FlightMode::Offboard => {
                 if self.offboard_alive() {
-                    return Command::Attitude(self.offboard_command());
+                    match self.position_setpoint {
+                        Some(sp) => self.offboard_position_target(&sp),
+                        None => return Command::Attitude(self.offboard_command()),
+                    }
+                } else {
+                    self.offboard_lost(out);
+                    return self.control(out);
                 }
-                self.offboard_lost(out);
-                return self.control(out);
             }
             FlightMode::Hold | FlightMode::Position => self.hold_target(),
             FlightMode::Takeoff => {
@@ -1300,6 +1544,7 @@ impl Autopilot {
                             vertical: Vertical::Altitude(self.hold_enu.z),
                             yaw_rad: Some(self.hold_yaw),
                             max_speed_xy: vmax,
+                            xy_velocity: None,
                         }
                     }
                     RtlPhase::Land => Target {
@@ -1307,6 +1552,7 @@ impl Autopilot {
                         vertical: Vertical::Speed(-land_speed),
                         yaw_rad: Some(self.hold_yaw),
                         max_speed_xy: vmax,
+                        xy_velocity: None,
                     },
                 }
             }
@@ -1383,7 +1629,7 @@ impl Autopilot {
         let mut progress = self.progress?;
         let s = *self.sim.state();
         let acc_rad = self.param_f("NAV_ACC_RAD", 2.0);
-        let vmax = self.param_f("MPC_XY_VEL_MAX", 5.0);
+        let vmax = self.cruise_speed();
         let land_speed = self.param_f("MPC_LAND_SPEED", 0.7);
         loop {
             let Some(item) = items.get(progress.seq as usize) else {
@@ -1415,6 +1661,7 @@ impl Autopilot {
                     vertical: Vertical::Speed(-land_speed),
                     yaw_rad: None,
                     max_speed_xy: vmax,
+                    xy_velocity: None,
                 });
             }
             let reached = match item.command {
@@ -1431,6 +1678,14 @@ impl Autopilot {
                     return None;
                 }
                 MavCmd::MAV_CMD_NAV_LOITER_UNLIM => false,
+                MavCmd::MAV_CMD_DO_CHANGE_SPEED => {
+                    if item.param2 == -1.0 {
+                        self.cruise_speed = None;
+                    } else if item.param2.is_finite() && item.param2 > 0.0 {
+                        self.cruise_speed = Some(f64::from(item.param2));
+                    }
+                    true
+                }
                 _ => true, // DO_ items take effect at once
             };
             if !reached {
@@ -1445,6 +1700,7 @@ impl Autopilot {
                     vertical,
                     yaw_rad: None,
                     max_speed_xy: vmax,
+                    xy_velocity: None,
                 });
             }
             out.push(Out {

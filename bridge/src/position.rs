@@ -25,6 +25,8 @@ pub struct Target {
     pub yaw_rad: Option<f64>,
     /// Horizontal speed limit, m/s.
     pub max_speed_xy: f64,
+    /// Fly this horizontal velocity (ENU, m/s, limited to `max_speed_xy`) instead of holding `xy`.
+    pub xy_velocity: Option<[f64; 2]>,
 }
 
 /// Gains (PX4 defaults: MPC_XY_P, MPC_Z_P, MPC_XY_VEL_*_ACC, MPC_Z_VEL_*_ACC).
@@ -92,11 +94,14 @@ impl PositionController {
         let g = &self.gains;
         let p = s.position_enu;
         let v = s.velocity_enu;
-        let mut vel_sp = Vector3::new(
-            g.pos_p[0] * (t.xy[0] - p.x),
-            g.pos_p[0] * (t.xy[1] - p.y),
-            0.0,
-        );
+        let mut vel_sp = match t.xy_velocity {
+            Some(v) => Vector3::new(v[0], v[1], 0.0),
+            None => Vector3::new(
+                g.pos_p[0] * (t.xy[0] - p.x),
+                g.pos_p[0] * (t.xy[1] - p.y),
+                0.0,
+            ),
+        };
         let h = vel_sp.xy().norm();
         if h > t.max_speed_xy {
             vel_sp.x *= t.max_speed_xy / h;
@@ -182,6 +187,7 @@ mod tests {
             vertical: Vertical::Altitude(8.0),
             yaw_rad: Some(1.0),
             max_speed_xy: 5.0,
+            xy_velocity: None,
         };
         // 40 s: the RotorS yaw-rate loop needs about 30 s to settle a 1 rad heading change.
         for _ in 0..4000 {

@@ -662,3 +662,212 @@ fn a_long_statustext_is_sent_in_chunks() {
     );
     assert!(chunks.last().unwrap().text.as_slice().contains(&0));
 }
+
+/// SET_POSITION_TARGET_LOCAL_NED (LOCAL_NED) with `mask`; true if taken as a setpoint.
+fn position_target(ap: &mut Autopilot, mask: u16, pos: [f32; 3], vel: [f32; 3], yaw: f32) -> bool {
+    let mut out = Vec::new();
+    let msg = MavMessage::SET_POSITION_TARGET_LOCAL_NED(SET_POSITION_TARGET_LOCAL_NED_DATA {
+        time_boot_ms: 0,
+        x: pos[0],
+        y: pos[1],
+        z: pos[2],
+        vx: vel[0],
+        vy: vel[1],
+        vz: vel[2],
+        afx: 0.0,
+        afy: 0.0,
+        afz: 0.0,
+        yaw,
+        yaw_rate: 0.0,
+        type_mask: PositionTargetTypemask::from_bits_truncate(mask),
+        target_system: 1,
+        target_component: 1,
+        coordinate_frame: MavFrame::MAV_FRAME_LOCAL_NED,
+    });
+    ap.handle(LinkId::Offboard, Incoming::Message(GCS, msg), &mut out)
+        .setpoint
+}
+
+/// Position + yaw (MAVSDK's set_position_ned), velocity + yaw (set_velocity_ned).
+const POSITION_YAW: u16 = 0b0000_1001_1111_1000;
+const VELOCITY_YAW: u16 = 0b0000_1001_1100_0111;
+
+/// Streams `f`'s setpoint every 0.1 s for `seconds`.
+fn stream(ap: &mut Autopilot, seconds: f64, mut f: impl FnMut(&mut Autopilot)) -> Vec<Out> {
+    let mut out = Vec::new();
+    for _ in 0..(seconds * 10.0).round() as usize {
+        f(ap);
+        out.extend(run(ap, 0.1));
+    }
+    out
+}
+
+#[test]
+fn position_and_velocity_setpoints_are_an_offboard_stream_and_are_flown() {
+    let mut ap = new_ap();
+    let nan = f32::NAN;
+    // OFFBOARD is refused without a stream ...
+    let mode = [1.0, 6.0, 0.0, 0.0, 0.0, 0.0, 0.0];
+    let (r, _) = command(&mut ap, MavCmd::MAV_CMD_DO_SET_MODE, mode);
+    assert_eq!(r, MavResult::MAV_RESULT_TEMPORARILY_REJECTED);
+    // ... and accepted with position setpoints streaming; junk (NaN, other frames) is no setpoint.
+    assert!(!position_target(
+        &mut ap,
+        POSITION_YAW,
+        [nan, 0.0, -4.0],
+        [0.0; 3],
+        0.0
+    ));
+    assert!(!position_target(&mut ap, 0xFFF, [0.0; 3], [0.0; 3], 0.0));
+    let goal = [5.0, -3.0, -4.0]; // north, east, down
+    assert!(position_target(&mut ap, POSITION_YAW, goal, [0.0; 3], 0.0));
+    let (r, _) = command(&mut ap, MavCmd::MAV_CMD_DO_SET_MODE, mode);
+    assert_eq!(r, MavResult::MAV_RESULT_ACCEPTED);
+    let arm = [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0];
+    assert_eq!(
+        command(&mut ap, MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, arm).0,
+        MavResult::MAV_RESULT_ACCEPTED
+    );
+    stream(&mut ap, 20.0, |ap| {
+        position_target(ap, POSITION_YAW, goal, [0.0; 3], 0.0);
+    });
+    assert_eq!(ap.mode(), FlightMode::Offboard);
+    let p = ap.state().position_enu;
+    // ENU: x = east, y = north, z = up, about the origin (260, 0, 0).
+    assert!(
+        (p.x - 257.0).abs() < 0.3 && (p.y - 5.0).abs() < 0.3 && (p.z - 4.0).abs() < 0.3,
+        "{p}"
+    );
+    // Velocity: 1 m/s north, 0.5 m/s up.
+    stream(&mut ap, 6.0, |ap| {
+        position_target(ap, VELOCITY_YAW, [0.0; 3], [1.0, 0.0, -0.5], 0.0);
+    });
+    let v = ap.state().velocity_enu;
+    assert!(
+        (v.y - 1.0).abs() < 0.15 && v.x.abs() < 0.15 && (v.z - 0.5).abs() < 0.15,
+        "{v}"
+    );
+    // Stopping the stream is the offboard-loss failsafe as before.
+    let out = run(&mut ap, 2.0);
+    assert!(
+        texts(&out)
+            .iter()
+            .any(|t| t.contains("offboard signal lost"))
+    );
+}
+
+fn takeoff_to_hold(ap: &mut Autopilot) {
+    let arm = [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0];
+    command(ap, MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, arm);
+    command(ap, MavCmd::MAV_CMD_NAV_TAKEOFF, [0.0; 7]);
+    run(ap, 10.0);
+    assert_eq!(ap.mode(), FlightMode::Hold);
+}
+
+#[test]
+fn do_reposition_flies_there_in_hold_and_do_change_speed_limits_the_speed() {
+    let mut ap = new_ap();
+    let nan = f32::NAN;
+    // Not flying: refused.
+    let (r, _) = command(
+        &mut ap,
+        MavCmd::MAV_CMD_DO_REPOSITION,
+        [-1.0, 1.0, 0.0, nan, nan, nan, nan],
+    );
+    assert_eq!(r, MavResult::MAV_RESULT_DENIED);
+    takeoff_to_hold(&mut ap);
+    let (r, _) = command(
+        &mut ap,
+        MavCmd::MAV_CMD_DO_CHANGE_SPEED,
+        [1.0, 1.5, -1.0, 0.0, 0.0, 0.0, 0.0],
+    );
+    assert_eq!(r, MavResult::MAV_RESULT_ACCEPTED);
+    let (r, _) = command(
+        &mut ap,
+        MavCmd::MAV_CMD_DO_CHANGE_SPEED,
+        [1.0, f32::NAN, -1.0, 0.0, 0.0, 0.0, 0.0],
+    );
+    assert_eq!(r, MavResult::MAV_RESULT_DENIED);
+    // COMMAND_INT as MAVSDK's goto_location: lat/lon * 1e7, altitude AMSL (frame GLOBAL).
+    let geo = ap.frame().geo;
+    let (lat, lon, _) = geo.to_global([0.0, 12.0, 0.0]); // 12 m east
+    let msg = MavMessage::COMMAND_INT(COMMAND_INT_DATA {
+        param1: -1.0,
+        param2: 1.0,
+        param3: 0.0,
+        param4: nan,
+        x: (lat * 1e7).round() as i32,
+        y: (lon * 1e7).round() as i32,
+        z: geo.alt_m as f32 + 5.0,
+        command: MavCmd::MAV_CMD_DO_REPOSITION,
+        target_system: 1,
+        target_component: 1,
+        frame: MavFrame::MAV_FRAME_GLOBAL,
+        current: 0,
+        autocontinue: 0,
+    });
+    let mut out = Vec::new();
+    ap.handle(LinkId::Gcs, Incoming::Message(GCS, msg), &mut out);
+    assert!(
+        out.iter()
+            .any(|o| matches!(&o.msg, MavMessage::COMMAND_ACK(a)
+            if a.result == MavResult::MAV_RESULT_ACCEPTED)),
+        "{out:?}"
+    );
+    let mut top_speed: f64 = 0.0;
+    for _ in 0..300 {
+        run(&mut ap, 0.1);
+        top_speed = top_speed.max(ap.state().velocity_enu.xy().norm());
+    }
+    assert_eq!(ap.mode(), FlightMode::Hold);
+    let p = ap.state().position_enu;
+    assert!(
+        (p.x - 272.0).abs() < 0.5 && p.y.abs() < 0.5 && (p.z - 5.0).abs() < 0.3,
+        "{p}"
+    );
+    assert!(
+        top_speed < 1.8,
+        "DO_CHANGE_SPEED 1.5 m/s: top speed {top_speed}"
+    );
+}
+
+#[test]
+fn do_pause_continue_holds_and_resumes_the_mission() {
+    let mut ap = new_ap();
+    takeoff_to_hold(&mut ap);
+    let items = [
+        mission_item(&ap, 0, MavCmd::MAV_CMD_NAV_WAYPOINT, [25.0, 0.0, -3.0]),
+        mission_item(&ap, 1, MavCmd::MAV_CMD_NAV_LOITER_UNLIM, [25.0, 0.0, -3.0]),
+    ];
+    upload_mission(&mut ap, &items);
+    command(&mut ap, MavCmd::MAV_CMD_MISSION_START, [f32::NAN; 7]);
+    run(&mut ap, 4.0);
+    let (r, _) = command(&mut ap, MavCmd::MAV_CMD_DO_PAUSE_CONTINUE, [0.0; 7]);
+    assert_eq!(r, MavResult::MAV_RESULT_ACCEPTED);
+    assert_eq!(ap.mode(), FlightMode::Hold);
+    run(&mut ap, 5.0);
+    let paused = ap.state().position_enu;
+    run(&mut ap, 5.0);
+    assert!(
+        (ap.state().position_enu - paused).norm() < 1.0,
+        "holds while paused: {paused} -> {}",
+        ap.state().position_enu
+    );
+    assert!(
+        ap.state().position_enu.y < 20.0,
+        "paused short of the waypoint: {paused}"
+    );
+    let resume = [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0];
+    let (r, _) = command(&mut ap, MavCmd::MAV_CMD_DO_PAUSE_CONTINUE, resume);
+    assert_eq!(r, MavResult::MAV_RESULT_ACCEPTED);
+    assert_eq!(ap.mode(), FlightMode::Mission);
+    let out = run(&mut ap, 20.0);
+    assert_eq!(
+        items_reached(&out, 0),
+        1,
+        "resumed and reached the waypoint"
+    );
+    // Continue with nothing paused: refused.
+    let (r, _) = command(&mut ap, MavCmd::MAV_CMD_DO_PAUSE_CONTINUE, resume);
+    assert_eq!(r, MavResult::MAV_RESULT_DENIED);
+}

@@ -13,7 +13,7 @@ import pytest
 
 from mavsdk import ComponentType, Configuration, ConnectionResult, Mavsdk
 from mavsdk.plugins.action import Action
-from mavsdk.plugins.offboard import Attitude, Offboard
+from mavsdk.plugins.offboard import Attitude, Offboard, PositionNedYaw, VelocityNedYaw
 from mavsdk.plugins.param import Param
 from mavsdk.plugins.telemetry import FlightMode, LandedState, Telemetry
 
@@ -80,5 +80,52 @@ def test_mavsdk_offboard_attitude_then_land(vehicle):
         until(lambda: telemetry.landed_state() == LandedState.ON_GROUND, 60, "landed_state ON_GROUND after land")
         until(lambda: not telemetry.armed(), 30, "disarmed after landing")
         assert telemetry.position().relative_altitude_m < 1.0
+    finally:
+        sdk.destroy()
+
+
+def test_mavsdk_position_and_velocity_offboard_then_goto(vehicle):
+    sdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
+    try:
+        assert sdk.add_any_connection("udpin://0.0.0.0:%d" % vehicle.offboard_port) == ConnectionResult.SUCCESS
+        system = sdk.first_autopilot(10.0)
+        assert system is not None, "MAVSDK found no autopilot"
+        telemetry, action, offboard = Telemetry(system), Action(system), Offboard(system)
+        until(lambda: telemetry.health().is_global_position_ok and telemetry.health().is_home_position_ok, 20, "health")
+
+        def ned():
+            return telemetry.position_velocity_ned()
+
+        def near(n, e, d, tol=0.5):
+            p = ned().position
+            return abs(p.north_m - n) < tol and abs(p.east_m - e) < tol and abs(p.down_m - d) < tol
+
+        action.arm()
+        until(telemetry.armed, 5, "armed")
+        # PX4 wants a setpoint before start(): a position setpoint stream is an offboard stream.
+        offboard.set_position_ned(PositionNedYaw(0.0, 0.0, -3.0, 0.0))
+        offboard.start()
+        until(lambda: telemetry.flight_mode() == FlightMode.OFFBOARD, 5, "OFFBOARD with position setpoints")
+        until(lambda: near(0.0, 0.0, -3.0), 20, "climb to 3 m by set_position_ned")
+        offboard.set_position_ned(PositionNedYaw(4.0, 2.0, -3.0, 0.0))
+        until(lambda: near(4.0, 2.0, -3.0), 20, "position (4, 2, -3) by set_position_ned")
+        offboard.set_velocity_ned(VelocityNedYaw(1.0, 0.0, 0.0, 0.0))
+        until(lambda: abs(ned().velocity.north_m_s - 1.0) < 0.2 and abs(ned().velocity.east_m_s) < 0.2, 10,
+              "1 m/s north by set_velocity_ned")
+        offboard.set_velocity_ned(VelocityNedYaw(0.0, 0.0, 0.0, 0.0))
+        until(lambda: abs(ned().velocity.north_m_s) < 0.2, 10, "stop by set_velocity_ned")
+        offboard.stop()
+        until(lambda: telemetry.flight_mode() != FlightMode.OFFBOARD, 5, "leaving OFFBOARD")
+
+        # goto_location: DO_REPOSITION, flown in Hold.
+        pos = telemetry.position()
+        home = telemetry.home()
+        target_lat = home.latitude_deg + 6.0 / 111_320.0  # about 6 m north of home
+        action.goto_location(target_lat, home.longitude_deg, pos.absolute_altitude_m + 1.0, 0.0)
+        until(lambda: abs(ned().position.north_m - 6.0) < 0.7 and abs(ned().position.east_m) < 0.7, 30,
+              "goto_location 6 m north of home")
+        assert telemetry.flight_mode() == FlightMode.HOLD
+        action.land()
+        until(lambda: not telemetry.armed(), 60, "disarmed after landing")
     finally:
         sdk.destroy()
