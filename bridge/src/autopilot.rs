@@ -28,6 +28,15 @@ pub const SYSTEM_ID: u8 = 1;
 pub const COMPONENT_ID: u8 = 1;
 /// The simulation-reset command (MAV_CMD_USER_1).
 pub const CMD_RESET: u16 = 31010;
+/// Manual input older than this is lost (PX4's COM_RC_LOSS_T default), s.
+pub const MANUAL_LOSS_S: f64 = 0.5;
+/// Stick deflections below this fraction count as centred.
+const STICK_DEADBAND: f64 = 0.05;
+/// The largest tilt the sticks command in MANUAL and STABILIZED, rad (PX4's MPC_MAN_TILT_MAX, 35 deg).
+const MAN_TILT_MAX: f64 = 0.61;
+/// The yaw rate of a full yaw stick, rad/s (PX4's MPC_MAN_Y_MAX, 150 deg/s, is more than RotorS's
+/// yaw loop follows).
+const MAN_YAW_RATE_MAX: f64 = 1.0;
 /// A reset position must be closer to home than this, m (the flight envelope is 5 km).
 pub const RESET_MAX_DISTANCE_M: f64 = 4999.0;
 
@@ -64,7 +73,13 @@ pub struct Out {
 /// PX4 flight modes the vehicle flies.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum FlightMode {
-    /// POSCTL: with no RC attached, it holds position.
+    /// MANUAL: the sticks (MANUAL_CONTROL or RC override) fly attitude and thrust, as STABILIZED.
+    Manual,
+    /// STABILIZED: the sticks fly attitude and thrust.
+    Stabilized,
+    /// ALTCTL: the sticks fly velocities as in POSCTL (centred: hold).
+    Altitude,
+    /// POSCTL: the sticks fly velocities; centred sticks, or no manual input, hold position.
     Position,
     /// AUTO.LOITER (Hold).
     Hold,
@@ -84,6 +99,9 @@ impl FlightMode {
     /// PX4's custom_mode: (main << 16) | (sub << 24).
     pub fn custom_mode(self) -> u32 {
         let (main, sub) = match self {
+            FlightMode::Manual => (1, 0),
+            FlightMode::Stabilized => (7, 0),
+            FlightMode::Altitude => (2, 0),
             FlightMode::Position => (3, 0),
             FlightMode::Hold => (4, 3),
             FlightMode::Takeoff => (4, 2),
@@ -98,7 +116,10 @@ impl FlightMode {
     /// The mode for PX4's main and sub mode numbers, if the vehicle can fly it.
     pub fn from_px4(main: u32, sub: u32) -> Option<Self> {
         match (main, sub) {
-            (2, _) | (3, _) => Some(FlightMode::Position),
+            (1, _) => Some(FlightMode::Manual),
+            (7, _) => Some(FlightMode::Stabilized),
+            (2, _) => Some(FlightMode::Altitude),
+            (3, _) => Some(FlightMode::Position),
             (4, 2) => Some(FlightMode::Takeoff),
             (4, 3) | (4, 0) => Some(FlightMode::Hold),
             (4, 4) => Some(FlightMode::Mission),
@@ -112,6 +133,9 @@ impl FlightMode {
     /// PX4's name for it.
     pub fn name(self) -> &'static str {
         match self {
+            FlightMode::Manual => "Manual",
+            FlightMode::Stabilized => "Stabilized",
+            FlightMode::Altitude => "Altitude",
             FlightMode::Position => "Position",
             FlightMode::Hold => "Hold",
             FlightMode::Takeoff => "Takeoff",
@@ -299,6 +323,10 @@ pub struct Autopilot {
     paused_from: Option<FlightMode>,
     /// While a COMMAND_INT is handled: its x, y (degrees * 1e7 in global frames) and frame.
     int_xy: Option<(i32, i32, MavFrame)>,
+    /// The last manual input (MANUAL_CONTROL or RC_CHANNELS_OVERRIDE) and when it came (sim time).
+    manual: Option<(codec::ManualInput, f64)>,
+    /// The sticks were centred at the previous tick (POSCTL holds where they were released).
+    sticks_centred: bool,
     /// Unix time at boot, us: SYSTEM_TIME's Unix time runs on sim time from here (as PX4 lockstep SITL).
     unix_boot_us: u64,
     /// The id of the last chunked STATUSTEXT (0: none yet).
@@ -430,6 +458,8 @@ impl Autopilot {
             cruise_speed: None,
             paused_from: None,
             int_xy: None,
+            manual: None,
+            sticks_centred: true,
             unix_boot_us: std::time::SystemTime::now()
                 .duration_since(std::time::UNIX_EPOCH)
                 .map_or(0, |d| d.as_micros() as u64),
@@ -502,7 +532,16 @@ impl Autopilot {
                 MavModeFlag::MAV_MODE_FLAG_STABILIZE_ENABLED
                     | MavModeFlag::MAV_MODE_FLAG_GUIDED_ENABLED
             }
-            FlightMode::Position => MavModeFlag::MAV_MODE_FLAG_STABILIZE_ENABLED,
+            FlightMode::Position => {
+                MavModeFlag::MAV_MODE_FLAG_MANUAL_INPUT_ENABLED
+                    | MavModeFlag::MAV_MODE_FLAG_STABILIZE_ENABLED
+                    | MavModeFlag::MAV_MODE_FLAG_GUIDED_ENABLED
+            }
+            FlightMode::Altitude | FlightMode::Stabilized => {
+                MavModeFlag::MAV_MODE_FLAG_MANUAL_INPUT_ENABLED
+                    | MavModeFlag::MAV_MODE_FLAG_STABILIZE_ENABLED
+            }
+            FlightMode::Manual => MavModeFlag::MAV_MODE_FLAG_MANUAL_INPUT_ENABLED,
             _ => {
                 MavModeFlag::MAV_MODE_FLAG_STABILIZE_ENABLED
                     | MavModeFlag::MAV_MODE_FLAG_GUIDED_ENABLED
@@ -541,6 +580,12 @@ impl Autopilot {
 
     fn param_f(&self, name: &str, default: f64) -> f64 {
         self.params.get_f32(name).map_or(default, f64::from)
+    }
+
+    /// A MANUAL_CONTROL or RC override arrived within COM_RC_LOSS_T (0.5 s of sim time).
+    fn manual_alive(&self) -> bool {
+        self.manual
+            .is_some_and(|(_, t)| self.time_s() - t <= MANUAL_LOSS_S + 1e-9)
     }
 
     fn offboard_alive(&self) -> bool {
@@ -678,6 +723,43 @@ impl Autopilot {
                     }
                     None => false,
                 }
+            }
+            MavMessage::SET_MODE(d) => {
+                // As PX4: a DO_SET_MODE (base mode, custom main, custom sub), acknowledged as one.
+                if d.target_system == self.sysid {
+                    let main = (d.custom_mode >> 16) & 0xff;
+                    let sub = (d.custom_mode >> 24) & 0xff;
+                    let p = [
+                        f32::from(d.base_mode.bits()),
+                        main as f32,
+                        sub as f32,
+                        0.0,
+                        0.0,
+                        0.0,
+                        0.0,
+                    ];
+                    let mark = out.len();
+                    let cmd = MavCmd::MAV_CMD_DO_SET_MODE;
+                    let result = self.command(link, &header, cmd, p, out);
+                    out.insert(mark, reply(cmd_ack(cmd, result, &header)));
+                }
+                false
+            }
+            MavMessage::MANUAL_CONTROL(d) => {
+                if (d.target == self.sysid || d.target == 0)
+                    && let Some(m) = codec::decode_manual_control(d)
+                {
+                    self.manual = Some((m, self.time_s()));
+                }
+                false
+            }
+            MavMessage::RC_CHANNELS_OVERRIDE(d) => {
+                if self.addressed(d.target_system, d.target_component)
+                    && let Some(m) = codec::decode_rc_override(d)
+                {
+                    self.manual = Some((m, self.time_s()));
+                }
+                false
             }
             MavMessage::SET_POSITION_TARGET_LOCAL_NED(d) => {
                 if !self.addressed(d.target_system, d.target_component) {
@@ -963,10 +1045,41 @@ impl Autopilot {
                 }
             }
             MavCmd::MAV_CMD_DO_SET_MODE => {
-                if (p[0] as u32) & 1 == 0 {
-                    return MAV_RESULT_UNSUPPORTED;
+                if !p[0].is_finite() || !(0.0..=255.0).contains(&p[0]) {
+                    return MAV_RESULT_DENIED;
                 }
-                let Some(mode) = FlightMode::from_px4(p[1] as u32, p[2] as u32) else {
+                let base = p[0] as u32;
+                let mode = if base & 1 == 0 {
+                    // Base mode only, as PX4: AUTO -> Mission; MANUAL_INPUT with GUIDED -> POSCTL,
+                    // with STABILIZE -> STABILIZED, alone -> MANUAL; anything else changes nothing.
+                    let f = MavModeFlag::from_bits_truncate(base as u8);
+                    if f.contains(MavModeFlag::MAV_MODE_FLAG_AUTO_ENABLED) {
+                        Some(FlightMode::Mission)
+                    } else if f.contains(MavModeFlag::MAV_MODE_FLAG_MANUAL_INPUT_ENABLED) {
+                        Some(if f.contains(MavModeFlag::MAV_MODE_FLAG_GUIDED_ENABLED) {
+                            FlightMode::Position
+                        } else if f.contains(MavModeFlag::MAV_MODE_FLAG_STABILIZE_ENABLED) {
+                            FlightMode::Stabilized
+                        } else {
+                            FlightMode::Manual
+                        })
+                    } else {
+                        return MAV_RESULT_ACCEPTED;
+                    }
+                } else {
+                    FlightMode::from_px4(p[1] as u32, p[2] as u32)
+                };
+                if matches!(mode, Some(FlightMode::Manual | FlightMode::Stabilized))
+                    && !self.manual_alive()
+                {
+                    self.say(
+                        MavSeverity::MAV_SEVERITY_CRITICAL,
+                        "Mode not available: no manual control input",
+                        out,
+                    );
+                    return MAV_RESULT_DENIED;
+                }
+                let Some(mode) = mode else {
                     self.say(
                         MavSeverity::MAV_SEVERITY_WARNING,
                         "Mode not available on this vehicle (no RC)",
@@ -1502,7 +1615,23 @@ impl Autopilot {
                     return self.control(out);
                 }
             }
-            FlightMode::Hold | FlightMode::Position => self.hold_target(),
+            FlightMode::Manual | FlightMode::Stabilized => {
+                match self.manual.filter(|_| self.manual_alive()) {
+                    Some((m, _)) => return Command::Attitude(self.manual_attitude(&m)),
+                    None => {
+                        self.failsafe = true;
+                        self.say(
+                            MavSeverity::MAV_SEVERITY_CRITICAL,
+                            "Failsafe activated: manual control lost, holding position",
+                            out,
+                        );
+                        self.set_mode(FlightMode::Hold, out);
+                        return self.control(out);
+                    }
+                }
+            }
+            FlightMode::Position | FlightMode::Altitude => self.manual_position_target(),
+            FlightMode::Hold => self.hold_target(),
             FlightMode::Takeoff => {
                 let alt = self.takeoff_alt_enu;
                 if (s.position_enu.z - alt).abs() < 0.2 && s.velocity_enu.z.abs() < 0.3 {
@@ -1564,13 +1693,83 @@ impl Autopilot {
         Command::Attitude(self.pos_ctl.update(&s, &target, dt))
     }
 
+    /// MANUAL / STABILIZED: the sticks as an attitude setpoint about the current heading.
+    fn manual_attitude(&self, m: &codec::ManualInput) -> AttitudeCommand {
+        let yaw_ned = self.ned().rpy[2];
+        let sp = codec::manual_attitude_setpoint(
+            m,
+            yaw_ned,
+            MAN_TILT_MAX,
+            MAN_YAW_RATE_MAX,
+            STICK_DEADBAND,
+        );
+        self.attitude_command(&sp)
+    }
+
+    /// POSCTL / ALTCTL: sticks fly velocities (forward/right up to the cruise speed, climb and
+    /// descent up to 3 / 1.5 m/s, yaw rate); centred sticks (or no input) hold position, captured
+    /// where they were released.
+    fn manual_position_target(&mut self) -> Target {
+        let Some((m, _)) = self.manual.filter(|_| self.manual_alive()) else {
+            self.sticks_centred = true;
+            return self.hold_target();
+        };
+        let s = *self.sim.state();
+        let dz = |v: f64| if v.abs() < STICK_DEADBAND { 0.0 } else { v };
+        let (fwd, right, up, yaw) = (
+            dz(m.pitch),
+            dz(m.roll),
+            dz(2.0 * m.throttle - 1.0),
+            dz(m.yaw),
+        );
+        let centred = fwd == 0.0 && right == 0.0 && up == 0.0 && yaw == 0.0;
+        if centred {
+            if !self.sticks_centred {
+                self.hold_enu = s.position_enu;
+                self.hold_yaw = s.euler_rpy()[2];
+            }
+            self.sticks_centred = true;
+            return self.hold_target();
+        }
+        self.sticks_centred = false;
+        let heading = s.euler_rpy()[2];
+        let v = self.cruise_speed();
+        // Body forward / right in ENU about the heading (ENU yaw from east, counter-clockwise).
+        let (sh, ch) = heading.sin_cos();
+        let vel = [v * (fwd * ch + right * sh), v * (fwd * sh - right * ch)];
+        self.hold_yaw = wrap_pi(self.hold_yaw - yaw * MAN_YAW_RATE_MAX * self.tick_s());
+        self.hold_enu.x = s.position_enu.x;
+        self.hold_enu.y = s.position_enu.y;
+        if up != 0.0 {
+            self.hold_enu.z = s.position_enu.z;
+        }
+        let vertical = if up == 0.0 {
+            Vertical::Altitude(self.hold_enu.z)
+        } else if up > 0.0 {
+            Vertical::Speed(up * 3.0)
+        } else {
+            Vertical::Speed(up * 1.5)
+        };
+        Target {
+            xy: [s.position_enu.x, s.position_enu.y],
+            vertical,
+            yaw_rad: Some(self.hold_yaw),
+            max_speed_xy: v,
+            xy_velocity: (fwd != 0.0 || right != 0.0).then_some(vel),
+        }
+    }
+
     fn offboard_command(&self) -> AttitudeCommand {
-        let s = self.sim.state();
         let sp = self.setpoint.unwrap_or(AttitudeSetpoint {
             attitude_enu_flu: None,
             thrust: None,
             yaw_rate_flu: None,
         });
+        self.attitude_command(&sp)
+    }
+
+    fn attitude_command(&self, sp: &AttitudeSetpoint) -> AttitudeCommand {
+        let s = self.sim.state();
         let max_thrust = self.sim_config.airframe.max_thrust_n();
         let thrust_n = sp.thrust.map_or(self.last_cmd.thrust_n, |t| t * max_thrust);
         let (roll, pitch, yaw_err) = match sp.attitude_enu_flu {
@@ -1831,7 +2030,10 @@ impl Autopilot {
             let preflight_idle = !self.was_airborne
                 && matches!(
                     self.mode,
-                    FlightMode::Hold | FlightMode::Position | FlightMode::Land
+                    FlightMode::Hold
+                        | FlightMode::Position
+                        | FlightMode::Altitude
+                        | FlightMode::Land
                 )
                 && t - self.armed_since_s > 10.0;
             if (after_flight && landed_for >= self.param_f("COM_DISARM_LAND", 2.0))

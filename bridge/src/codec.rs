@@ -259,6 +259,69 @@ pub fn statustext_chunks(severity: MavSeverity, text: &str, id: u16) -> Vec<MavM
     chunks
 }
 
+/// Stick positions from MANUAL_CONTROL or RC_CHANNELS_OVERRIDE, PX4's convention: pitch +1 forward,
+/// roll +1 right, yaw +1 clockwise (right), throttle 0..1 (0.5: centre, hold altitude in POSCTL).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ManualInput {
+    /// Forward (+) / back, -1..1.
+    pub pitch: f64,
+    /// Right (+) / left, -1..1.
+    pub roll: f64,
+    /// 0..1.
+    pub throttle: f64,
+    /// Clockwise (+) / counter-clockwise, -1..1.
+    pub yaw: f64,
+}
+
+/// MANUAL_CONTROL: x forward, y right, z throttle 0..1000, r yaw, each of -1000..1000 (INT16_MAX:
+/// invalid). None when an axis is out of range or invalid.
+pub fn decode_manual_control(m: &MANUAL_CONTROL_DATA) -> Option<ManualInput> {
+    let axis = |v: i16, lo: f64| {
+        let f = f64::from(v) / 1000.0;
+        (v != i16::MAX && (lo..=1.0).contains(&f)).then_some(f)
+    };
+    Some(ManualInput {
+        pitch: axis(m.x, -1.0)?,
+        roll: axis(m.y, -1.0)?,
+        throttle: axis(m.z, 0.0)?,
+        yaw: axis(m.r, -1.0)?,
+    })
+}
+
+/// RC_CHANNELS_OVERRIDE with PX4's default channel map (1 roll, 2 pitch, 3 throttle, 4 yaw), PWM
+/// 1000..2000 us (0 or 65535 on any of the four: no override). None when not all four are set.
+pub fn decode_rc_override(m: &RC_CHANNELS_OVERRIDE_DATA) -> Option<ManualInput> {
+    let ch = |v: u16| (1000..=2000).contains(&v).then_some(f64::from(v));
+    Some(ManualInput {
+        roll: (ch(m.chan1_raw)? - 1500.0) / 500.0,
+        pitch: (ch(m.chan2_raw)? - 1500.0) / 500.0,
+        throttle: (ch(m.chan3_raw)? - 1000.0) / 1000.0,
+        yaw: (ch(m.chan4_raw)? - 1500.0) / 500.0,
+    })
+}
+
+/// MANUAL / STABILIZED: sticks as an attitude setpoint. Roll and pitch (FRD, up to `max_tilt_rad`)
+/// about the current NED heading `yaw_ned`, the throttle as the thrust fraction, the yaw stick as a
+/// yaw rate (FRD, up to `max_yaw_rate`); converted to ENU/FLU here.
+pub fn manual_attitude_setpoint(
+    m: &ManualInput,
+    yaw_ned: f64,
+    max_tilt_rad: f64,
+    max_yaw_rate: f64,
+    deadband: f64,
+) -> AttitudeSetpoint {
+    let dz = |v: f64| if v.abs() < deadband { 0.0 } else { v };
+    let roll = dz(m.roll) * max_tilt_rad;
+    let pitch = -dz(m.pitch) * max_tilt_rad; // forward stick: nose down
+    let q_ned_frd = UnitQuaternion::from_euler_angles(roll, pitch, yaw_ned);
+    let rate_frd = Vector3::new(0.0, 0.0, dz(m.yaw) * max_yaw_rate);
+    AttitudeSetpoint {
+        attitude_enu_flu: Some(attitude_ned_frd_to_enu_flu(&q_ned_frd)),
+        thrust: Some(m.throttle.clamp(0.0, 1.0)),
+        yaw_rate_flu: Some(gustpilot_sim::frames::frd_to_flu(&rate_frd).z),
+    }
+}
+
 /// Where the local NED frame sits in the simulator's ENU world, and its geodetic origin.
 #[derive(Debug, Clone, Copy)]
 pub struct LocalFrame {

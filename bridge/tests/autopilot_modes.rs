@@ -1,7 +1,7 @@
 //! The autopilot's onboard modes, driven directly (no sockets): takeoff, hold, RTL, land with
 //! auto-disarm, the offboard failsafe, refusals and crash reporting. Sim time only, so deterministic.
 
-use gustpilot_bridge::autopilot::{Autopilot, AutopilotConfig, FlightMode, LinkId, Out};
+use gustpilot_bridge::autopilot::{Autopilot, AutopilotConfig, Dest, FlightMode, LinkId, Out};
 use gustpilot_bridge::codec::Incoming;
 use gustpilot_bridge::params::ParamValue;
 use gustpilot_sim::SimConfig;
@@ -870,4 +870,157 @@ fn do_pause_continue_holds_and_resumes_the_mission() {
     // Continue with nothing paused: refused.
     let (r, _) = command(&mut ap, MavCmd::MAV_CMD_DO_PAUSE_CONTINUE, resume);
     assert_eq!(r, MavResult::MAV_RESULT_DENIED);
+}
+
+fn manual_control(ap: &mut Autopilot, x: i16, y: i16, z: i16, r: i16) {
+    let msg = MavMessage::MANUAL_CONTROL(MANUAL_CONTROL_DATA {
+        x,
+        y,
+        z,
+        r,
+        buttons: 0,
+        target: 1,
+        ..Default::default()
+    });
+    ap.handle(LinkId::Gcs, Incoming::Message(GCS, msg), &mut Vec::new());
+}
+
+#[test]
+#[allow(deprecated)] // SET_MODE: what MAVROS still sends
+fn the_set_mode_message_and_base_mode_only_do_set_mode_change_modes_as_px4() {
+    let mut ap = new_ap();
+    takeoff_to_hold(&mut ap);
+    // SET_MODE (MAVROS): custom POSCTL; answered with a COMMAND_ACK for DO_SET_MODE to the sender.
+    let msg = MavMessage::SET_MODE(SET_MODE_DATA {
+        custom_mode: 3 << 16,
+        target_system: 1,
+        base_mode: MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+    });
+    let mut out = Vec::new();
+    ap.handle(LinkId::Gcs, Incoming::Message(GCS, msg), &mut out);
+    assert_eq!(ap.mode(), FlightMode::Position);
+    assert!(
+        out.iter().any(|o| o.to == Dest::Reply(LinkId::Gcs)
+            && matches!(&o.msg, MavMessage::COMMAND_ACK(a)
+                if a.command == MavCmd::MAV_CMD_DO_SET_MODE
+                    && a.result == MavResult::MAV_RESULT_ACCEPTED)),
+        "{out:?}"
+    );
+    // Base mode only: AUTO -> Mission.
+    let auto = f32::from(MavModeFlag::MAV_MODE_FLAG_AUTO_ENABLED.bits());
+    let (r, _) = command(
+        &mut ap,
+        MavCmd::MAV_CMD_DO_SET_MODE,
+        [auto, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+    );
+    assert_eq!(r, MavResult::MAV_RESULT_ACCEPTED);
+    assert_eq!(ap.mode(), FlightMode::Mission);
+    let flags = |f: MavModeFlag| f32::from(f.bits());
+    let manual_guided = flags(
+        MavModeFlag::MAV_MODE_FLAG_MANUAL_INPUT_ENABLED
+            | MavModeFlag::MAV_MODE_FLAG_STABILIZE_ENABLED
+            | MavModeFlag::MAV_MODE_FLAG_GUIDED_ENABLED,
+    );
+    let (r, _) = command(
+        &mut ap,
+        MavCmd::MAV_CMD_DO_SET_MODE,
+        [manual_guided, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+    );
+    assert_eq!(r, MavResult::MAV_RESULT_ACCEPTED);
+    assert_eq!(ap.mode(), FlightMode::Position);
+    // STABILIZED needs manual input.
+    let stab = flags(
+        MavModeFlag::MAV_MODE_FLAG_MANUAL_INPUT_ENABLED
+            | MavModeFlag::MAV_MODE_FLAG_STABILIZE_ENABLED,
+    );
+    let (r, _) = command(
+        &mut ap,
+        MavCmd::MAV_CMD_DO_SET_MODE,
+        [stab, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+    );
+    assert_eq!(r, MavResult::MAV_RESULT_DENIED);
+    manual_control(&mut ap, 0, 0, 420, 0);
+    let (r, _) = command(
+        &mut ap,
+        MavCmd::MAV_CMD_DO_SET_MODE,
+        [stab, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+    );
+    assert_eq!(r, MavResult::MAV_RESULT_ACCEPTED);
+    assert_eq!(ap.mode(), FlightMode::Stabilized);
+}
+
+#[test]
+fn manual_control_flies_posctl_and_stabilized_and_its_loss_holds() {
+    let mut ap = new_ap();
+    takeoff_to_hold(&mut ap);
+    let posctl = [1.0, 3.0, 0.0, 0.0, 0.0, 0.0, 0.0];
+    command(&mut ap, MavCmd::MAV_CMD_DO_SET_MODE, posctl);
+    let start = ap.state().position_enu;
+    // Full forward stick for 4 s: it flies along its heading (east at the start), keeping altitude.
+    let mut out = Vec::new();
+    for _ in 0..40 {
+        manual_control(&mut ap, 1000, 0, 500, 0);
+        out.extend(run(&mut ap, 0.1));
+    }
+    let moved = ap.state().position_enu - start;
+    assert!(moved.x > 4.0 && moved.y.abs() < 1.0, "{moved}");
+    assert!(moved.z.abs() < 0.5, "altitude held: {moved}");
+    // Sticks centred: it stops and holds.
+    for _ in 0..60 {
+        manual_control(&mut ap, 0, 0, 500, 0);
+        run(&mut ap, 0.1);
+    }
+    let here = ap.state().position_enu;
+    for _ in 0..30 {
+        manual_control(&mut ap, 0, 0, 500, 0);
+        run(&mut ap, 0.1);
+    }
+    assert!((ap.state().position_enu - here).norm() < 0.5, "holds");
+    // STABILIZED: throttle above hover climbs.
+    let stab = [1.0, 7.0, 0.0, 0.0, 0.0, 0.0, 0.0];
+    let (r, _) = command(&mut ap, MavCmd::MAV_CMD_DO_SET_MODE, stab);
+    assert_eq!(r, MavResult::MAV_RESULT_ACCEPTED);
+    let z0 = altitude(&ap);
+    for _ in 0..20 {
+        manual_control(&mut ap, 0, 0, 520, 0);
+        run(&mut ap, 0.1);
+    }
+    assert!(altitude(&ap) > z0 + 0.5, "{z0} -> {}", altitude(&ap));
+    // Input lost: failsafe, hold.
+    let out = run(&mut ap, 1.0);
+    assert!(
+        texts(&out)
+            .iter()
+            .any(|t| t.contains("manual control lost")),
+        "{:?}",
+        texts(&out)
+    );
+    assert_eq!(ap.mode(), FlightMode::Hold);
+}
+
+#[test]
+fn rc_override_flies_posctl() {
+    let mut ap = new_ap();
+    takeoff_to_hold(&mut ap);
+    command(
+        &mut ap,
+        MavCmd::MAV_CMD_DO_SET_MODE,
+        [1.0, 3.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+    );
+    let start = ap.state().position_enu;
+    for _ in 0..40 {
+        let msg = MavMessage::RC_CHANNELS_OVERRIDE(RC_CHANNELS_OVERRIDE_DATA {
+            chan1_raw: 1500,
+            chan2_raw: 2000, // pitch: forward
+            chan3_raw: 1500,
+            chan4_raw: 1500,
+            target_system: 1,
+            target_component: 1,
+            ..Default::default()
+        });
+        ap.handle(LinkId::Gcs, Incoming::Message(GCS, msg), &mut Vec::new());
+        run(&mut ap, 0.1);
+    }
+    let moved = ap.state().position_enu - start;
+    assert!(moved.x > 4.0, "{moved}");
 }
