@@ -391,6 +391,12 @@ struct SimArgs {
     /// Exit after this many seconds of sim time (default: run until interrupted).
     #[arg(long)]
     duration: Option<f64>,
+    /// MAVLink 2 signing key: a file of 32 bytes or 64 hex digits (see docs/vehicle.md).
+    #[arg(long)]
+    signing_key: Option<PathBuf>,
+    /// Refuse unsigned or badly signed frames (counted, never acted on).
+    #[arg(long)]
+    require_signing: bool,
 }
 
 #[derive(clap::Args)]
@@ -550,10 +556,17 @@ fn sim_vehicle(args: SimArgs) -> Result<()> {
             speedup: args.speedup,
         }
     };
+    let signing_key = args
+        .signing_key
+        .as_deref()
+        .map(gustpilot_bridge::signing::read_key)
+        .transpose()?;
     let config = VehicleConfig {
         clock,
         tlog: args.tlog.clone(),
         duration_s: args.duration,
+        signing_key,
+        require_signing: args.require_signing,
         ..Default::default()
     };
     let rt = tokio::runtime::Builder::new_current_thread()
@@ -576,6 +589,7 @@ fn sim_vehicle(args: SimArgs) -> Result<()> {
         frames = summary.frames.ok,
         bad_crc = summary.frames.bad_crc,
         sim_time_s = summary.sim_time_s,
+        signing_rejected = summary.signing_rejected,
         "vehicle stopped"
     );
     Ok(())

@@ -174,6 +174,17 @@ fn unknown_command(header: MavHeader, msgid: u32, payload: &[u8]) -> Option<Inco
     })
 }
 
+/// The message id of a complete frame (MAVLink 1 or 2).
+pub fn frame_message_id(frame: &[u8]) -> u32 {
+    match frame {
+        [STX_V2, _, _, _, _, _, _, a, b, c, ..] => {
+            u32::from(*a) | u32::from(*b) << 8 | u32::from(*c) << 16
+        }
+        [STX_V1, _, _, _, _, id, ..] => u32::from(*id),
+        _ => u32::MAX,
+    }
+}
+
 /// Serialises `msg` as a MAVLink 2 frame, appended to `out`.
 pub fn encode(header: MavHeader, msg: &MavMessage, out: &mut Vec<u8>) {
     let mut raw = MAVLinkV2MessageRaw::new();

@@ -37,6 +37,7 @@ pub mod geo;
 pub mod mission;
 pub mod params;
 pub mod position;
+pub mod signing;
 pub mod vehicle;
 
 /// Errors of the bridge.

@@ -18,6 +18,9 @@ use tokio::time::MissedTickBehavior;
 use crate::BridgeError;
 use crate::autopilot::{Autopilot, Dest, LinkId, Out};
 use crate::codec::{self, Incoming, ParseStats};
+use crate::signing::{Signing, Verdict};
+use mavlink::Message;
+use mavlink::dialects::common::MavMessage;
 
 /// One link: where it listens and where it sends first.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -72,6 +75,11 @@ pub struct VehicleConfig {
     pub duration_s: Option<f64>,
     /// A peer that has not written for this long stops receiving the link's traffic, s.
     pub peer_timeout_s: f64,
+    /// MAVLink 2 signing key (None: no signing until a SETUP_SIGNING on the GCS link).
+    pub signing_key: Option<[u8; 32]>,
+    /// Refuse frames not signed with the key (except RADIO_STATUS, ADSB_VEHICLE, COLLISION, and
+    /// SETUP_SIGNING on the GCS link).
+    pub require_signing: bool,
 }
 
 impl Default for VehicleConfig {
@@ -81,6 +89,8 @@ impl Default for VehicleConfig {
             tlog: None,
             duration_s: None,
             peer_timeout_s: 10.0,
+            signing_key: None,
+            require_signing: false,
         }
     }
 }
@@ -135,6 +145,8 @@ pub struct RunSummary {
     pub setpoint_delays_s: Vec<f64>,
     /// Sim time at the end, s.
     pub sim_time_s: f64,
+    /// Frames refused by the signing check (unsigned while required, bad signature, replay).
+    pub signing_rejected: u64,
 }
 
 struct TlogWriter {
@@ -194,6 +206,7 @@ struct Shell {
     buf: Vec<u8>,
     /// Frames queued per link, all for the same recipients, sent as one datagram by [`Shell::send_queued`].
     queued: [(Recipients, Vec<u8>); 2],
+    signing: Signing,
 }
 
 impl Shell {
@@ -258,6 +271,10 @@ impl Shell {
         for o in out.drain(..) {
             self.buf.clear();
             codec::encode(ap.next_header(), &o.msg, &mut self.buf);
+            if self.signing.active() {
+                let extra = MavMessage::extra_crc(o.msg.message_id());
+                self.signing.sign(&mut self.buf, extra);
+            }
             let bytes = std::mem::take(&mut self.buf);
             if let Some(t) = &mut self.tlog {
                 t.write(&bytes);
@@ -288,6 +305,9 @@ impl Shell {
     ) {
         let mut bytes = Vec::new();
         codec::encode_unsupported_ack(ap.next_header(), cmd, &to, &mut bytes);
+        if self.signing.active() {
+            self.signing.sign(&mut bytes, MavMessage::extra_crc(77));
+        }
         if let Some(t) = &mut self.tlog {
             t.write(&bytes);
         }
@@ -314,6 +334,7 @@ pub async fn run(
             (Recipients::Link, Vec::new()),
             (Recipients::Link, Vec::new()),
         ],
+        signing: Signing::new(config.signing_key, config.require_signing),
     };
     let mut summary = RunSummary::default();
     let mut out: Vec<Out> = Vec::new();
@@ -395,8 +416,32 @@ pub async fn run(
         };
         spans.clear();
         let stats = codec::parse_datagram_spans(data, &mut incoming, Some(&mut spans));
-        // Only a sender of valid MAVLink becomes a peer (junk must not buy telemetry).
-        if !incoming.is_empty() {
+        // Signing: what is refused is counted and never acted on, logged or answered.
+        let mut accepted = Vec::with_capacity(incoming.len());
+        for (inc, span) in incoming.drain(..).zip(spans.iter()) {
+            let frame = &data[span.clone()];
+            let msgid = codec::frame_message_id(frame);
+            let setup = matches!(&inc, Incoming::Message(_, MavMessage::SETUP_SIGNING(_)));
+            let verdict = if setup && link == 0 && !shell.signing.active() {
+                Verdict::Unsigned // the GCS link is the trusted one for a first key
+            } else {
+                shell.signing.verify(frame, msgid)
+            };
+            if verdict == Verdict::Rejected {
+                continue;
+            }
+            if let Incoming::Message(_, MavMessage::SETUP_SIGNING(d)) = &inc {
+                if link == 0 && d.target_system == ap.system_id() {
+                    shell.signing.set_key(d.secret_key, d.initial_timestamp);
+                    tracing::info!(active = shell.signing.active(), "SETUP_SIGNING");
+                }
+                continue;
+            }
+            accepted.push((inc, span.clone()));
+        }
+        // Only a sender of valid (and, if required, signed) MAVLink becomes a peer: junk must not
+        // buy telemetry.
+        if !accepted.is_empty() {
             shell.peers[link].insert(from, Instant::now());
         }
         summary.frames.ok += stats.ok;
@@ -405,11 +450,11 @@ pub async fn run(
         summary.frames.junk_bytes += stats.junk_bytes;
         if let Some(t) = &mut shell.tlog {
             // Complete frames with good checksums only, each a record of its own.
-            for r in &spans {
+            for (_, r) in &accepted {
                 t.write(&data[r.clone()]);
             }
         }
-        for inc in incoming.drain(..) {
+        for (inc, _) in accepted {
             let handled = ap.handle(link_id, inc, &mut out);
             if let Some((cmd, to)) = handled.unsupported_command {
                 shell.flush(&mut ap, &mut out, Some(from)).await;
@@ -438,6 +483,7 @@ pub async fn run(
         })?;
     }
     summary.sim_time_s = ap.time_s();
+    summary.signing_rejected = shell.signing.rejected;
     Ok(summary)
 }
 

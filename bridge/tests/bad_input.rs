@@ -1,6 +1,7 @@
 //! Bad input never crashes or stalls the vehicle: 100,000+ malformed datagrams (random bytes,
 //! truncated frames, bad checksums, unknown message ids, wrong target ids, NaN and out-of-range
-//! setpoints) while it flies in OFFBOARD; afterwards it still answers and holds its state.
+//! setpoints) on both links while it flies in OFFBOARD; afterwards it still answers and holds its
+//! state.
 
 mod common;
 
@@ -126,6 +127,7 @@ fn the_vehicle_survives_100k_malformed_datagrams_in_offboard() {
         ap,
     );
     let hover = v.arm_offboard();
+    let gcs = v.gcs_addr;
     let c = &mut v.client;
     // The episode starts here: at 5 m, still, rotors at hover (arming state and mode are kept).
     c.reset_simulation([0.0, 0.0, -5.0], 0.0, 1.0, T).unwrap();
@@ -135,11 +137,13 @@ fn the_vehicle_survives_100k_malformed_datagrams_in_offboard() {
     assert!((start.z + 5.0).abs() < 0.01, "{}", start.z);
 
     let attacker = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
-    let target = c.vehicle_addr().unwrap();
+    let offboard = c.vehicle_addr().unwrap();
     let mut rng = Rng(0x9E37_79B9_7F4A_7C15);
     let total = 100_000;
     let mut steps = 0u64;
     for k in 0..total {
+        // Both links: the offboard one the vehicle flies by, and the GCS one.
+        let target = if k % 2 == 0 { offboard } else { gcs };
         attacker.send_to(&junk(&mut rng), target).unwrap();
         // Keep flying (and keep the socket buffers from overflowing) with a real setpoint now and then.
         if k % 50 == 49 {
