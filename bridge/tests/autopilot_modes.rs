@@ -1024,3 +1024,44 @@ fn rc_override_flies_posctl() {
     let moved = ap.state().position_enu - start;
     assert!(moved.x > 4.0, "{moved}");
 }
+
+#[test]
+fn after_a_mission_landing_the_vehicle_is_on_the_ground_and_a_plain_disarm_is_accepted() {
+    let mut ap = new_ap();
+    let arm = [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0];
+    command(&mut ap, MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, arm);
+    command(&mut ap, MavCmd::MAV_CMD_NAV_TAKEOFF, [0.0; 7]);
+    run(&mut ap, 8.0);
+    let items = [
+        mission_item(&ap, 0, MavCmd::MAV_CMD_NAV_WAYPOINT, [6.0, 0.0, -3.0]),
+        mission_item(&ap, 1, MavCmd::MAV_CMD_NAV_LAND, [6.0, 0.0, 0.0]),
+    ];
+    upload_mission(&mut ap, &items);
+    command(
+        &mut ap,
+        MavCmd::MAV_CMD_DO_SET_MODE,
+        [1.0, 4.0, 4.0, 0.0, 0.0, 0.0, 0.0],
+    );
+    let mut touched_down = false;
+    for _ in 0..600 {
+        if items_reached(&run(&mut ap, 0.1), 1) > 0 {
+            touched_down = true;
+            break;
+        }
+    }
+    assert!(touched_down, "the land item was reached");
+    run(&mut ap, 0.5);
+    let landed = match ap.message(245) {
+        Some(MavMessage::EXTENDED_SYS_STATE(e)) => e.landed_state,
+        other => panic!("{other:?}"),
+    };
+    assert_eq!(landed, MavLandedState::MAV_LANDED_STATE_ON_GROUND);
+    assert!(ap.armed(), "still armed within COM_DISARM_LAND");
+    let (r, _) = command(&mut ap, MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, [0.0; 7]);
+    assert_eq!(
+        r,
+        MavResult::MAV_RESULT_ACCEPTED,
+        "a plain disarm on the ground"
+    );
+    assert!(!ap.armed());
+}
