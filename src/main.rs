@@ -397,6 +397,25 @@ struct SimArgs {
     /// Refuse unsigned or badly signed frames (counted, never acted on).
     #[arg(long)]
     require_signing: bool,
+    /// Simulated link faults: probability that a datagram is lost (every link, both directions).
+    #[arg(long, default_value_t = 0.0)]
+    link_loss: f64,
+    /// Simulated link faults: added latency, e.g. 50ms or 20ms..80ms (uniform jitter in the range).
+    #[arg(long, value_parser = parse_link_delay)]
+    link_delay: Option<(f64, f64)>,
+    /// Simulated link faults: probability that a datagram arrives twice.
+    #[arg(long, default_value_t = 0.0)]
+    link_dup: f64,
+    /// Simulated link faults: probability that a datagram is overtaken by later ones.
+    #[arg(long, default_value_t = 0.0)]
+    link_reorder: f64,
+    /// Seed of the simulated link faults.
+    #[arg(long, default_value_t = 0)]
+    link_seed: u64,
+}
+
+fn parse_link_delay(s: &str) -> Result<(f64, f64), String> {
+    gustpilot_bridge::faults::LinkFaults::parse_delay(s).map_err(|e| e.to_string())
 }
 
 #[derive(clap::Args)]
@@ -561,12 +580,21 @@ fn sim_vehicle(args: SimArgs) -> Result<()> {
         .as_deref()
         .map(gustpilot_bridge::signing::read_key)
         .transpose()?;
+    let faults = gustpilot_bridge::faults::LinkFaults {
+        loss: args.link_loss,
+        delay_s: args.link_delay.unwrap_or((0.0, 0.0)),
+        duplicate: args.link_dup,
+        reorder: args.link_reorder,
+        seed: args.link_seed,
+    };
+    faults.validate()?;
     let config = VehicleConfig {
         clock,
         tlog: args.tlog.clone(),
         duration_s: args.duration,
         signing_key,
         require_signing: args.require_signing,
+        faults,
         ..Default::default()
     };
     let rt = tokio::runtime::Builder::new_current_thread()
@@ -590,6 +618,7 @@ fn sim_vehicle(args: SimArgs) -> Result<()> {
         bad_crc = summary.frames.bad_crc,
         sim_time_s = summary.sim_time_s,
         signing_rejected = summary.signing_rejected,
+        fault_lost = summary.fault_lost,
         "vehicle stopped"
     );
     Ok(())

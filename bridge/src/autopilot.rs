@@ -658,6 +658,22 @@ impl Autopilot {
         }
     }
 
+    /// Whether `incoming` is an offboard setpoint this autopilot would take (addressed to it, valid):
+    /// what the lockstep clock steps on.
+    pub fn accepts_setpoint(&self, incoming: &Incoming) -> bool {
+        match incoming {
+            Incoming::Message(_, MavMessage::SET_ATTITUDE_TARGET(d)) => {
+                self.addressed(d.target_system, d.target_component)
+                    && codec::decode_attitude_target(d).is_some()
+            }
+            Incoming::Message(_, MavMessage::SET_POSITION_TARGET_LOCAL_NED(d)) => {
+                self.addressed(d.target_system, d.target_component)
+                    && self.decode_position_target(d).is_some()
+            }
+            _ => false,
+        }
+    }
+
     /// Sends this autopilot a COMMAND_LONG from `from` on `link`, as a value (no sockets), and returns
     /// its COMMAND_ACK result with everything it produced: for in-process drivers and tests.
     pub fn command_long(

@@ -33,6 +33,7 @@ pub use gustpilot_sim::frames;
 pub mod autopilot;
 pub mod client;
 pub mod codec;
+pub mod faults;
 pub mod geo;
 pub mod mission;
 pub mod params;

@@ -4,7 +4,7 @@
 //! Shaped like mini-redis's `server::run(listener, shutdown)`: [`bind`] takes the addresses (tests bind
 //! port 0), [`run`] takes the bound links, the autopilot and a shutdown future.
 
-use std::collections::HashMap;
+use std::collections::{BinaryHeap, HashMap};
 use std::future::Future;
 use std::io::Write;
 use std::net::SocketAddr;
@@ -18,6 +18,7 @@ use tokio::time::MissedTickBehavior;
 use crate::BridgeError;
 use crate::autopilot::{Autopilot, Dest, LinkId, Out};
 use crate::codec::{self, Incoming, ParseStats};
+use crate::faults::{Direction, FaultState, LinkFaults};
 use crate::signing::{Signing, Verdict};
 use mavlink::Message;
 use mavlink::dialects::common::MavMessage;
@@ -80,6 +81,8 @@ pub struct VehicleConfig {
     /// Refuse frames not signed with the key (except RADIO_STATUS, ADSB_VEHICLE, COLLISION, and
     /// SETUP_SIGNING on the GCS link).
     pub require_signing: bool,
+    /// Simulated link faults (off by default): see [`crate::faults`].
+    pub faults: LinkFaults,
 }
 
 impl Default for VehicleConfig {
@@ -91,6 +94,7 @@ impl Default for VehicleConfig {
             peer_timeout_s: 10.0,
             signing_key: None,
             require_signing: false,
+            faults: LinkFaults::default(),
         }
     }
 }
@@ -147,6 +151,35 @@ pub struct RunSummary {
     pub sim_time_s: f64,
     /// Frames refused by the signing check (unsigned while required, bad signature, replay).
     pub signing_rejected: u64,
+    /// Datagrams (in lockstep: setpoints) the simulated link faults dropped.
+    pub fault_lost: u64,
+}
+
+/// A datagram held back by the simulated link faults.
+struct Delayed<T> {
+    due: Instant,
+    seq: u64,
+    link: usize,
+    meta: T,
+    data: Vec<u8>,
+}
+
+impl<T> PartialEq for Delayed<T> {
+    fn eq(&self, other: &Self) -> bool {
+        (self.due, self.seq) == (other.due, other.seq)
+    }
+}
+impl<T> Eq for Delayed<T> {}
+impl<T> PartialOrd for Delayed<T> {
+    fn partial_cmp(&self, other: &Self) -> Option<std::cmp::Ordering> {
+        Some(self.cmp(other))
+    }
+}
+impl<T> Ord for Delayed<T> {
+    fn cmp(&self, other: &Self) -> std::cmp::Ordering {
+        // Earliest first in a max-heap.
+        (other.due, other.seq).cmp(&(self.due, self.seq))
+    }
 }
 
 struct TlogWriter {
@@ -207,6 +240,11 @@ struct Shell {
     /// Frames queued per link, all for the same recipients, sent as one datagram by [`Shell::send_queued`].
     queued: [(Recipients, Vec<u8>); 2],
     signing: Signing,
+    faults: FaultState,
+    /// Whether outgoing datagrams meet the faults (real time only).
+    fault_out: bool,
+    outbox: BinaryHeap<Delayed<Recipients>>,
+    fault_seq: u64,
 }
 
 impl Shell {
@@ -231,13 +269,27 @@ impl Shell {
         }
     }
 
-    /// Sends what is queued on `link`.
+    /// Sends what is queued on `link` (through the simulated faults, if any).
     async fn send_link(&mut self, link: usize) {
         if self.queued[link].1.is_empty() {
             return;
         }
         let (to, bytes) = std::mem::replace(&mut self.queued[link], (Recipients::Link, Vec::new()));
-        self.send_bytes(link, to, &bytes).await;
+        if self.fault_out {
+            let now = Instant::now();
+            for d in self.faults.fate(link, Direction::Out) {
+                self.fault_seq += 1;
+                self.outbox.push(Delayed {
+                    due: now + Duration::from_secs_f64(d),
+                    seq: self.fault_seq,
+                    link,
+                    meta: to,
+                    data: bytes.clone(),
+                });
+            }
+        } else {
+            self.send_bytes(link, to, &bytes).await;
+        }
         let mut bytes = bytes;
         bytes.clear();
         self.queued[link].1 = bytes;
@@ -335,6 +387,10 @@ pub async fn run(
             (Recipients::Link, Vec::new()),
         ],
         signing: Signing::new(config.signing_key, config.require_signing),
+        faults: FaultState::new(config.faults),
+        fault_out: false,
+        outbox: BinaryHeap::new(),
+        fault_seq: 0,
     };
     let mut summary = RunSummary::default();
     let mut out: Vec<Out> = Vec::new();
@@ -352,6 +408,14 @@ pub async fn run(
             (agent_period_s / ap.tick_s()).round().max(1.0) as u32,
         ),
     };
+    let faults_on = !config.faults.is_off();
+    shell.fault_out = faults_on && realtime;
+    let agent_period_s = f64::from(lockstep_ticks) * ap.tick_s();
+    // Real time: datagrams in, held back by the faults.
+    let mut inbox: BinaryHeap<Delayed<SocketAddr>> = BinaryHeap::new();
+    // Lockstep: setpoints held back by the faults, released at a step: (step, seq, link, frame).
+    let mut held: Vec<(u64, u64, LinkId, Incoming)> = Vec::new();
+    let far = Instant::now() + Duration::from_secs(86_400 * 365);
     let start = Instant::now();
     let t0 = ap.time_s();
     let mut pending_setpoints: Vec<Instant> = Vec::new();
@@ -368,16 +432,33 @@ pub async fn run(
         if config.duration_s.is_some_and(|d| ap.time_s() - t0 >= d) {
             break;
         }
-        let (link, n, from) = tokio::select! {
+        let next_in = inbox.peek().map(|d| d.due);
+        let next_out = shell.outbox.peek().map(|d| d.due);
+        let (link, n, from, fresh) = tokio::select! {
             _ = &mut shutdown => break,
             r = shell.links.sockets[0].recv_from(&mut buf_gcs) => match r {
-                Ok((n, from)) => (0usize, n, from),
+                Ok((n, from)) => (0usize, n, from, true),
                 Err(_) => continue, // e.g. ICMP port unreachable reported on Linux
             },
             r = shell.links.sockets[1].recv_from(&mut buf_off) => match r {
-                Ok((n, from)) => (1usize, n, from),
+                Ok((n, from)) => (1usize, n, from, true),
                 Err(_) => continue,
             },
+            _ = tokio::time::sleep_until(next_in.unwrap_or(far).into()), if next_in.is_some() => {
+                let Some(d) = inbox.pop() else { continue };
+                let buf = if d.link == 0 { &mut buf_gcs } else { &mut buf_off };
+                buf[..d.data.len()].copy_from_slice(&d.data);
+                (d.link, d.data.len(), d.meta, false)
+            }
+            _ = tokio::time::sleep_until(next_out.unwrap_or(far).into()), if next_out.is_some() => {
+                let now = Instant::now();
+                while shell.outbox.peek().is_some_and(|d| d.due <= now) {
+                    if let Some(d) = shell.outbox.pop() {
+                        shell.send_bytes(d.link, d.meta, &d.data).await;
+                    }
+                }
+                continue;
+            }
             _ = heartbeat.tick() => {
                 out.push(Out { to: Dest::All, msg: ap.heartbeat() });
                 ap.poll(&mut out);
@@ -403,6 +484,26 @@ pub async fn run(
                 continue;
             }
         };
+        if fresh && faults_on && realtime {
+            // The simulated link: lost, or held back (and maybe duplicated) for a while.
+            let now = Instant::now();
+            let data = if link == 0 {
+                &buf_gcs[..n]
+            } else {
+                &buf_off[..n]
+            };
+            for d in shell.faults.fate(link, Direction::In) {
+                shell.fault_seq += 1;
+                inbox.push(Delayed {
+                    due: now + Duration::from_secs_f64(d),
+                    seq: shell.fault_seq,
+                    link,
+                    meta: from,
+                    data: data.to_vec(),
+                });
+            }
+            continue;
+        }
         summary.datagrams += 1;
         let link_id = if link == 0 {
             LinkId::Gcs
@@ -455,6 +556,26 @@ pub async fn run(
             }
         }
         for (inc, _) in accepted {
+            if faults_on && !realtime && ap.accepts_setpoint(&inc) {
+                // Lockstep: the setpoint meets the faults in agent steps; the step happens anyway.
+                let step = summary.lockstep_steps;
+                for d in shell.faults.fate(link, Direction::In) {
+                    shell.fault_seq += 1;
+                    let later = (d / agent_period_s).round() as u64;
+                    held.push((step + later, shell.fault_seq, link_id, inc.clone()));
+                }
+                held.sort_by_key(|h| (h.0, h.1));
+                let due = held.iter().take_while(|h| h.0 <= step).count();
+                for (_, _, l, sp) in held.drain(..due) {
+                    ap.handle(l, sp, &mut out);
+                }
+                for _ in 0..lockstep_ticks {
+                    ap.tick(&mut out);
+                }
+                summary.lockstep_steps += 1;
+                ap.lockstep_telemetry(link_id, &mut out);
+                continue;
+            }
             let handled = ap.handle(link_id, inc, &mut out);
             if let Some((cmd, to)) = handled.unsupported_command {
                 shell.flush(&mut ap, &mut out, Some(from)).await;
@@ -484,6 +605,7 @@ pub async fn run(
     }
     summary.sim_time_s = ap.time_s();
     summary.signing_rejected = shell.signing.rejected;
+    summary.fault_lost = shell.faults.lost;
     Ok(summary)
 }
 

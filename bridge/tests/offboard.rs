@@ -6,7 +6,8 @@ mod common;
 use common::{T, TestVehicle};
 use gustpilot_bridge::autopilot::AutopilotConfig;
 use gustpilot_bridge::client::ClientError;
-use gustpilot_bridge::vehicle::Clock;
+use gustpilot_bridge::faults::LinkFaults;
+use gustpilot_bridge::vehicle::{Clock, VehicleConfig};
 use gustpilot_sim::{FieldSource, RandomGustConfig, SimConfig};
 use mavlink::dialects::common::{MavModeFlag, MavResult};
 use nalgebra::UnitQuaternion;
@@ -137,4 +138,56 @@ fn the_client_flies_a_vehicle_of_any_system_id() {
         "MAV_SYS_ID (INT32, bytewise) is the id in use"
     );
     v.stop();
+}
+
+/// A lockstep episode with a varying thrust, through `faults`: the trajectory.
+fn fly_through_faults(faults: LinkFaults) -> (Vec<(f32, f32, f32)>, u64) {
+    let ap = AutopilotConfig {
+        start_altitude_m: 3.0,
+        ..Default::default()
+    };
+    let cfg = VehicleConfig {
+        clock: lockstep(),
+        faults,
+        ..Default::default()
+    };
+    let mut v = TestVehicle::start_with(cfg, gusty(), ap);
+    let c = &mut v.client;
+    let hover = c.param_read("MPC_THR_HOVER", T).unwrap() as f64;
+    let level = UnitQuaternion::identity();
+    for _ in 0..5 {
+        c.lockstep_step(&level, hover, T).unwrap();
+    }
+    c.arm(T).unwrap();
+    c.set_px4_mode(6, 0, T).unwrap();
+    c.reset_simulation([0.0, 0.0, -3.0], 0.0, 3.0, T).unwrap();
+    let mut out = Vec::new();
+    for k in 0..150 {
+        let thrust = hover + 0.15 * (f64::from(k) / 6.0).sin();
+        let o = c.lockstep_step(&level, thrust, T).unwrap();
+        out.push((o.x, o.y, o.z));
+    }
+    let summary = v.stop();
+    (out, summary.fault_lost)
+}
+
+#[test]
+fn link_faults_in_lockstep_are_reproducible_and_change_the_flight() {
+    let faults = LinkFaults {
+        loss: 0.2,
+        delay_s: (0.0, 0.12),
+        duplicate: 0.05,
+        reorder: 0.1,
+        seed: 11,
+    };
+    let (a, lost_a) = fly_through_faults(faults);
+    let (b, lost_b) = fly_through_faults(faults);
+    assert_eq!(a, b, "one seed, one trajectory, faults included");
+    assert_eq!(lost_a, lost_b);
+    assert!(lost_a > 10, "about 20 % of 160 setpoints lost: {lost_a}");
+    let (clean, lost) = fly_through_faults(LinkFaults::default());
+    assert_eq!(lost, 0);
+    assert_ne!(a, clean, "lost and late setpoints change the flight");
+    let (other, _) = fly_through_faults(LinkFaults { seed: 12, ..faults });
+    assert_ne!(a, other, "another fault seed, another flight");
 }

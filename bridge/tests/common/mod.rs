@@ -21,6 +21,17 @@ pub const T: Duration = Duration::from_secs(5);
 #[allow(dead_code)] // each test binary uses a different part
 impl TestVehicle {
     pub fn start(clock: Clock, sim: SimConfig, ap: AutopilotConfig) -> Self {
+        Self::start_with(
+            VehicleConfig {
+                clock,
+                ..Default::default()
+            },
+            sim,
+            ap,
+        )
+    }
+
+    pub fn start_with(cfg: VehicleConfig, sim: SimConfig, ap: AutopilotConfig) -> Self {
         let mut client = Client::bind("127.0.0.1:0".parse().unwrap()).unwrap();
         let gcs_sink = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
         let gcs = LinkConfig {
@@ -30,10 +41,6 @@ impl TestVehicle {
         let offboard = LinkConfig {
             local: "127.0.0.1:0".parse().unwrap(),
             remote: client.local_addr().unwrap(),
-        };
-        let cfg = VehicleConfig {
-            clock,
-            ..Default::default()
         };
         let vehicle =
             VehicleThread::spawn(gcs, offboard, Autopilot::new(&ap, sim).unwrap(), cfg).unwrap();
