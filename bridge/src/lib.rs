@@ -6,8 +6,10 @@
 //!  UDP (GCS link 18570 -> 14550, offboard link 14580 -> 14540)
 //!    |  datagrams
 //!  vehicle::run ---- the clock: real time x speed-up (a 1 ms pacer ticks the autopilot whenever sim
-//!    |               time lags wall time) or lockstep (one agent period per SET_ATTITUDE_TARGET);
-//!    |               peers per link; heartbeat at 1 Hz wall time; the .tlog writer
+//!    |               time lags wall time) or lockstep (one agent period per offboard setpoint);
+//!    |               peers per link; heartbeat at 1 Hz wall time; the .tlog writer; frames packed
+//!    |               per link and tick; signing::Signing (MAVLink 2 signatures);
+//!    |               faults::FaultState (simulated loss, latency, duplication, reordering)
 //!    |  codec::parse_datagram -> Incoming (typed message, or an unknown command id to NAK)
 //!  autopilot::Autopilot::handle ---- commands and ACKs, modes, arming, offboard setpoints,
 //!    |                               params::Params, mission::MissionManager, MAVFTP NAK, PING, TIMESYNC
