@@ -13,7 +13,7 @@ use mavlink::dialects::common::*;
 use nalgebra::{UnitQuaternion, Vector3};
 
 use crate::BridgeError;
-use crate::codec::{self, AttitudeSetpoint, Incoming, LocalFrame, NedState, statustext};
+use crate::codec::{self, AttitudeSetpoint, Incoming, LocalFrame, NedState};
 use crate::geo::GeoOrigin;
 use crate::mission::{MissionEvent, MissionManager};
 use crate::params::{ParamValue, Params, vehicle_params};
@@ -22,12 +22,23 @@ use crate::position::{Gains, PositionController, Target, Vertical, wrap_pi};
 /// Heading P gain, 1/s, on top of RotorS's slow yaw-rate loop (critically damped near 0.13).
 const YAW_P: f64 = 0.15;
 
-/// Our identity.
+/// The default system id (PX4 SITL instance 0; `gustpilot sim --instance N` is N + 1, as PX4).
 pub const SYSTEM_ID: u8 = 1;
 /// MAV_COMP_ID_AUTOPILOT1.
 pub const COMPONENT_ID: u8 = 1;
 /// The simulation-reset command (MAV_CMD_USER_1).
 pub const CMD_RESET: u16 = 31010;
+/// Manual input older than this is lost (PX4's COM_RC_LOSS_T default), s.
+pub const MANUAL_LOSS_S: f64 = 0.5;
+/// Stick deflections below this fraction count as centred.
+const STICK_DEADBAND: f64 = 0.05;
+/// The largest tilt the sticks command in MANUAL and STABILIZED, rad (PX4's MPC_MAN_TILT_MAX, 35 deg).
+const MAN_TILT_MAX: f64 = 0.61;
+/// The yaw rate of a full yaw stick, rad/s (PX4's MPC_MAN_Y_MAX, 150 deg/s, is more than RotorS's
+/// yaw loop follows).
+const MAN_YAW_RATE_MAX: f64 = 1.0;
+/// A reset position must be closer to home than this, m (the flight envelope is 5 km).
+pub const RESET_MAX_DISTANCE_M: f64 = 4999.0;
 
 /// The two links, as PX4 SITL has them.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -43,8 +54,11 @@ pub enum LinkId {
 pub enum Dest {
     /// Every link.
     All,
-    /// One link.
+    /// One link (its remote address and every live peer).
     Link(LinkId),
+    /// The sender of the message being handled, on its link (COMMAND_ACK and other direct answers);
+    /// the whole link when there is no such sender.
+    Reply(LinkId),
 }
 
 /// An outgoing message.
@@ -59,7 +73,13 @@ pub struct Out {
 /// PX4 flight modes the vehicle flies.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum FlightMode {
-    /// POSCTL: with no RC attached, it holds position.
+    /// MANUAL: the sticks (MANUAL_CONTROL or RC override) fly attitude and thrust, as STABILIZED.
+    Manual,
+    /// STABILIZED: the sticks fly attitude and thrust.
+    Stabilized,
+    /// ALTCTL: the sticks fly velocities as in POSCTL (centred: hold).
+    Altitude,
+    /// POSCTL: the sticks fly velocities; centred sticks, or no manual input, hold position.
     Position,
     /// AUTO.LOITER (Hold).
     Hold,
@@ -79,6 +99,9 @@ impl FlightMode {
     /// PX4's custom_mode: (main << 16) | (sub << 24).
     pub fn custom_mode(self) -> u32 {
         let (main, sub) = match self {
+            FlightMode::Manual => (1, 0),
+            FlightMode::Stabilized => (7, 0),
+            FlightMode::Altitude => (2, 0),
             FlightMode::Position => (3, 0),
             FlightMode::Hold => (4, 3),
             FlightMode::Takeoff => (4, 2),
@@ -93,7 +116,10 @@ impl FlightMode {
     /// The mode for PX4's main and sub mode numbers, if the vehicle can fly it.
     pub fn from_px4(main: u32, sub: u32) -> Option<Self> {
         match (main, sub) {
-            (2, _) | (3, _) => Some(FlightMode::Position),
+            (1, _) => Some(FlightMode::Manual),
+            (7, _) => Some(FlightMode::Stabilized),
+            (2, _) => Some(FlightMode::Altitude),
+            (3, _) => Some(FlightMode::Position),
             (4, 2) => Some(FlightMode::Takeoff),
             (4, 3) | (4, 0) => Some(FlightMode::Hold),
             (4, 4) => Some(FlightMode::Mission),
@@ -107,6 +133,9 @@ impl FlightMode {
     /// PX4's name for it.
     pub fn name(self) -> &'static str {
         match self {
+            FlightMode::Manual => "Manual",
+            FlightMode::Stabilized => "Stabilized",
+            FlightMode::Altitude => "Altitude",
             FlightMode::Position => "Position",
             FlightMode::Hold => "Hold",
             FlightMode::Takeoff => "Takeoff",
@@ -129,6 +158,8 @@ pub struct AutopilotConfig {
     pub seed: u64,
     /// Altitude of the start point above the local origin, m (0: on the ground).
     pub start_altitude_m: f64,
+    /// MAVLink system id (MAV_SYS_ID): PX4 SITL uses instance + 1.
+    pub system_id: u8,
 }
 
 impl Default for AutopilotConfig {
@@ -138,6 +169,7 @@ impl Default for AutopilotConfig {
             geo: GeoOrigin::default(),
             seed: 0,
             start_altitude_m: 0.0,
+            system_id: SYSTEM_ID,
         }
     }
 }
@@ -217,6 +249,23 @@ struct MissionProgress {
     /// Where the current item flies to (ENU), set when the item starts.
     target: Option<Vector3<f64>>,
     landing: bool,
+    /// The current item was reached and MISSION_ITEM_REACHED sent (a land item stays current on the
+    /// ground until the land detector disarms).
+    reached: bool,
+}
+
+/// A position / velocity offboard setpoint in the simulator's frame.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct PositionSetpoint {
+    /// Horizontal position (ENU), or None to fly `velocity_xy`.
+    xy: Option<[f64; 2]>,
+    /// Horizontal velocity (ENU), when no position is given (None with no position: hold where the
+    /// setpoint arrived).
+    velocity_xy: Option<[f64; 2]>,
+    /// Where the vehicle was when the setpoint arrived (for axes the setpoint leaves free).
+    here: Vector3<f64>,
+    vertical: Vertical,
+    yaw: Option<f64>,
 }
 
 /// RTL phases.
@@ -240,6 +289,9 @@ pub struct Autopilot {
     failsafe: bool,
     crashed: bool,
     setpoint: Option<AttitudeSetpoint>,
+    /// The last SET_POSITION_TARGET_LOCAL_NED, resolved (ENU); flown instead of `setpoint` when it
+    /// is the newer one.
+    position_setpoint: Option<PositionSetpoint>,
     last_setpoint_s: Option<f64>,
     pos_ctl: PositionController,
     hold_enu: Vector3<f64>,
@@ -261,6 +313,61 @@ pub struct Autopilot {
     start_altitude_m: f64,
     seq: u8,
     boot: std::time::Instant,
+    texts: TextLimiter,
+    sysid: u8,
+    /// Where AUTO.TAKEOFF climbs to (ENU z), m.
+    takeoff_alt_enu: f64,
+    /// Horizontal cruise speed set by DO_CHANGE_SPEED or DO_REPOSITION, m/s (None: MPC_XY_VEL_MAX).
+    cruise_speed: Option<f64>,
+    /// The mode DO_PAUSE_CONTINUE paused (continue returns to it).
+    paused_from: Option<FlightMode>,
+    /// While a COMMAND_INT is handled: its x, y (degrees * 1e7 in global frames) and frame.
+    int_xy: Option<(i32, i32, MavFrame)>,
+    /// The last manual input (MANUAL_CONTROL or RC_CHANNELS_OVERRIDE) and when it came (sim time).
+    manual: Option<(codec::ManualInput, f64)>,
+    /// The sticks were centred at the previous tick (POSCTL holds where they were released).
+    sticks_centred: bool,
+    /// Unix time at boot, us: SYSTEM_TIME's Unix time runs on sim time from here (as PX4 lockstep SITL).
+    unix_boot_us: u64,
+    /// The id of the last chunked STATUSTEXT (0: none yet).
+    text_id: u16,
+}
+
+/// STATUSTEXT flood control (sim time, so lockstep stays deterministic): the same text again within
+/// [`TextLimiter::REPEAT_S`] is dropped, and at most [`TextLimiter::BURST`] texts go out at once,
+/// refilled at [`TextLimiter::RATE_HZ`]. Dropped texts are counted.
+#[derive(Debug, Clone, Default)]
+struct TextLimiter {
+    tokens: f64,
+    last_s: f64,
+    started: bool,
+    recent: Vec<(f64, String)>,
+    dropped: u64,
+}
+
+impl TextLimiter {
+    const BURST: f64 = 10.0;
+    const RATE_HZ: f64 = 2.0;
+    const REPEAT_S: f64 = 1.0;
+
+    fn allow(&mut self, now_s: f64, text: &str) -> bool {
+        if !self.started {
+            self.started = true;
+            self.tokens = Self::BURST;
+            self.last_s = now_s;
+        }
+        let dt = (now_s - self.last_s).max(0.0);
+        self.tokens = (self.tokens + dt * Self::RATE_HZ).min(Self::BURST);
+        self.last_s = now_s;
+        self.recent.retain(|(t, _)| now_s - t < Self::REPEAT_S);
+        if self.tokens < 1.0 || self.recent.iter().any(|(_, r)| r == text) {
+            self.dropped += 1;
+            return false;
+        }
+        self.tokens -= 1.0;
+        self.recent.push((now_s, text.to_owned()));
+        true
+    }
 }
 
 fn cmd_ack(command: MavCmd, result: MavResult, to: &MavHeader) -> MavMessage {
@@ -282,7 +389,19 @@ impl Autopilot {
         let origin = Vector3::from(config.origin_enu);
         let af = &sim_config.airframe;
         let hover = (af.mass_kg * sim_config.gravity_m_s2 / af.max_thrust_n()) as f32;
-        let params = Params::new(vehicle_params(hover, &sim_config.wind));
+        if !(1..=250).contains(&config.system_id) {
+            return Err(BridgeError::Param(format!(
+                "system id {} outside MAV_SYS_ID's range 1..250",
+                config.system_id
+            )));
+        }
+        let mut params = Params::new(vehicle_params(hover, &sim_config.wind));
+        params.set_system_id(config.system_id);
+        params
+            .set("MAV_SYS_ID", ParamValue::I32(i32::from(config.system_id)))
+            .map_err(|e| BridgeError::Param(e.to_string()))?;
+        let mut mission = MissionManager::default();
+        mission.set_system_id(config.system_id);
         let start = InitialState {
             position_enu: [origin.x, origin.y, origin.z + config.start_altitude_m],
             rotors: if config.start_altitude_m > 0.0 {
@@ -306,12 +425,13 @@ impl Autopilot {
                 geo: config.geo,
             },
             params,
-            mission: MissionManager::default(),
+            mission,
             mode: FlightMode::Hold,
             armed: false,
             failsafe: false,
             crashed: false,
             setpoint: None,
+            position_setpoint: None,
             last_setpoint_s: None,
             pos_ctl,
             hold_enu: p0,
@@ -332,6 +452,18 @@ impl Autopilot {
             start_altitude_m: config.start_altitude_m,
             seq: 0,
             boot: std::time::Instant::now(),
+            texts: TextLimiter::default(),
+            sysid: config.system_id,
+            takeoff_alt_enu: origin.z + 2.5,
+            cruise_speed: None,
+            paused_from: None,
+            int_xy: None,
+            manual: None,
+            sticks_centred: true,
+            unix_boot_us: std::time::SystemTime::now()
+                .duration_since(std::time::UNIX_EPOCH)
+                .map_or(0, |d| d.as_micros() as u64),
+            text_id: 0,
             sim,
             sim_config,
             field,
@@ -368,10 +500,20 @@ impl Autopilot {
         &self.frame
     }
 
+    /// The MAVLink system id (MAV_SYS_ID).
+    pub fn system_id(&self) -> u8 {
+        self.sysid
+    }
+
+    /// Whether a message addressed to (system, component) is for this autopilot (0 = broadcast).
+    fn addressed(&self, system: u8, component: u8) -> bool {
+        crate::params::addressed_to(self.sysid, system, component)
+    }
+
     /// The next outgoing sequence number.
     pub fn next_header(&mut self) -> MavHeader {
         let h = MavHeader {
-            system_id: u32::from(SYSTEM_ID),
+            system_id: u32::from(self.sysid),
             component_id: COMPONENT_ID,
             sequence: self.seq,
         };
@@ -390,7 +532,16 @@ impl Autopilot {
                 MavModeFlag::MAV_MODE_FLAG_STABILIZE_ENABLED
                     | MavModeFlag::MAV_MODE_FLAG_GUIDED_ENABLED
             }
-            FlightMode::Position => MavModeFlag::MAV_MODE_FLAG_STABILIZE_ENABLED,
+            FlightMode::Position => {
+                MavModeFlag::MAV_MODE_FLAG_MANUAL_INPUT_ENABLED
+                    | MavModeFlag::MAV_MODE_FLAG_STABILIZE_ENABLED
+                    | MavModeFlag::MAV_MODE_FLAG_GUIDED_ENABLED
+            }
+            FlightMode::Altitude | FlightMode::Stabilized => {
+                MavModeFlag::MAV_MODE_FLAG_MANUAL_INPUT_ENABLED
+                    | MavModeFlag::MAV_MODE_FLAG_STABILIZE_ENABLED
+            }
+            FlightMode::Manual => MavModeFlag::MAV_MODE_FLAG_MANUAL_INPUT_ENABLED,
             _ => {
                 MavModeFlag::MAV_MODE_FLAG_STABILIZE_ENABLED
                     | MavModeFlag::MAV_MODE_FLAG_GUIDED_ENABLED
@@ -414,16 +565,27 @@ impl Autopilot {
         })
     }
 
-    fn say(&self, severity: MavSeverity, text: &str, out: &mut Vec<Out>) {
+    fn say(&mut self, severity: MavSeverity, text: &str, out: &mut Vec<Out>) {
         tracing::info!("STATUSTEXT: {text}");
-        out.push(Out {
-            to: Dest::All,
-            msg: statustext(severity, text),
-        });
+        let id = if text.len() > 50 {
+            self.text_id = self.text_id.wrapping_add(1).max(1);
+            self.text_id
+        } else {
+            0
+        };
+        for msg in codec::statustext_chunks(severity, text, id) {
+            out.push(Out { to: Dest::All, msg });
+        }
     }
 
     fn param_f(&self, name: &str, default: f64) -> f64 {
         self.params.get_f32(name).map_or(default, f64::from)
+    }
+
+    /// A MANUAL_CONTROL or RC override arrived within COM_RC_LOSS_T (0.5 s of sim time).
+    fn manual_alive(&self) -> bool {
+        self.manual
+            .is_some_and(|(_, t)| self.time_s() - t <= MANUAL_LOSS_S + 1e-9)
     }
 
     fn offboard_alive(&self) -> bool {
@@ -432,8 +594,51 @@ impl Autopilot {
             .is_some_and(|t| self.time_s() - t <= timeout + 1e-9)
     }
 
+    /// STATUSTEXTs dropped by the flood control so far.
+    pub fn statustexts_dropped(&self) -> u64 {
+        self.texts.dropped
+    }
+
+    /// Applies the STATUSTEXT flood control to what was appended to `out` after `mark`.
+    fn limit_texts(&mut self, out: &mut Vec<Out>, mark: usize) {
+        let now = self.time_s();
+        let mut i = mark;
+        let mut dropped_ids: Vec<u16> = Vec::new();
+        while i < out.len() {
+            let keep = match &out[i].msg {
+                MavMessage::STATUSTEXT(t) if t.chunk_seq > 0 => {
+                    // Later chunks of one long text go (or are dropped) with the first.
+                    !dropped_ids.contains(&t.id)
+                }
+                MavMessage::STATUSTEXT(t) => {
+                    let text = String::from_utf8_lossy(t.text.as_slice())
+                        .trim_end_matches('\0')
+                        .to_owned();
+                    let ok = self.texts.allow(now, &text);
+                    if !ok && t.id != 0 {
+                        dropped_ids.push(t.id);
+                    }
+                    ok
+                }
+                _ => true,
+            };
+            if keep {
+                i += 1;
+            } else {
+                out.remove(i);
+            }
+        }
+    }
+
     /// Handles one received frame from `link`.
     pub fn handle(&mut self, link: LinkId, incoming: Incoming, out: &mut Vec<Out>) -> Handled {
+        let mark = out.len();
+        let handled = self.handle_inner(link, incoming, out);
+        self.limit_texts(out, mark);
+        handled
+    }
+
+    fn handle_inner(&mut self, link: LinkId, incoming: Incoming, out: &mut Vec<Out>) -> Handled {
         match incoming {
             Incoming::UnknownCommand {
                 header,
@@ -442,13 +647,30 @@ impl Autopilot {
                 target_component,
             } => Handled {
                 setpoint: false,
-                unsupported_command: addressed(target_system, target_component)
+                unsupported_command: self
+                    .addressed(target_system, target_component)
                     .then_some((command, header)),
             },
             Incoming::Message(header, msg) => Handled {
                 setpoint: self.handle_message(link, header, msg, out),
                 unsupported_command: None,
             },
+        }
+    }
+
+    /// Whether `incoming` is an offboard setpoint this autopilot would take (addressed to it, valid):
+    /// what the lockstep clock steps on.
+    pub fn accepts_setpoint(&self, incoming: &Incoming) -> bool {
+        match incoming {
+            Incoming::Message(_, MavMessage::SET_ATTITUDE_TARGET(d)) => {
+                self.addressed(d.target_system, d.target_component)
+                    && codec::decode_attitude_target(d).is_some()
+            }
+            Incoming::Message(_, MavMessage::SET_POSITION_TARGET_LOCAL_NED(d)) => {
+                self.addressed(d.target_system, d.target_component)
+                    && self.decode_position_target(d).is_some()
+            }
+            _ => false,
         }
     }
 
@@ -470,12 +692,12 @@ impl Autopilot {
             param6: p[5],
             param7: p[6],
             command,
-            target_system: SYSTEM_ID,
+            target_system: self.sysid,
             target_component: 0,
             confirmation: 0,
         });
         let mut out = Vec::new();
-        self.handle_message(link, from, msg, &mut out);
+        self.handle(link, Incoming::Message(from, msg), &mut out);
         let result = out
             .iter()
             .find_map(|o| match &o.msg {
@@ -493,18 +715,75 @@ impl Autopilot {
         msg: MavMessage,
         out: &mut Vec<Out>,
     ) -> bool {
+        // Answers (COMMAND_ACK, PING, TIMESYNC, MAVFTP, the mission protocol) go to the sender only;
+        // PARAM_VALUE to the whole link, as PX4 (every ground station keeps its list in sync).
         let reply = |msg| Out {
+            to: Dest::Reply(link),
+            msg,
+        };
+        let to_link = |msg| Out {
             to: Dest::Link(link),
             msg,
         };
         match &msg {
             MavMessage::SET_ATTITUDE_TARGET(d) => {
-                if !addressed(d.target_system, d.target_component) {
+                if !self.addressed(d.target_system, d.target_component) {
                     return false;
                 }
                 match codec::decode_attitude_target(d) {
                     Some(sp) => {
                         self.setpoint = Some(sp);
+                        self.position_setpoint = None;
+                        self.last_setpoint_s = Some(self.time_s());
+                        true
+                    }
+                    None => false,
+                }
+            }
+            MavMessage::SET_MODE(d) => {
+                // As PX4: a DO_SET_MODE (base mode, custom main, custom sub), acknowledged as one.
+                if d.target_system == self.sysid {
+                    let main = (d.custom_mode >> 16) & 0xff;
+                    let sub = (d.custom_mode >> 24) & 0xff;
+                    let p = [
+                        f32::from(d.base_mode.bits()),
+                        main as f32,
+                        sub as f32,
+                        0.0,
+                        0.0,
+                        0.0,
+                        0.0,
+                    ];
+                    let mark = out.len();
+                    let cmd = MavCmd::MAV_CMD_DO_SET_MODE;
+                    let result = self.command(link, &header, cmd, p, out);
+                    out.insert(mark, reply(cmd_ack(cmd, result, &header)));
+                }
+                false
+            }
+            MavMessage::MANUAL_CONTROL(d) => {
+                if (d.target == self.sysid || d.target == 0)
+                    && let Some(m) = codec::decode_manual_control(d)
+                {
+                    self.manual = Some((m, self.time_s()));
+                }
+                false
+            }
+            MavMessage::RC_CHANNELS_OVERRIDE(d) => {
+                if self.addressed(d.target_system, d.target_component)
+                    && let Some(m) = codec::decode_rc_override(d)
+                {
+                    self.manual = Some((m, self.time_s()));
+                }
+                false
+            }
+            MavMessage::SET_POSITION_TARGET_LOCAL_NED(d) => {
+                if !self.addressed(d.target_system, d.target_component) {
+                    return false;
+                }
+                match self.decode_position_target(d) {
+                    Some(sp) => {
+                        self.position_setpoint = Some(sp);
                         self.last_setpoint_s = Some(self.time_s());
                         true
                     }
@@ -512,7 +791,7 @@ impl Autopilot {
                 }
             }
             MavMessage::COMMAND_LONG(c) => {
-                if addressed(c.target_system, c.target_component) {
+                if self.addressed(c.target_system, c.target_component) {
                     let p = [
                         c.param1, c.param2, c.param3, c.param4, c.param5, c.param6, c.param7,
                     ];
@@ -524,13 +803,15 @@ impl Autopilot {
                 false
             }
             MavMessage::COMMAND_INT(c) => {
-                if addressed(c.target_system, c.target_component) {
+                if self.addressed(c.target_system, c.target_component) {
                     let p = [
                         c.param1, c.param2, c.param3, c.param4, c.x as f32, c.y as f32, c.z,
                     ];
                     // The ACK goes first, then whatever the command produced (as PX4 does).
                     let mark = out.len();
+                    self.int_xy = Some((c.x, c.y, c.frame));
                     let result = self.command(link, &header, c.command, p, out);
+                    self.int_xy = None;
                     out.insert(mark, reply(cmd_ack(c.command, result, &header)));
                 }
                 false
@@ -559,7 +840,7 @@ impl Autopilot {
                 false
             }
             MavMessage::FILE_TRANSFER_PROTOCOL(f) => {
-                if addressed(f.target_system, f.target_component) {
+                if self.addressed(f.target_system, f.target_component) {
                     out.push(reply(ftp_nak(f, &header)));
                 }
                 false
@@ -568,9 +849,12 @@ impl Autopilot {
             | MavMessage::PARAM_REQUEST_READ(_)
             | MavMessage::PARAM_SET(_) => {
                 let o = self.params.handle(&msg);
-                out.extend(o.replies.into_iter().map(reply));
+                out.extend(o.replies.into_iter().map(to_link));
                 if let Some(name) = o.changed {
                     tracing::info!(param = name, "parameter changed");
+                    if name == "MAV_SYS_ID" {
+                        self.apply_system_id(out);
+                    }
                 }
                 false
             }
@@ -598,6 +882,7 @@ impl Autopilot {
                         if let Some(p) = &mut self.progress {
                             p.seq = seq;
                             p.target = None;
+                            p.reached = false;
                         }
                     }
                     None => {}
@@ -605,6 +890,28 @@ impl Autopilot {
                 false
             }
             _ => false,
+        }
+    }
+
+    /// MAV_SYS_ID changed: the vehicle takes the new id at once (PX4 at the next boot).
+    fn apply_system_id(&mut self, out: &mut Vec<Out>) {
+        let Some(id) = self
+            .params
+            .get_i32("MAV_SYS_ID")
+            .and_then(|v| u8::try_from(v).ok())
+            .filter(|v| (1..=250).contains(v))
+        else {
+            return;
+        };
+        if id != self.sysid {
+            self.sysid = id;
+            self.params.set_system_id(id);
+            self.mission.set_system_id(id);
+            self.say(
+                MavSeverity::MAV_SEVERITY_INFO,
+                &format!("MAVLink system id is now {id}"),
+                out,
+            );
         }
     }
 
@@ -641,11 +948,15 @@ impl Autopilot {
         if mode == FlightMode::Rtl {
             self.rtl = RtlPhase::Climb;
         }
+        if mode == FlightMode::Takeoff {
+            self.takeoff_alt_enu = self.home_enu.z + self.param_f("MIS_TAKEOFF_ALT", 2.5);
+        }
         if mode == FlightMode::Mission && self.progress.is_none() {
             self.progress = Some(MissionProgress {
                 seq: self.mission.current(),
                 target: None,
                 landing: false,
+                reached: false,
             });
         }
         if mode != FlightMode::Mission {
@@ -653,6 +964,20 @@ impl Autopilot {
         }
         self.pos_ctl.reset();
         self.mode = mode;
+    }
+
+    /// Enters (or restarts) AUTO.MISSION at the mission's current item.
+    fn mode_for_mission_start(&mut self, out: &mut Vec<Out>) {
+        if self.mode == FlightMode::Mission {
+            self.progress = Some(MissionProgress {
+                seq: self.mission.current(),
+                target: None,
+                landing: false,
+                reached: false,
+            });
+        } else {
+            self.set_mode(FlightMode::Mission, out);
+        }
     }
 
     fn arm(&mut self, arm: bool, force: bool, out: &mut Vec<Out>) -> MavResult {
@@ -736,10 +1061,41 @@ impl Autopilot {
                 }
             }
             MavCmd::MAV_CMD_DO_SET_MODE => {
-                if (p[0] as u32) & 1 == 0 {
-                    return MAV_RESULT_UNSUPPORTED;
+                if !p[0].is_finite() || !(0.0..=255.0).contains(&p[0]) {
+                    return MAV_RESULT_DENIED;
                 }
-                let Some(mode) = FlightMode::from_px4(p[1] as u32, p[2] as u32) else {
+                let base = p[0] as u32;
+                let mode = if base & 1 == 0 {
+                    // Base mode only, as PX4: AUTO -> Mission; MANUAL_INPUT with GUIDED -> POSCTL,
+                    // with STABILIZE -> STABILIZED, alone -> MANUAL; anything else changes nothing.
+                    let f = MavModeFlag::from_bits_truncate(base as u8);
+                    if f.contains(MavModeFlag::MAV_MODE_FLAG_AUTO_ENABLED) {
+                        Some(FlightMode::Mission)
+                    } else if f.contains(MavModeFlag::MAV_MODE_FLAG_MANUAL_INPUT_ENABLED) {
+                        Some(if f.contains(MavModeFlag::MAV_MODE_FLAG_GUIDED_ENABLED) {
+                            FlightMode::Position
+                        } else if f.contains(MavModeFlag::MAV_MODE_FLAG_STABILIZE_ENABLED) {
+                            FlightMode::Stabilized
+                        } else {
+                            FlightMode::Manual
+                        })
+                    } else {
+                        return MAV_RESULT_ACCEPTED;
+                    }
+                } else {
+                    FlightMode::from_px4(p[1] as u32, p[2] as u32)
+                };
+                if matches!(mode, Some(FlightMode::Manual | FlightMode::Stabilized))
+                    && !self.manual_alive()
+                {
+                    self.say(
+                        MavSeverity::MAV_SEVERITY_CRITICAL,
+                        "Mode not available: no manual control input",
+                        out,
+                    );
+                    return MAV_RESULT_DENIED;
+                }
+                let Some(mode) = mode else {
                     self.say(
                         MavSeverity::MAV_SEVERITY_WARNING,
                         "Mode not available on this vehicle (no RC)",
@@ -760,26 +1116,101 @@ impl Autopilot {
                 MAV_RESULT_ACCEPTED
             }
             MavCmd::MAV_CMD_NAV_TAKEOFF => {
+                if p[6].is_infinite() {
+                    return MAV_RESULT_DENIED;
+                }
                 self.failsafe = false;
                 self.set_mode(FlightMode::Takeoff, out);
+                // param7: the altitude AMSL (NaN: MIS_TAKEOFF_ALT above home); never below
+                // MIS_TAKEOFF_ALT above home, as PX4.
+                let min = self.home_enu.z + self.param_f("MIS_TAKEOFF_ALT", 2.5);
+                if p[6].is_finite() {
+                    let wanted = self.frame.origin_enu.z + f64::from(p[6]) - self.frame.geo.alt_m;
+                    if wanted < min - 0.1 {
+                        self.say(
+                            MavSeverity::MAV_SEVERITY_WARNING,
+                            &format!(
+                                "Using minimum takeoff altitude: {:.2} m",
+                                self.param_f("MIS_TAKEOFF_ALT", 2.5)
+                            ),
+                            out,
+                        );
+                    }
+                    self.takeoff_alt_enu = wanted.max(min);
+                }
                 MAV_RESULT_ACCEPTED
             }
             MavCmd::MAV_CMD_NAV_LAND => {
                 self.set_mode(FlightMode::Land, out);
                 MAV_RESULT_ACCEPTED
             }
+            MavCmd::MAV_CMD_DO_REPOSITION => self.reposition(&p, out),
+            MavCmd::MAV_CMD_DO_CHANGE_SPEED => {
+                // param1: 0 airspeed, 1 ground speed (both the horizontal speed of a multicopter);
+                // param2: m/s, -1 the default, -2 unchanged.
+                let (kind, speed) = (p[0], p[1]);
+                if !(kind == 0.0 || kind == 1.0) {
+                    return MAV_RESULT_UNSUPPORTED;
+                }
+                if speed == -1.0 {
+                    self.cruise_speed = None;
+                } else if speed == -2.0 {
+                } else if speed.is_finite() && speed > 0.0 {
+                    self.cruise_speed = Some(f64::from(speed));
+                } else {
+                    return MAV_RESULT_DENIED;
+                }
+                MAV_RESULT_ACCEPTED
+            }
+            MavCmd::MAV_CMD_DO_PAUSE_CONTINUE => {
+                if p[0] == 0.0 {
+                    // Pause: hold where it is (PX4: AUTO.LOITER).
+                    if !self.armed || self.sim.state().on_ground {
+                        return MAV_RESULT_DENIED;
+                    }
+                    if matches!(
+                        self.mode,
+                        FlightMode::Mission
+                            | FlightMode::Rtl
+                            | FlightMode::Land
+                            | FlightMode::Takeoff
+                    ) {
+                        self.paused_from = Some(self.mode);
+                    }
+                    self.set_mode(FlightMode::Hold, out);
+                    MAV_RESULT_ACCEPTED
+                } else if p[0] == 1.0 {
+                    match self.paused_from.take() {
+                        Some(FlightMode::Mission) if self.mode == FlightMode::Hold => {
+                            self.set_mode(FlightMode::Mission, out);
+                            MAV_RESULT_ACCEPTED
+                        }
+                        Some(m) if self.mode == FlightMode::Hold => {
+                            self.set_mode(m, out);
+                            MAV_RESULT_ACCEPTED
+                        }
+                        _ => MAV_RESULT_DENIED,
+                    }
+                } else {
+                    MAV_RESULT_DENIED
+                }
+            }
             MavCmd::MAV_CMD_NAV_RETURN_TO_LAUNCH => {
                 self.set_mode(FlightMode::Rtl, out);
                 MAV_RESULT_ACCEPTED
             }
             MavCmd::MAV_CMD_DO_SET_MISSION_CURRENT => {
+                if !(p[0].is_finite() && p[0] >= 0.0 && p[0].fract() == 0.0 && p[0] <= 65535.0) {
+                    return MAV_RESULT_DENIED;
+                }
                 let seq = p[0] as u16;
-                if p[0] < 0.0 || !self.mission.set_current(seq) {
+                if !self.mission.set_current(seq) {
                     return MAV_RESULT_DENIED;
                 }
                 if let Some(pr) = &mut self.progress {
                     pr.seq = seq;
                     pr.target = None;
+                    pr.reached = false;
                 }
                 out.push(Out {
                     to: Dest::All,
@@ -788,20 +1219,48 @@ impl Autopilot {
                 MAV_RESULT_ACCEPTED
             }
             MavCmd::MAV_CMD_MISSION_START => {
-                if self.mission.items().is_empty() {
+                let count = self.mission.items().len();
+                if count == 0 {
                     return MAV_RESULT_DENIED;
                 }
-                self.set_mode(FlightMode::Mission, out);
+                // param1: the first item (-1 or NaN: the current one), as PX4.
+                let first = p[0];
+                if first.is_finite() && first >= 0.0 {
+                    if first.fract() != 0.0 || first as usize >= count {
+                        self.say(
+                            MavSeverity::MAV_SEVERITY_WARNING,
+                            &format!("Mission start: no item {first} (the mission has {count})"),
+                            out,
+                        );
+                        return MAV_RESULT_DENIED;
+                    }
+                    self.mission.set_current(first as u16);
+                    self.progress = None;
+                    out.push(Out {
+                        to: Dest::All,
+                        msg: self.mission.mission_current_msg(),
+                    });
+                } else if !(first.is_nan() || first == -1.0) {
+                    return MAV_RESULT_DENIED;
+                }
+                if self.mode == FlightMode::Mission {
+                    self.progress = None;
+                    self.pos_ctl.reset();
+                }
+                self.mode_for_mission_start(out);
                 MAV_RESULT_ACCEPTED
             }
             MavCmd::MAV_CMD_GET_HOME_POSITION => {
                 out.push(Out {
-                    to: Dest::Link(link),
+                    to: Dest::Reply(link),
                     msg: self.home_position(),
                 });
                 MAV_RESULT_ACCEPTED
             }
             MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL => {
+                if !(p[0].is_finite() && p[0] >= 0.0 && p[0].fract() == 0.0 && p[1].is_finite()) {
+                    return MAV_RESULT_DENIED;
+                }
                 let id = p[0] as u32;
                 let interval_us = p[1];
                 let Some(stream) = self.streams[link as usize].iter_mut().find(|s| s.id == id)
@@ -831,10 +1290,36 @@ impl Autopilot {
                 stream.next_s = 0.0;
                 MAV_RESULT_ACCEPTED
             }
+            MavCmd::MAV_CMD_GET_MESSAGE_INTERVAL => {
+                if !(p[0].is_finite() && p[0] >= 0.0 && p[0].fract() == 0.0) {
+                    return MAV_RESULT_DENIED;
+                }
+                let id = p[0] as u32;
+                let interval_us = if id == 0 {
+                    1_000_000 // HEARTBEAT, on wall time
+                } else {
+                    match self.streams[link as usize].iter().find(|s| s.id == id) {
+                        Some(s) if s.interval_s.is_finite() => {
+                            (s.interval_s * 1e6).round().min(f64::from(i32::MAX)) as i32
+                        }
+                        Some(_) => -1,
+                        None if self.message(id).is_some() => -1,
+                        None => 0,
+                    }
+                };
+                out.push(Out {
+                    to: Dest::Reply(link),
+                    msg: MavMessage::MESSAGE_INTERVAL(MESSAGE_INTERVAL_DATA {
+                        interval_us,
+                        message_id: id.min(u32::from(u16::MAX)) as u16,
+                    }),
+                });
+                MAV_RESULT_ACCEPTED
+            }
             MavCmd::MAV_CMD_REQUEST_MESSAGE => match self.message(p[0] as u32) {
                 Some(msg) => {
                     out.push(Out {
-                        to: Dest::Link(link),
+                        to: Dest::Reply(link),
                         msg,
                     });
                     MAV_RESULT_ACCEPTED
@@ -843,18 +1328,52 @@ impl Autopilot {
             },
             MavCmd::MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES => {
                 out.push(Out {
-                    to: Dest::Link(link),
+                    to: Dest::Reply(link),
                     msg: autopilot_version(),
                 });
                 MAV_RESULT_ACCEPTED
             }
             MavCmd::MAV_CMD_USER_1 => {
                 let _ = from;
+                if let Err(why) = self.check_reset(&p) {
+                    self.say(
+                        MavSeverity::MAV_SEVERITY_WARNING,
+                        &format!("Simulation reset refused: {why}"),
+                        out,
+                    );
+                    return MAV_RESULT_DENIED;
+                }
                 self.reset(p, out);
                 MAV_RESULT_ACCEPTED
             }
             _ => MAV_RESULT_UNSUPPORTED,
         }
+    }
+
+    /// Whether USER_1's parameters make a reset: each one NaN (the default) or finite, the position
+    /// inside the flight envelope and not below the ground, the seed a whole number below 2^24.
+    fn check_reset(&self, p: &[f32; 7]) -> Result<(), String> {
+        for (i, v) in p.iter().take(5).enumerate() {
+            if v.is_infinite() {
+                return Err(format!("param{} is infinite", i + 1));
+            }
+        }
+        let or0 = |v: f32| if v.is_nan() { 0.0 } else { f64::from(v) };
+        let (n, e, d) = (or0(p[0]), or0(p[1]), or0(p[2]));
+        if (n * n + e * e + d * d).sqrt() >= RESET_MAX_DISTANCE_M {
+            return Err(format!(
+                "position ({n:.0}, {e:.0}, {d:.0}) m is {RESET_MAX_DISTANCE_M:.0} m or more from home"
+            ));
+        }
+        if d > 0.0 {
+            return Err(format!("down = {d} m is below the ground"));
+        }
+        let seed = p[4];
+        let whole_below_2_24 = (0.0..16_777_216.0).contains(&seed) && seed.fract() == 0.0;
+        if !seed.is_nan() && !whole_below_2_24 {
+            return Err(format!("seed {seed} is not a whole number in [0, 2^24)"));
+        }
+        Ok(())
     }
 
     /// The simulation reset (MAV_CMD_USER_1): see docs/vehicle.md.
@@ -866,7 +1385,7 @@ impl Autopilot {
         self.seed = if p[4].is_finite() && p[4] >= 0.0 {
             p[4] as u64
         } else {
-            self.seed + 1
+            self.seed.wrapping_add(1)
         };
         // Sim time of the episode that ends: telemetry time runs on across resets.
         let elapsed = self.sim.state().time_s;
@@ -931,8 +1450,154 @@ impl Autopilot {
                 seq: self.mission.current(),
                 target: None,
                 landing: false,
+                reached: false,
             });
         }
+    }
+
+    /// The horizontal speed limit of Hold, Mission, RTL and DO_REPOSITION, m/s.
+    fn cruise_speed(&self) -> f64 {
+        let max = self.param_f("MPC_XY_VEL_MAX", 5.0);
+        self.cruise_speed.map_or(max, |v| v.min(max))
+    }
+
+    /// SET_POSITION_TARGET_LOCAL_NED (MAV_FRAME_LOCAL_NED) as a setpoint, if its used fields are
+    /// finite: x/y/z position (type_mask bits 0-2 clear), else vx/vy/vz (bits 3-5), yaw (bit 10).
+    /// Accelerations, forces and the yaw rate are ignored.
+    fn decode_position_target(
+        &self,
+        d: &SET_POSITION_TARGET_LOCAL_NED_DATA,
+    ) -> Option<PositionSetpoint> {
+        if d.coordinate_frame != MavFrame::MAV_FRAME_LOCAL_NED {
+            return None;
+        }
+        let m = d.type_mask.bits();
+        let used = |bit: u16| m & bit == 0;
+        let fin = |v: f32| v.is_finite().then_some(f64::from(v));
+        let here = self.sim.state().position_enu;
+        let xy = if used(1) && used(2) {
+            let ned = Vector3::new(fin(d.x)?, fin(d.y)?, 0.0);
+            let enu = self.frame.position_enu(&ned);
+            Some([enu.x, enu.y])
+        } else {
+            None
+        };
+        let velocity_xy = if xy.is_none() && used(8) && used(16) {
+            let v = gustpilot_sim::frames::ned_to_enu(&Vector3::new(fin(d.vx)?, fin(d.vy)?, 0.0));
+            Some([v.x, v.y])
+        } else {
+            None
+        };
+        let vertical = if used(4) {
+            let z = self
+                .frame
+                .position_enu(&Vector3::new(0.0, 0.0, fin(d.z)?))
+                .z;
+            Vertical::Altitude(z)
+        } else if used(32) {
+            Vertical::Speed(-fin(d.vz)?)
+        } else {
+            Vertical::Altitude(here.z)
+        };
+        if xy.is_none() && velocity_xy.is_none() && !used(4) && !used(32) {
+            return None; // neither position nor velocity
+        }
+        let yaw = if used(1024) {
+            // NED yaw psi (clockwise from north) is ENU yaw pi/2 - psi.
+            Some(wrap_pi(std::f64::consts::FRAC_PI_2 - fin(d.yaw)?))
+        } else {
+            None
+        };
+        Some(PositionSetpoint {
+            xy,
+            velocity_xy,
+            here,
+            vertical,
+            yaw,
+        })
+    }
+
+    fn offboard_position_target(&self, sp: &PositionSetpoint) -> Target {
+        Target {
+            xy: sp.xy.unwrap_or([sp.here.x, sp.here.y]),
+            vertical: sp.vertical,
+            yaw_rad: sp.yaw,
+            max_speed_xy: self.param_f("MPC_XY_VEL_MAX", 5.0),
+            xy_velocity: sp.velocity_xy,
+        }
+    }
+
+    /// DO_REPOSITION: fly to (lat, lon, alt AMSL) in Hold and stay there; NaN keeps the current
+    /// coordinate; param1 the ground speed (-1 or NaN: unchanged), param4 the yaw (NaN: unchanged).
+    fn reposition(&mut self, p: &[f32; 7], out: &mut Vec<Out>) -> MavResult {
+        if !self.armed || self.sim.state().on_ground {
+            self.say(
+                MavSeverity::MAV_SEVERITY_WARNING,
+                "Reposition refused: not flying",
+                out,
+            );
+            return MavResult::MAV_RESULT_DENIED;
+        }
+        let here = self.sim.state().position_enu;
+        let (lat, lon) = match self.int_xy {
+            Some((x, y, _)) if x != 0 || y != 0 => (f64::from(x) * 1e-7, f64::from(y) * 1e-7),
+            Some(_) => (f64::NAN, f64::NAN),
+            None => (f64::from(p[4]), f64::from(p[5])),
+        };
+        if lat.is_infinite() || lon.is_infinite() || p[6].is_infinite() || p[3].is_infinite() {
+            return MavResult::MAV_RESULT_DENIED;
+        }
+        if lat.is_finite() != lon.is_finite() || lat.abs() > 90.0 || lon.abs() > 180.0 {
+            return MavResult::MAV_RESULT_DENIED;
+        }
+        let mut target = here;
+        if lat.is_finite() {
+            let ned = self.frame.geo.to_local_ned(lat, lon, self.frame.geo.alt_m);
+            let enu = self.frame.position_enu(&Vector3::new(ned[0], ned[1], 0.0));
+            target.x = enu.x;
+            target.y = enu.y;
+        }
+        let relative = matches!(
+            self.int_xy,
+            Some((
+                _,
+                _,
+                MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT
+                    | MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
+            ))
+        );
+        if p[6].is_finite() {
+            target.z = if relative {
+                self.home_enu.z + f64::from(p[6])
+            } else {
+                self.frame.origin_enu.z + f64::from(p[6]) - self.frame.geo.alt_m
+            };
+        }
+        if (target - self.frame.origin_enu).norm() >= RESET_MAX_DISTANCE_M
+            || target.z < self.frame.origin_enu.z
+        {
+            self.say(
+                MavSeverity::MAV_SEVERITY_WARNING,
+                "Reposition refused: outside the flight envelope",
+                out,
+            );
+            return MavResult::MAV_RESULT_DENIED;
+        }
+        if p[0].is_finite() && p[0] > 0.0 {
+            self.cruise_speed = Some(f64::from(p[0]));
+        }
+        let yaw = if p[3].is_finite() {
+            Some(wrap_pi(std::f64::consts::FRAC_PI_2 - f64::from(p[3])))
+        } else {
+            None
+        };
+        self.failsafe = false;
+        self.set_mode(FlightMode::Hold, out);
+        self.hold_enu = target;
+        if let Some(y) = yaw {
+            self.hold_yaw = y;
+        }
+        MavResult::MAV_RESULT_ACCEPTED
     }
 
     fn hold_target(&self) -> Target {
@@ -940,7 +1605,8 @@ impl Autopilot {
             xy: [self.hold_enu.x, self.hold_enu.y],
             vertical: Vertical::Altitude(self.hold_enu.z),
             yaw_rad: Some(self.hold_yaw),
-            max_speed_xy: self.param_f("MPC_XY_VEL_MAX", 5.0),
+            max_speed_xy: self.cruise_speed(),
+            xy_velocity: None,
         }
     }
 
@@ -951,19 +1617,39 @@ impl Autopilot {
         }
         let s = *self.sim.state();
         let dt = self.tick_s();
-        let vmax = self.param_f("MPC_XY_VEL_MAX", 5.0);
+        let vmax = self.cruise_speed();
         let land_speed = self.param_f("MPC_LAND_SPEED", 0.7);
         let target = match self.mode {
             FlightMode::Offboard => {
                 if self.offboard_alive() {
-                    return Command::Attitude(self.offboard_command());
+                    match self.position_setpoint {
+                        Some(sp) => self.offboard_position_target(&sp),
+                        None => return Command::Attitude(self.offboard_command()),
+                    }
+                } else {
+                    self.offboard_lost(out);
+                    return self.control(out);
                 }
-                self.offboard_lost(out);
-                return self.control(out);
             }
-            FlightMode::Hold | FlightMode::Position => self.hold_target(),
+            FlightMode::Manual | FlightMode::Stabilized => {
+                match self.manual.filter(|_| self.manual_alive()) {
+                    Some((m, _)) => return Command::Attitude(self.manual_attitude(&m)),
+                    None => {
+                        self.failsafe = true;
+                        self.say(
+                            MavSeverity::MAV_SEVERITY_CRITICAL,
+                            "Failsafe activated: manual control lost, holding position",
+                            out,
+                        );
+                        self.set_mode(FlightMode::Hold, out);
+                        return self.control(out);
+                    }
+                }
+            }
+            FlightMode::Position | FlightMode::Altitude => self.manual_position_target(),
+            FlightMode::Hold => self.hold_target(),
             FlightMode::Takeoff => {
-                let alt = self.home_enu.z + self.param_f("MIS_TAKEOFF_ALT", 2.5);
+                let alt = self.takeoff_alt_enu;
                 if (s.position_enu.z - alt).abs() < 0.2 && s.velocity_enu.z.abs() < 0.3 {
                     self.say(MavSeverity::MAV_SEVERITY_INFO, "Takeoff complete", out);
                     self.hold_enu = Vector3::new(self.hold_enu.x, self.hold_enu.y, alt);
@@ -1003,6 +1689,7 @@ impl Autopilot {
                             vertical: Vertical::Altitude(self.hold_enu.z),
                             yaw_rad: Some(self.hold_yaw),
                             max_speed_xy: vmax,
+                            xy_velocity: None,
                         }
                     }
                     RtlPhase::Land => Target {
@@ -1010,6 +1697,7 @@ impl Autopilot {
                         vertical: Vertical::Speed(-land_speed),
                         yaw_rad: Some(self.hold_yaw),
                         max_speed_xy: vmax,
+                        xy_velocity: None,
                     },
                 }
             }
@@ -1021,13 +1709,83 @@ impl Autopilot {
         Command::Attitude(self.pos_ctl.update(&s, &target, dt))
     }
 
+    /// MANUAL / STABILIZED: the sticks as an attitude setpoint about the current heading.
+    fn manual_attitude(&self, m: &codec::ManualInput) -> AttitudeCommand {
+        let yaw_ned = self.ned().rpy[2];
+        let sp = codec::manual_attitude_setpoint(
+            m,
+            yaw_ned,
+            MAN_TILT_MAX,
+            MAN_YAW_RATE_MAX,
+            STICK_DEADBAND,
+        );
+        self.attitude_command(&sp)
+    }
+
+    /// POSCTL / ALTCTL: sticks fly velocities (forward/right up to the cruise speed, climb and
+    /// descent up to 3 / 1.5 m/s, yaw rate); centred sticks (or no input) hold position, captured
+    /// where they were released.
+    fn manual_position_target(&mut self) -> Target {
+        let Some((m, _)) = self.manual.filter(|_| self.manual_alive()) else {
+            self.sticks_centred = true;
+            return self.hold_target();
+        };
+        let s = *self.sim.state();
+        let dz = |v: f64| if v.abs() < STICK_DEADBAND { 0.0 } else { v };
+        let (fwd, right, up, yaw) = (
+            dz(m.pitch),
+            dz(m.roll),
+            dz(2.0 * m.throttle - 1.0),
+            dz(m.yaw),
+        );
+        let centred = fwd == 0.0 && right == 0.0 && up == 0.0 && yaw == 0.0;
+        if centred {
+            if !self.sticks_centred {
+                self.hold_enu = s.position_enu;
+                self.hold_yaw = s.euler_rpy()[2];
+            }
+            self.sticks_centred = true;
+            return self.hold_target();
+        }
+        self.sticks_centred = false;
+        let heading = s.euler_rpy()[2];
+        let v = self.cruise_speed();
+        // Body forward / right in ENU about the heading (ENU yaw from east, counter-clockwise).
+        let (sh, ch) = heading.sin_cos();
+        let vel = [v * (fwd * ch + right * sh), v * (fwd * sh - right * ch)];
+        self.hold_yaw = wrap_pi(self.hold_yaw - yaw * MAN_YAW_RATE_MAX * self.tick_s());
+        self.hold_enu.x = s.position_enu.x;
+        self.hold_enu.y = s.position_enu.y;
+        if up != 0.0 {
+            self.hold_enu.z = s.position_enu.z;
+        }
+        let vertical = if up == 0.0 {
+            Vertical::Altitude(self.hold_enu.z)
+        } else if up > 0.0 {
+            Vertical::Speed(up * 3.0)
+        } else {
+            Vertical::Speed(up * 1.5)
+        };
+        Target {
+            xy: [s.position_enu.x, s.position_enu.y],
+            vertical,
+            yaw_rad: Some(self.hold_yaw),
+            max_speed_xy: v,
+            xy_velocity: (fwd != 0.0 || right != 0.0).then_some(vel),
+        }
+    }
+
     fn offboard_command(&self) -> AttitudeCommand {
-        let s = self.sim.state();
         let sp = self.setpoint.unwrap_or(AttitudeSetpoint {
             attitude_enu_flu: None,
             thrust: None,
             yaw_rate_flu: None,
         });
+        self.attitude_command(&sp)
+    }
+
+    fn attitude_command(&self, sp: &AttitudeSetpoint) -> AttitudeCommand {
+        let s = self.sim.state();
         let max_thrust = self.sim_config.airframe.max_thrust_n();
         let thrust_n = sp.thrust.map_or(self.last_cmd.thrust_n, |t| t * max_thrust);
         let (roll, pitch, yaw_err) = match sp.attitude_enu_flu {
@@ -1086,7 +1844,7 @@ impl Autopilot {
         let mut progress = self.progress?;
         let s = *self.sim.state();
         let acc_rad = self.param_f("NAV_ACC_RAD", 2.0);
-        let vmax = self.param_f("MPC_XY_VEL_MAX", 5.0);
+        let vmax = self.cruise_speed();
         let land_speed = self.param_f("MPC_LAND_SPEED", 0.7);
         loop {
             let Some(item) = items.get(progress.seq as usize) else {
@@ -1109,6 +1867,18 @@ impl Autopilot {
                     t
                 }
             };
+            if progress.reached && item.command == MavCmd::MAV_CMD_NAV_LAND {
+                // Touched down: keep pushing down at the land speed over the landing point (no hold
+                // target from the air: that would lift off again) until the land detector disarms.
+                self.progress = Some(progress);
+                return Some(Target {
+                    xy: [target.x, target.y],
+                    vertical: Vertical::Speed(-land_speed),
+                    yaw_rad: None,
+                    max_speed_xy: vmax,
+                    xy_velocity: None,
+                });
+            }
             let reached = match item.command {
                 MavCmd::MAV_CMD_NAV_TAKEOFF => (s.position_enu.z - target.z).abs() < 0.5,
                 MavCmd::MAV_CMD_NAV_WAYPOINT => {
@@ -1123,6 +1893,14 @@ impl Autopilot {
                     return None;
                 }
                 MavCmd::MAV_CMD_NAV_LOITER_UNLIM => false,
+                MavCmd::MAV_CMD_DO_CHANGE_SPEED => {
+                    if item.param2 == -1.0 {
+                        self.cruise_speed = None;
+                    } else if item.param2.is_finite() && item.param2 > 0.0 {
+                        self.cruise_speed = Some(f64::from(item.param2));
+                    }
+                    true
+                }
                 _ => true, // DO_ items take effect at once
             };
             if !reached {
@@ -1137,6 +1915,7 @@ impl Autopilot {
                     vertical,
                     yaw_rad: None,
                     max_speed_xy: vmax,
+                    xy_velocity: None,
                 });
             }
             out.push(Out {
@@ -1144,12 +1923,13 @@ impl Autopilot {
                 msg: MissionManager::item_reached_msg(progress.seq),
             });
             if item.command == MavCmd::MAV_CMD_NAV_LAND {
-                // Landed: the land detector disarms.
-                self.progress = Some(progress);
-                return None;
+                // Landed: reported once; the land detector disarms.
+                progress.reached = true;
+                continue;
             }
             progress.seq += 1;
             progress.target = None;
+            progress.reached = false;
             if (progress.seq as usize) < items.len() {
                 self.mission.set_current(progress.seq);
                 out.push(Out {
@@ -1200,6 +1980,12 @@ impl Autopilot {
     /// One controller tick: mode logic, one simulator tick, events. Telemetry is separate
     /// ([`Autopilot::telemetry`]).
     pub fn tick(&mut self, out: &mut Vec<Out>) {
+        let mark = out.len();
+        self.tick_inner(out);
+        self.limit_texts(out, mark);
+    }
+
+    fn tick_inner(&mut self, out: &mut Vec<Out>) {
         let cmd = self.control(out);
         if let Command::Attitude(c) = cmd {
             self.last_cmd = c;
@@ -1260,13 +2046,20 @@ impl Autopilot {
             let preflight_idle = !self.was_airborne
                 && matches!(
                     self.mode,
-                    FlightMode::Hold | FlightMode::Position | FlightMode::Land
+                    FlightMode::Hold
+                        | FlightMode::Position
+                        | FlightMode::Altitude
+                        | FlightMode::Land
                 )
                 && t - self.armed_since_s > 10.0;
             if (after_flight && landed_for >= self.param_f("COM_DISARM_LAND", 2.0))
                 || preflight_idle
             {
                 self.disarm("Disarmed by auto disarm on land", out);
+                if self.mode == FlightMode::Mission && self.progress.is_some_and(|p| p.reached) {
+                    // A mission that landed is over: the next MISSION_START flies it from the top.
+                    self.mission.set_current(0);
+                }
                 if self.mode == FlightMode::Mission || self.mode == FlightMode::Rtl {
                     self.set_mode(FlightMode::Hold, out);
                 }
@@ -1359,7 +2152,7 @@ impl Autopilot {
             0 => self.heartbeat(),
             1 => self.sys_status(),
             2 => MavMessage::SYSTEM_TIME(SYSTEM_TIME_DATA {
-                time_unix_usec: 0,
+                time_unix_usec: self.unix_boot_us + n.time_usec,
                 time_boot_ms: n.time_boot_ms,
             }),
             24 => n.gps_raw_int(),
@@ -1506,11 +2299,6 @@ impl Autopilot {
             .set(name, value)
             .map_err(|e| BridgeError::Param(e.to_string()))
     }
-}
-
-/// Whether a message addressed to (system, component) is for this autopilot (0 = broadcast).
-fn addressed(system: u8, component: u8) -> bool {
-    (system == 0 || system == SYSTEM_ID) && (component == 0 || component == COMPONENT_ID)
 }
 
 /// MAVFTP: every request is answered with a NAK (ERR_FileNotFound), so clients fall back at once.

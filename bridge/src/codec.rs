@@ -53,6 +53,16 @@ pub struct ParseStats {
 /// Decodes every MAVLink frame (v1 or v2) in a datagram, skipping junk, bad checksums and unknown ids.
 /// Never panics, whatever the bytes.
 pub fn parse_datagram(buf: &[u8], out: &mut Vec<Incoming>) -> ParseStats {
+    parse_datagram_spans(buf, out, None)
+}
+
+/// [`parse_datagram`], also recording in `spans` where each frame that went to `out` lies in `buf`:
+/// complete frames with a good checksum, for the telemetry log.
+pub fn parse_datagram_spans(
+    buf: &[u8],
+    out: &mut Vec<Incoming>,
+    mut spans: Option<&mut Vec<std::ops::Range<usize>>>,
+) -> ParseStats {
     let mut stats = ParseStats::default();
     let mut i = 0;
     while i < buf.len() {
@@ -66,6 +76,9 @@ pub fn parse_datagram(buf: &[u8], out: &mut Vec<Incoming>) -> ParseStats {
             FrameResult::Frame(len, incoming) => {
                 if let Some(m) = incoming {
                     out.push(m);
+                    if let Some(spans) = spans.as_deref_mut() {
+                        spans.push(i..i + len);
+                    }
                 }
                 i += len;
             }
@@ -161,6 +174,17 @@ fn unknown_command(header: MavHeader, msgid: u32, payload: &[u8]) -> Option<Inco
     })
 }
 
+/// The message id of a complete frame (MAVLink 1 or 2).
+pub fn frame_message_id(frame: &[u8]) -> u32 {
+    match frame {
+        [STX_V2, _, _, _, _, _, _, a, b, c, ..] => {
+            u32::from(*a) | u32::from(*b) << 8 | u32::from(*c) << 16
+        }
+        [STX_V1, _, _, _, _, id, ..] => u32::from(*id),
+        _ => u32::MAX,
+    }
+}
+
 /// Serialises `msg` as a MAVLink 2 frame, appended to `out`.
 pub fn encode(header: MavHeader, msg: &MavMessage, out: &mut Vec<u8>) {
     let mut raw = MAVLinkV2MessageRaw::new();
@@ -211,6 +235,102 @@ pub fn statustext(severity: MavSeverity, text: &str) -> MavMessage {
         id: 0,
         chunk_seq: 0,
     })
+}
+
+/// A text as STATUSTEXT chunks (MAVLink 2): one message with id 0 when it fits in 50 bytes, else
+/// chunks of 50 bytes (cut at character boundaries) with `id` and chunk_seq 0, 1, ...; the last chunk
+/// holds a NUL (an empty chunk follows a text that fills its last one exactly), as the spec asks.
+pub fn statustext_chunks(severity: MavSeverity, text: &str, id: u16) -> Vec<MavMessage> {
+    if text.len() <= 50 {
+        return vec![statustext(severity, text)];
+    }
+    let mut chunks = Vec::new();
+    let mut rest = text;
+    let mut seq = 0u8;
+    loop {
+        let mut end = rest.len().min(50);
+        while !rest.is_char_boundary(end) {
+            end -= 1;
+        }
+        let (head, tail) = rest.split_at(end);
+        let mut bytes = [0u8; 50];
+        bytes[..head.len()].copy_from_slice(head.as_bytes());
+        chunks.push(MavMessage::STATUSTEXT(STATUSTEXT_DATA {
+            severity,
+            text: bytes.into(),
+            id,
+            chunk_seq: seq,
+        }));
+        if head.len() < 50 || seq == u8::MAX {
+            break;
+        }
+        rest = tail;
+        seq += 1;
+    }
+    chunks
+}
+
+/// Stick positions from MANUAL_CONTROL or RC_CHANNELS_OVERRIDE, PX4's convention: pitch +1 forward,
+/// roll +1 right, yaw +1 clockwise (right), throttle 0..1 (0.5: centre, hold altitude in POSCTL).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ManualInput {
+    /// Forward (+) / back, -1..1.
+    pub pitch: f64,
+    /// Right (+) / left, -1..1.
+    pub roll: f64,
+    /// 0..1.
+    pub throttle: f64,
+    /// Clockwise (+) / counter-clockwise, -1..1.
+    pub yaw: f64,
+}
+
+/// MANUAL_CONTROL: x forward, y right, z throttle 0..1000, r yaw, each of -1000..1000 (INT16_MAX:
+/// invalid). None when an axis is out of range or invalid.
+pub fn decode_manual_control(m: &MANUAL_CONTROL_DATA) -> Option<ManualInput> {
+    let axis = |v: i16, lo: f64| {
+        let f = f64::from(v) / 1000.0;
+        (v != i16::MAX && (lo..=1.0).contains(&f)).then_some(f)
+    };
+    Some(ManualInput {
+        pitch: axis(m.x, -1.0)?,
+        roll: axis(m.y, -1.0)?,
+        throttle: axis(m.z, 0.0)?,
+        yaw: axis(m.r, -1.0)?,
+    })
+}
+
+/// RC_CHANNELS_OVERRIDE with PX4's default channel map (1 roll, 2 pitch, 3 throttle, 4 yaw), PWM
+/// 1000..2000 us (0 or 65535 on any of the four: no override). None when not all four are set.
+pub fn decode_rc_override(m: &RC_CHANNELS_OVERRIDE_DATA) -> Option<ManualInput> {
+    let ch = |v: u16| (1000..=2000).contains(&v).then_some(f64::from(v));
+    Some(ManualInput {
+        roll: (ch(m.chan1_raw)? - 1500.0) / 500.0,
+        pitch: (ch(m.chan2_raw)? - 1500.0) / 500.0,
+        throttle: (ch(m.chan3_raw)? - 1000.0) / 1000.0,
+        yaw: (ch(m.chan4_raw)? - 1500.0) / 500.0,
+    })
+}
+
+/// MANUAL / STABILIZED: sticks as an attitude setpoint. Roll and pitch (FRD, up to `max_tilt_rad`)
+/// about the current NED heading `yaw_ned`, the throttle as the thrust fraction, the yaw stick as a
+/// yaw rate (FRD, up to `max_yaw_rate`); converted to ENU/FLU here.
+pub fn manual_attitude_setpoint(
+    m: &ManualInput,
+    yaw_ned: f64,
+    max_tilt_rad: f64,
+    max_yaw_rate: f64,
+    deadband: f64,
+) -> AttitudeSetpoint {
+    let dz = |v: f64| if v.abs() < deadband { 0.0 } else { v };
+    let roll = dz(m.roll) * max_tilt_rad;
+    let pitch = -dz(m.pitch) * max_tilt_rad; // forward stick: nose down
+    let q_ned_frd = UnitQuaternion::from_euler_angles(roll, pitch, yaw_ned);
+    let rate_frd = Vector3::new(0.0, 0.0, dz(m.yaw) * max_yaw_rate);
+    AttitudeSetpoint {
+        attitude_enu_flu: Some(attitude_ned_frd_to_enu_flu(&q_ned_frd)),
+        thrust: Some(m.throttle.clamp(0.0, 1.0)),
+        yaw_rate_flu: Some(gustpilot_sim::frames::frd_to_flu(&rate_frd).z),
+    }
 }
 
 /// Where the local NED frame sits in the simulator's ENU world, and its geodetic origin.
@@ -718,6 +838,61 @@ mod tests {
         let mut out = Vec::new();
         let stats = parse_datagram(&bad, &mut out);
         assert!(out.is_empty() && stats.bad_crc == 1);
+    }
+
+    #[test]
+    fn spans_cover_exactly_the_good_frames() {
+        let h = MavHeader {
+            system_id: 255,
+            component_id: 190,
+            sequence: 1,
+        };
+        let msg = MavMessage::PING(PING_DATA {
+            time_usec: 5,
+            seq: 1,
+            target_system: 0,
+            target_component: 0,
+        });
+        let mut good = Vec::new();
+        encode(h, &msg, &mut good);
+        let mut bad = good.clone();
+        bad[11] ^= 0x10;
+        let mut unknown = good.clone();
+        unknown[7] = 0xEE;
+        unknown[8] = 0xEE;
+        let mut buf = vec![0x00, 0x42];
+        buf.extend_from_slice(&bad);
+        let a = buf.len();
+        buf.extend_from_slice(&good);
+        let b = buf.len();
+        buf.extend_from_slice(&unknown);
+        buf.extend_from_slice(&good[..good.len() - 3]);
+        let mut out = Vec::new();
+        let mut spans = Vec::new();
+        parse_datagram_spans(&buf, &mut out, Some(&mut spans));
+        assert_eq!(out.len(), 1);
+        assert_eq!(spans, vec![a..b]);
+        assert_eq!(&buf[a..b], &good[..]);
+    }
+
+    #[test]
+    fn statustext_chunks_split_at_50_bytes_and_end_with_a_nul() {
+        let one = statustext_chunks(MavSeverity::MAV_SEVERITY_INFO, "short", 9);
+        assert!(matches!(&one[..], [MavMessage::STATUSTEXT(t)] if t.id == 0));
+        let exact = "x".repeat(100);
+        let c = statustext_chunks(MavSeverity::MAV_SEVERITY_INFO, &exact, 3);
+        assert_eq!(c.len(), 3, "two full chunks and an empty last one");
+        let long = "é".repeat(40); // 80 bytes, never split inside a character
+        let c = statustext_chunks(MavSeverity::MAV_SEVERITY_INFO, &long, 4);
+        let text: Vec<u8> = c
+            .iter()
+            .flat_map(|m| match m {
+                MavMessage::STATUSTEXT(t) => t.text.as_slice().to_vec(),
+                _ => Vec::new(),
+            })
+            .filter(|b| *b != 0)
+            .collect();
+        assert_eq!(String::from_utf8(text).unwrap(), long);
     }
 
     #[test]

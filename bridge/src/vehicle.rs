@@ -4,7 +4,7 @@
 //! Shaped like mini-redis's `server::run(listener, shutdown)`: [`bind`] takes the addresses (tests bind
 //! port 0), [`run`] takes the bound links, the autopilot and a shutdown future.
 
-use std::collections::HashMap;
+use std::collections::{BinaryHeap, HashMap};
 use std::future::Future;
 use std::io::Write;
 use std::net::SocketAddr;
@@ -18,6 +18,10 @@ use tokio::time::MissedTickBehavior;
 use crate::BridgeError;
 use crate::autopilot::{Autopilot, Dest, LinkId, Out};
 use crate::codec::{self, Incoming, ParseStats};
+use crate::faults::{Direction, FaultState, LinkFaults};
+use crate::signing::{Signing, Verdict};
+use mavlink::Message;
+use mavlink::dialects::common::MavMessage;
 
 /// One link: where it listens and where it sends first.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -72,6 +76,13 @@ pub struct VehicleConfig {
     pub duration_s: Option<f64>,
     /// A peer that has not written for this long stops receiving the link's traffic, s.
     pub peer_timeout_s: f64,
+    /// MAVLink 2 signing key (None: no signing until a SETUP_SIGNING on the GCS link).
+    pub signing_key: Option<[u8; 32]>,
+    /// Refuse frames not signed with the key (except RADIO_STATUS, ADSB_VEHICLE, COLLISION, and
+    /// SETUP_SIGNING on the GCS link).
+    pub require_signing: bool,
+    /// Simulated link faults (off by default): see [`crate::faults`].
+    pub faults: LinkFaults,
 }
 
 impl Default for VehicleConfig {
@@ -81,6 +92,9 @@ impl Default for VehicleConfig {
             tlog: None,
             duration_s: None,
             peer_timeout_s: 10.0,
+            signing_key: None,
+            require_signing: false,
+            faults: LinkFaults::default(),
         }
     }
 }
@@ -135,6 +149,37 @@ pub struct RunSummary {
     pub setpoint_delays_s: Vec<f64>,
     /// Sim time at the end, s.
     pub sim_time_s: f64,
+    /// Frames refused by the signing check (unsigned while required, bad signature, replay).
+    pub signing_rejected: u64,
+    /// Datagrams (in lockstep: setpoints) the simulated link faults dropped.
+    pub fault_lost: u64,
+}
+
+/// A datagram held back by the simulated link faults.
+struct Delayed<T> {
+    due: Instant,
+    seq: u64,
+    link: usize,
+    meta: T,
+    data: Vec<u8>,
+}
+
+impl<T> PartialEq for Delayed<T> {
+    fn eq(&self, other: &Self) -> bool {
+        (self.due, self.seq) == (other.due, other.seq)
+    }
+}
+impl<T> Eq for Delayed<T> {}
+impl<T> PartialOrd for Delayed<T> {
+    fn partial_cmp(&self, other: &Self) -> Option<std::cmp::Ordering> {
+        Some(self.cmp(other))
+    }
+}
+impl<T> Ord for Delayed<T> {
+    fn cmp(&self, other: &Self) -> std::cmp::Ordering {
+        // Earliest first in a max-heap.
+        (other.due, other.seq).cmp(&(self.due, self.seq))
+    }
 }
 
 struct TlogWriter {
@@ -173,12 +218,33 @@ impl TlogWriter {
     }
 }
 
+/// The largest datagram the vehicle sends: frames bound for the same peers are packed into datagrams
+/// of at most this many bytes (a loopback or Ethernet MTU holds it), as MAVLink over UDP allows.
+pub const MAX_DATAGRAM: usize = 1400;
+
+/// Who a queued datagram goes to on its link.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Recipients {
+    /// The link's remote address and every live peer.
+    Link,
+    /// One peer (the sender of the message being answered).
+    One(SocketAddr),
+}
+
 struct Shell {
     links: Links,
     peers: [HashMap<SocketAddr, Instant>; 2],
     tlog: Option<TlogWriter>,
     peer_timeout: Duration,
     buf: Vec<u8>,
+    /// Frames queued per link, all for the same recipients, sent as one datagram by [`Shell::send_queued`].
+    queued: [(Recipients, Vec<u8>); 2],
+    signing: Signing,
+    faults: FaultState,
+    /// Whether outgoing datagrams meet the faults (real time only).
+    fault_out: bool,
+    outbox: BinaryHeap<Delayed<Recipients>>,
+    fault_seq: u64,
 }
 
 impl Shell {
@@ -192,30 +258,93 @@ impl Shell {
         t
     }
 
-    async fn send_bytes(&mut self, link: usize, bytes: &[u8]) {
-        for addr in self.targets(link) {
+    async fn send_bytes(&mut self, link: usize, to: Recipients, bytes: &[u8]) {
+        let targets = match to {
+            Recipients::Link => self.targets(link),
+            Recipients::One(addr) => vec![addr],
+        };
+        for addr in targets {
             // Nobody listening (ICMP port unreachable) is normal before a client starts.
             let _ = self.links.sockets[link].send_to(bytes, addr).await;
         }
     }
 
-    async fn flush(&mut self, ap: &mut Autopilot, out: &mut Vec<Out>) {
+    /// Sends what is queued on `link` (through the simulated faults, if any).
+    async fn send_link(&mut self, link: usize) {
+        if self.queued[link].1.is_empty() {
+            return;
+        }
+        let (to, bytes) = std::mem::replace(&mut self.queued[link], (Recipients::Link, Vec::new()));
+        if self.fault_out {
+            let now = Instant::now();
+            for d in self.faults.fate(link, Direction::Out) {
+                self.fault_seq += 1;
+                self.outbox.push(Delayed {
+                    due: now + Duration::from_secs_f64(d),
+                    seq: self.fault_seq,
+                    link,
+                    meta: to,
+                    data: bytes.clone(),
+                });
+            }
+        } else {
+            self.send_bytes(link, to, &bytes).await;
+        }
+        let mut bytes = bytes;
+        bytes.clear();
+        self.queued[link].1 = bytes;
+    }
+
+    /// Sends everything queued.
+    async fn send_queued(&mut self) {
+        self.send_link(0).await;
+        self.send_link(1).await;
+    }
+
+    /// Queues one encoded frame for `to` on `link`; a datagram goes out when the recipients change or
+    /// the frame would not fit.
+    async fn queue(&mut self, link: usize, to: Recipients, frame: &[u8]) {
+        let (q_to, q) = &self.queued[link];
+        if !q.is_empty() && (*q_to != to || q.len() + frame.len() > MAX_DATAGRAM) {
+            self.send_link(link).await;
+        }
+        self.queued[link].0 = to;
+        self.queued[link].1.extend_from_slice(frame);
+    }
+
+    /// Encodes and sends `out` (packed into as few datagrams as possible); `reply_to` is the sender
+    /// of the datagram being answered, if any, for [`Dest::Reply`].
+    async fn flush(
+        &mut self,
+        ap: &mut Autopilot,
+        out: &mut Vec<Out>,
+        reply_to: Option<SocketAddr>,
+    ) {
         for o in out.drain(..) {
             self.buf.clear();
             codec::encode(ap.next_header(), &o.msg, &mut self.buf);
+            if self.signing.active() {
+                let extra = MavMessage::extra_crc(o.msg.message_id());
+                self.signing.sign(&mut self.buf, extra);
+            }
             let bytes = std::mem::take(&mut self.buf);
             if let Some(t) = &mut self.tlog {
                 t.write(&bytes);
             }
             match o.to {
                 Dest::All => {
-                    self.send_bytes(0, &bytes).await;
-                    self.send_bytes(1, &bytes).await;
+                    self.queue(0, Recipients::Link, &bytes).await;
+                    self.queue(1, Recipients::Link, &bytes).await;
                 }
-                Dest::Link(l) => self.send_bytes(l as usize, &bytes).await,
+                Dest::Link(l) => self.queue(l as usize, Recipients::Link, &bytes).await,
+                Dest::Reply(l) => {
+                    let to = reply_to.map_or(Recipients::Link, Recipients::One);
+                    self.queue(l as usize, to, &bytes).await;
+                }
             }
             self.buf = bytes;
         }
+        self.send_queued().await;
     }
 
     async fn send_unsupported_ack(
@@ -224,13 +353,18 @@ impl Shell {
         link: usize,
         cmd: u16,
         to: MavHeader,
+        reply_to: SocketAddr,
     ) {
         let mut bytes = Vec::new();
         codec::encode_unsupported_ack(ap.next_header(), cmd, &to, &mut bytes);
+        if self.signing.active() {
+            self.signing.sign(&mut bytes, MavMessage::extra_crc(77));
+        }
         if let Some(t) = &mut self.tlog {
             t.write(&bytes);
         }
-        self.send_bytes(link, &bytes).await;
+        self.send_bytes(link, Recipients::One(reply_to), &bytes)
+            .await;
     }
 }
 
@@ -248,10 +382,20 @@ pub async fn run(
         tlog,
         peer_timeout: Duration::from_secs_f64(config.peer_timeout_s),
         buf: Vec::with_capacity(300),
+        queued: [
+            (Recipients::Link, Vec::new()),
+            (Recipients::Link, Vec::new()),
+        ],
+        signing: Signing::new(config.signing_key, config.require_signing),
+        faults: FaultState::new(config.faults),
+        fault_out: false,
+        outbox: BinaryHeap::new(),
+        fault_seq: 0,
     };
     let mut summary = RunSummary::default();
     let mut out: Vec<Out> = Vec::new();
     let mut incoming: Vec<Incoming> = Vec::new();
+    let mut spans: Vec<std::ops::Range<usize>> = Vec::new();
     let mut heartbeat = tokio::time::interval(Duration::from_secs(1));
     heartbeat.set_missed_tick_behavior(MissedTickBehavior::Delay);
     let mut pacer = tokio::time::interval(Duration::from_millis(1));
@@ -264,6 +408,14 @@ pub async fn run(
             (agent_period_s / ap.tick_s()).round().max(1.0) as u32,
         ),
     };
+    let faults_on = !config.faults.is_off();
+    shell.fault_out = faults_on && realtime;
+    let agent_period_s = f64::from(lockstep_ticks) * ap.tick_s();
+    // Real time: datagrams in, held back by the faults.
+    let mut inbox: BinaryHeap<Delayed<SocketAddr>> = BinaryHeap::new();
+    // Lockstep: setpoints held back by the faults, released at a step: (step, seq, link, frame).
+    let mut held: Vec<(u64, u64, LinkId, Incoming)> = Vec::new();
+    let far = Instant::now() + Duration::from_secs(86_400 * 365);
     let start = Instant::now();
     let t0 = ap.time_s();
     let mut pending_setpoints: Vec<Instant> = Vec::new();
@@ -275,25 +427,42 @@ pub async fn run(
         to: Dest::All,
         msg: ap.heartbeat(),
     });
-    shell.flush(&mut ap, &mut out).await;
+    shell.flush(&mut ap, &mut out, None).await;
     loop {
         if config.duration_s.is_some_and(|d| ap.time_s() - t0 >= d) {
             break;
         }
-        let (link, n, from) = tokio::select! {
+        let next_in = inbox.peek().map(|d| d.due);
+        let next_out = shell.outbox.peek().map(|d| d.due);
+        let (link, n, from, fresh) = tokio::select! {
             _ = &mut shutdown => break,
             r = shell.links.sockets[0].recv_from(&mut buf_gcs) => match r {
-                Ok((n, from)) => (0usize, n, from),
+                Ok((n, from)) => (0usize, n, from, true),
                 Err(_) => continue, // e.g. ICMP port unreachable reported on Linux
             },
             r = shell.links.sockets[1].recv_from(&mut buf_off) => match r {
-                Ok((n, from)) => (1usize, n, from),
+                Ok((n, from)) => (1usize, n, from, true),
                 Err(_) => continue,
             },
+            _ = tokio::time::sleep_until(next_in.unwrap_or(far).into()), if next_in.is_some() => {
+                let Some(d) = inbox.pop() else { continue };
+                let buf = if d.link == 0 { &mut buf_gcs } else { &mut buf_off };
+                buf[..d.data.len()].copy_from_slice(&d.data);
+                (d.link, d.data.len(), d.meta, false)
+            }
+            _ = tokio::time::sleep_until(next_out.unwrap_or(far).into()), if next_out.is_some() => {
+                let now = Instant::now();
+                while shell.outbox.peek().is_some_and(|d| d.due <= now) {
+                    if let Some(d) = shell.outbox.pop() {
+                        shell.send_bytes(d.link, d.meta, &d.data).await;
+                    }
+                }
+                continue;
+            }
             _ = heartbeat.tick() => {
                 out.push(Out { to: Dest::All, msg: ap.heartbeat() });
                 ap.poll(&mut out);
-                shell.flush(&mut ap, &mut out).await;
+                shell.flush(&mut ap, &mut out, None).await;
                 continue;
             }
             _ = pacer.tick(), if realtime => {
@@ -309,36 +478,110 @@ pub async fn run(
                             summary.setpoint_delays_s.push((now - t).as_secs_f64());
                         }
                     }
-                    shell.flush(&mut ap, &mut out).await;
                 }
+                // One flush per wake-up: a tick's streams leave packed in one datagram per link.
+                shell.flush(&mut ap, &mut out, None).await;
                 continue;
             }
         };
+        if fresh && faults_on && realtime {
+            // The simulated link: lost, or held back (and maybe duplicated) for a while.
+            let now = Instant::now();
+            let data = if link == 0 {
+                &buf_gcs[..n]
+            } else {
+                &buf_off[..n]
+            };
+            for d in shell.faults.fate(link, Direction::In) {
+                shell.fault_seq += 1;
+                inbox.push(Delayed {
+                    due: now + Duration::from_secs_f64(d),
+                    seq: shell.fault_seq,
+                    link,
+                    meta: from,
+                    data: data.to_vec(),
+                });
+            }
+            continue;
+        }
         summary.datagrams += 1;
         let link_id = if link == 0 {
             LinkId::Gcs
         } else {
             LinkId::Offboard
         };
-        shell.peers[link].insert(from, Instant::now());
         let data = if link == 0 {
             &buf_gcs[..n]
         } else {
             &buf_off[..n]
         };
-        let stats = codec::parse_datagram(data, &mut incoming);
+        spans.clear();
+        let stats = codec::parse_datagram_spans(data, &mut incoming, Some(&mut spans));
+        // Signing: what is refused is counted and never acted on, logged or answered.
+        let mut accepted = Vec::with_capacity(incoming.len());
+        for (inc, span) in incoming.drain(..).zip(spans.iter()) {
+            let frame = &data[span.clone()];
+            let msgid = codec::frame_message_id(frame);
+            let setup = matches!(&inc, Incoming::Message(_, MavMessage::SETUP_SIGNING(_)));
+            let verdict = if setup && link == 0 && !shell.signing.active() {
+                Verdict::Unsigned // the GCS link is the trusted one for a first key
+            } else {
+                shell.signing.verify(frame, msgid)
+            };
+            if verdict == Verdict::Rejected {
+                continue;
+            }
+            if let Incoming::Message(_, MavMessage::SETUP_SIGNING(d)) = &inc {
+                if link == 0 && d.target_system == ap.system_id() {
+                    shell.signing.set_key(d.secret_key, d.initial_timestamp);
+                    tracing::info!(active = shell.signing.active(), "SETUP_SIGNING");
+                }
+                continue;
+            }
+            accepted.push((inc, span.clone()));
+        }
+        // Only a sender of valid (and, if required, signed) MAVLink becomes a peer: junk must not
+        // buy telemetry.
+        if !accepted.is_empty() {
+            shell.peers[link].insert(from, Instant::now());
+        }
         summary.frames.ok += stats.ok;
         summary.frames.bad_crc += stats.bad_crc;
         summary.frames.undecodable += stats.undecodable;
         summary.frames.junk_bytes += stats.junk_bytes;
         if let Some(t) = &mut shell.tlog {
-            t.write(data);
+            // Complete frames with good checksums only, each a record of its own.
+            for (_, r) in &accepted {
+                t.write(&data[r.clone()]);
+            }
         }
-        for inc in incoming.drain(..) {
+        for (inc, _) in accepted {
+            if faults_on && !realtime && ap.accepts_setpoint(&inc) {
+                // Lockstep: the setpoint meets the faults in agent steps; the step happens anyway.
+                let step = summary.lockstep_steps;
+                for d in shell.faults.fate(link, Direction::In) {
+                    shell.fault_seq += 1;
+                    let later = (d / agent_period_s).round() as u64;
+                    held.push((step + later, shell.fault_seq, link_id, inc.clone()));
+                }
+                held.sort_by_key(|h| (h.0, h.1));
+                let due = held.iter().take_while(|h| h.0 <= step).count();
+                for (_, _, l, sp) in held.drain(..due) {
+                    ap.handle(l, sp, &mut out);
+                }
+                for _ in 0..lockstep_ticks {
+                    ap.tick(&mut out);
+                }
+                summary.lockstep_steps += 1;
+                ap.lockstep_telemetry(link_id, &mut out);
+                continue;
+            }
             let handled = ap.handle(link_id, inc, &mut out);
             if let Some((cmd, to)) = handled.unsupported_command {
-                shell.flush(&mut ap, &mut out).await;
-                shell.send_unsupported_ack(&mut ap, link, cmd, to).await;
+                shell.flush(&mut ap, &mut out, Some(from)).await;
+                shell
+                    .send_unsupported_ack(&mut ap, link, cmd, to, from)
+                    .await;
             }
             if handled.setpoint {
                 if realtime {
@@ -352,7 +595,7 @@ pub async fn run(
                 }
             }
         }
-        shell.flush(&mut ap, &mut out).await;
+        shell.flush(&mut ap, &mut out, Some(from)).await;
     }
     if let Some(t) = &mut shell.tlog {
         t.out.flush().map_err(|e| BridgeError::Io {
@@ -361,6 +604,8 @@ pub async fn run(
         })?;
     }
     summary.sim_time_s = ap.time_s();
+    summary.signing_rejected = shell.signing.rejected;
+    summary.fault_lost = shell.faults.lost;
     Ok(summary)
 }
 

@@ -1,7 +1,7 @@
 //! The autopilot's onboard modes, driven directly (no sockets): takeoff, hold, RTL, land with
 //! auto-disarm, the offboard failsafe, refusals and crash reporting. Sim time only, so deterministic.
 
-use gustpilot_bridge::autopilot::{Autopilot, AutopilotConfig, FlightMode, LinkId, Out};
+use gustpilot_bridge::autopilot::{Autopilot, AutopilotConfig, Dest, FlightMode, LinkId, Out};
 use gustpilot_bridge::codec::Incoming;
 use gustpilot_bridge::params::ParamValue;
 use gustpilot_sim::SimConfig;
@@ -356,4 +356,712 @@ fn wind_parameters_take_effect_at_the_reset_and_time_runs_on() {
         forced |= ap.state().wind_force_enu.norm() > 0.0;
     }
     assert!(forced, "gusts after the reset");
+}
+
+/// Uploads `items` (MISSION_INT protocol, answered in order) and checks the MISSION_ACK.
+fn upload_mission(ap: &mut Autopilot, items: &[MISSION_ITEM_INT_DATA]) {
+    let mut out = Vec::new();
+    let count = MavMessage::MISSION_COUNT(MISSION_COUNT_DATA {
+        count: items.len() as u16,
+        target_system: 1,
+        target_component: 1,
+        mission_type: MavMissionType::MAV_MISSION_TYPE_MISSION,
+        opaque_id: 0,
+    });
+    ap.handle(LinkId::Gcs, Incoming::Message(GCS, count), &mut out);
+    for item in items {
+        let msg = MavMessage::MISSION_ITEM_INT(item.clone());
+        ap.handle(LinkId::Gcs, Incoming::Message(GCS, msg), &mut out);
+    }
+    let acked = out.iter().any(|o| {
+        matches!(&o.msg, MavMessage::MISSION_ACK(a)
+            if a.mavtype == MavMissionResult::MAV_MISSION_ACCEPTED)
+    });
+    assert!(acked, "mission accepted: {out:?}");
+}
+
+#[allow(deprecated)] // GLOBAL_RELATIVE_ALT_INT: what pymavlink and QGroundControl send
+fn mission_item(ap: &Autopilot, seq: u16, command: MavCmd, ned: [f64; 3]) -> MISSION_ITEM_INT_DATA {
+    let (lat, lon, _) = ap.frame().geo.to_global(ned);
+    MISSION_ITEM_INT_DATA {
+        param1: 0.0,
+        param2: 0.0,
+        param3: 0.0,
+        param4: f32::NAN,
+        x: (lat * 1e7).round() as i32,
+        y: (lon * 1e7).round() as i32,
+        z: -ned[2] as f32,
+        seq,
+        command,
+        target_system: 1,
+        target_component: 1,
+        frame: MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+        current: u8::from(seq == 0),
+        autocontinue: 1,
+        mission_type: MavMissionType::MAV_MISSION_TYPE_MISSION,
+    }
+}
+
+fn items_reached(out: &[Out], seq: u16) -> usize {
+    out.iter()
+        .filter(|o| matches!(&o.msg, MavMessage::MISSION_ITEM_REACHED(r) if r.seq == seq))
+        .count()
+}
+
+#[test]
+fn a_mission_ending_in_nav_land_lands_disarms_and_reports_the_item_once() {
+    let mut ap = new_ap();
+    let arm = [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0];
+    command(&mut ap, MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, arm);
+    command(&mut ap, MavCmd::MAV_CMD_NAV_TAKEOFF, [0.0; 7]);
+    run(&mut ap, 8.0);
+    let items = [
+        mission_item(&ap, 0, MavCmd::MAV_CMD_NAV_WAYPOINT, [6.0, 0.0, -3.0]),
+        mission_item(&ap, 1, MavCmd::MAV_CMD_NAV_LAND, [6.0, 0.0, 0.0]),
+    ];
+    upload_mission(&mut ap, &items);
+    let (r, _) = command(
+        &mut ap,
+        MavCmd::MAV_CMD_DO_SET_MODE,
+        [1.0, 4.0, 4.0, 0.0, 0.0, 0.0, 0.0],
+    );
+    assert_eq!(r, MavResult::MAV_RESULT_ACCEPTED);
+    let mut out = Vec::new();
+    for _ in 0..60 {
+        out.extend(run(&mut ap, 1.0));
+        if !ap.armed() {
+            break;
+        }
+    }
+    assert!(
+        !ap.armed(),
+        "disarmed after the land item: {:?}",
+        texts(&out)
+    );
+    assert!(ap.state().on_ground && !ap.state().crashed);
+    assert!(texts(&out).iter().any(|t| t.contains("auto disarm")));
+    assert_eq!(items_reached(&out, 0), 1);
+    assert_eq!(items_reached(&out, 1), 1, "the land item is reported once");
+    // The landing point is the item's (6 m north of the origin = ENU y).
+    let p = ap.state().position_enu;
+    assert!((p.y - 6.0).abs() < 1.0 && (p.x - 260.0).abs() < 1.0, "{p}");
+    // It stays down: still on the ground, disarmed, a while later.
+    run(&mut ap, 5.0);
+    assert!(ap.state().on_ground && !ap.armed());
+}
+
+#[test]
+fn mission_start_begins_at_its_first_item_parameter() {
+    let mut ap = new_ap();
+    let arm = [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0];
+    command(&mut ap, MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, arm);
+    command(&mut ap, MavCmd::MAV_CMD_NAV_TAKEOFF, [0.0; 7]);
+    run(&mut ap, 8.0);
+    let items = [
+        mission_item(&ap, 0, MavCmd::MAV_CMD_NAV_WAYPOINT, [30.0, 0.0, -3.0]),
+        mission_item(&ap, 1, MavCmd::MAV_CMD_NAV_WAYPOINT, [0.0, 5.0, -3.0]),
+        mission_item(&ap, 2, MavCmd::MAV_CMD_NAV_LOITER_UNLIM, [0.0, 5.0, -3.0]),
+    ];
+    upload_mission(&mut ap, &items);
+    // Out of range: refused.
+    let (r, _) = command(
+        &mut ap,
+        MavCmd::MAV_CMD_MISSION_START,
+        [3.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+    );
+    assert_eq!(r, MavResult::MAV_RESULT_DENIED);
+    let (r, _) = command(
+        &mut ap,
+        MavCmd::MAV_CMD_MISSION_START,
+        [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+    );
+    assert_eq!(r, MavResult::MAV_RESULT_ACCEPTED);
+    assert_eq!(ap.mode(), FlightMode::Mission);
+    let out = run(&mut ap, 15.0);
+    assert_eq!(items_reached(&out, 0), 0, "item 0 skipped");
+    assert_eq!(items_reached(&out, 1), 1);
+    let p = ap.state().position_enu;
+    assert!(
+        (p.x - 265.0).abs() < 1.5 && p.y.abs() < 1.5,
+        "at item 1: {p}"
+    );
+}
+
+#[test]
+fn a_reset_outside_the_envelope_or_with_infinities_is_refused() {
+    let mut ap = new_ap();
+    let before = ap.state().position_enu;
+    let nan = f32::NAN;
+    for p in [
+        [1e9, 0.0, -3.0, 0.0, 1.0, 0.0, 0.0],
+        [0.0, 6000.0, -3.0, 0.0, 1.0, 0.0, 0.0],
+        [f32::INFINITY, 0.0, -3.0, 0.0, 1.0, 0.0, 0.0],
+        [0.0, 0.0, f32::NEG_INFINITY, 0.0, 1.0, 0.0, 0.0],
+        [0.0, 0.0, -3.0, f32::INFINITY, 1.0, 0.0, 0.0],
+        [0.0, 0.0, 5.0, 0.0, 1.0, 0.0, 0.0],
+        [0.0, 0.0, -3.0, 0.0, -1.0, 0.0, 0.0],
+        [0.0, 0.0, -3.0, 0.0, 2.5, 0.0, 0.0],
+        [0.0, 0.0, -3.0, 0.0, 3e7, 0.0, 0.0],
+        [0.0, 0.0, -3.0, 0.0, f32::INFINITY, 0.0, 0.0],
+    ] {
+        let (r, out) = command(&mut ap, MavCmd::MAV_CMD_USER_1, p);
+        assert_eq!(r, MavResult::MAV_RESULT_DENIED, "{p:?}");
+        assert!(
+            texts(&out).iter().any(|t| t.contains("reset refused")),
+            "{p:?}: {:?}",
+            texts(&out)
+        );
+        assert_eq!(ap.state().position_enu, before, "{p:?} moved the vehicle");
+    }
+    // NaN still means "the default", and a position in range is taken.
+    let (r, _) = command(
+        &mut ap,
+        MavCmd::MAV_CMD_USER_1,
+        [nan, nan, nan, nan, nan, nan, nan],
+    );
+    assert_eq!(r, MavResult::MAV_RESULT_ACCEPTED);
+    let (r, _) = command(
+        &mut ap,
+        MavCmd::MAV_CMD_USER_1,
+        [100.0, -50.0, -20.0, 0.0, 3.0, 0.0, 0.0],
+    );
+    assert_eq!(r, MavResult::MAV_RESULT_ACCEPTED);
+    let p = ap.state().position_enu;
+    assert!((p.x - 210.0).abs() < 1e-6 && (p.y - 100.0).abs() < 1e-6 && (p.z - 20.0).abs() < 1e-6);
+}
+
+#[test]
+fn do_set_mission_current_refuses_nan_and_fractions() {
+    let mut ap = new_ap();
+    let items = [
+        mission_item(&ap, 0, MavCmd::MAV_CMD_NAV_WAYPOINT, [5.0, 0.0, -3.0]),
+        mission_item(&ap, 1, MavCmd::MAV_CMD_NAV_WAYPOINT, [0.0, 5.0, -3.0]),
+    ];
+    upload_mission(&mut ap, &items);
+    for bad in [f32::NAN, f32::INFINITY, 0.5, -1.0, 2.0, 70000.0] {
+        let (r, _) = command(
+            &mut ap,
+            MavCmd::MAV_CMD_DO_SET_MISSION_CURRENT,
+            [bad, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+        );
+        assert_eq!(r, MavResult::MAV_RESULT_DENIED, "param1 {bad}");
+    }
+    let (r, out) = command(
+        &mut ap,
+        MavCmd::MAV_CMD_DO_SET_MISSION_CURRENT,
+        [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+    );
+    assert_eq!(r, MavResult::MAV_RESULT_ACCEPTED);
+    assert!(
+        out.iter()
+            .any(|o| matches!(&o.msg, MavMessage::MISSION_CURRENT(c) if c.seq == 1))
+    );
+}
+
+#[test]
+fn a_flood_of_refused_commands_yields_few_statustexts_but_every_ack() {
+    let mut ap = new_ap();
+    let mut all = Vec::new();
+    // 200 refused mode changes and parameter writes at one instant (as in lockstep between steps).
+    for i in 0..200 {
+        let (r, out) = command(
+            &mut ap,
+            MavCmd::MAV_CMD_DO_SET_MODE,
+            [1.0, 1.0 + (i % 2) as f32 * 6.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+        );
+        assert_eq!(r, MavResult::MAV_RESULT_DENIED);
+        all.extend(out);
+    }
+    let n = texts(&all).len();
+    assert!((1..=10).contains(&n), "{n} STATUSTEXTs for 200 refusals");
+    assert!(ap.statustexts_dropped() >= 190);
+    // Later, texts flow again.
+    run(&mut ap, 3.0);
+    let (_, out) = command(
+        &mut ap,
+        MavCmd::MAV_CMD_DO_SET_MODE,
+        [1.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+    );
+    assert_eq!(texts(&out).len(), 1);
+}
+
+#[test]
+fn nav_takeoff_climbs_to_param7_amsl_and_never_below_the_minimum() {
+    let home_amsl = ap_home_amsl();
+    let mut ap = new_ap();
+    let arm = [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0];
+    command(&mut ap, MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, arm);
+    let nan = f32::NAN;
+    let (r, _) = command(
+        &mut ap,
+        MavCmd::MAV_CMD_NAV_TAKEOFF,
+        [nan, nan, nan, nan, nan, nan, home_amsl + 6.0],
+    );
+    assert_eq!(r, MavResult::MAV_RESULT_ACCEPTED);
+    let out = run(&mut ap, 20.0);
+    assert!(texts(&out).iter().any(|t| t.contains("Takeoff complete")));
+    assert!((altitude(&ap) - 6.0).abs() < 0.3, "z {}", altitude(&ap));
+    // Below MIS_TAKEOFF_ALT (2.5 m) above home: the minimum, with a warning.
+    let mut ap = new_ap();
+    command(&mut ap, MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, arm);
+    let (r, out) = command(
+        &mut ap,
+        MavCmd::MAV_CMD_NAV_TAKEOFF,
+        [nan, nan, nan, nan, nan, nan, home_amsl + 0.5],
+    );
+    assert_eq!(r, MavResult::MAV_RESULT_ACCEPTED);
+    assert!(
+        texts(&out)
+            .iter()
+            .any(|t| t.contains("minimum takeoff altitude")),
+        "{:?}",
+        texts(&out)
+    );
+    run(&mut ap, 15.0);
+    assert!((altitude(&ap) - 2.5).abs() < 0.3, "z {}", altitude(&ap));
+    let (r, _) = command(
+        &mut ap,
+        MavCmd::MAV_CMD_NAV_TAKEOFF,
+        [nan, nan, nan, nan, nan, nan, f32::INFINITY],
+    );
+    assert_eq!(r, MavResult::MAV_RESULT_DENIED);
+}
+
+fn ap_home_amsl() -> f32 {
+    new_ap().frame().geo.alt_m as f32
+}
+
+#[test]
+fn a_long_statustext_is_sent_in_chunks() {
+    let mut ap = new_ap();
+    let (_, out) = command(
+        &mut ap,
+        MavCmd::MAV_CMD_USER_1,
+        [1e9, 0.0, -3.0, 0.0, 1.0, 0.0, 0.0],
+    );
+    let chunks: Vec<&STATUSTEXT_DATA> = out
+        .iter()
+        .filter_map(|o| match &o.msg {
+            MavMessage::STATUSTEXT(t) => Some(t),
+            _ => None,
+        })
+        .collect();
+    assert!(chunks.len() >= 2, "{chunks:?}");
+    assert!(chunks.iter().all(|c| c.id == chunks[0].id && c.id != 0));
+    let seqs: Vec<u8> = chunks.iter().map(|c| c.chunk_seq).collect();
+    assert_eq!(seqs, (0..chunks.len() as u8).collect::<Vec<_>>());
+    let text: String = chunks
+        .iter()
+        .map(|c| String::from_utf8_lossy(c.text.as_slice()).into_owned())
+        .collect::<String>()
+        .trim_end_matches('\0')
+        .to_owned();
+    assert!(
+        text.starts_with("Simulation reset refused: position") && text.ends_with("from home"),
+        "{text}"
+    );
+    assert!(chunks.last().unwrap().text.as_slice().contains(&0));
+}
+
+/// SET_POSITION_TARGET_LOCAL_NED (LOCAL_NED) with `mask`; true if taken as a setpoint.
+fn position_target(ap: &mut Autopilot, mask: u16, pos: [f32; 3], vel: [f32; 3], yaw: f32) -> bool {
+    let mut out = Vec::new();
+    let msg = MavMessage::SET_POSITION_TARGET_LOCAL_NED(SET_POSITION_TARGET_LOCAL_NED_DATA {
+        time_boot_ms: 0,
+        x: pos[0],
+        y: pos[1],
+        z: pos[2],
+        vx: vel[0],
+        vy: vel[1],
+        vz: vel[2],
+        afx: 0.0,
+        afy: 0.0,
+        afz: 0.0,
+        yaw,
+        yaw_rate: 0.0,
+        type_mask: PositionTargetTypemask::from_bits_truncate(mask),
+        target_system: 1,
+        target_component: 1,
+        coordinate_frame: MavFrame::MAV_FRAME_LOCAL_NED,
+    });
+    ap.handle(LinkId::Offboard, Incoming::Message(GCS, msg), &mut out)
+        .setpoint
+}
+
+/// Position + yaw (MAVSDK's set_position_ned), velocity + yaw (set_velocity_ned).
+const POSITION_YAW: u16 = 0b0000_1001_1111_1000;
+const VELOCITY_YAW: u16 = 0b0000_1001_1100_0111;
+
+/// Streams `f`'s setpoint every 0.1 s for `seconds`.
+fn stream(ap: &mut Autopilot, seconds: f64, mut f: impl FnMut(&mut Autopilot)) -> Vec<Out> {
+    let mut out = Vec::new();
+    for _ in 0..(seconds * 10.0).round() as usize {
+        f(ap);
+        out.extend(run(ap, 0.1));
+    }
+    out
+}
+
+#[test]
+fn position_and_velocity_setpoints_are_an_offboard_stream_and_are_flown() {
+    let mut ap = new_ap();
+    let nan = f32::NAN;
+    // OFFBOARD is refused without a stream ...
+    let mode = [1.0, 6.0, 0.0, 0.0, 0.0, 0.0, 0.0];
+    let (r, _) = command(&mut ap, MavCmd::MAV_CMD_DO_SET_MODE, mode);
+    assert_eq!(r, MavResult::MAV_RESULT_TEMPORARILY_REJECTED);
+    // ... and accepted with position setpoints streaming; junk (NaN, other frames) is no setpoint.
+    assert!(!position_target(
+        &mut ap,
+        POSITION_YAW,
+        [nan, 0.0, -4.0],
+        [0.0; 3],
+        0.0
+    ));
+    assert!(!position_target(&mut ap, 0xFFF, [0.0; 3], [0.0; 3], 0.0));
+    let goal = [5.0, -3.0, -4.0]; // north, east, down
+    assert!(position_target(&mut ap, POSITION_YAW, goal, [0.0; 3], 0.0));
+    let (r, _) = command(&mut ap, MavCmd::MAV_CMD_DO_SET_MODE, mode);
+    assert_eq!(r, MavResult::MAV_RESULT_ACCEPTED);
+    let arm = [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0];
+    assert_eq!(
+        command(&mut ap, MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, arm).0,
+        MavResult::MAV_RESULT_ACCEPTED
+    );
+    stream(&mut ap, 20.0, |ap| {
+        position_target(ap, POSITION_YAW, goal, [0.0; 3], 0.0);
+    });
+    assert_eq!(ap.mode(), FlightMode::Offboard);
+    let p = ap.state().position_enu;
+    // ENU: x = east, y = north, z = up, about the origin (260, 0, 0).
+    assert!(
+        (p.x - 257.0).abs() < 0.3 && (p.y - 5.0).abs() < 0.3 && (p.z - 4.0).abs() < 0.3,
+        "{p}"
+    );
+    // Velocity: 1 m/s north, 0.5 m/s up.
+    stream(&mut ap, 6.0, |ap| {
+        position_target(ap, VELOCITY_YAW, [0.0; 3], [1.0, 0.0, -0.5], 0.0);
+    });
+    let v = ap.state().velocity_enu;
+    assert!(
+        (v.y - 1.0).abs() < 0.15 && v.x.abs() < 0.15 && (v.z - 0.5).abs() < 0.15,
+        "{v}"
+    );
+    // Stopping the stream is the offboard-loss failsafe as before.
+    let out = run(&mut ap, 2.0);
+    assert!(
+        texts(&out)
+            .iter()
+            .any(|t| t.contains("offboard signal lost"))
+    );
+}
+
+fn takeoff_to_hold(ap: &mut Autopilot) {
+    let arm = [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0];
+    command(ap, MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, arm);
+    command(ap, MavCmd::MAV_CMD_NAV_TAKEOFF, [0.0; 7]);
+    run(ap, 10.0);
+    assert_eq!(ap.mode(), FlightMode::Hold);
+}
+
+#[test]
+fn do_reposition_flies_there_in_hold_and_do_change_speed_limits_the_speed() {
+    let mut ap = new_ap();
+    let nan = f32::NAN;
+    // Not flying: refused.
+    let (r, _) = command(
+        &mut ap,
+        MavCmd::MAV_CMD_DO_REPOSITION,
+        [-1.0, 1.0, 0.0, nan, nan, nan, nan],
+    );
+    assert_eq!(r, MavResult::MAV_RESULT_DENIED);
+    takeoff_to_hold(&mut ap);
+    let (r, _) = command(
+        &mut ap,
+        MavCmd::MAV_CMD_DO_CHANGE_SPEED,
+        [1.0, 1.5, -1.0, 0.0, 0.0, 0.0, 0.0],
+    );
+    assert_eq!(r, MavResult::MAV_RESULT_ACCEPTED);
+    let (r, _) = command(
+        &mut ap,
+        MavCmd::MAV_CMD_DO_CHANGE_SPEED,
+        [1.0, f32::NAN, -1.0, 0.0, 0.0, 0.0, 0.0],
+    );
+    assert_eq!(r, MavResult::MAV_RESULT_DENIED);
+    // COMMAND_INT as MAVSDK's goto_location: lat/lon * 1e7, altitude AMSL (frame GLOBAL).
+    let geo = ap.frame().geo;
+    let (lat, lon, _) = geo.to_global([0.0, 12.0, 0.0]); // 12 m east
+    let msg = MavMessage::COMMAND_INT(COMMAND_INT_DATA {
+        param1: -1.0,
+        param2: 1.0,
+        param3: 0.0,
+        param4: nan,
+        x: (lat * 1e7).round() as i32,
+        y: (lon * 1e7).round() as i32,
+        z: geo.alt_m as f32 + 5.0,
+        command: MavCmd::MAV_CMD_DO_REPOSITION,
+        target_system: 1,
+        target_component: 1,
+        frame: MavFrame::MAV_FRAME_GLOBAL,
+        current: 0,
+        autocontinue: 0,
+    });
+    let mut out = Vec::new();
+    ap.handle(LinkId::Gcs, Incoming::Message(GCS, msg), &mut out);
+    assert!(
+        out.iter()
+            .any(|o| matches!(&o.msg, MavMessage::COMMAND_ACK(a)
+            if a.result == MavResult::MAV_RESULT_ACCEPTED)),
+        "{out:?}"
+    );
+    let mut top_speed: f64 = 0.0;
+    for _ in 0..300 {
+        run(&mut ap, 0.1);
+        top_speed = top_speed.max(ap.state().velocity_enu.xy().norm());
+    }
+    assert_eq!(ap.mode(), FlightMode::Hold);
+    let p = ap.state().position_enu;
+    assert!(
+        (p.x - 272.0).abs() < 0.5 && p.y.abs() < 0.5 && (p.z - 5.0).abs() < 0.3,
+        "{p}"
+    );
+    assert!(
+        top_speed < 1.8,
+        "DO_CHANGE_SPEED 1.5 m/s: top speed {top_speed}"
+    );
+}
+
+#[test]
+fn do_pause_continue_holds_and_resumes_the_mission() {
+    let mut ap = new_ap();
+    takeoff_to_hold(&mut ap);
+    let items = [
+        mission_item(&ap, 0, MavCmd::MAV_CMD_NAV_WAYPOINT, [25.0, 0.0, -3.0]),
+        mission_item(&ap, 1, MavCmd::MAV_CMD_NAV_LOITER_UNLIM, [25.0, 0.0, -3.0]),
+    ];
+    upload_mission(&mut ap, &items);
+    command(&mut ap, MavCmd::MAV_CMD_MISSION_START, [f32::NAN; 7]);
+    run(&mut ap, 4.0);
+    let (r, _) = command(&mut ap, MavCmd::MAV_CMD_DO_PAUSE_CONTINUE, [0.0; 7]);
+    assert_eq!(r, MavResult::MAV_RESULT_ACCEPTED);
+    assert_eq!(ap.mode(), FlightMode::Hold);
+    run(&mut ap, 5.0);
+    let paused = ap.state().position_enu;
+    run(&mut ap, 5.0);
+    assert!(
+        (ap.state().position_enu - paused).norm() < 1.0,
+        "holds while paused: {paused} -> {}",
+        ap.state().position_enu
+    );
+    assert!(
+        ap.state().position_enu.y < 20.0,
+        "paused short of the waypoint: {paused}"
+    );
+    let resume = [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0];
+    let (r, _) = command(&mut ap, MavCmd::MAV_CMD_DO_PAUSE_CONTINUE, resume);
+    assert_eq!(r, MavResult::MAV_RESULT_ACCEPTED);
+    assert_eq!(ap.mode(), FlightMode::Mission);
+    let out = run(&mut ap, 20.0);
+    assert_eq!(
+        items_reached(&out, 0),
+        1,
+        "resumed and reached the waypoint"
+    );
+    // Continue with nothing paused: refused.
+    let (r, _) = command(&mut ap, MavCmd::MAV_CMD_DO_PAUSE_CONTINUE, resume);
+    assert_eq!(r, MavResult::MAV_RESULT_DENIED);
+}
+
+fn manual_control(ap: &mut Autopilot, x: i16, y: i16, z: i16, r: i16) {
+    let msg = MavMessage::MANUAL_CONTROL(MANUAL_CONTROL_DATA {
+        x,
+        y,
+        z,
+        r,
+        buttons: 0,
+        target: 1,
+        ..Default::default()
+    });
+    ap.handle(LinkId::Gcs, Incoming::Message(GCS, msg), &mut Vec::new());
+}
+
+#[test]
+#[allow(deprecated)] // SET_MODE: what MAVROS still sends
+fn the_set_mode_message_and_base_mode_only_do_set_mode_change_modes_as_px4() {
+    let mut ap = new_ap();
+    takeoff_to_hold(&mut ap);
+    // SET_MODE (MAVROS): custom POSCTL; answered with a COMMAND_ACK for DO_SET_MODE to the sender.
+    let msg = MavMessage::SET_MODE(SET_MODE_DATA {
+        custom_mode: 3 << 16,
+        target_system: 1,
+        base_mode: MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+    });
+    let mut out = Vec::new();
+    ap.handle(LinkId::Gcs, Incoming::Message(GCS, msg), &mut out);
+    assert_eq!(ap.mode(), FlightMode::Position);
+    assert!(
+        out.iter().any(|o| o.to == Dest::Reply(LinkId::Gcs)
+            && matches!(&o.msg, MavMessage::COMMAND_ACK(a)
+                if a.command == MavCmd::MAV_CMD_DO_SET_MODE
+                    && a.result == MavResult::MAV_RESULT_ACCEPTED)),
+        "{out:?}"
+    );
+    // Base mode only: AUTO -> Mission.
+    let auto = f32::from(MavModeFlag::MAV_MODE_FLAG_AUTO_ENABLED.bits());
+    let (r, _) = command(
+        &mut ap,
+        MavCmd::MAV_CMD_DO_SET_MODE,
+        [auto, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+    );
+    assert_eq!(r, MavResult::MAV_RESULT_ACCEPTED);
+    assert_eq!(ap.mode(), FlightMode::Mission);
+    let flags = |f: MavModeFlag| f32::from(f.bits());
+    let manual_guided = flags(
+        MavModeFlag::MAV_MODE_FLAG_MANUAL_INPUT_ENABLED
+            | MavModeFlag::MAV_MODE_FLAG_STABILIZE_ENABLED
+            | MavModeFlag::MAV_MODE_FLAG_GUIDED_ENABLED,
+    );
+    let (r, _) = command(
+        &mut ap,
+        MavCmd::MAV_CMD_DO_SET_MODE,
+        [manual_guided, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+    );
+    assert_eq!(r, MavResult::MAV_RESULT_ACCEPTED);
+    assert_eq!(ap.mode(), FlightMode::Position);
+    // STABILIZED needs manual input.
+    let stab = flags(
+        MavModeFlag::MAV_MODE_FLAG_MANUAL_INPUT_ENABLED
+            | MavModeFlag::MAV_MODE_FLAG_STABILIZE_ENABLED,
+    );
+    let (r, _) = command(
+        &mut ap,
+        MavCmd::MAV_CMD_DO_SET_MODE,
+        [stab, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+    );
+    assert_eq!(r, MavResult::MAV_RESULT_DENIED);
+    manual_control(&mut ap, 0, 0, 420, 0);
+    let (r, _) = command(
+        &mut ap,
+        MavCmd::MAV_CMD_DO_SET_MODE,
+        [stab, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+    );
+    assert_eq!(r, MavResult::MAV_RESULT_ACCEPTED);
+    assert_eq!(ap.mode(), FlightMode::Stabilized);
+}
+
+#[test]
+fn manual_control_flies_posctl_and_stabilized_and_its_loss_holds() {
+    let mut ap = new_ap();
+    takeoff_to_hold(&mut ap);
+    let posctl = [1.0, 3.0, 0.0, 0.0, 0.0, 0.0, 0.0];
+    command(&mut ap, MavCmd::MAV_CMD_DO_SET_MODE, posctl);
+    let start = ap.state().position_enu;
+    // Full forward stick for 4 s: it flies along its heading (east at the start), keeping altitude.
+    let mut out = Vec::new();
+    for _ in 0..40 {
+        manual_control(&mut ap, 1000, 0, 500, 0);
+        out.extend(run(&mut ap, 0.1));
+    }
+    let moved = ap.state().position_enu - start;
+    assert!(moved.x > 4.0 && moved.y.abs() < 1.0, "{moved}");
+    assert!(moved.z.abs() < 0.5, "altitude held: {moved}");
+    // Sticks centred: it stops and holds.
+    for _ in 0..60 {
+        manual_control(&mut ap, 0, 0, 500, 0);
+        run(&mut ap, 0.1);
+    }
+    let here = ap.state().position_enu;
+    for _ in 0..30 {
+        manual_control(&mut ap, 0, 0, 500, 0);
+        run(&mut ap, 0.1);
+    }
+    assert!((ap.state().position_enu - here).norm() < 0.5, "holds");
+    // STABILIZED: throttle above hover climbs.
+    let stab = [1.0, 7.0, 0.0, 0.0, 0.0, 0.0, 0.0];
+    let (r, _) = command(&mut ap, MavCmd::MAV_CMD_DO_SET_MODE, stab);
+    assert_eq!(r, MavResult::MAV_RESULT_ACCEPTED);
+    let z0 = altitude(&ap);
+    for _ in 0..20 {
+        manual_control(&mut ap, 0, 0, 520, 0);
+        run(&mut ap, 0.1);
+    }
+    assert!(altitude(&ap) > z0 + 0.5, "{z0} -> {}", altitude(&ap));
+    // Input lost: failsafe, hold.
+    let out = run(&mut ap, 1.0);
+    assert!(
+        texts(&out)
+            .iter()
+            .any(|t| t.contains("manual control lost")),
+        "{:?}",
+        texts(&out)
+    );
+    assert_eq!(ap.mode(), FlightMode::Hold);
+}
+
+#[test]
+fn rc_override_flies_posctl() {
+    let mut ap = new_ap();
+    takeoff_to_hold(&mut ap);
+    command(
+        &mut ap,
+        MavCmd::MAV_CMD_DO_SET_MODE,
+        [1.0, 3.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+    );
+    let start = ap.state().position_enu;
+    for _ in 0..40 {
+        let msg = MavMessage::RC_CHANNELS_OVERRIDE(RC_CHANNELS_OVERRIDE_DATA {
+            chan1_raw: 1500,
+            chan2_raw: 2000, // pitch: forward
+            chan3_raw: 1500,
+            chan4_raw: 1500,
+            target_system: 1,
+            target_component: 1,
+            ..Default::default()
+        });
+        ap.handle(LinkId::Gcs, Incoming::Message(GCS, msg), &mut Vec::new());
+        run(&mut ap, 0.1);
+    }
+    let moved = ap.state().position_enu - start;
+    assert!(moved.x > 4.0, "{moved}");
+}
+
+#[test]
+fn after_a_mission_landing_the_vehicle_is_on_the_ground_and_a_plain_disarm_is_accepted() {
+    let mut ap = new_ap();
+    let arm = [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0];
+    command(&mut ap, MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, arm);
+    command(&mut ap, MavCmd::MAV_CMD_NAV_TAKEOFF, [0.0; 7]);
+    run(&mut ap, 8.0);
+    let items = [
+        mission_item(&ap, 0, MavCmd::MAV_CMD_NAV_WAYPOINT, [6.0, 0.0, -3.0]),
+        mission_item(&ap, 1, MavCmd::MAV_CMD_NAV_LAND, [6.0, 0.0, 0.0]),
+    ];
+    upload_mission(&mut ap, &items);
+    command(
+        &mut ap,
+        MavCmd::MAV_CMD_DO_SET_MODE,
+        [1.0, 4.0, 4.0, 0.0, 0.0, 0.0, 0.0],
+    );
+    let mut touched_down = false;
+    for _ in 0..600 {
+        if items_reached(&run(&mut ap, 0.1), 1) > 0 {
+            touched_down = true;
+            break;
+        }
+    }
+    assert!(touched_down, "the land item was reached");
+    run(&mut ap, 0.5);
+    let landed = match ap.message(245) {
+        Some(MavMessage::EXTENDED_SYS_STATE(e)) => e.landed_state,
+        other => panic!("{other:?}"),
+    };
+    assert_eq!(landed, MavLandedState::MAV_LANDED_STATE_ON_GROUND);
+    assert!(ap.armed(), "still armed within COM_DISARM_LAND");
+    let (r, _) = command(&mut ap, MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, [0.0; 7]);
+    assert_eq!(
+        r,
+        MavResult::MAV_RESULT_ACCEPTED,
+        "a plain disarm on the ground"
+    );
+    assert!(!ap.armed());
 }

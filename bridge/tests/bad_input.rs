@@ -1,6 +1,7 @@
 //! Bad input never crashes or stalls the vehicle: 100,000+ malformed datagrams (random bytes,
 //! truncated frames, bad checksums, unknown message ids, wrong target ids, NaN and out-of-range
-//! setpoints) while it flies in OFFBOARD; afterwards it still answers and holds its state.
+//! setpoints) on both links while it flies in OFFBOARD; afterwards it still answers and holds its
+//! state.
 
 mod common;
 
@@ -126,6 +127,7 @@ fn the_vehicle_survives_100k_malformed_datagrams_in_offboard() {
         ap,
     );
     let hover = v.arm_offboard();
+    let gcs = v.gcs_addr;
     let c = &mut v.client;
     // The episode starts here: at 5 m, still, rotors at hover (arming state and mode are kept).
     c.reset_simulation([0.0, 0.0, -5.0], 0.0, 1.0, T).unwrap();
@@ -135,11 +137,13 @@ fn the_vehicle_survives_100k_malformed_datagrams_in_offboard() {
     assert!((start.z + 5.0).abs() < 0.01, "{}", start.z);
 
     let attacker = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
-    let target = c.vehicle_addr().unwrap();
+    let offboard = c.vehicle_addr().unwrap();
     let mut rng = Rng(0x9E37_79B9_7F4A_7C15);
     let total = 100_000;
     let mut steps = 0u64;
     for k in 0..total {
+        // Both links: the offboard one the vehicle flies by, and the GCS one.
+        let target = if k % 2 == 0 { offboard } else { gcs };
         attacker.send_to(&junk(&mut rng), target).unwrap();
         // Keep flying (and keep the socket buffers from overflowing) with a real setpoint now and then.
         if k % 50 == 49 {
@@ -175,4 +179,72 @@ fn the_vehicle_survives_100k_malformed_datagrams_in_offboard() {
         summary.datagrams
     );
     assert!(summary.frames.bad_crc > 10_000 && summary.frames.junk_bytes > 100_000);
+}
+
+/// Datagrams a socket receives within `secs`.
+fn datagrams_within(sock: &std::net::UdpSocket, secs: f64) -> usize {
+    sock.set_read_timeout(Some(std::time::Duration::from_millis(50)))
+        .unwrap();
+    let mut buf = [0u8; 2048];
+    let mut n = 0;
+    let end = std::time::Instant::now() + std::time::Duration::from_secs_f64(secs);
+    while std::time::Instant::now() < end {
+        if sock.recv_from(&mut buf).is_ok() {
+            n += 1;
+        }
+    }
+    n
+}
+
+#[test]
+fn junk_does_not_make_its_sender_a_peer_but_a_valid_frame_does() {
+    let v = TestVehicle::start(
+        Clock::RealTime { speedup: 1.0 },
+        SimConfig::default(),
+        AutopilotConfig::default(),
+    );
+    let stranger = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+    // 20 bytes of junk, a bad checksum and an id the dialect does not know: no telemetry back.
+    let mut rng = Rng(7);
+    let mut bad = Vec::new();
+    codec::encode(
+        MavHeader::default(),
+        &setpoint(1, 0.5, [1.0, 0.0, 0.0, 0.0]),
+        &mut bad,
+    );
+    bad[12] ^= 0x55;
+    let mut unknown = Vec::new();
+    codec::encode(
+        MavHeader::default(),
+        &setpoint(1, 0.5, [1.0, 0.0, 0.0, 0.0]),
+        &mut unknown,
+    );
+    unknown[7] = 0xEE;
+    unknown[8] = 0xEE;
+    let junk: Vec<u8> = (0..20).map(|_| rng.next() as u8).collect();
+    for d in [&junk, &bad, &unknown] {
+        stranger.send_to(d, v.gcs_addr).unwrap();
+    }
+    assert_eq!(datagrams_within(&stranger, 1.5), 0, "junk bought telemetry");
+    // One valid frame (a HEARTBEAT of a ground station) makes it a peer.
+    let mut hb = Vec::new();
+    codec::encode(
+        MavHeader {
+            system_id: 255,
+            component_id: 190,
+            sequence: 0,
+        },
+        &MavMessage::HEARTBEAT(HEARTBEAT_DATA {
+            custom_mode: 0,
+            mavtype: MavType::MAV_TYPE_GCS,
+            autopilot: MavAutopilot::MAV_AUTOPILOT_INVALID,
+            base_mode: MavModeFlag::empty(),
+            system_status: MavState::MAV_STATE_ACTIVE,
+            mavlink_version: 3,
+        }),
+        &mut hb,
+    );
+    stranger.send_to(&hb, v.gcs_addr).unwrap();
+    assert!(datagrams_within(&stranger, 1.5) > 5);
+    v.stop();
 }
