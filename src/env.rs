@@ -86,6 +86,9 @@ pub fn setpoint(
     (q, thrust)
 }
 
+/// Setpoint steps `OverMavlink::connect` streams at most while OFFBOARD is refused (5 s at 20 Hz).
+const OFFBOARD_TRIES: u32 = 100;
+
 const ME: MavHeader = MavHeader {
     system_id: 1,
     component_id: 191,
@@ -263,7 +266,22 @@ impl OverMavlink {
         );
         env.client.lockstep_step(&q, t, timeout)?;
         env.client.arm(timeout)?;
-        env.client.set_px4_mode(6, 0, timeout)?;
+        // PX4 takes OFFBOARD only while setpoints arrive: over a link that delays or drops them
+        // (`sim --link-*`), keep streaming until it does, as PX4 offboard programs do.
+        let mut tries = 0;
+        loop {
+            match env.client.set_px4_mode(6, 0, timeout) {
+                Ok(()) => break,
+                Err(ClientError::Refused {
+                    result: MavResult::MAV_RESULT_TEMPORARILY_REJECTED,
+                    ..
+                }) if tries < OFFBOARD_TRIES => {
+                    tries += 1;
+                    env.client.lockstep_step(&q, t, timeout)?;
+                }
+                Err(e) => return Err(e.into()),
+            }
+        }
         Ok(env)
     }
 

@@ -8,6 +8,8 @@ use std::time::Duration;
 use anyhow::{Context, Result, bail};
 use indicatif::{ProgressBar, ProgressStyle};
 
+use gustpilot_bridge::faults::LinkFaults;
+
 use crate::env::{InProcess, OverMavlink};
 use crate::eval::{self, EpisodeResult, Summary};
 use crate::policy::{self, ControllerChoice, Policy};
@@ -29,6 +31,8 @@ pub struct EvalOptions {
     pub threads: usize,
     /// Through lockstep vehicle processes.
     pub over_mavlink: bool,
+    /// Link faults of those vehicles (`sim --link-*`); off by default.
+    pub link_faults: LinkFaults,
     /// "lb=PATH" / "mf=PATH".
     pub policies: Vec<String>,
     /// Output folder.
@@ -89,6 +93,8 @@ pub struct Runner<'a> {
     pub threads: usize,
     /// Through lockstep vehicle processes over MAVLink.
     pub over_mavlink: bool,
+    /// Link faults of those vehicles.
+    pub link_faults: LinkFaults,
     /// Progress, one tick per episode.
     pub bar: &'a ProgressBar,
 }
@@ -144,7 +150,8 @@ pub fn evaluate(
         record,
         || {
             let n = instance.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-            let (child, backend) = spawn_lockstep(&exe, &cfg_path, scenario, n)?;
+            let (child, backend) =
+                spawn_lockstep(&exe, &cfg_path, scenario, n, &runner.link_faults)?;
             if let Ok(mut c) = children.lock() {
                 c.push(child);
             }
@@ -161,7 +168,7 @@ pub fn evaluate(
 }
 
 /// Starts `gustpilot sim --lockstep` (instance `n`, the sim config at `cfg_path`, the vehicle at the
-/// scenario's origin) and connects to its offboard link.
+/// scenario's origin, the link faults `faults`) and connects to its offboard link.
 ///
 /// # Errors
 /// If the process cannot start or does not answer.
@@ -170,21 +177,35 @@ pub fn spawn_lockstep(
     cfg_path: &std::path::Path,
     scenario: &Scenario,
     n: u16,
+    faults: &LinkFaults,
 ) -> Result<(KillOnDrop, OverMavlink)> {
     let o = scenario.origin_enu;
-    let child = Command::new(exe)
-        .args([
-            "sim",
-            "--lockstep",
-            "--log",
-            "warn",
-            "--instance",
-            &n.to_string(),
-        ])
-        .arg("--config")
-        .arg(cfg_path)
-        .arg("--start")
-        .arg(format!("{},{},0", o[0], o[1]))
+    let mut cmd = Command::new(exe);
+    cmd.args([
+        "sim",
+        "--lockstep",
+        "--log",
+        "warn",
+        "--instance",
+        &n.to_string(),
+    ])
+    .arg("--config")
+    .arg(cfg_path)
+    .arg("--start")
+    .arg(format!("{},{},0", o[0], o[1]));
+    if !faults.is_off() {
+        cmd.arg("--link-loss")
+            .arg(faults.loss.to_string())
+            .arg("--link-delay")
+            .arg(format!("{}s..{}s", faults.delay_s.0, faults.delay_s.1))
+            .arg("--link-dup")
+            .arg(faults.duplicate.to_string())
+            .arg("--link-reorder")
+            .arg(faults.reorder.to_string())
+            .arg("--link-seed")
+            .arg(faults.seed.to_string());
+    }
+    let child = cmd
         .stdout(Stdio::null())
         .spawn()
         .context("starting `gustpilot sim --lockstep`")?;
@@ -199,6 +220,12 @@ pub fn run(opts: EvalOptions) -> Result<()> {
     let mut scenario = Scenario::load(&opts.scenario)?;
     if opts.calm {
         scenario = scenario.calm_twin();
+    }
+    opts.link_faults
+        .validate()
+        .context("link faults (--link-*)")?;
+    if !opts.link_faults.is_off() && !opts.over_mavlink {
+        bail!("link faults act on MAVLink links: add --over-mavlink");
     }
     if let Some(s) = opts.seed {
         scenario.eval_seed = s;
@@ -227,6 +254,7 @@ pub fn run(opts: EvalOptions) -> Result<()> {
             &Runner {
                 threads: opts.threads,
                 over_mavlink: opts.over_mavlink,
+                link_faults: opts.link_faults,
                 bar: &bar,
             },
             |i| i < 24,

@@ -183,8 +183,13 @@ fn train(args: TrainArgs) -> Result<()> {
                 &cfg_path,
                 toml::to_string(&scenario.sim).context("encoding the sim config")?,
             )?;
-            let (child, backend) =
-                gustpilot::eval_cli::spawn_lockstep(&exe, &cfg_path, &scenario, args.instance)?;
+            let (child, backend) = gustpilot::eval_cli::spawn_lockstep(
+                &exe,
+                &cfg_path,
+                &scenario,
+                args.instance,
+                &gustpilot_bridge::faults::LinkFaults::default(),
+            )?;
             keep.push(child);
             Ok(Box::new(backend))
         } else {
@@ -319,6 +324,9 @@ struct EvalArgs {
     /// Fly every episode through `gustpilot sim --lockstep` processes over MAVLink.
     #[arg(long)]
     over_mavlink: bool,
+    /// Link faults of those vehicles (with --over-mavlink; see `gustpilot sim --help`).
+    #[command(flatten)]
+    faults: LinkFaultArgs,
     /// Policy files, "lb=PATH,mf=PATH" (default: policies/lb.safetensors, policies/mf.safetensors).
     #[arg(long, value_delimiter = ',')]
     policy: Vec<String>,
@@ -448,6 +456,13 @@ struct SimArgs {
     /// Refuse unsigned or badly signed frames (counted, never acted on).
     #[arg(long)]
     require_signing: bool,
+    #[command(flatten)]
+    faults: LinkFaultArgs,
+}
+
+/// The simulated link faults of `sim` (and of the vehicles `eval --over-mavlink` starts).
+#[derive(clap::Args, Clone, Debug)]
+struct LinkFaultArgs {
     /// Simulated link faults: probability that a datagram is lost (every link, both directions).
     #[arg(long, default_value_t = 0.0)]
     link_loss: f64,
@@ -463,6 +478,18 @@ struct SimArgs {
     /// Seed of the simulated link faults.
     #[arg(long, default_value_t = 0)]
     link_seed: u64,
+}
+
+impl LinkFaultArgs {
+    fn faults(&self) -> gustpilot_bridge::faults::LinkFaults {
+        gustpilot_bridge::faults::LinkFaults {
+            loss: self.link_loss,
+            delay_s: self.link_delay.unwrap_or((0.0, 0.0)),
+            duplicate: self.link_dup,
+            reorder: self.link_reorder,
+            seed: self.link_seed,
+        }
+    }
 }
 
 fn parse_link_delay(s: &str) -> Result<(f64, f64), String> {
@@ -652,13 +679,7 @@ fn sim_vehicle(args: SimArgs) -> Result<()> {
         .as_deref()
         .map(gustpilot_bridge::signing::read_key)
         .transpose()?;
-    let faults = gustpilot_bridge::faults::LinkFaults {
-        loss: args.link_loss,
-        delay_s: args.link_delay.unwrap_or((0.0, 0.0)),
-        duplicate: args.link_dup,
-        reorder: args.link_reorder,
-        seed: args.link_seed,
-    };
+    let faults = args.faults.faults();
     faults.validate()?;
     let config = VehicleConfig {
         clock,
@@ -759,6 +780,7 @@ impl From<EvalArgs> for gustpilot::eval_cli::EvalOptions {
             seed: a.seed,
             threads: a.threads,
             over_mavlink: a.over_mavlink,
+            link_faults: a.faults.faults(),
             policies: a.policy,
             out: a.out,
         }

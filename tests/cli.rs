@@ -393,3 +393,51 @@ fn a_closed_stdout_ends_the_process_quietly_after_its_files_are_written() {
     assert!(out.join("summary.json").exists() && out.join("table.md").exists());
     std::fs::remove_dir_all(out).unwrap();
 }
+
+#[test]
+fn eval_over_a_faulty_link_repeats_exactly_and_differs_from_a_clean_one() {
+    let run = |name: &str, faults: &[&str]| {
+        let out = scratch(name);
+        succeed(
+            gustpilot()
+                .args([
+                    "--log",
+                    "warn",
+                    "eval",
+                    "--controllers",
+                    "pid",
+                    "--episodes",
+                    "3",
+                    "--threads",
+                    "1",
+                    "--over-mavlink",
+                    "--out",
+                ])
+                .arg(&out)
+                .args(faults),
+        );
+        let csv = std::fs::read_to_string(out.join("episodes_pid.csv")).unwrap();
+        let _ = std::fs::remove_dir_all(&out);
+        csv
+    };
+    let faults = [
+        "--link-loss",
+        "0.3",
+        "--link-delay",
+        "50ms..100ms",
+        "--link-seed",
+        "4",
+    ];
+    let a = run("faults-a", &faults);
+    let b = run("faults-b", &faults);
+    assert_eq!(a, b, "one seed, one result");
+    let clean = run("faults-clean", &[]);
+    assert_ne!(a, clean, "the faults change the flight");
+    // Link faults without MAVLink links are refused.
+    let out = gustpilot()
+        .args(["eval", "--episodes", "1", "--link-loss", "0.1"])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--over-mavlink"));
+}
