@@ -367,6 +367,7 @@ fn an_lb_run_that_carries_its_taus_until_a_failure_resumes_bit_for_bit() {
     let runner = gustpilot::eval_cli::Runner {
         threads: 2,
         over_mavlink: false,
+        link_faults: Default::default(),
         bar: &bar,
     };
     let via_cli = gustpilot::eval_cli::evaluate(
