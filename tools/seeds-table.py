@@ -19,6 +19,7 @@ drawn in results/seeds_curves.svg. Runs from the repository root:
 
 import csv
 import glob
+import html
 import json
 import os
 import re
@@ -110,13 +111,14 @@ def evaluations(controller, seed):
         sys.exit(f"seeds-table: {path} is not a periodic-evaluation log: {e}")
 
 
-def at_budget(evals, steps, budget):
-    """Mean success (%) of the evaluations due in (budget - WINDOW, budget] (each is due at a multiple
-    of 25,000 steps and runs at the first episode end after it), or None where the run has not seen
-    `budget` steps (`steps`, from its checkpoint) or has no evaluation in the window."""
+def at_budget(evals, steps, budget, eval_every=EVAL_EVERY, window=WINDOW):
+    """Mean success (%) of the evaluations due in (budget - window, budget] (each is due at a multiple
+    of `eval_every` steps and runs at the first episode end after it), or None where the run has not
+    seen `budget` steps (`steps`, from its checkpoint) or has no evaluation in the window.
+    tools/gustpilot-sweep's report uses it too, with its trials' own `eval_every`."""
     if steps is None or steps < budget:
         return None
-    vals = [ok for step, ok in evals if budget - WINDOW < step // EVAL_EVERY * EVAL_EVERY <= budget]
+    vals = [ok for step, ok in evals if budget - window < step // eval_every * eval_every <= budget]
     return 100.0 * statistics.fmean(vals) if vals else None
 
 
@@ -154,29 +156,37 @@ def budget_table(curves):
     return lines, rows
 
 
-def curves_svg(curves, path):
-    """Periodic-evaluation success over training steps: one panel per controller, a line per seed."""
-    w, h, ml, mr, mt, mb = 900, 300, 60, 130, 30, 40
+def curves_svg(curves, path, title=None, xmax=1_000_000, label=lambda s: f"seed {s}"):
+    """Success over training steps: one panel per key of `curves` (a controller), a line per key of
+    its value (a seed: `label` names it), each line a list of (step, success in [0, 1]). The x axis
+    runs to `xmax` or the last step drawn. tools/gustpilot-sweep draws its group and trial curves
+    with it."""
+    w, h, ml, mr, mt, mb = 900, 300, 60, 170, 30, 40
     colours = ["#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#17becf"]
-    xmax = max([1_000_000] + [st for by in curves.values() for ev in by.values() for st, _ in ev])
+    xmax = max([xmax] + [st for by in curves.values() for ev in by.values() for st, _ in ev])
+    if title is None:
+        title = ("Periodic evaluation (held-out episodes of the evaluation area, 1 m) per training seed; "
+                 "made by python3 tools/seeds-table.py")
     out = [f'<svg xmlns="http://www.w3.org/2000/svg" width="{w}" height="{h * len(curves) + 30}" font-family="sans-serif" font-size="12">',
            '<rect width="100%" height="100%" fill="white"/>',
-           f'<text x="{w / 2}" y="18" text-anchor="middle" font-size="14">Periodic evaluation (held-out episodes of the evaluation area, 1 m) per training seed; '
-           f'made by python3 tools/seeds-table.py</text>']
+           f'<text x="{w / 2}" y="18" text-anchor="middle" font-size="14">{html.escape(title)}</text>']
     for i, (c, by_seed) in enumerate(curves.items()):
         top = 30 + i * h
         pw, ph = w - ml - mr, h - mt - mb
         x = lambda st: ml + pw * st / xmax
         y = lambda ok: top + mt + ph * (1 - ok)
-        out.append(f'<text x="{ml}" y="{top + mt - 8}" font-size="13">{c.upper()}</text>')
+        out.append(f'<text x="{ml}" y="{top + mt - 8}" font-size="13">{html.escape(c.upper())}</text>')
         out.append(f'<rect x="{ml}" y="{top + mt}" width="{pw}" height="{ph}" fill="none" stroke="black"/>')
         for k in range(0, 11, 2):
             yy = y(k / 10)
             out.append(f'<line x1="{ml}" x2="{ml + pw}" y1="{yy:.1f}" y2="{yy:.1f}" stroke="#ddd"/>')
             out.append(f'<text x="{ml - 6}" y="{yy + 4:.1f}" text-anchor="end">{10 * k}%</text>')
-        for k in range(0, xmax + 1, 250_000):
+        tick = next(t for t in (250_000, 100_000, 50_000, 25_000, 10_000, 5_000, 2_000, 1_000, 500, 100, 1)
+                    if xmax // t >= 4 or t == 1)
+        for k in range(0, xmax + 1, tick):
             xx = x(k)
-            out.append(f'<text x="{xx:.1f}" y="{top + mt + ph + 16}" text-anchor="middle">{k // 1000}k</text>')
+            text = f"{k // 1000}k" if tick >= 1000 else f"{k / 1000:g}k"
+            out.append(f'<text x="{xx:.1f}" y="{top + mt + ph + 16}" text-anchor="middle">{text}</text>')
         out.append(f'<text x="{ml + pw / 2}" y="{top + h - 4}" text-anchor="middle">training step</text>')
         for j, (s, ev) in enumerate(sorted(by_seed.items())):
             col = colours[j % len(colours)]
@@ -185,8 +195,8 @@ def curves_svg(curves, path):
                 out.append(f'<polyline points="{pts}" fill="none" stroke="{col}" stroke-width="1.5"/>')
             ly = top + mt + 16 * j + 10
             out.append(f'<line x1="{ml + pw + 10}" x2="{ml + pw + 30}" y1="{ly}" y2="{ly}" stroke="{col}" stroke-width="2"/>')
-            last = f", {ev[-1][0] // 1000}k" if ev else ", none"
-            out.append(f'<text x="{ml + pw + 35}" y="{ly + 4}">seed {s}{last}</text>')
+            last = ("" if not ev else f", {ev[-1][0] // 1000}k" if ev[-1][0] >= 10_000 else f", {ev[-1][0]}") or ", none"
+            out.append(f'<text x="{ml + pw + 35}" y="{ly + 4}">{html.escape(label(s))}{last}</text>')
     out.append("</svg>")
     with open(path + ".tmp", "w") as f:
         f.write("\n".join(out) + "\n")

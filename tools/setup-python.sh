@@ -1,5 +1,6 @@
 #!/usr/bin/env bash
-# Creates the Python test environment for tests/pymavlink in <repo>/.venv (git-ignored).
+# Creates the Python environment of tests/pymavlink, tests/tools and tools/gustpilot-sweep (Ray Tune) in
+# <repo>/.venv (git-ignored).
 # Idempotent: a stamp file keyed on this script's own hash skips the work when nothing changed.
 # A lean install: MAVProxy goes in with --no-deps (its full dependency set pulls OpenCV/wxPython/VTK,
 # about 1.3 GB); the few pure-Python modules it imports headless are installed explicitly.
@@ -16,12 +17,15 @@ PYMAVLINK_VERSION=2.4.50
 PYSERIAL_VERSION=3.5
 MAVPROXY_VERSION=1.8.75
 MAVSDK_VERSION=4.1.0
+# tools/gustpilot-sweep: Ray Tune (a manylinux x86_64 wheel for CPython 3.10-3.13; pulls numpy, pandas,
+# pyarrow, about 600 MB).
+RAY_VERSION=2.61.0
 
 STAMP="$VENV/.gustpilot-setup-stamp"
 HASH=$(sha256sum "$SCRIPT" | cut -d' ' -f1)
 
 if [[ -f "$STAMP" && "$(cat "$STAMP")" == "$HASH" && -x "$VENV/bin/python" ]] &&
-    "$VENV/bin/python" -c 'import pytest, pymavlink, serial, MAVProxy, mavsdk' 2>/dev/null; then
+    "$VENV/bin/python" -c 'import pytest, pymavlink, serial, MAVProxy, mavsdk, ray.tune' 2>/dev/null; then
     echo "setup-python: $VENV is up to date (stamp $HASH), nothing to do"
     exit 0
 fi
@@ -50,10 +54,13 @@ echo "setup-python: installing mavproxy==$MAVPROXY_VERSION (--no-deps)"
 echo "setup-python: installing mavsdk==$MAVSDK_VERSION (wheel with its bundled C library)"
 "${PIP[@]}" install --quiet --only-binary=:all: "mavsdk==$MAVSDK_VERSION"
 
+echo "setup-python: installing ray[tune]==$RAY_VERSION (wheels only)"
+"${PIP[@]}" install --quiet --only-binary=:all: "ray[tune]==$RAY_VERSION"
+
 echo "setup-python: checking imports and 'mavproxy.py --help'"
 "$VENV/bin/python" -c 'import pytest, pymavlink.mavutil, serial, MAVProxy, mavsdk'
 "$VENV/bin/mavproxy.py" --help >/dev/null
 
 echo "$HASH" >"$STAMP"
 echo "setup-python: done:"
-"${PIP[@]}" list 2>/dev/null | grep -iE '^(pytest|pymavlink|pyserial|mavproxy|mavsdk) ' | sed 's/^/  /'
+"${PIP[@]}" list 2>/dev/null | grep -iE '^(pytest|pymavlink|pyserial|mavproxy|mavsdk|ray) ' | sed 's/^/  /'

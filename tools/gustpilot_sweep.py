@@ -1,0 +1,723 @@
+"""gustpilot-sweep: sweeps of `gustpilot train` over controllers x scenarios x seeds x settings on Ray Tune.
+
+A sweep spec (TOML, see config/sweep.example.toml) names the grid; every point of it is a trial, one
+`gustpilot train` process in its own run folder, <root>/sweep-<name>/<trial>. Ray Tune schedules the
+trials, as many at once as the CPUs allow (a trial asks for `threads` CPUs), and each trial reports
+its metrics to Tune from the run's CSV logs as they grow. A trial always runs `gustpilot train
+--resume`: it continues from the run folder's last checkpoint where there is one (bit for bit, with
+the replay in the checkpoint), and a finished run only reports its final metrics, so `run --resume`
+after a kill continues every unfinished trial and redoes none. `report` writes the seeds table, the
+curves and the Table 1 evaluation of every finished trial. docs/training.md describes it.
+
+    tools/gustpilot-sweep run SPEC [--resume] [--address ADDR] [--cpus N]
+    tools/gustpilot-sweep status SPEC
+    tools/gustpilot-sweep report SPEC [--no-eval]
+"""
+
+import argparse
+import csv
+import ctypes
+import importlib.util
+import itertools
+import json
+import os
+import pathlib
+import signal
+import statistics
+import subprocess
+import sys
+import tomllib
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+TOOLS = ROOT / "tools"
+CONTROLLERS = ("lb", "mf")
+SCENARIO_NAMES = ("paper", "field-only", "calm")
+TOP_KEYS = {"name", "root", "controllers", "scenarios", "seeds", "steps", "threads", "binary",
+            "max_concurrent", "poll_s", "train", "grid", "report"}
+REPORT_KEYS = {"episodes", "scenario", "threads", "budgets", "window"}
+# Flags of `gustpilot train` that the spec sets itself: not a [train] or [grid] key.
+OWN_TRAIN_KEYS = {"steps", "seed", "threads"}
+STATE_FILE = "sweep-trial.json"
+LOG_FILE = "train.log"
+CONFIG_FILE = "sweep-train.toml"
+
+
+class SpecError(Exception):
+    """A sweep spec that cannot be run; the message says what is wrong."""
+
+
+def _seeds_table():
+    """tools/seeds-table.py as a module (its budget and curve helpers)."""
+    spec = importlib.util.spec_from_file_location("seeds_table", TOOLS / "seeds-table.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+# ---------------------------------------------------------------------------------------------------
+# The spec
+
+
+def _train_schema():
+    """Every `gustpilot train` setting with its default: config/train.example.toml (a Rust test holds it
+    equal to the defaults)."""
+    with open(ROOT / "config" / "train.example.toml", "rb") as f:
+        return tomllib.load(f)
+
+
+def _flatten(d, prefix=""):
+    out = {}
+    for k, v in d.items():
+        key = f"{prefix}{k}"
+        if isinstance(v, dict):
+            out.update(_flatten(v, key + "."))
+        else:
+            out[key] = v
+    return out
+
+
+def _check_train_key(key, value, schema, where):
+    if key in OWN_TRAIN_KEYS:
+        raise SpecError(f"{where}: '{key}' is set by the spec's top-level '{key}s' or '{key}' key, not here")
+    flat = _flatten(schema)
+    if key not in flat:
+        raise SpecError(f"{where}: unknown train setting '{key}' (config/train.example.toml lists them)")
+    default = flat[key]
+    ok = (isinstance(value, bool) == isinstance(default, bool)
+          and (isinstance(value, type(default)) or (isinstance(default, float) and isinstance(value, int))))
+    if not ok:
+        raise SpecError(f"{where}: '{key}' = {value!r} is not a {type(default).__name__} like its default {default!r}")
+
+
+def _set_dotted(d, key, value):
+    parts = key.split(".")
+    for p in parts[:-1]:
+        d = d.setdefault(p, {})
+    d[parts[-1]] = value
+
+
+def _scenario_label(s):
+    if s in SCENARIO_NAMES:
+        return s
+    stem = pathlib.Path(s).stem
+    return stem[len("scenario."):] if stem.startswith("scenario.") else stem
+
+
+def _slug(v):
+    text = json.dumps(v) if not isinstance(v, str) else v
+    return "".join(c if c.isalnum() or c in ".-_" else "_" for c in text).strip("_") or "x"
+
+
+def _list_of(spec, key, kind, default=None):
+    v = spec.get(key, default)
+    if v is None:
+        raise SpecError(f"the spec needs '{key}' (a list)")
+    if not isinstance(v, list) or not v:
+        raise SpecError(f"'{key}' must be a non-empty list, not {v!r}")
+    for x in v:
+        if not isinstance(x, kind) or isinstance(x, bool):
+            raise SpecError(f"'{key}': {x!r} is not a {kind.__name__}")
+    if len(set(map(json.dumps, v))) != len(v):
+        raise SpecError(f"'{key}' repeats a value: {v!r}")
+    return v
+
+
+def _positive_int(spec, key, default):
+    v = spec.get(key, default)
+    if not isinstance(v, int) or isinstance(v, bool) or v < 1:
+        raise SpecError(f"'{key}' must be a positive integer, not {v!r}")
+    return v
+
+
+def load_spec(path, binary=None):
+    """The sweep of the spec file `path`: its settings and its trials, every path absolute. Raises
+    SpecError with a clear message on a broken or inconsistent spec."""
+    path = pathlib.Path(path)
+    try:
+        with open(path, "rb") as f:
+            spec = tomllib.load(f)
+    except OSError as e:
+        raise SpecError(f"cannot read the sweep spec {path}: {e.strerror}") from None
+    except tomllib.TOMLDecodeError as e:
+        raise SpecError(f"{path} is not valid TOML: {e}") from None
+    unknown = sorted(set(spec) - TOP_KEYS)
+    if unknown:
+        raise SpecError(f"{path}: unknown key(s) {', '.join(unknown)} (config/sweep.example.toml lists them)")
+    name = spec.get("name")
+    if not isinstance(name, str) or not name or _slug(name) != name:
+        raise SpecError(f"{path}: 'name' must be a non-empty string of letters, digits, '.', '-', '_', not {name!r}")
+    controllers = _list_of(spec, "controllers", str)
+    for c in controllers:
+        if c not in CONTROLLERS:
+            raise SpecError(f"{path}: unknown controller '{c}' (train knows: {', '.join(CONTROLLERS)})")
+    scenarios = _list_of(spec, "scenarios", str, ["paper"])
+    resolved = []
+    for s in scenarios:
+        if s in SCENARIO_NAMES:
+            resolved.append(s)
+            continue
+        p = (path.parent / s) if not os.path.isabs(s) else pathlib.Path(s)
+        if not p.exists():
+            p = ROOT / s
+        if not p.is_file():
+            raise SpecError(f"{path}: scenario '{s}' is neither {', '.join(SCENARIO_NAMES)} nor a TOML file")
+        resolved.append(str(p.resolve()))
+    labels = [_scenario_label(s) for s in scenarios]
+    if len(set(labels)) != len(labels):
+        raise SpecError(f"{path}: two scenarios have the same name: {labels}")
+    seeds = _list_of(spec, "seeds", int)
+    if any(s < 0 for s in seeds):
+        raise SpecError(f"{path}: 'seeds' must be non-negative")
+    steps = _positive_int(spec, "steps", None) if "steps" in spec else None
+    if steps is None:
+        raise SpecError(f"{path}: the spec needs 'steps' (the budget of every trial, environment steps)")
+    threads = _positive_int(spec, "threads", 1)
+    max_concurrent = _positive_int(spec, "max_concurrent", 0) if "max_concurrent" in spec else None
+    poll_s = spec.get("poll_s", 10.0)
+    if not isinstance(poll_s, (int, float)) or isinstance(poll_s, bool) or poll_s <= 0:
+        raise SpecError(f"{path}: 'poll_s' must be a positive number of seconds, not {poll_s!r}")
+
+    schema = _train_schema()
+    train = spec.get("train", {})
+    if not isinstance(train, dict):
+        raise SpecError(f"{path}: [train] must be a table of train settings")
+    for k, v in _flatten(train).items():
+        _check_train_key(k, v, schema, f"{path} [train]")
+    grid = spec.get("grid", {})
+    if not isinstance(grid, dict):
+        raise SpecError(f"{path}: [grid] must be a table of 'setting' = [values]")
+    axes = []
+    for k, vs in _flatten(grid).items():
+        if not isinstance(vs, list) or not vs:
+            raise SpecError(f"{path} [grid]: '{k}' must be a non-empty list of values")
+        for v in vs:
+            _check_train_key(k, v, schema, f"{path} [grid]")
+        if k in _flatten(train):
+            raise SpecError(f"{path}: '{k}' is both in [train] and in [grid]")
+        axes.append((k, vs))
+    report = spec.get("report", {})
+    if not isinstance(report, dict) or set(report) - REPORT_KEYS:
+        raise SpecError(f"{path}: [report] takes only {', '.join(sorted(REPORT_KEYS))}")
+
+    root = spec.get("root", "runs")
+    if not isinstance(root, str) or not root:
+        raise SpecError(f"{path}: 'root' must be a folder")
+    root = pathlib.Path(root)
+    if not root.is_absolute():
+        root = pathlib.Path.cwd() / root
+    sweep_dir = (root / f"sweep-{name}").resolve()
+    binary = binary or spec.get("binary") or os.environ.get("GUSTPILOT_BIN") or str(ROOT / "target" / "release" / "gustpilot")
+    binary = str(pathlib.Path(binary).resolve())
+
+    trials = []
+    settings = list(itertools.product(*[[(k, v) for v in vs] for k, vs in axes])) or [()]
+    for c, (scen, label), setting, seed in itertools.product(controllers, zip(resolved, labels), settings, seeds):
+        suffix = "".join(f"-{k.split('.')[-1]}-{_slug(v)}" for k, v in setting)
+        tname = f"{c}-{label}{suffix}-s{seed}"
+        cfg = json.loads(json.dumps(train))
+        for k, v in setting:
+            _set_dotted(cfg, k, v)
+        run_dir = sweep_dir / tname
+        trials.append({
+            "name": tname,
+            "controller": c,
+            "scenario": scen,
+            "scenario_label": label,
+            "setting": {k: v for k, v in setting},
+            "group": f"{c}-{label}{suffix}",
+            "seed": seed,
+            "steps": steps,
+            "threads": threads,
+            "train": cfg,
+            "run_dir": str(run_dir),
+            "binary": binary,
+            "poll_s": float(poll_s),
+        })
+    return {
+        "path": str(path.resolve()),
+        "name": name,
+        "sweep_dir": str(sweep_dir),
+        "steps": steps,
+        "threads": threads,
+        "max_concurrent": max_concurrent,
+        "binary": binary,
+        "report": report,
+        "trials": trials,
+    }
+
+
+def _toml_value(v):
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, (int, float)):
+        return repr(v)
+    if isinstance(v, str):
+        return json.dumps(v)
+    if isinstance(v, list):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    raise TypeError(v)
+
+
+def to_toml(d):
+    """A TOML text of a table of scalars, lists and sub-tables (enough for train settings)."""
+    lines, tables = [], []
+    for k, v in d.items():
+        if isinstance(v, dict):
+            tables.append((k, v))
+        else:
+            lines.append(f"{k} = {_toml_value(v)}")
+    for k, v in tables:
+        sub = to_toml(v)
+        lines += ["", f"[{k}]"] + [line if not line.startswith("[") else f"[{k}.{line[1:]}" for line in sub.splitlines() if line]
+    return "\n".join(lines) + "\n"
+
+
+def write_atomic(path, text):
+    path = pathlib.Path(path)
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(text)
+    os.replace(tmp, path)
+
+
+# ---------------------------------------------------------------------------------------------------
+# A trial's state, from its run folder
+
+
+def _read_json(path):
+    try:
+        with open(path) as f:
+            return json.load(f)
+    except (OSError, ValueError):
+        return None
+
+
+def _csv_rows(path):
+    """The complete rows of a CSV log (a torn last line, as a kill mid-write leaves it, is left out)."""
+    try:
+        with open(path, newline="") as f:
+            text = f.read()
+    except OSError:
+        return []
+    if not text.endswith("\n"):
+        text = text[: text.rfind("\n") + 1]
+    return list(csv.DictReader(text.splitlines()))
+
+
+def checkpoint_step(run_dir):
+    p = _read_json(pathlib.Path(run_dir) / "checkpoint.json")
+    try:
+        return int(p["step"])
+    except (TypeError, KeyError, ValueError):
+        return None
+
+
+def run_total(run_dir):
+    """The run's own length (config.json's train.steps), or None before the run wrote it."""
+    c = _read_json(pathlib.Path(run_dir) / "config.json")
+    try:
+        return int(c["train"]["steps"])
+    except (TypeError, KeyError, ValueError):
+        return None
+
+
+def is_finished(run_dir, steps):
+    """True when the run's last checkpoint has seen `steps` (the trial's budget) or more."""
+    s = checkpoint_step(run_dir)
+    return s is not None and s >= steps
+
+
+def metrics(run_dir, steps):
+    """What a trial reports: training progress (episodes.csv), its success and reward over the last
+    100 episodes, and the last periodic evaluation (eval.csv)."""
+    run_dir = pathlib.Path(run_dir)
+    eps = _csv_rows(run_dir / "episodes.csv")
+    ev = _csv_rows(run_dir / "eval.csv")
+    last = eps[-100:]
+    m = {
+        "step": int(eps[-1]["step"]) if eps else 0,
+        "episodes": len(eps),
+        "train_success": statistics.fmean(r["outcome"] == "success" for r in last) if last else 0.0,
+        "train_reward": statistics.fmean(float(r["reward"]) for r in last) if last else 0.0,
+        "d_reached": float(eps[-1]["d_reached"]) if eps else 0.0,
+        "evaluations": len(ev),
+        "eval_step": int(ev[-1]["step"]) if ev else 0,
+        "eval_success": float(ev[-1]["success"]) if ev else float("nan"),
+        "eval_reward": float(ev[-1]["mean_reward"]) if ev else float("nan"),
+        "checkpoint_step": checkpoint_step(run_dir) or 0,
+    }
+    m["finished"] = m["checkpoint_step"] >= steps
+    return m
+
+
+def train_command(t):
+    return [t["binary"], "train", "--controller", t["controller"], "--scenario", t["scenario"],
+            "--seed", str(t["seed"]), "--steps", str(t["steps"]), "--threads", str(t["threads"]),
+            "--config", str(pathlib.Path(t["run_dir"]) / CONFIG_FILE), "--out", t["run_dir"],
+            "--resume", "--quiet"]
+
+
+def _child_setup():
+    """In the forked child before exec: its own session (a signal to the sweep's terminal does not reach
+    it), and SIGTERM when the trial's worker dies (killed sweep, stopped trial): train then checkpoints
+    at its next episode end and exits, so no `gustpilot train` outlives its sweep."""
+    os.setsid()
+    try:
+        libc = ctypes.CDLL("libc.so.6", use_errno=True)
+        libc.prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+    except OSError:
+        pass
+
+
+def _stop_child(proc, grace_s=600):
+    """SIGTERM (checkpoint at the next episode end), then SIGKILL after grace_s."""
+    if proc.poll() is not None:
+        return
+    try:
+        os.killpg(proc.pid, signal.SIGTERM)
+        proc.wait(timeout=grace_s)
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait()
+    except ProcessLookupError:
+        pass
+
+
+def _write_state(run_dir, **state):
+    write_atomic(pathlib.Path(run_dir) / STATE_FILE, json.dumps(state, indent=2) + "\n")
+
+
+def run_trial(t, report=print):
+    """One trial (what Tune runs): `gustpilot train --resume` in the trial's run folder, its metrics
+    passed to `report` each time its CSV logs grow; nothing to run where the run has finished. Raises
+    RuntimeError, with the log's last lines, where train fails."""
+    run_dir = pathlib.Path(t["run_dir"])
+    run_dir.mkdir(parents=True, exist_ok=True)
+    if is_finished(run_dir, t["steps"]):
+        report(metrics(run_dir, t["steps"]))
+        _write_state(run_dir, state="finished", returncode=0, command=train_command(t))
+        return
+    write_atomic(run_dir / CONFIG_FILE, to_toml(t["train"]))
+    cmd = train_command(t)
+    log_path = run_dir / LOG_FILE
+    env = dict(os.environ, NO_COLOR="1")
+    with open(log_path, "ab") as log:
+        log.write(f"\n== gustpilot-sweep: {' '.join(cmd)}\n".encode())
+        log.flush()
+        proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+                                preexec_fn=_child_setup, env=env)
+    _write_state(run_dir, state="running", pid=proc.pid, host=os.uname().nodename, command=cmd)
+    last = None
+    try:
+        while True:
+            try:
+                rc = proc.wait(timeout=t["poll_s"])
+            except subprocess.TimeoutExpired:
+                rc = None
+            m = metrics(run_dir, t["steps"])
+            key = (m["step"], m["evaluations"], m["checkpoint_step"])
+            if rc is not None or key != last:
+                if rc is None or rc == 0:
+                    report(m)
+                last = key
+            if rc is not None:
+                break
+    finally:
+        _stop_child(proc)
+    if rc != 0:
+        _write_state(run_dir, state="failed", returncode=rc, command=cmd, log=str(log_path))
+        raise RuntimeError(f"{t['name']}: gustpilot train exited with {rc}; log {log_path}:\n{log_tail(log_path)}")
+    _write_state(run_dir, state="finished" if m["finished"] else "stopped", returncode=0, command=cmd)
+
+
+def log_tail(path, lines=15):
+    try:
+        with open(path, errors="replace") as f:
+            return "".join(f.readlines()[-lines:])
+    except OSError:
+        return "(no log)"
+
+
+def _tune_trial(config):
+    """Tune's function trainable: the trial's settings are config['trial']."""
+    from ray import tune
+    run_trial(config["trial"], report=tune.report)
+
+
+# ---------------------------------------------------------------------------------------------------
+# Commands
+
+
+def trial_state(t):
+    """not started, running, stopped (unfinished, not running), finished or failed."""
+    run_dir = pathlib.Path(t["run_dir"])
+    if is_finished(run_dir, t["steps"]):
+        return "finished"
+    st = _read_json(run_dir / STATE_FILE) or {}
+    if st.get("state") == "running" and _alive(st.get("pid"), run_dir):
+        return "running"
+    if st.get("state") == "failed":
+        return "failed"
+    return "stopped" if (run_dir / "checkpoint.json").exists() or (run_dir / "episodes.csv").exists() else "not started"
+
+
+def _alive(pid, run_dir):
+    """True when `pid` is a gustpilot train of this run folder (on this host)."""
+    try:
+        with open(f"/proc/{int(pid)}/cmdline", "rb") as f:
+            args = f.read().split(b"\0")
+    except (OSError, TypeError, ValueError):
+        return False
+    return b"train" in args and str(run_dir).encode() in args
+
+
+def cmd_run(args):
+    sweep = load_spec(args.spec, args.bin)
+    if not os.access(sweep["binary"], os.X_OK):
+        raise SpecError(f"no gustpilot binary at {sweep['binary']}: build it with "
+                        "`cargo build --release --features train --bin gustpilot` (or pass --bin)")
+    sweep_dir = pathlib.Path(sweep["sweep_dir"])
+    started = [t["name"] for t in sweep["trials"] if (pathlib.Path(t["run_dir"]) / "checkpoint.json").exists()]
+    if started and not args.resume:
+        raise SpecError(f"{sweep_dir} already holds runs ({', '.join(started[:4])}{', ...' if len(started) > 4 else ''}): "
+                        "pass --resume to continue them, or change the sweep's name or root")
+    sweep_dir.mkdir(parents=True, exist_ok=True)
+    write_atomic(sweep_dir / "sweep.json", json.dumps({k: v for k, v in sweep.items()}, indent=2) + "\n")
+
+    os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
+    os.environ.setdefault("RAY_DEDUP_LOGS", "0")
+    os.environ.setdefault("TUNE_DISABLE_AUTO_CALLBACK_LOGGERS", "1")
+    # Local workers import this module from tools/; remote ones get it by value (below).
+    os.environ["PYTHONPATH"] = os.pathsep.join([str(TOOLS)] + [p for p in os.environ.get("PYTHONPATH", "").split(os.pathsep) if p])
+    import ray
+    from ray import tune
+    from ray import cloudpickle
+
+    cloudpickle.register_pickle_by_value(sys.modules[__name__])
+    if args.address:
+        ray.init(address=args.address, logging_level="WARNING", log_to_driver=False)
+    else:
+        ray.init(address="local", num_cpus=args.cpus or os.cpu_count(), include_dashboard=False,
+                 logging_level="WARNING", log_to_driver=False)
+    cpus = int(ray.cluster_resources().get("CPU", 0))
+    if cpus < sweep["threads"]:
+        raise SpecError(f"a trial asks for {sweep['threads']} CPUs ('threads'), the Ray cluster has {cpus}")
+    print(f"gustpilot-sweep: {len(sweep['trials'])} trials of {sweep['steps']:,} steps, {sweep['threads']} CPU each, "
+          f"on {cpus} CPUs ({'cluster ' + args.address if args.address else 'local Ray'}); run folders in {sweep_dir}",
+          flush=True)
+    by_name = {t["name"]: t for t in sweep["trials"]}
+    tuner = tune.Tuner(
+        tune.with_resources(_tune_trial, {"cpu": sweep["threads"]}),
+        param_space={"trial": tune.grid_search(sweep["trials"])},
+        tune_config=tune.TuneConfig(
+            max_concurrent_trials=sweep["max_concurrent"],
+            trial_name_creator=lambda tr: tr.config["trial"]["name"],
+            trial_dirname_creator=lambda tr: tr.config["trial"]["name"],
+        ),
+        run_config=tune.RunConfig(
+            name="tune",
+            storage_path=str(sweep_dir),
+            verbose=args.verbose,
+            failure_config=tune.FailureConfig(max_failures=0, fail_fast=False),
+        ),
+    )
+    results = tuner.fit()
+    failed = []
+    for r in results:
+        name = r.config["trial"]["name"] if r.config else "?"
+        if r.error is not None:
+            failed.append(name)
+    ray.shutdown()
+    print_status(sweep)
+    for name in failed:
+        t = by_name[name]
+        log = pathlib.Path(t["run_dir"]) / LOG_FILE
+        print(f"\ngustpilot-sweep: trial {name} FAILED; log {log}:\n{log_tail(log)}", file=sys.stderr)
+    unfinished = [t["name"] for t in sweep["trials"] if not is_finished(t["run_dir"], t["steps"])]
+    if failed or unfinished:
+        print(f"gustpilot-sweep: {len(failed)} failed, {len(unfinished)} unfinished trial(s); "
+              f"`{sys.argv[0]} run {args.spec} --resume` continues them", file=sys.stderr)
+        return 1
+    print(f"gustpilot-sweep: all {len(sweep['trials'])} trials finished; `{sys.argv[0]} report {args.spec}` next")
+    return 0
+
+
+def print_status(sweep):
+    rows = [("trial", "state", "step", "episodes", "last 100 success", "last evaluation")]
+    for t in sweep["trials"]:
+        m = metrics(t["run_dir"], t["steps"])
+        ev = "-" if not m["evaluations"] else f"{100 * m['eval_success']:.0f}% at {m['eval_step']:,}"
+        rows.append((t["name"], trial_state(t), f"{m['checkpoint_step']:,}/{t['steps']:,}", str(m["episodes"]),
+                     f"{100 * m['train_success']:.0f}%" if m["episodes"] else "-", ev))
+    widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
+    for r in rows:
+        print("  ".join(c.ljust(w) for c, w in zip(r, widths)).rstrip())
+
+
+def cmd_status(args):
+    sweep = load_spec(args.spec, args.bin)
+    print(f"sweep {sweep['name']}: {sweep['sweep_dir']}")
+    print_status(sweep)
+    return 0
+
+
+def _table1(t, binary, rep, threads):
+    """The Table 1 evaluation of a finished trial's policy: <run>/table1/summary.json (made once per
+    policy: redone only where the policy is newer)."""
+    run_dir = pathlib.Path(t["run_dir"])
+    out = run_dir / "table1"
+    policy = run_dir / "policy.safetensors"
+    summary = out / "summary.json"
+    if summary.exists() and summary.stat().st_mtime >= policy.stat().st_mtime:
+        return _read_json(summary)
+    tmp = run_dir / "table1.tmp"
+    subprocess.run(["rm", "-rf", str(tmp)], check=True)
+    scenario = rep.get("scenario", t["scenario"])
+    cmd = [binary, "eval", "--controllers", t["controller"], "--policy", f"{t['controller']}={policy}",
+           "--scenario", scenario, "--threads", str(threads), "--out", str(tmp)]
+    if "episodes" in rep:
+        cmd += ["--episodes", str(rep["episodes"])]
+    r = subprocess.run(cmd, capture_output=True, text=True)
+    if r.returncode != 0:
+        raise RuntimeError(f"{t['name']}: `{' '.join(cmd)}` failed:\n{r.stderr[-2000:]}")
+    subprocess.run(["rm", "-rf", str(out)], check=True)
+    os.replace(tmp, out)
+    return _read_json(summary)
+
+
+def cmd_report(args):
+    """The seeds table (Markdown and JSON), the curves of every group and trial (SVG) and the Table 1
+    evaluation of every finished trial, in <sweep>/report/."""
+    sweep = load_spec(args.spec, args.bin)
+    st = _seeds_table()
+    rep = sweep["report"]
+    out = pathlib.Path(sweep["sweep_dir"]) / "report"
+    out.mkdir(parents=True, exist_ok=True)
+    steps = sweep["steps"]
+    budgets = rep.get("budgets") or sorted({max(1, steps * k // 4) for k in (1, 2, 3, 4)})
+    threads = rep.get("threads", os.cpu_count())
+    groups = {}
+    for t in sweep["trials"]:
+        groups.setdefault(t["group"], []).append(t)
+    metric_keys = [("success_rate_pct", "success", "{:.1f}%"), ("mean_steps", "mean steps", "{:.1f}"),
+                   ("mean_reward_per_step", "reward/step", "{:.3f}")]
+    per_trial, over, at_budgets = [], [], []
+    for g, ts in groups.items():
+        for t in ts:
+            m = metrics(t["run_dir"], t["steps"])
+            row = {"trial": t["name"], "group": g, "controller": t["controller"], "scenario": t["scenario_label"],
+                   "setting": t["setting"], "seed": t["seed"], "state": trial_state(t),
+                   "training_steps": m["checkpoint_step"], "finished": m["finished"],
+                   "train_success": m["train_success"], "table1": None}
+            if m["finished"] and not args.no_eval:
+                s = _table1(t, sweep["binary"], rep, threads)
+                row["table1"] = next(r for r in s["summaries"] if r["controller"] == t["controller"])
+            per_trial.append(row)
+    lines = [
+        f"# Sweep {sweep['name']}: Table 1 per trial, mean +- sd over seeds",
+        "",
+        f"Made by `tools/gustpilot-sweep report {os.path.relpath(sweep['path'])}`. Each trial's policy at the end of its",
+        f"{steps:,}-step budget on the Table 1 episodes of its scenario"
+        + (f" ({rep['episodes']} episodes)" if "episodes" in rep else "") + "; the mean and the sample sd are over",
+        "the finished seeds of a group (an unfinished trial is listed with its steps and left out).",
+        "",
+        "| trial | state | training steps | train success (last 100) | " + " | ".join(k[1] for k in metric_keys) + " |",
+        "|---|---|---|---|" + "---|" * len(metric_keys),
+    ]
+    for r in per_trial:
+        cells = ["-" if r["table1"] is None else f.format(r["table1"][k]) for k, _, f in metric_keys]
+        lines.append(f"| {r['trial']} | {r['state']} | {r['training_steps']:,} | {100 * r['train_success']:.1f}% | "
+                     + " | ".join(cells) + " |")
+    lines += ["", "| group | finished seeds | " + " | ".join(f"{k[1]} (mean +- sd)" for k in metric_keys) + " |",
+              "|---|---|" + "---|" * len(metric_keys)]
+    for g in groups:
+        done = [r for r in per_trial if r["group"] == g and r["table1"] is not None]
+        agg = {"group": g, "seeds": [r["seed"] for r in done]}
+        cells = []
+        for k, _, f in metric_keys:
+            vals = [r["table1"][k] for r in done]
+            mean = statistics.fmean(vals) if vals else None
+            sd = statistics.stdev(vals) if len(vals) > 1 else None
+            agg[k] = {"mean": mean, "sd": sd}
+            cells.append("-" if mean is None else f.format(mean) + ("" if sd is None else " +- " + f.format(sd).rstrip("%")))
+        over.append(agg)
+        lines.append(f"| {g} | {len(done)} | " + " | ".join(cells) + " |")
+
+    # Matched budgets, from the periodic evaluations (seeds-table.py's at_budget).
+    lines += ["", "## Periodic evaluation at matched training budgets", "",
+              "Success on train's periodic held-out evaluation (the mean of a trial's evaluations in the window",
+              "up to each budget; unfinished trials count up to where they are); mean +- sample sd over seeds.", "",
+              "| group | budget | " + " | ".join(f"seed {s}" for s in sorted({t['seed'] for t in sweep['trials']}))
+              + " | mean +- sd |", "|---|---|" + "---|" * (len({t['seed'] for t in sweep['trials']}) + 1)]
+    all_seeds = sorted({t["seed"] for t in sweep["trials"]})
+    curves_group, curves_trial = {}, {}
+    for g, ts in groups.items():
+        curves_group[g] = {}
+        for t in ts:
+            ev = [(int(r["step"]), float(r["success"])) for r in _csv_rows(pathlib.Path(t["run_dir"]) / "eval.csv")]
+            curves_group[g][t["seed"]] = ev
+            eps = _csv_rows(pathlib.Path(t["run_dir"]) / "episodes.csv")
+            ok = [r["outcome"] == "success" for r in eps]
+            rolling = [(int(r["step"]), statistics.fmean(ok[max(0, i - 99): i + 1])) for i, r in enumerate(eps)]
+            curves_trial[t["name"]] = {"periodic evaluation": ev, "training (last 100 episodes)": rolling}
+        for b in budgets:
+            vals = {}
+            for t in ts:
+                cfg = _read_json(pathlib.Path(t["run_dir"]) / "config.json") or {}
+                every = int(cfg.get("train", {}).get("eval_every", 0) or 0)
+                if every <= 0:
+                    vals[t["seed"]] = None
+                    continue
+                window = rep.get("window", 4 * every)
+                vals[t["seed"]] = st.at_budget(curves_group[g][t["seed"]], checkpoint_step(t["run_dir"]), b,
+                                               eval_every=every, window=window)
+            have = [v for v in vals.values() if v is not None]
+            if not have:
+                continue
+            mean = statistics.fmean(have)
+            sd = statistics.stdev(have) if len(have) > 1 else None
+            cells = ["-" if vals.get(s) is None else f"{vals[s]:.1f}%" for s in all_seeds]
+            lines.append(f"| {g} | {b:,} | " + " | ".join(cells) + f" | {mean:.1f}%" + ("" if sd is None else f" +- {sd:.1f}")
+                         + f" (n={len(have)}) |")
+            at_budgets.append({"group": g, "budget": b, "per_seed": {str(s): v for s, v in vals.items()},
+                               "mean": mean, "sd": sd, "seeds": len(have)})
+    st.curves_svg(curves_group, str(out / "curves.svg"), xmax=steps,
+                  title=f"Sweep {sweep['name']}: periodic evaluation success per group, a line per seed")
+    (out / "trials").mkdir(exist_ok=True)
+    for name, c in curves_trial.items():
+        st.curves_svg({name: c}, str(out / "trials" / f"{name}.svg"), xmax=steps, label=str,
+                      title=f"{name}: success over training steps")
+    lines += ["", "Curves: `curves.svg` (per group, a line per seed), `trials/<trial>.svg` (per trial: periodic",
+              "evaluation and training success), and each run folder's own `training_curve.svg`."]
+    write_atomic(out / "seeds.md", "\n".join(lines) + "\n")
+    write_atomic(out / "seeds.json", json.dumps({"per_trial": per_trial, "over_seeds": over, "at_budget": at_budgets},
+                                                indent=2) + "\n")
+    print("\n".join(lines))
+    print(f"\ngustpilot-sweep: report in {out}")
+    return 0
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(prog="gustpilot-sweep", description=__doc__.split("\n\n")[0])
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    for name, help_ in (("run", "run (or with --resume continue) every trial of the sweep"),
+                        ("status", "every trial's state, steps and success"),
+                        ("report", "seeds table, curves and the Table 1 evaluation of each finished trial")):
+        p = sub.add_parser(name, help=help_)
+        p.add_argument("spec", help="the sweep spec (TOML; config/sweep.example.toml)")
+        p.add_argument("--bin", help="the gustpilot binary (default: the spec's 'binary', $GUSTPILOT_BIN, "
+                                     "or target/release/gustpilot)")
+        if name == "run":
+            p.add_argument("--resume", action="store_true",
+                           help="continue the sweep: unfinished trials from their last checkpoint, finished ones kept")
+            p.add_argument("--address", help="join this Ray cluster (e.g. ray://head:10001 or head:6379) "
+                                             "instead of starting a local Ray; run folders must be on storage every node shares")
+            p.add_argument("--cpus", type=int, help="CPUs of the local Ray (default: all of this machine's)")
+            p.add_argument("--verbose", type=int, default=1, choices=(0, 1, 2, 3), help="Tune's verbosity")
+        if name == "report":
+            p.add_argument("--no-eval", action="store_true", help="leave out the Table 1 evaluations")
+    args = ap.parse_args(argv)
+    try:
+        return {"run": cmd_run, "status": cmd_status, "report": cmd_report}[args.cmd](args)
+    except SpecError as e:
+        print(f"gustpilot-sweep: {e}", file=sys.stderr)
+        return 2
