@@ -437,10 +437,10 @@ def log_tail(path, lines=15):
         return "(no log)"
 
 
-def _tune_trial(config):
-    """Tune's function trainable: the trial's settings are config['trial']."""
+def _tune_trial(config, trials):
+    """Tune's function trainable: config['trial'] names the trial, `trials` holds every trial's settings."""
     from ray import tune
-    run_trial(config["trial"], report=tune.report)
+    run_trial(trials[config["trial"]], report=tune.report)
 
 
 # ---------------------------------------------------------------------------------------------------
@@ -485,7 +485,6 @@ def cmd_run(args):
 
     os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
     os.environ.setdefault("RAY_DEDUP_LOGS", "0")
-    os.environ.setdefault("TUNE_DISABLE_AUTO_CALLBACK_LOGGERS", "1")
     # Local workers import this module from tools/; remote ones get it by value (below).
     os.environ["PYTHONPATH"] = os.pathsep.join([str(TOOLS)] + [p for p in os.environ.get("PYTHONPATH", "").split(os.pathsep) if p])
     import ray
@@ -506,12 +505,12 @@ def cmd_run(args):
           flush=True)
     by_name = {t["name"]: t for t in sweep["trials"]}
     tuner = tune.Tuner(
-        tune.with_resources(_tune_trial, {"cpu": sweep["threads"]}),
-        param_space={"trial": tune.grid_search(sweep["trials"])},
+        tune.with_resources(tune.with_parameters(_tune_trial, trials=by_name), {"cpu": sweep["threads"]}),
+        param_space={"trial": tune.grid_search(list(by_name))},
         tune_config=tune.TuneConfig(
             max_concurrent_trials=sweep["max_concurrent"],
-            trial_name_creator=lambda tr: tr.config["trial"]["name"],
-            trial_dirname_creator=lambda tr: tr.config["trial"]["name"],
+            trial_name_creator=lambda tr: tr.config["trial"],
+            trial_dirname_creator=lambda tr: tr.config["trial"],
         ),
         run_config=tune.RunConfig(
             name="tune",
@@ -523,7 +522,7 @@ def cmd_run(args):
     results = tuner.fit()
     failed = []
     for r in results:
-        name = r.config["trial"]["name"] if r.config else "?"
+        name = r.config["trial"] if r.config else "?"
         if r.error is not None:
             failed.append(name)
     ray.shutdown()

@@ -1,0 +1,256 @@
+"""tools/gustpilot-sweep end to end on a local Ray: a 2x2 sweep of tiny trials, a kill and a resume that
+ends where an uninterrupted trial ends, a failing trial that leaves the others alone, and bad specs.
+
+Needs a gustpilot built with the train feature ($GUSTPILOT_BIN; tools/pytest.sh builds it)."""
+
+import json
+import os
+import pathlib
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+REPO = pathlib.Path(__file__).resolve().parents[2]
+SWEEP = REPO / "tools" / "gustpilot-sweep"
+BIN = os.environ.get("GUSTPILOT_BIN", str(REPO / "target" / "release" / "gustpilot"))
+STEPS = 3000
+CHECKPOINT_EVERY = 500
+
+TINY = f"""
+controllers = CONTROLLERS
+seeds = SEEDS
+steps = {STEPS}
+threads = 1
+poll_s = 0.5
+
+[train]
+checkpoint_every = {CHECKPOINT_EVERY}
+eval_every = 1000
+eval_episodes = 3
+log_every = 100
+
+[train.sac]
+hidden = [16, 16]
+batch = 32
+replay_capacity = 5000
+initial_random_steps = 200
+
+[report]
+episodes = 6
+threads = 1
+"""
+
+
+def spec(tmp, name, controllers=("lb", "mf"), seeds=(0, 1), extra=""):
+    text = (f'name = "{name}"\nroot = "{tmp}/runs"\n' + extra
+            + TINY.replace("CONTROLLERS", json.dumps(list(controllers))).replace("SEEDS", json.dumps(list(seeds))))
+    p = pathlib.Path(tmp) / f"{name}.toml"
+    p.write_text(text)
+    return p
+
+
+def sweep(*args, **kw):
+    return subprocess.run([sys.executable, str(SWEEP), *map(str, args), "--bin", BIN], capture_output=True,
+                          text=True, cwd=REPO, **kw)
+
+
+def run_files(run):
+    """What must be equal between two runs of one trial: the logs, the checkpoint (networks, Adam
+    moments, replay), the exported policies."""
+    run = pathlib.Path(run)
+    ckpt = json.loads((run / "checkpoint.json").read_text())["dir"]
+    files = ["episodes.csv", "losses.csv", "eval.csv", "checkpoint.json", "policy.safetensors",
+             "best.safetensors", f"{ckpt}/agent.safetensors", f"{ckpt}/replay.bin"]
+    return {f: (run / f).read_bytes() for f in files}
+
+
+def train_pids(run):
+    """Processes whose command line names the run folder (its gustpilot train)."""
+    pids = []
+    for d in pathlib.Path("/proc").iterdir():
+        if not d.name.isdigit():
+            continue
+        try:
+            args = (d / "cmdline").read_bytes().split(b"\0")
+        except OSError:
+            continue
+        if b"train" in args and str(run).encode() in args:
+            pids.append(int(d.name))
+    return pids
+
+
+@pytest.fixture(scope="module")
+def train_binary():
+    r = subprocess.run([BIN, "export", "--run", "/nonexistent-run"], capture_output=True, text=True)
+    assert "without training" not in r.stderr, f"{BIN} lacks the train feature: build it with --features train"
+    return BIN
+
+
+@pytest.fixture(scope="module")
+def two_by_two(tmp_path_factory, train_binary):
+    tmp = tmp_path_factory.mktemp("sweep")
+    p = spec(tmp, "grid")
+    r = sweep("run", p)
+    assert r.returncode == 0, r.stdout + r.stderr
+    return tmp, p, r
+
+
+def test_a_2x2_sweep_runs_every_trial_to_its_budget_and_reports_its_metrics_to_tune(two_by_two):
+    tmp, p, r = two_by_two
+    root = tmp / "runs" / "sweep-grid"
+    names = sorted(f"{c}-paper-s{s}" for c in ("lb", "mf") for s in (0, 1))
+    for n in names:
+        run = root / n
+        ckpt = json.loads((run / "checkpoint.json").read_text())
+        assert ckpt["step"] >= STEPS, n
+        cfg = json.loads((run / "config.json").read_text())
+        assert cfg["controller"] == n[:2] and cfg["train"]["seed"] == int(n[-1])
+        assert cfg["train"]["sac"]["hidden"] == [16, 16] and cfg["train"]["eval_every"] == 1000
+        # What Tune got: the trial's metrics as its logs grew, the last one the finished run's.
+        results = [json.loads(line) for line in (root / "tune" / n / "result.json").read_text().splitlines()]
+        steps = [m["step"] for m in results]
+        assert steps == sorted(steps) and len(results) >= 2, steps
+        last = results[-1]
+        episodes = (run / "episodes.csv").read_text().splitlines()[1:]
+        assert last["finished"] and last["episodes"] == len(episodes)
+        assert last["step"] == int(episodes[-1].split(",")[1])
+        assert last["evaluations"] == len((run / "eval.csv").read_text().splitlines()) - 1 >= 2
+        assert 0.0 <= last["eval_success"] <= 1.0
+    st = sweep("status", p)
+    assert st.returncode == 0
+    assert sum(line.split()[1] == "finished" for line in st.stdout.splitlines()[2:]) == 4, st.stdout
+
+
+def test_resuming_a_finished_sweep_redoes_nothing(two_by_two):
+    tmp, p, _ = two_by_two
+    root = tmp / "runs" / "sweep-grid"
+    before = {n.name: run_files(n) for n in root.iterdir() if (n / "checkpoint.json").exists()}
+    logs = {n: (root / n / "train.log").read_text() for n in before}
+    # Without --resume a sweep with runs is refused.
+    r = sweep("run", p)
+    assert r.returncode == 2 and "--resume" in r.stderr, r.stderr
+    r = sweep("run", p, "--resume")
+    assert r.returncode == 0, r.stdout + r.stderr
+    for n, files in before.items():
+        assert run_files(root / n) == files, n
+        assert (root / n / "train.log").read_text() == logs[n], f"{n} was started again"
+
+
+def test_report_writes_the_seeds_table_curves_and_table1_of_each_trial(two_by_two):
+    tmp, p, _ = two_by_two
+    r = sweep("report", p)
+    assert r.returncode == 0, r.stdout + r.stderr
+    root = tmp / "runs" / "sweep-grid"
+    out = json.loads((root / "report" / "seeds.json").read_text())
+    assert len(out["per_trial"]) == 4
+    for row in out["per_trial"]:
+        summary = json.loads((root / row["trial"] / "table1" / "summary.json").read_text())
+        assert summary["summaries"][0]["controller"] == row["controller"]
+        assert row["table1"] == summary["summaries"][0]
+        assert summary["summaries"][0]["episodes"] == 6
+    for g in out["over_seeds"]:
+        rows = [t["table1"]["success_rate_pct"] for t in out["per_trial"] if t["group"] == g["group"]]
+        assert g["seeds"] == [0, 1]
+        assert g["success_rate_pct"]["mean"] == pytest.approx(sum(rows) / 2)
+        assert g["success_rate_pct"]["sd"] == pytest.approx(abs(rows[0] - rows[1]) / 2 ** 0.5)
+    assert {(b["group"], b["budget"]) for b in out["at_budget"]} >= {("lb-paper", STEPS), ("mf-paper", STEPS)}
+    md = (root / "report" / "seeds.md").read_text()
+    assert "| lb-paper | 2 |" in md and "| mf-paper-s1 | finished | " in md
+    assert (root / "report" / "curves.svg").read_text().startswith("<svg")
+    assert sorted(f.name for f in (root / "report" / "trials").iterdir()) == sorted(
+        f"{c}-paper-s{s}.svg" for c in ("lb", "mf") for s in (0, 1))
+
+
+def test_a_killed_sweep_resumes_to_where_an_uninterrupted_trial_ends(tmp_path, two_by_two):
+    ref_tmp, _, _ = two_by_two
+    reference = ref_tmp / "runs" / "sweep-grid" / "lb-paper-s0"
+    p = spec(tmp_path, "kill", controllers=("lb",), seeds=(0,))
+    run = tmp_path / "runs" / "sweep-kill" / "lb-paper-s0"
+    driver = subprocess.Popen([sys.executable, str(SWEEP), "run", str(p), "--bin", BIN], cwd=REPO,
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    try:
+        # Kill the whole sweep (driver and the Ray it started) once the trial has its first checkpoint.
+        while not (run / "checkpoint.json").exists():
+            assert driver.poll() is None, "the sweep ended before its trial checkpointed"
+            time.sleep(0.02)
+        os.killpg(driver.pid, signal.SIGKILL)
+        driver.wait()
+        # The trial's gustpilot train does not outlive its sweep: it checkpoints and exits.
+        deadline = time.monotonic() + 300
+        while train_pids(run) and time.monotonic() < deadline:
+            time.sleep(0.2)
+        assert not train_pids(run), "gustpilot train outlived the killed sweep"
+    finally:
+        if driver.poll() is None:
+            os.killpg(driver.pid, signal.SIGKILL)
+        for pid in train_pids(run):
+            os.kill(pid, signal.SIGKILL)
+    step = json.loads((run / "checkpoint.json").read_text())["step"]
+    assert CHECKPOINT_EVERY <= step < STEPS, f"the kill did not land mid-run (checkpoint at {step})"
+    st = sweep("status", p)
+    assert " stopped " in st.stdout, st.stdout
+
+    r = sweep("run", p, "--resume")
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "--resume" in (run / "train.log").read_text().split("== gustpilot-sweep:")[-1]
+    resumed, full = run_files(run), run_files(reference)
+    for f in full:
+        assert resumed[f] == full[f], f"{f} differs from the uninterrupted trial's"
+
+
+def test_a_failing_trial_is_reported_with_its_log_and_the_others_finish(tmp_path, train_binary):
+    broken = tmp_path / "scenario.broken.toml"
+    broken.write_text("[task]\nno_such_setting = 1\n")
+    p = spec(tmp_path, "fail", controllers=("mf",), seeds=(0,),
+             extra=f'scenarios = ["calm", "{broken}"]\n')
+    r = sweep("run", p)
+    assert r.returncode == 1
+    assert "trial mf-broken-s0 FAILED" in r.stderr and "train.log" in r.stderr, r.stderr
+    good = tmp_path / "runs" / "sweep-fail" / "mf-calm-s0"
+    assert json.loads((good / "checkpoint.json").read_text())["step"] >= STEPS
+    state = json.loads((tmp_path / "runs" / "sweep-fail" / "mf-broken-s0" / "sweep-trial.json").read_text())
+    assert state["state"] == "failed" and state["returncode"] != 0
+    st = sweep("status", p)
+    assert "mf-broken-s0  failed" in st.stdout and "mf-calm-s0    finished" in st.stdout, st.stdout
+
+
+@pytest.mark.parametrize("text,message", [
+    ('name = "x"\ncontrollers = ["lb"\n', "is not valid TOML"),
+    ('name = "x"\ncontrollers = ["pid"]\nseeds = [0]\nsteps = 10\n', "unknown controller 'pid'"),
+    ('name = "x"\ncontrollers = ["lb"]\nseeds = [0]\nsteps = 10\n[train]\nnot_a_setting = 1\n',
+     "unknown train setting 'not_a_setting'"),
+    ('name = "x"\ncontrollers = ["lb"]\nseeds = [0]\nsteps = 10\n[train.sac]\nlr = "fast"\n', "'sac.lr' = 'fast'"),
+    ('name = "x"\ncontrollers = ["lb"]\nseeds = [0]\nsteps = 10\n[train]\nseed = 3\n', "'seed' is set by"),
+    ('name = "x"\ncontrollers = ["lb"]\nseeds = [0]\nsteps = 10\n[grid]\n"sac.variant" = []\n', "non-empty list"),
+    ('name = "x"\ncontrollers = ["lb"]\nseeds = [0]\nsteps = 10\nscenarios = ["nowhere.toml"]\n',
+     "scenario 'nowhere.toml'"),
+    ('name = "x"\ncontrollers = ["lb"]\nseeds = [0]\n', "needs 'steps'"),
+    ('name = "x"\ncontrollers = ["lb"]\nseeds = [0]\nsteps = 10\nsteeps = 3\n', "unknown key(s) steeps"),
+    ('name = "a b"\ncontrollers = ["lb"]\nseeds = [0]\nsteps = 10\n', "'name' must be"),
+])
+def test_a_bad_spec_is_refused_with_a_clear_message(tmp_path, text, message):
+    p = tmp_path / "bad.toml"
+    p.write_text(text)
+    for cmd in ("status", "run"):
+        r = sweep(cmd, p)
+        assert r.returncode == 2, r.stdout + r.stderr
+        assert message in r.stderr, r.stderr
+        assert "Traceback" not in r.stderr
+
+
+def test_a_missing_binary_is_refused(tmp_path):
+    p = spec(tmp_path, "nobin", controllers=("lb",), seeds=(0,))
+    r = subprocess.run([sys.executable, str(SWEEP), "run", str(p), "--bin", str(tmp_path / "nope")],
+                       capture_output=True, text=True)
+    assert r.returncode == 2 and "no gustpilot binary" in r.stderr, r.stderr
+
+
+def test_the_example_specs_load(tmp_path):
+    for name, trials in (("sweep.example.toml", 8), ("sweep.paper.toml", 6)):
+        r = subprocess.run([sys.executable, str(SWEEP), "status", str(REPO / "config" / name)], capture_output=True,
+                           text=True, cwd=tmp_path)
+        assert r.returncode == 0, r.stderr
+        assert len(r.stdout.splitlines()) == 2 + trials, r.stdout
