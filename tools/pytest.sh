@@ -1,14 +1,21 @@
 #!/usr/bin/env bash
-# Runs the Python (pymavlink / MAVProxy / MAVSDK) tests against the real vehicle:
+# Runs the Python tests against the real binaries: the pymavlink / MAVProxy / MAVSDK clients against the
+# vehicle (tests/pymavlink) and the Python tools (tests/tools: tools/seeds-table.py, and
+# tools/gustpilot-sweep on a local Ray with tiny `gustpilot train` trials):
 #   tools/pytest.sh [pytest args...]
-# 1. tools/setup-python.sh (the .venv, idempotent), 2. cargo build --release --bin gustpilot,
-# 3. .venv/bin/python -m pytest tests/pymavlink tests/tools -v "$@".
+# 1. tools/setup-python.sh (the .venv, idempotent), 2. tools/setup-libtorch.sh (idempotent) and
+# cargo build --release --features train --bin gustpilot (the sweep tests train; the same binary runs
+# the vehicle), 3. .venv/bin/python -m pytest tests/pymavlink tests/tools -v "$@".
+# GUSTPILOT_BIN set beforehand names another binary (it must have the train feature) and skips step 2.
 # Exits with pytest's status; "no tests collected" (pytest's 5) is a failure too.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
 tools/setup-python.sh
-cargo build --release --bin gustpilot
+if [[ -z "${GUSTPILOT_BIN:-}" ]]; then
+    tools/setup-libtorch.sh
+    cargo build --release --features train --bin gustpilot
+fi
 
 export GUSTPILOT_BIN="${GUSTPILOT_BIN:-$PWD/target/release/gustpilot}"
 set +e

@@ -82,6 +82,15 @@ def train_pids(run):
     return pids
 
 
+def wait_for_checkpoint(run, driver):
+    """Until the trial's first checkpoint is published (a bound of 10 minutes against a hung sweep)."""
+    deadline = time.monotonic() + 600
+    while not (run / "checkpoint.json").exists():
+        assert driver.poll() is None, "the sweep ended before its trial checkpointed"
+        assert time.monotonic() < deadline, "no checkpoint after 10 minutes"
+        time.sleep(0.02)
+
+
 @pytest.fixture(scope="module")
 def train_binary():
     r = subprocess.run([BIN, "export", "--run", "/nonexistent-run"], capture_output=True, text=True)
@@ -173,9 +182,7 @@ def test_a_killed_sweep_resumes_to_where_an_uninterrupted_trial_ends(tmp_path, t
                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
     try:
         # Kill the whole sweep (driver and the Ray it started) once the trial has its first checkpoint.
-        while not (run / "checkpoint.json").exists():
-            assert driver.poll() is None, "the sweep ended before its trial checkpointed"
-            time.sleep(0.02)
+        wait_for_checkpoint(run, driver)
         os.killpg(driver.pid, signal.SIGKILL)
         driver.wait()
         # The trial's gustpilot train does not outlive its sweep: it checkpoints and exits.
@@ -196,6 +203,36 @@ def test_a_killed_sweep_resumes_to_where_an_uninterrupted_trial_ends(tmp_path, t
     r = sweep("run", p, "--resume")
     assert r.returncode == 0, r.stdout + r.stderr
     assert "--resume" in (run / "train.log").read_text().split("== gustpilot-sweep:")[-1]
+    resumed, full = run_files(run), run_files(reference)
+    for f in full:
+        assert resumed[f] == full[f], f"{f} differs from the uninterrupted trial's"
+
+
+def test_a_trial_killed_outright_fails_alone_and_resumes_to_where_an_uninterrupted_trial_ends(tmp_path, two_by_two):
+    ref_tmp, _, _ = two_by_two
+    reference = ref_tmp / "runs" / "sweep-grid" / "mf-paper-s1"
+    p = spec(tmp_path, "killtrial", controllers=("mf",), seeds=(1,))
+    run = tmp_path / "runs" / "sweep-killtrial" / "mf-paper-s1"
+    driver = subprocess.Popen([sys.executable, str(SWEEP), "run", str(p), "--bin", BIN], cwd=REPO,
+                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    try:
+        wait_for_checkpoint(run, driver)
+        pids = train_pids(run)
+        assert len(pids) == 1, pids
+        os.kill(pids[0], signal.SIGKILL)   # no checkpoint on the way out: the resume takes the last published one
+        out, err = driver.communicate(timeout=600)
+    finally:
+        if driver.poll() is None:
+            os.killpg(driver.pid, signal.SIGKILL)
+    assert driver.returncode == 1, out + err
+    assert "trial mf-paper-s1 FAILED" in err and "run " in err and "--resume" in err, err
+    step = json.loads((run / "checkpoint.json").read_text())["step"]
+    assert CHECKPOINT_EVERY <= step < STEPS, f"the kill did not land mid-run (checkpoint at {step})"
+    st = sweep("status", p)
+    assert "mf-paper-s1  failed" in st.stdout, st.stdout
+
+    r = sweep("run", p, "--resume")
+    assert r.returncode == 0, r.stdout + r.stderr
     resumed, full = run_files(run), run_files(reference)
     for f in full:
         assert resumed[f] == full[f], f"{f} differs from the uninterrupted trial's"
