@@ -16,16 +16,15 @@ curves and the Table 1 evaluation of every finished trial. docs/training.md desc
 
 import argparse
 import csv
-import ctypes
 import importlib.util
 import itertools
 import json
 import os
 import pathlib
-import signal
 import statistics
 import subprocess
 import sys
+import time
 import tomllib
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
@@ -356,30 +355,46 @@ def train_command(t):
             "--resume", "--quiet"]
 
 
-def _child_setup():
-    """In the forked child before exec: its own session (a signal to the sweep's terminal does not reach
-    it), and SIGTERM when the trial's worker dies (killed sweep, stopped trial): train then checkpoints
-    at its next episode end and exits, so no `gustpilot train` outlives its sweep."""
-    os.setsid()
+# The supervisor between a trial and its `gustpilot train`: it asks for SIGTERM when the trial's thread
+# or worker goes (a killed sweep, a stopped trial) and passes exactly one SIGTERM on (train checkpoints
+# at its next episode end and exits; a second signal would end it at once, and a worker's threads
+# ending one by one deliver the parent-death signal once per thread), then exits with train's status.
+SUPERVISOR = r"""
+import ctypes, os, signal, subprocess, sys
+def pdeathsig(sig):
     try:
-        libc = ctypes.CDLL("libc.so.6", use_errno=True)
-        libc.prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, sig)  # PR_SET_PDEATHSIG
     except OSError:
         pass
+pdeathsig(signal.SIGTERM)
+if os.getppid() != int(sys.argv[1]):
+    sys.exit(143)  # the trial is already gone
+sent = []
+def forward(sig, frame):
+    if not sent and child is not None:
+        sent.append(sig)
+        child.send_signal(signal.SIGTERM)
+child = None
+signal.signal(signal.SIGTERM, forward)
+signal.signal(signal.SIGINT, forward)
+child = subprocess.Popen(sys.argv[2:], preexec_fn=lambda: pdeathsig(signal.SIGTERM))
+rc = child.wait()
+sys.exit(rc if rc >= 0 else 128 - rc)
+"""
 
 
-def _stop_child(proc, grace_s=600):
-    """SIGTERM (checkpoint at the next episode end), then SIGKILL after grace_s."""
-    if proc.poll() is not None:
+def _own_session():
+    os.setsid()
+
+
+def _wait_for_earlier(run_dir):
+    """Waits for a `gustpilot train` of this run folder that an earlier, stopped sweep left finishing
+    its last checkpoint (it exits at its next episode end), so that two never share a run folder."""
+    st = _read_json(pathlib.Path(run_dir) / STATE_FILE) or {}
+    if st.get("state") != "running" or st.get("host") != os.uname().nodename:
         return
-    try:
-        os.killpg(proc.pid, signal.SIGTERM)
-        proc.wait(timeout=grace_s)
-    except subprocess.TimeoutExpired:
-        os.killpg(proc.pid, signal.SIGKILL)
-        proc.wait()
-    except ProcessLookupError:
-        pass
+    while _alive(st.get("pid"), run_dir):
+        time.sleep(0.5)
 
 
 def _write_state(run_dir, **state):
@@ -396,6 +411,7 @@ def run_trial(t, report=print):
         report(metrics(run_dir, t["steps"]))
         _write_state(run_dir, state="finished", returncode=0, command=train_command(t))
         return
+    _wait_for_earlier(run_dir)
     write_atomic(run_dir / CONFIG_FILE, to_toml(t["train"]))
     cmd = train_command(t)
     log_path = run_dir / LOG_FILE
@@ -403,26 +419,28 @@ def run_trial(t, report=print):
     with open(log_path, "ab") as log:
         log.write(f"\n== gustpilot-sweep: {' '.join(cmd)}\n".encode())
         log.flush()
-        proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-                                preexec_fn=_child_setup, env=env)
+        # Its own session: a signal to the sweep's terminal or to the worker's process group (Ray's
+        # clean-up) does not reach it.
+        proc = subprocess.Popen([sys.executable, "-c", SUPERVISOR, str(os.getpid())] + cmd, stdout=log,
+                                stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, preexec_fn=_own_session,
+                                env=env)
     _write_state(run_dir, state="running", pid=proc.pid, host=os.uname().nodename, command=cmd)
+    # Where this loop ends early (Tune stops the trial, the sweep is killed), the end of this thread or
+    # process has the supervisor send train its SIGTERM.
     last = None
-    try:
-        while True:
-            try:
-                rc = proc.wait(timeout=t["poll_s"])
-            except subprocess.TimeoutExpired:
-                rc = None
-            m = metrics(run_dir, t["steps"])
-            key = (m["step"], m["evaluations"], m["checkpoint_step"])
-            if rc is not None or key != last:
-                if rc is None or rc == 0:
-                    report(m)
-                last = key
-            if rc is not None:
-                break
-    finally:
-        _stop_child(proc)
+    while True:
+        try:
+            rc = proc.wait(timeout=t["poll_s"])
+        except subprocess.TimeoutExpired:
+            rc = None
+        m = metrics(run_dir, t["steps"])
+        key = (m["step"], m["evaluations"], m["checkpoint_step"])
+        if rc is not None or key != last:
+            if rc is None or rc == 0:
+                report(m)
+            last = key
+        if rc is not None:
+            break
     if rc != 0:
         _write_state(run_dir, state="failed", returncode=rc, command=cmd, log=str(log_path))
         raise RuntimeError(f"{t['name']}: gustpilot train exited with {rc}; log {log_path}:\n{log_tail(log_path)}")
@@ -485,6 +503,9 @@ def cmd_run(args):
 
     os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
     os.environ.setdefault("RAY_DEDUP_LOGS", "0")
+    # A worker that exits (a stopped trial, Ctrl-C) leaves its `gustpilot train` to the supervisor's
+    # SIGTERM (a checkpoint at the next episode end) instead of Ray's SIGKILL.
+    os.environ.setdefault("RAY_kill_child_processes_on_worker_exit", "false")
     # Local workers import this module from tools/; remote ones get it by value (below).
     os.environ["PYTHONPATH"] = os.pathsep.join([str(TOOLS)] + [p for p in os.environ.get("PYTHONPATH", "").split(os.pathsep) if p])
     import ray
@@ -509,6 +530,7 @@ def cmd_run(args):
         param_space={"trial": tune.grid_search(list(by_name))},
         tune_config=tune.TuneConfig(
             max_concurrent_trials=sweep["max_concurrent"],
+            reuse_actors=False,
             trial_name_creator=lambda tr: tr.config["trial"],
             trial_dirname_creator=lambda tr: tr.config["trial"],
         ),

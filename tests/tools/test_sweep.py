@@ -68,7 +68,7 @@ def run_files(run):
 
 
 def train_pids(run):
-    """Processes whose command line names the run folder (its gustpilot train)."""
+    """The `gustpilot train` processes of the run folder (not the sweep's supervisor around one)."""
     pids = []
     for d in pathlib.Path("/proc").iterdir():
         if not d.name.isdigit():
@@ -77,7 +77,7 @@ def train_pids(run):
             args = (d / "cmdline").read_bytes().split(b"\0")
         except OSError:
             continue
-        if b"train" in args and str(run).encode() in args:
+        if args[0].endswith(b"gustpilot") and b"train" in args and str(run).encode() in args:
             pids.append(int(d.name))
     return pids
 
