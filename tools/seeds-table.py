@@ -2,7 +2,8 @@
 """Table 1 per training seed, with the mean and spread over seeds: results/seeds.md and .json.
 
 Seed 0's rows come from results/table1 (the shipped policies); seed N > 0 from
-results/seeds/table1-<controller>-s<N>, which `tools/training-runs.sh publish N` writes. Every row
+results/seeds/table1-<controller>-s<N> (`gustpilot eval --controllers X --policy X=PATH --out
+results/seeds/table1-X-sN`, docs/training.md). Every row
 names the training steps its policy saw (results/training/train-<controller>-s<N>/checkpoint.json).
 The PID has no seed: it is one row. The mean and the spread (the sample standard deviation; with one
 seed there is none) are over the seeds whose run has finished its protocol (steps >= `train.steps` in
@@ -224,7 +225,7 @@ def over_seeds(c, entries, only):
 def main():
     table1 = "results/table1/summary.json"
     if not os.path.exists(table1):
-        sys.exit("seeds-table: results/table1/summary.json is missing: run tools/training-runs.sh publish")
+        sys.exit("seeds-table: results/table1/summary.json is missing: run gustpilot eval --controllers pid,lb,mf --out results/table1")
     rows = {"pid": [(None, summary_row(table1, "pid"))]}
     for c in ("lb", "mf"):
         rows[c] = [(0, summary_row(table1, c))]
@@ -236,7 +237,7 @@ def main():
         "# Table 1 per training seed",
         "",
         "Made by `python3 tools/seeds-table.py` from `results/table1` (seed 0) and `results/seeds/`",
-        "(seeds 1 and up, written by `tools/training-runs.sh publish SEED`). The same 500 evaluation",
+        "(seeds 1 and up, written by `gustpilot eval ... --out results/seeds/table1-X-sSEED`). The same 500 evaluation",
         "episodes for every row. Mean and spread (the sample standard deviation) over the seeds whose",
         "run has finished its protocol; an unfinished seed is marked and left out of them. Where a",
         "controller's finished seeds mix SAC action conventions, a row per convention (\"X only\") follows.",
