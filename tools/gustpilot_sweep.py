@@ -86,6 +86,7 @@ def _check_train_key(key, value, schema, where):
           and (isinstance(value, type(default)) or (isinstance(default, float) and isinstance(value, int))))
     if not ok:
         raise SpecError(f"{where}: '{key}' = {value!r} is not a {type(default).__name__} like its default {default!r}")
+    return float(value) if isinstance(default, float) else value
 
 
 def _set_dotted(d, key, value):
@@ -180,8 +181,10 @@ def load_spec(path, binary=None):
     train = spec.get("train", {})
     if not isinstance(train, dict):
         raise SpecError(f"{path}: [train] must be a table of train settings")
+    checked = {}
     for k, v in _flatten(train).items():
-        _check_train_key(k, v, schema, f"{path} [train]")
+        _set_dotted(checked, k, _check_train_key(k, v, schema, f"{path} [train]"))
+    train = checked
     grid = spec.get("grid", {})
     if not isinstance(grid, dict):
         raise SpecError(f"{path}: [grid] must be a table of 'setting' = [values]")
@@ -189,8 +192,7 @@ def load_spec(path, binary=None):
     for k, vs in _flatten(grid).items():
         if not isinstance(vs, list) or not vs:
             raise SpecError(f"{path} [grid]: '{k}' must be a non-empty list of values")
-        for v in vs:
-            _check_train_key(k, v, schema, f"{path} [grid]")
+        vs = [_check_train_key(k, v, schema, f"{path} [grid]") for v in vs]
         if k in _flatten(train):
             raise SpecError(f"{path}: '{k}' is both in [train] and in [grid]")
         axes.append((k, vs))
