@@ -468,11 +468,14 @@ def _tune_trial(config, trials):
 
 
 def trial_state(t):
-    """not started, running, stopped (unfinished, not running), finished or failed."""
+    """not started, running, stopped (unfinished, not running), finished or failed; a trial that
+    another node of a cluster runs shows as "running on HOST" (its process is not visible here)."""
     run_dir = pathlib.Path(t["run_dir"])
     if is_finished(run_dir, t["steps"]):
         return "finished"
     st = _read_json(run_dir / STATE_FILE) or {}
+    if st.get("state") == "running" and st.get("host") not in (None, os.uname().nodename):
+        return f"running on {st['host']}"  # another node of a cluster: not checked from here
     if st.get("state") == "running" and _alive(st.get("pid"), run_dir):
         return "running"
     if st.get("state") == "failed":
