@@ -173,7 +173,8 @@ def test_report_writes_the_seeds_table_curves_and_table1_of_each_trial(two_by_tw
         f"{c}-paper-s{s}.svg" for c in ("lb", "mf") for s in (0, 1))
 
 
-def test_a_killed_sweep_resumes_to_where_an_uninterrupted_trial_ends(tmp_path, two_by_two):
+@pytest.mark.parametrize("how", ["sigkill-everything", "ctrl-c"])
+def test_a_killed_sweep_resumes_to_where_an_uninterrupted_trial_ends(tmp_path, two_by_two, how):
     ref_tmp, _, _ = two_by_two
     reference = ref_tmp / "runs" / "sweep-grid" / "lb-paper-s0"
     p = spec(tmp_path, "kill", controllers=("lb",), seeds=(0,))
@@ -181,10 +182,15 @@ def test_a_killed_sweep_resumes_to_where_an_uninterrupted_trial_ends(tmp_path, t
     driver = subprocess.Popen([sys.executable, str(SWEEP), "run", str(p), "--bin", BIN], cwd=REPO,
                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
     try:
-        # Kill the whole sweep (driver and the Ray it started) once the trial has its first checkpoint.
+        # Once the trial has its first checkpoint: SIGKILL to the driver and the Ray it started, or
+        # SIGINT to the driver (Ctrl-C: Tune stops the trial).
         wait_for_checkpoint(run, driver)
-        os.killpg(driver.pid, signal.SIGKILL)
-        driver.wait()
+        if how == "ctrl-c":
+            driver.send_signal(signal.SIGINT)
+            assert driver.wait(timeout=600) == 1   # unfinished trials: not a success
+        else:
+            os.killpg(driver.pid, signal.SIGKILL)
+            driver.wait()
         # The trial's gustpilot train does not outlive its sweep: it checkpoints and exits.
         deadline = time.monotonic() + 300
         while train_pids(run) and time.monotonic() < deadline:
@@ -197,6 +203,9 @@ def test_a_killed_sweep_resumes_to_where_an_uninterrupted_trial_ends(tmp_path, t
             os.kill(pid, signal.SIGKILL)
     step = json.loads((run / "checkpoint.json").read_text())["step"]
     assert CHECKPOINT_EVERY <= step < STEPS, f"the kill did not land mid-run (checkpoint at {step})"
+    # Either way train got one SIGTERM: a checkpoint at its next episode end, then a clean exit.
+    log = (run / "train.log").read_text()
+    assert "stopping on request: writing a checkpoint" in log and "stopped: continue with --resume" in log, log
     st = sweep("status", p)
     assert " stopped " in st.stdout, st.stdout
 
@@ -208,7 +217,7 @@ def test_a_killed_sweep_resumes_to_where_an_uninterrupted_trial_ends(tmp_path, t
         assert resumed[f] == full[f], f"{f} differs from the uninterrupted trial's"
 
 
-def test_a_trial_killed_outright_fails_alone_and_resumes_to_where_an_uninterrupted_trial_ends(tmp_path, two_by_two):
+def test_a_trial_killed_outright_is_reported_failed_and_resumes_to_where_an_uninterrupted_trial_ends(tmp_path, two_by_two):
     ref_tmp, _, _ = two_by_two
     reference = ref_tmp / "runs" / "sweep-grid" / "mf-paper-s1"
     p = spec(tmp_path, "killtrial", controllers=("mf",), seeds=(1,))
