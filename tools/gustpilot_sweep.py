@@ -371,15 +371,18 @@ def pdeathsig(sig):
 pdeathsig(signal.SIGTERM)
 if os.getppid() != int(sys.argv[1]):
     sys.exit(143)  # the trial is already gone
-sent = []
+asked, sent, child = [], [], None
 def forward(sig, frame):
-    if not sent and child is not None:
+    asked.append(sig)
+    if child is not None and not sent:
         sent.append(sig)
         child.send_signal(signal.SIGTERM)
-child = None
 signal.signal(signal.SIGTERM, forward)
 signal.signal(signal.SIGINT, forward)
 child = subprocess.Popen(sys.argv[2:], preexec_fn=lambda: pdeathsig(signal.SIGTERM))
+if asked and not sent:  # asked to stop while train was starting
+    sent.append(asked[0])
+    child.send_signal(signal.SIGTERM)
 rc = child.wait()
 sys.exit(rc if rc >= 0 else 128 - rc)
 """
