@@ -30,7 +30,7 @@ import tomllib
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 TOOLS = ROOT / "tools"
 CONTROLLERS = ("lb", "mf")
-SCENARIO_NAMES = ("paper", "field-only", "calm")
+SCENARIO_NAMES = ("lee-gust", "paper-literal", "paper")
 TOP_KEYS = {"name", "root", "controllers", "scenarios", "seeds", "steps", "threads", "binary",
             "max_concurrent", "poll_s", "train", "grid", "report"}
 REPORT_KEYS = {"episodes", "scenario", "threads", "budgets", "window"}
@@ -150,7 +150,7 @@ def load_spec(path, binary=None):
     for c in controllers:
         if c not in CONTROLLERS:
             raise SpecError(f"{path}: unknown controller '{c}' (train knows: {', '.join(CONTROLLERS)})")
-    scenarios = _list_of(spec, "scenarios", str, ["paper"])
+    scenarios = _list_of(spec, "scenarios", str, ["lee-gust"])
     resolved = []
     for s in scenarios:
         if s in SCENARIO_NAMES:

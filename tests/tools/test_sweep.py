@@ -4,6 +4,7 @@ ends where an uninterrupted trial ends, a failing trial that leaves the others a
 Needs a gustpilot built with the train feature ($GUSTPILOT_BIN; tools/pytest.sh builds it)."""
 
 import json
+import re
 import os
 import pathlib
 import signal
@@ -110,7 +111,7 @@ def two_by_two(tmp_path_factory, train_binary):
 def test_a_2x2_sweep_runs_every_trial_to_its_budget_and_reports_its_metrics_to_tune(two_by_two):
     tmp, p, r = two_by_two
     root = tmp / "runs" / "sweep-grid"
-    names = sorted(f"{c}-paper-s{s}" for c in ("lb", "mf") for s in (0, 1))
+    names = sorted(f"{c}-lee-gust-s{s}" for c in ("lb", "mf") for s in (0, 1))
     for n in names:
         run = root / n
         ckpt = json.loads((run / "checkpoint.json").read_text())
@@ -165,20 +166,20 @@ def test_report_writes_the_seeds_table_curves_and_table1_of_each_trial(two_by_tw
         assert g["seeds"] == [0, 1]
         assert g["success_rate_pct"]["mean"] == pytest.approx(sum(rows) / 2)
         assert g["success_rate_pct"]["sd"] == pytest.approx(abs(rows[0] - rows[1]) / 2 ** 0.5)
-    assert {(b["group"], b["budget"]) for b in out["at_budget"]} >= {("lb-paper", STEPS), ("mf-paper", STEPS)}
+    assert {(b["group"], b["budget"]) for b in out["at_budget"]} >= {("lb-lee-gust", STEPS), ("mf-lee-gust", STEPS)}
     md = (root / "report" / "seeds.md").read_text()
-    assert "| lb-paper | 2 |" in md and "| mf-paper-s1 | finished | " in md
+    assert "| lb-lee-gust | 2 |" in md and "| mf-lee-gust-s1 | finished | " in md
     assert (root / "report" / "curves.svg").read_text().startswith("<svg")
     assert sorted(f.name for f in (root / "report" / "trials").iterdir()) == sorted(
-        f"{c}-paper-s{s}.svg" for c in ("lb", "mf") for s in (0, 1))
+        f"{c}-lee-gust-s{s}.svg" for c in ("lb", "mf") for s in (0, 1))
 
 
 @pytest.mark.parametrize("how", ["sigkill-everything", "ctrl-c"])
 def test_a_killed_sweep_resumes_to_where_an_uninterrupted_trial_ends(tmp_path, two_by_two, how):
     ref_tmp, _, _ = two_by_two
-    reference = ref_tmp / "runs" / "sweep-grid" / "lb-paper-s0"
+    reference = ref_tmp / "runs" / "sweep-grid" / "lb-lee-gust-s0"
     p = spec(tmp_path, "kill", controllers=("lb",), seeds=(0,))
-    run = tmp_path / "runs" / "sweep-kill" / "lb-paper-s0"
+    run = tmp_path / "runs" / "sweep-kill" / "lb-lee-gust-s0"
     driver = subprocess.Popen([sys.executable, str(SWEEP), "run", str(p), "--bin", BIN], cwd=REPO,
                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
     try:
@@ -219,9 +220,9 @@ def test_a_killed_sweep_resumes_to_where_an_uninterrupted_trial_ends(tmp_path, t
 
 def test_a_trial_killed_outright_is_reported_failed_and_resumes_to_where_an_uninterrupted_trial_ends(tmp_path, two_by_two):
     ref_tmp, _, _ = two_by_two
-    reference = ref_tmp / "runs" / "sweep-grid" / "mf-paper-s1"
+    reference = ref_tmp / "runs" / "sweep-grid" / "mf-lee-gust-s1"
     p = spec(tmp_path, "killtrial", controllers=("mf",), seeds=(1,))
-    run = tmp_path / "runs" / "sweep-killtrial" / "mf-paper-s1"
+    run = tmp_path / "runs" / "sweep-killtrial" / "mf-lee-gust-s1"
     driver = subprocess.Popen([sys.executable, str(SWEEP), "run", str(p), "--bin", BIN], cwd=REPO,
                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
     try:
@@ -234,11 +235,11 @@ def test_a_trial_killed_outright_is_reported_failed_and_resumes_to_where_an_unin
         if driver.poll() is None:
             os.killpg(driver.pid, signal.SIGKILL)
     assert driver.returncode == 1, out + err
-    assert "trial mf-paper-s1 FAILED" in err and "run " in err and "--resume" in err, err
+    assert "trial mf-lee-gust-s1 FAILED" in err and "run " in err and "--resume" in err, err
     step = json.loads((run / "checkpoint.json").read_text())["step"]
     assert CHECKPOINT_EVERY <= step < STEPS, f"the kill did not land mid-run (checkpoint at {step})"
     st = sweep("status", p)
-    assert "mf-paper-s1  failed" in st.stdout, st.stdout
+    assert re.search(r"mf-lee-gust-s1 +failed", st.stdout), st.stdout
 
     r = sweep("run", p, "--resume")
     assert r.returncode == 0, r.stdout + r.stderr
@@ -251,16 +252,17 @@ def test_a_failing_trial_is_reported_with_its_log_and_the_others_finish(tmp_path
     broken = tmp_path / "scenario.broken.toml"
     broken.write_text("[task]\nno_such_setting = 1\n")
     p = spec(tmp_path, "fail", controllers=("mf",), seeds=(0,),
-             extra=f'scenarios = ["calm", "{broken}"]\n')
+             extra=f'scenarios = ["paper-literal", "{broken}"]\n')
     r = sweep("run", p)
     assert r.returncode == 1
     assert "trial mf-broken-s0 FAILED" in r.stderr and "train.log" in r.stderr, r.stderr
-    good = tmp_path / "runs" / "sweep-fail" / "mf-calm-s0"
+    good = tmp_path / "runs" / "sweep-fail" / "mf-paper-literal-s0"
     assert json.loads((good / "checkpoint.json").read_text())["step"] >= STEPS
     state = json.loads((tmp_path / "runs" / "sweep-fail" / "mf-broken-s0" / "sweep-trial.json").read_text())
     assert state["state"] == "failed" and state["returncode"] != 0
     st = sweep("status", p)
-    assert "mf-broken-s0  failed" in st.stdout and "mf-calm-s0    finished" in st.stdout, st.stdout
+    assert re.search(r"mf-broken-s0 +failed", st.stdout), st.stdout
+    assert re.search(r"mf-paper-literal-s0 +finished", st.stdout), st.stdout
 
 
 @pytest.mark.parametrize("text,message", [
@@ -295,7 +297,7 @@ def test_a_missing_binary_is_refused(tmp_path):
 
 
 def test_the_example_specs_load(tmp_path):
-    for name, trials in (("sweep.example.toml", 8), ("sweep.paper.toml", 6)):
+    for name, trials in (("sweep.example.toml", 8), ("sweep.paper.toml", 12)):
         r = subprocess.run([sys.executable, str(SWEEP), "status", str(REPO / "config" / name)], capture_output=True,
                            text=True, cwd=tmp_path)
         assert r.returncode == 0, r.stderr
