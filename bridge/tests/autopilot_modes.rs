@@ -408,8 +408,8 @@ fn items_reached(out: &[Out], seq: u16) -> usize {
         .count()
 }
 
-#[test]
-fn a_mission_ending_in_nav_land_lands_disarms_and_reports_the_item_once() {
+/// Armed, taken off (8 s), with the mission [waypoint 6 m north at 3 m, NAV_LAND there] uploaded.
+fn airborne_with_a_mission_ending_in_land() -> Autopilot {
     let mut ap = new_ap();
     let arm = [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0];
     command(&mut ap, MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, arm);
@@ -420,6 +420,12 @@ fn a_mission_ending_in_nav_land_lands_disarms_and_reports_the_item_once() {
         mission_item(&ap, 1, MavCmd::MAV_CMD_NAV_LAND, [6.0, 0.0, 0.0]),
     ];
     upload_mission(&mut ap, &items);
+    ap
+}
+
+#[test]
+fn a_mission_ending_in_nav_land_lands_disarms_and_reports_the_item_once() {
+    let mut ap = airborne_with_a_mission_ending_in_land();
     let (r, _) = command(
         &mut ap,
         MavCmd::MAV_CMD_DO_SET_MODE,
@@ -1027,16 +1033,7 @@ fn rc_override_flies_posctl() {
 
 #[test]
 fn after_a_mission_landing_the_vehicle_is_on_the_ground_and_a_plain_disarm_is_accepted() {
-    let mut ap = new_ap();
-    let arm = [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0];
-    command(&mut ap, MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, arm);
-    command(&mut ap, MavCmd::MAV_CMD_NAV_TAKEOFF, [0.0; 7]);
-    run(&mut ap, 8.0);
-    let items = [
-        mission_item(&ap, 0, MavCmd::MAV_CMD_NAV_WAYPOINT, [6.0, 0.0, -3.0]),
-        mission_item(&ap, 1, MavCmd::MAV_CMD_NAV_LAND, [6.0, 0.0, 0.0]),
-    ];
-    upload_mission(&mut ap, &items);
+    let mut ap = airborne_with_a_mission_ending_in_land();
     command(
         &mut ap,
         MavCmd::MAV_CMD_DO_SET_MODE,
