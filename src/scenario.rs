@@ -412,6 +412,23 @@ mod tests {
     }
 
     #[test]
+    fn the_lee_gust_training_area_file_changes_only_the_evaluation_episodes() {
+        let s = Scenario::load(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/config/scenario.lee-gust-training-area.toml"
+        ))
+        .unwrap();
+        let lee = Scenario::lee_gust();
+        assert_eq!(s.task.evaluation_area, lee.task.training_area);
+        assert_eq!(s.task.eval_max_steps, lee.task.train_max_steps);
+        assert_eq!(s.task.eval_d_reached_m, 3.0);
+        let mut same = s.clone();
+        same.name = lee.name.clone();
+        same.task = lee.task;
+        assert_eq!(same, lee);
+    }
+
+    #[test]
     fn the_calm_twin_has_no_wind_and_the_same_rest() {
         let lee = Scenario::lee_gust();
         let calm = lee.calm_twin();
