@@ -699,16 +699,13 @@ def cmd_report(args):
                 window = rep.get("window", 4 * every)
                 vals[t["seed"]] = st.at_budget(curves_group[g][t["seed"]], checkpoint_step(t["run_dir"]), b,
                                                eval_every=every, window=window)
-            have = [v for v in vals.values() if v is not None]
-            if not have:
+            row = st.budget_row(vals, all_seeds)
+            if row is None:
                 continue
-            mean = statistics.fmean(have)
-            sd = statistics.stdev(have) if len(have) > 1 else None
-            cells = ["-" if vals.get(s) is None else f"{vals[s]:.1f}%" for s in all_seeds]
-            lines.append(f"| {g} | {b:,} | " + " | ".join(cells) + f" | {mean:.1f}%" + ("" if sd is None else f" +- {sd:.1f}")
-                         + f" (n={len(have)}) |")
+            cells, agg, (mean, sd, n) = row
+            lines.append(f"| {g} | {b:,} | " + " | ".join(cells) + f" | {agg} |")
             at_budgets.append({"group": g, "budget": b, "per_seed": {str(s): v for s, v in vals.items()},
-                               "mean": mean, "sd": sd, "seeds": len(have)})
+                               "mean": mean, "sd": sd, "seeds": n})
     st.curves_svg(curves_group, str(out / "curves.svg"), xmax=steps,
                   title=f"Sweep {sweep['name']}: periodic evaluation success per group, a line per seed")
     (out / "trials").mkdir(exist_ok=True)

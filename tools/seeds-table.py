@@ -123,6 +123,19 @@ def at_budget(evals, steps, budget, eval_every=EVAL_EVERY, window=WINDOW):
     return 100.0 * statistics.fmean(vals) if vals else None
 
 
+
+def budget_row(vals, all_seeds):
+    """One matched-budget row from {seed: success % or None}: the per-seed cells, the
+    "mean% +- sd (n=k)" aggregate and (mean, sd, k); None when no seed has a value."""
+    have = [v for v in vals.values() if v is not None]
+    if not have:
+        return None
+    mean = statistics.fmean(have)
+    sd = statistics.stdev(have) if len(have) > 1 else None
+    cells = ["-" if vals.get(s) is None else f"{vals[s]:.1f}%" for s in all_seeds]
+    agg = f"{mean:.1f}%" + ("" if sd is None else f" +- {sd:.1f}") + f" (n={len(have)})"
+    return cells, agg, (mean, sd, len(have))
+
 def budget_table(curves):
     """Markdown lines and JSON rows of success at matched budgets, per controller."""
     all_seeds = sorted({s for c in curves for s in curves[c]})
@@ -144,16 +157,13 @@ def budget_table(curves):
     for c, by_seed in curves.items():
         for b in BUDGETS:
             vals = {s: at_budget(ev, steps_seen(c, s), b) for s, ev in by_seed.items()}
-            have = [v for v in vals.values() if v is not None]
-            if not have:
+            row = budget_row(vals, all_seeds)
+            if row is None:
                 continue
-            mean = statistics.fmean(have)
-            sd = statistics.stdev(have) if len(have) > 1 else None
-            cells = ["-" if vals.get(s) is None else f"{vals[s]:.1f}%" for s in all_seeds]
-            agg = f"{mean:.1f}%" + ("" if sd is None else f" +- {sd:.1f}") + f" (n={len(have)})"
+            cells, agg, (mean, sd, n) = row
             lines.append(f"| {c} | {b:,} | " + " | ".join(cells) + f" | {agg} |")
             rows.append({"controller": c, "budget": b, "per_seed": {str(s): v for s, v in vals.items()},
-                         "mean": mean, "sd": sd, "seeds": len(have)})
+                         "mean": mean, "sd": sd, "seeds": n})
     return lines, rows
 
 
