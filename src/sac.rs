@@ -148,21 +148,50 @@ pub fn uniform_index(rng: &mut ChaCha8Rng, n: usize) -> usize {
     ((u128::from(rng.next_u64()) * n as u128) >> 64) as usize
 }
 
-fn mlp(p: &nn::Path, input: i64, hidden: &[i64]) -> nn::Sequential {
-    let mut s = nn::seq();
-    let mut d = input;
-    for (i, &h) in hidden.iter().enumerate() {
-        s = s
-            .add(nn::linear(p / format!("l{i}"), d, h, Default::default()))
-            .add_fn(|x| x.leaky_relu());
-        d = h;
+/// Hidden layers, each followed by a Leaky ReLU (slope 0.01), as plain linear layers so that the
+/// fused update can reach their weights.
+struct Mlp {
+    layers: Vec<nn::Linear>,
+}
+
+impl Mlp {
+    fn new(p: &nn::Path, input: i64, hidden: &[i64]) -> Self {
+        let mut layers = Vec::with_capacity(hidden.len());
+        let mut d = input;
+        for (i, &h) in hidden.iter().enumerate() {
+            layers.push(nn::linear(p / format!("l{i}"), d, h, Default::default()));
+            d = h;
+        }
+        Self { layers }
     }
-    s
+
+    fn forward(&self, x: &Tensor) -> Tensor {
+        let mut h = x.shallow_clone();
+        for l in &self.layers {
+            h = l.forward(&h).leaky_relu();
+        }
+        h
+    }
+}
+
+/// A weight as the graph sees it: itself, or (where only the input's gradient may flow) detached.
+fn weight(t: &Tensor, detach: bool) -> Tensor {
+    if detach {
+        t.detach()
+    } else {
+        t.shallow_clone()
+    }
+}
+
+/// `x W^T + b` with the layer's weights, detached or not.
+fn linear_with(x: &Tensor, l: &nn::Linear, detach: bool) -> Tensor {
+    let b = l.bs.as_ref().map(|b| weight(b, detach));
+    x.linear(&weight(&l.ws, detach), b.as_ref())
 }
 
 /// The tanh-squashed Gaussian policy.
 pub struct Actor {
-    trunk: nn::Sequential,
+    trunk: Mlp,
     mean: nn::Linear,
     log_std: nn::Linear,
     low: Tensor,
@@ -202,7 +231,7 @@ impl Actor {
         let low_t = Tensor::from_slice(low);
         let high_t = Tensor::from_slice(high);
         Self {
-            trunk: mlp(&(p / "actor"), obs, hidden),
+            trunk: Mlp::new(&(p / "actor"), obs, hidden),
             mean: nn::linear(p / "actor" / "mean", last, act, Default::default()),
             log_std: nn::linear(p / "actor" / "log_std", last, act, Default::default()),
             scale: (&high_t - &low_t) * 0.5,
@@ -245,6 +274,31 @@ impl Actor {
             .forward(&h)
             .clamp(self.log_std_range.0, self.log_std_range.1);
         (mean, log_std)
+    }
+
+    /// [`Actor::dist`] with the mean and log-std heads as one matrix product.
+    fn dist_fused(&self, s: &Tensor) -> (Tensor, Tensor) {
+        let h = self.trunk.forward(s);
+        let ws = Tensor::cat(&[&self.mean.ws, &self.log_std.ws], 0);
+        let bs = match (&self.mean.bs, &self.log_std.bs) {
+            (Some(m), Some(l)) => Some(Tensor::cat(&[m, l], 0)),
+            _ => None,
+        };
+        let out = h.linear(&ws, bs.as_ref());
+        let act = self.mean.ws.size()[0];
+        let mean = out.narrow(1, 0, act);
+        let log_std = out
+            .narrow(1, act, act)
+            .clamp(self.log_std_range.0, self.log_std_range.1);
+        (mean, log_std)
+    }
+
+    /// [`Actor::sample_with`] through [`Actor::dist_fused`].
+    fn sample_fused(&self, s: &Tensor, noise: &Tensor) -> (Tensor, Tensor, Tensor, Tensor) {
+        let (mean, log_std) = self.dist_fused(s);
+        let u = &mean + log_std.exp() * noise;
+        let logp = squashed_log_prob(&u, &mean, &log_std, self.logp_offset());
+        (self.scale_action(&u.tanh()), logp, mean, log_std)
     }
 
     /// From [-1, 1] to the action bounds.
@@ -689,7 +743,8 @@ pub struct Losses {
 pub struct Net {
     /// Its variables.
     pub vs: nn::VarStore,
-    net: nn::Sequential,
+    trunk: Mlp,
+    out: nn::Linear,
 }
 
 impl Net {
@@ -697,12 +752,35 @@ impl Net {
         let vs = nn::VarStore::new(Device::Cpu);
         let p = vs.root();
         let last = *hidden.last().unwrap_or(&input);
-        let net = mlp(&p, input, hidden).add(nn::linear(&p / "out", last, 1, Default::default()));
-        Self { vs, net }
+        let trunk = Mlp::new(&p, input, hidden);
+        let out = nn::linear(&p / "out", last, 1, Default::default());
+        Self { vs, trunk, out }
     }
 
     fn forward(&self, x: &Tensor) -> Tensor {
-        self.net.forward(x)
+        self.out.forward(&self.trunk.forward(x))
+    }
+
+    /// For a network of `[s, a]`: `s W_s^T`, the state's share of the first layer (no bias), which
+    /// Q(s, a) and Q(s, a~pi) have in common.
+    fn state_share(&self, s: &Tensor) -> Tensor {
+        let w = &self.trunk.layers[0].ws;
+        s.linear::<Tensor>(&w.narrow(1, 0, s.size()[1]), None)
+    }
+
+    /// The network of `[s, a]` from its state share `xs` ([`Net::state_share`]) and `a`; with
+    /// `detach`, the weights are constants (the gradient reaches `a` only).
+    fn of_share(&self, xs: &Tensor, a: &Tensor, detach: bool) -> Tensor {
+        let first = &self.trunk.layers[0];
+        let in_dim = first.ws.size()[1];
+        let act = a.size()[1];
+        let wa = weight(&first.ws.narrow(1, in_dim - act, act), detach);
+        let b = first.bs.as_ref().map(|b| weight(b, detach));
+        let mut h = (xs + a.linear(&wa, b.as_ref())).leaky_relu();
+        for l in &self.trunk.layers[1..] {
+            h = linear_with(&h, l, detach).leaky_relu();
+        }
+        linear_with(&h, &self.out, detach)
     }
 
     fn copy_from(&mut self, other: &Net) -> Result<(), tch::TchError> {
@@ -735,6 +813,15 @@ enum Critic {
         opt_alpha: Adam,
         target_entropy: f64,
     },
+}
+
+/// How an update computes its losses and gradients: the same mathematics either way.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum UpdateForm {
+    /// Shared products, one backward pass ([`Sac::fused_graph`]): what training uses.
+    Fused,
+    /// Each loss on its own, one backward pass each ([`Sac::reference_graph`]).
+    Reference,
 }
 
 /// The loss tensors of one update, before any step.
@@ -884,8 +971,11 @@ impl Sac {
         }
     }
 
-    /// Every loss of an update on `b`, each with the parameters as they are now.
-    fn graph(&self, b: &Batch, noise: &Noise) -> Graph {
+    /// Every loss of an update on `b`, each with the parameters as they are now, in the
+    /// straightforward form (each network on its own input, the policy's two heads apart). Kept as
+    /// the reference that [`Sac::fused_graph`] is tested against (`tests` and the `sac_update`
+    /// benchmark).
+    fn reference_graph(&self, b: &Batch, noise: &Noise) -> Graph {
         let alpha = self.alpha();
         // J_Q = E[0.5 (Q(s, a) - (r + gamma (1 - terminated) next_value(s')))^2], for Q1 and Q2.
         let y = tch::no_grad(|| {
@@ -908,11 +998,79 @@ impl Sac {
             * self.cfg.policy_reg;
         let pi = (&logp * alpha - &min_q).mean(Kind::Float) + reg;
         let log_pi = logp.mean(Kind::Float).double_value(&[]);
-        let (v, alpha_loss) = match &self.critic {
+        let (v, alpha_loss) = self.temperature_or_value_loss(b, &min_q, &logp, alpha);
+        Graph {
+            pi,
+            q,
+            v,
+            alpha: alpha_loss,
+            alpha_value: alpha,
+            log_pi,
+        }
+    }
+
+    /// The losses of [`Sac::reference_graph`], computed with less work and built so that one
+    /// backward pass of their sum gives every network its own loss's gradient:
+    /// - the state's share `s W_s^T` of each Q network's first layer is computed once and serves
+    ///   Q(s, a) and Q(s, a~pi);
+    /// - Q(s, a~pi) in J_pi and the V target sees the Q weights as constants (detached), so J_pi's
+    ///   gradient reaches the policy only, through the action, as `run_backward` on the policy's
+    ///   parameters gives it in the reference form (which also skips the Q weights);
+    /// - the policy's mean and log-std heads are one matrix product.
+    ///
+    /// The same mathematics: the losses and gradients equal the reference's to float rounding
+    /// (`fused_update_matches_the_reference`).
+    fn fused_graph(&self, b: &Batch, noise: &Noise) -> Graph {
+        let alpha = self.alpha();
+        // J_Q = E[0.5 (Q(s, a) - (r + gamma (1 - terminated) next_value(s')))^2], for Q1 and Q2.
+        let y = tch::no_grad(|| {
+            &b.r + (1.0 - &b.terminated) * self.cfg.gamma * self.next_value(b, noise, alpha)
+        });
+        let xs = [self.q[0].state_share(&b.s), self.q[1].state_share(&b.s)];
+        let a_data = self.critic_action(&b.a);
+        let q_loss = |i: usize| {
+            (self.q[i].of_share(&xs[i], &a_data, false) - &y)
+                .pow_tensor_scalar(2)
+                .mean(Kind::Float)
+                * 0.5
+        };
+        let q = [q_loss(0), q_loss(1)];
+        // J_pi = E[alpha log pi(a|s) - min_i Q_i(s, a)], a reparameterised, plus the reference
+        // code's mean and log-std regularisation; the Q networks as constants.
+        let (a, logp, mean, log_std) = self.actor.sample_fused(&b.s, &noise.pi);
+        let a_pi = self.critic_action(&a);
+        let q_pi = |i: usize| self.q[i].of_share(&xs[i].detach(), &a_pi, true);
+        let min_q = q_pi(0).minimum(&q_pi(1));
+        let logp = logp.unsqueeze(1);
+        let reg = (mean.pow_tensor_scalar(2).mean(Kind::Float)
+            + log_std.pow_tensor_scalar(2).mean(Kind::Float))
+            * self.cfg.policy_reg;
+        let pi = (&logp * alpha - &min_q).mean(Kind::Float) + reg;
+        let log_pi = logp.mean(Kind::Float).double_value(&[]);
+        let (v, alpha_loss) = self.temperature_or_value_loss(b, &min_q, &logp, alpha);
+        Graph {
+            pi,
+            q,
+            v,
+            alpha: alpha_loss,
+            alpha_value: alpha,
+            log_pi,
+        }
+    }
+
+    /// J_V (original) or J_alpha (v2) from the batch's fresh actions: the same in both forms.
+    fn temperature_or_value_loss(
+        &self,
+        b: &Batch,
+        min_q: &Tensor,
+        logp: &Tensor,
+        alpha: f64,
+    ) -> (Option<Tensor>, Option<Tensor>) {
+        match &self.critic {
             // J_V = E[0.5 (V(s) - (min_i Q_i(s, a~pi) - alpha log pi(a|s)))^2], the target
             // without gradient (the same fresh action as J_pi, as the reference code does).
             Critic::Original { v, .. } => {
-                let target = (&min_q - &logp * alpha).detach();
+                let target = (min_q - logp * alpha).detach();
                 let j = (v.forward(&b.s) - target)
                     .pow_tensor_scalar(2)
                     .mean(Kind::Float)
@@ -931,14 +1089,6 @@ impl Sac {
                 let j = -(log_alpha * (squashed + *target_entropy)).mean(Kind::Float);
                 (None, Some(j))
             }
-        };
-        Graph {
-            pi,
-            q,
-            v,
-            alpha: alpha_loss,
-            alpha_value: alpha,
-            log_pi,
         }
     }
 
@@ -955,9 +1105,69 @@ impl Sac {
         }
     }
 
+    /// The graph of `form`.
+    fn graph(&self, b: &Batch, noise: &Noise, form: UpdateForm) -> Graph {
+        match form {
+            UpdateForm::Fused => self.fused_graph(b, noise),
+            UpdateForm::Reference => self.reference_graph(b, noise),
+        }
+    }
+
+    /// Each optimiser's gradients (in its parameters' order, [`Sac::optimizers`]' order): one
+    /// backward pass of the losses' sum (fused), or one per loss (reference).
+    fn gradients_of(&self, g: &Graph, form: UpdateForm) -> Vec<Vec<Tensor>> {
+        let params: Vec<Vec<Tensor>> = self.optimizers().iter().map(|(_, o)| o.tensors()).collect();
+        let last = g.v.as_ref().or(g.alpha.as_ref());
+        match form {
+            UpdateForm::Fused => {
+                let mut total = &g.pi + &g.q[0] + &g.q[1];
+                if let Some(j) = last {
+                    total += j;
+                }
+                let all: Vec<&Tensor> = params.iter().flatten().collect();
+                let mut grads = Tensor::run_backward(&[&total], &all, false, false).into_iter();
+                params
+                    .iter()
+                    .map(|p| grads.by_ref().take(p.len()).collect())
+                    .collect()
+            }
+            UpdateForm::Reference => {
+                let losses = [Some(&g.pi), Some(&g.q[0]), Some(&g.q[1]), last];
+                losses
+                    .iter()
+                    .zip(&params)
+                    .map(|(j, p)| match j {
+                        Some(j) => Tensor::run_backward(&[*j], p, false, false),
+                        None => p.iter().map(|_| Tensor::new()).collect(),
+                    })
+                    .collect()
+            }
+        }
+    }
+
     /// The losses on `b` with `noise`, changing nothing.
     pub fn losses(&self, b: &Batch, noise: &Noise) -> Losses {
-        Self::values(&self.graph(b, noise))
+        Self::values(&self.fused_graph(b, noise))
+    }
+
+    /// The losses and every network's gradient (by `net/variable` name, as in checkpoints) of an
+    /// update on `b` with `noise` in `form`, changing nothing.
+    pub fn gradients(
+        &self,
+        b: &Batch,
+        noise: &Noise,
+        form: UpdateForm,
+    ) -> (Losses, Vec<(String, Tensor)>) {
+        let g = self.graph(b, noise, form);
+        let losses = Self::values(&g);
+        let grads = self.gradients_of(&g, form);
+        let mut named = Vec::new();
+        for ((net, opt), gs) in self.optimizers().iter().zip(grads) {
+            for ((name, _), t) in opt.params.iter().zip(gs) {
+                named.push((format!("{net}/{name}"), t));
+            }
+        }
+        (losses, named)
     }
 
     /// One update on `b`: every loss with the current parameters, one Adam step of every network,
@@ -971,27 +1181,29 @@ impl Sac {
 
     /// [`Sac::update`] with given noise.
     pub fn update_with(&mut self, b: &Batch, noise: &Noise) -> Losses {
-        let g = self.graph(b, noise);
+        self.update_in(b, noise, UpdateForm::Fused)
+    }
+
+    /// [`Sac::update_with`] in `form` (the benchmark compares the two).
+    pub fn update_in(&mut self, b: &Batch, noise: &Noise, form: UpdateForm) -> Losses {
+        let g = self.graph(b, noise, form);
         let out = Self::values(&g);
-        // J_pi's gradient with respect to the policy only: autograd then skips the Q networks'
-        // weight gradients on that path (about a tenth of the update's arithmetic).
-        let pi_grads = Tensor::run_backward(&[&g.pi], &self.opt_pi.tensors(), false, false);
-        for o in &mut self.opt_q {
-            o.zero_grad();
-        }
-        g.q[0].backward();
-        g.q[1].backward();
-        self.opt_pi.step_with(&pi_grads);
-        self.opt_q[0].step();
-        self.opt_q[1].step();
+        let grads = self.gradients_of(&g, form);
+        drop(g);
+        self.step(&grads);
+        out
+    }
+
+    /// Every optimiser's Adam step along `grads` ([`Sac::gradients_of`]), then the Polyak update of
+    /// the targets.
+    fn step(&mut self, grads: &[Vec<Tensor>]) {
+        self.opt_pi.step_with(&grads[0]);
+        self.opt_q[0].step_with(&grads[1]);
+        self.opt_q[1].step_with(&grads[2]);
         let tau = self.cfg.tau;
         match &mut self.critic {
             Critic::Original { v, v_target, opt_v } => {
-                opt_v.zero_grad();
-                if let Some(j) = &g.v {
-                    j.backward();
-                }
-                opt_v.step();
+                opt_v.step_with(&grads[3]);
                 v.polyak_into(v_target, tau);
             }
             Critic::V2 {
@@ -999,17 +1211,12 @@ impl Sac {
                 opt_alpha,
                 ..
             } => {
-                opt_alpha.zero_grad();
-                if let Some(j) = &g.alpha {
-                    j.backward();
-                }
-                opt_alpha.step();
+                opt_alpha.step_with(&grads[3]);
                 let [t0, t1] = &mut **q_target;
                 self.q[0].polyak_into(t0, tau);
                 self.q[1].polyak_into(t1, tau);
             }
         }
-        out
     }
 
     /// A stochastic action for one standardised state, noise from `rng`.
@@ -1439,6 +1646,92 @@ mod tests {
     #[test]
     fn v2_update_changes_every_network_lowers_its_losses_and_moves_alpha() {
         check_one_update(Variant::V2);
+    }
+
+    /// The fused update against the straightforward one on the same agent and inputs: every loss,
+    /// then every network's gradient, then the parameters after one step of each.
+    fn assert_fused_matches_reference(variant: Variant, unit_actions: bool) {
+        let cfg = SacConfig {
+            variant,
+            hidden: vec![32, 32],
+            lr: 1e-3,
+            unit_actions,
+            ..Default::default()
+        };
+        tch::manual_seed(11);
+        let mut fused = Sac::new(5, &[-0.5, 9.0], &[0.5, 14.0], cfg.clone()).unwrap();
+        let mut reference = Sac::new(5, &[-0.5, 9.0], &[0.5, 14.0], cfg).unwrap();
+        copy_all(&mut reference, &fused);
+        let mut rb = Replay::new(64, 5, 2);
+        for k in 0..64 {
+            let s: Vec<f32> = (0..5).map(|i| ((k * 7 + i) as f32 * 0.13).sin()).collect();
+            let a = [
+                ((k as f32) * 0.31).cos() * 0.4,
+                11.5 + ((k as f32) * 0.7).sin() * 2.0,
+            ];
+            let s2: Vec<f32> = s.iter().map(|x| x * 0.9).collect();
+            rb.push(&s, &a, (k as f32 * 0.1).sin() * 20.0, &s2, k % 10 == 0);
+        }
+        let idx: Vec<usize> = (0..64).collect();
+        let b = rb.batch(&idx, &Standardizer::identity(5));
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        let noise = Noise::draw(&mut rng, 64, 2, variant);
+        let close = |x: f64, y: f64| (x - y).abs() <= 1e-5 * (1.0 + x.abs().max(y.abs()));
+        let (lf, gf) = fused.gradients(&b, &noise, UpdateForm::Fused);
+        let (lr, gr) = reference.gradients(&b, &noise, UpdateForm::Reference);
+        for (name, x, y) in [
+            ("v", lf.v, lr.v),
+            ("q1", lf.q1, lr.q1),
+            ("q2", lf.q2, lr.q2),
+            ("pi", lf.pi, lr.pi),
+            ("alpha_loss", lf.alpha_loss, lr.alpha_loss),
+            ("alpha", lf.alpha, lr.alpha),
+            ("log_pi", lf.log_pi, lr.log_pi),
+        ] {
+            assert!(
+                close(x, y),
+                "{variant:?}: loss {name}: fused {x}, reference {y}"
+            );
+        }
+        assert_eq!(gf.len(), gr.len());
+        let mut nonzero = 0;
+        for ((nf, tf), (nr, tr)) in gf.iter().zip(&gr) {
+            assert_eq!(nf, nr);
+            assert!(tf.defined() && tr.defined(), "{nf}: no gradient");
+            let scale = tr.abs().max().double_value(&[]);
+            let diff = (tf - tr).abs().max().double_value(&[]);
+            assert!(
+                diff <= 1e-5 * (1.0 + scale),
+                "{variant:?}: gradient of {nf} differs by {diff} (its scale {scale})"
+            );
+            nonzero += usize::from(scale > 0.0);
+        }
+        assert!(
+            nonzero + 2 >= gf.len(),
+            "only {nonzero} of {} gradients non-zero",
+            gf.len()
+        );
+        fused.update_in(&b, &noise, UpdateForm::Fused);
+        reference.update_in(&b, &noise, UpdateForm::Reference);
+        for ((net, a), (_, r)) in fused.stores().iter().zip(reference.stores()) {
+            let rv = r.variables();
+            for (name, t) in a.variables() {
+                let diff = (&t - &rv[&name]).abs().max().double_value(&[]);
+                assert!(
+                    diff < 1e-5,
+                    "{variant:?}: {net}/{name} differs by {diff} after a step"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn fused_update_matches_the_reference() {
+        for variant in [Variant::Original, Variant::V2] {
+            for unit_actions in [true, false] {
+                assert_fused_matches_reference(variant, unit_actions);
+            }
+        }
     }
 
     #[test]
