@@ -1,18 +1,26 @@
 //! One full SAC update (original SAC: policy, Q1, Q2, V and the Polyak target; batch 256 with CER,
-//! 2 x 256 Leaky ReLU, Adam) at the paper's sizes, with 1 and 2 torch threads. Batches come from a
+//! 2 x 256 Leaky ReLU, Adam) at the paper's sizes, and of SAC v2, at one torch thread count; beside
+//! it, the same update in its reference form (`UpdateForm::Reference`, each loss on its own) and the
+//! floor: just the update's matrix products (`Sac::update_matmuls`) at their exact shapes and
+//! layouts, through libtorch's sgemm (`mm_out` into preallocated results). Batches come from a
 //! filled replay, standardised, as in training.
 //!
 //! `SAC_BENCH_THREADS=1 cargo bench --features train --bench sac_update` and the same with 2: one
 //! thread count per process (changing libtorch's OpenMP pool inside one process skewed the numbers
-//! that followed). Without the variable, 2.
+//! that followed). Without the variable, 2. `tools/bench/sac-update.sh` runs both and the PyTorch
+//! mirror and prints the ratios.
 
 use std::hint::black_box;
 use std::time::Duration;
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use gustpilot::sac::{Replay, Sac, SacConfig, Standardizer, Variant, uniform_index};
+use gustpilot::sac::{
+    MatMul, Noise, Operands, Replay, Sac, SacConfig, Standardizer, UpdateForm, Variant,
+    uniform_index,
+};
 use rand_chacha::ChaCha8Rng;
 use rand_core::SeedableRng;
+use tch::{Device, Kind, Tensor};
 
 fn filled(obs: usize, act: usize) -> Replay {
     let mut rb = Replay::new(20_000, obs, act);
@@ -28,6 +36,29 @@ fn filled(obs: usize, act: usize) -> Replay {
     rb
 }
 
+/// Operands and a result for each product, laid out as autograd has them.
+fn operands(list: &[MatMul]) -> Vec<(Tensor, Tensor, Tensor)> {
+    let o = (Kind::Float, Device::Cpu);
+    list.iter()
+        .map(|p| {
+            let (a, b) = match p.operands {
+                // x [m, k] times W^T, W stored [n, k].
+                Operands::Forward => (
+                    Tensor::randn([p.m, p.k], o),
+                    Tensor::randn([p.n, p.k], o).tr(),
+                ),
+                // g^T with g stored [k, m], times x [k, n].
+                Operands::WeightGrad => (
+                    Tensor::randn([p.k, p.m], o).tr(),
+                    Tensor::randn([p.k, p.n], o),
+                ),
+                Operands::InputGrad => (Tensor::randn([p.m, p.k], o), Tensor::randn([p.k, p.n], o)),
+            };
+            (a, b, Tensor::zeros([p.m, p.n], o))
+        })
+        .collect()
+}
+
 fn bench(c: &mut Criterion) {
     let threads: i32 = std::env::var("SAC_BENCH_THREADS")
         .ok()
@@ -40,26 +71,44 @@ fn bench(c: &mut Criterion) {
         let rb = filled(obs, act);
         let norm = Standardizer::identity(obs);
         for variant in [Variant::Original, Variant::V2] {
-            {
-                tch::manual_seed(0);
-                let cfg = SacConfig {
-                    variant,
-                    ..Default::default()
-                };
-                let low = vec![-1.0f32; act];
-                let high = vec![1.0f32; act];
-                let mut sac = Sac::new(obs, &low, &high, cfg.clone()).unwrap();
-                let mut rng = ChaCha8Rng::seed_from_u64(1);
-                let id = format!("{name}/{variant:?}/{threads}t").to_lowercase();
-                g.bench_function(id, |b| {
+            tch::manual_seed(0);
+            let cfg = SacConfig {
+                variant,
+                ..Default::default()
+            };
+            let low = vec![-1.0f32; act];
+            let high = vec![1.0f32; act];
+            let mut sac = Sac::new(obs, &low, &high, cfg.clone()).unwrap();
+            let mut rng = ChaCha8Rng::seed_from_u64(1);
+            let tag = format!("{name}/{variant:?}/{threads}t").to_lowercase();
+            for (form, label) in [
+                (UpdateForm::Fused, "update"),
+                (UpdateForm::Reference, "reference"),
+            ] {
+                g.bench_function(format!("{label}/{tag}"), |b| {
                     b.iter(|| {
                         let idx =
                             rb.sample_indices(cfg.batch, true, |n| uniform_index(&mut rng, n));
                         let batch = rb.batch(&idx, &norm);
-                        black_box(sac.update(&batch, &mut rng))
+                        let noise = Noise::draw(&mut rng, cfg.batch, act, variant);
+                        black_box(sac.update_in(&batch, &noise, form))
                     })
                 });
             }
+            let list = sac.update_matmuls(cfg.batch);
+            let gflop: f64 = list.iter().map(MatMul::flop).sum::<f64>() / 1e9;
+            eprintln!(
+                "sgemm_floor/{tag}: {} matrix products, {gflop:.3} GFLOP per update",
+                list.len()
+            );
+            let ops = operands(&list);
+            g.bench_function(format!("sgemm_floor/{tag}"), |b| {
+                b.iter(|| {
+                    for (a, m, out) in &ops {
+                        let _ = black_box(a.mm_out(out, m));
+                    }
+                })
+            });
         }
     }
     g.finish();

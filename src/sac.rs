@@ -328,15 +328,129 @@ impl Actor {
     }
 }
 
+/// The start and length of `t`'s elements, after checking that it is a contiguous f32 CPU tensor.
+fn f32_data(t: &Tensor) -> (*mut f32, usize) {
+    assert!(
+        t.kind() == Kind::Float && t.device() == Device::Cpu && t.is_contiguous(),
+        "a contiguous f32 CPU tensor"
+    );
+    (t.data_ptr().cast::<f32>(), t.numel())
+}
+
+/// The elements of `t`, a contiguous f32 CPU tensor, to read.
+///
+/// # Safety
+/// Nothing may write `t`'s storage while the slice lives (tensors share storage: no other handle
+/// or view of it may be written).
+unsafe fn f32s(t: &Tensor) -> &[f32] {
+    let (p, n) = f32_data(t);
+    if n == 0 {
+        return &[];
+    }
+    // SAFETY: a contiguous f32 tensor of n elements starts at p (checked); no writer (caller).
+    unsafe { std::slice::from_raw_parts(p, n) }
+}
+
+/// The elements of `t`, a contiguous f32 CPU tensor, to write.
+///
+/// # Safety
+/// Nothing else may read or write `t`'s storage while the slice lives (tensors share storage:
+/// this covers every other handle and view of it).
+unsafe fn f32s_mut(t: &mut Tensor) -> &mut [f32] {
+    let (p, n) = f32_data(t);
+    if n == 0 {
+        return &mut [];
+    }
+    // SAFETY: a contiguous f32 tensor of n elements starts at p (checked); exclusive (caller).
+    unsafe { std::slice::from_raw_parts_mut(p, n) }
+}
+
+/// A network's parameters, in name order, stored in one contiguous buffer: each variable's data is
+/// a view of `flat`, so that Adam and the Polyak average are a few operations on one buffer
+/// instead of a few per variable. The variables stay the same tensors (leaves of autograd, the
+/// layers' weights, what checkpoints name); only where their numbers live changes.
+pub struct Params {
+    named: Vec<(String, Tensor)>,
+    flat: Tensor,
+    /// (offset, number of elements, shape) of each variable in `flat`.
+    spans: Vec<(i64, i64, Vec<i64>)>,
+}
+
+impl Params {
+    /// Moves `vars` (sorted by name here) into one buffer; their values are unchanged.
+    pub fn adopt(mut vars: Vec<(String, Tensor)>) -> Self {
+        vars.sort_by(|a, b| a.0.cmp(&b.0));
+        let mut spans = Vec::with_capacity(vars.len());
+        let mut off = 0;
+        for (_, t) in &vars {
+            let n = t.numel() as i64;
+            spans.push((off, n, t.size()));
+            off += n;
+        }
+        let flat = Tensor::zeros([off], (Kind::Float, Device::Cpu));
+        tch::no_grad(|| {
+            for ((_, t), (o, n, shape)) in vars.iter_mut().zip(&spans) {
+                let view = flat.narrow(0, *o, *n).view(shape.as_slice());
+                view.shallow_clone().copy_(t);
+                t.set_data(&view);
+            }
+        });
+        Self {
+            named: vars,
+            flat,
+            spans,
+        }
+    }
+
+    /// Of a variable store.
+    fn of_store(vs: &nn::VarStore) -> Self {
+        Self::adopt(vs.variables().into_iter().collect())
+    }
+
+    /// The same parameters (shallow: the same tensors).
+    fn share(&self) -> Self {
+        Self {
+            named: self
+                .named
+                .iter()
+                .map(|(n, t)| (n.clone(), t.shallow_clone()))
+                .collect(),
+            flat: self.flat.shallow_clone(),
+            spans: self.spans.clone(),
+        }
+    }
+
+    /// A buffer of `flat`'s layout, viewed as variable `i`.
+    fn view(&self, buf: &Tensor, i: usize) -> Tensor {
+        let (o, n, shape) = &self.spans[i];
+        buf.narrow(0, *o, *n).view(shape.as_slice())
+    }
+
+    /// `target <- tau self + (1 - tau) target`, over the whole buffer (same layout).
+    fn polyak_into(&self, target: &mut Params, tau: f64) {
+        assert_eq!(
+            self.spans, target.spans,
+            "Polyak average of different networks"
+        );
+        let tau = tau as f32;
+        // SAFETY: two distinct buffers owned by two networks; no graph uses them during the step.
+        let (src, dst) = unsafe { (f32s(&self.flat), f32s_mut(&mut target.flat)) };
+        for (d, &s) in dst.iter_mut().zip(src.iter()) {
+            *d += tau * (s - *d);
+        }
+    }
+}
+
 /// Adam (Kingma and Ba; PyTorch's defaults: betas 0.9, 0.999, eps 1e-8) whose moments and step count
-/// are plain tensors, so a checkpoint holds them.
+/// are plain tensors, so a checkpoint holds them. The moments are buffers of the parameters'
+/// layout ([`Params`]): one step is six operations on the whole network.
 pub struct Adam {
     lr: f64,
     /// Steps taken.
     pub t: u64,
-    params: Vec<(String, Tensor)>,
-    m: Vec<Tensor>,
-    v: Vec<Tensor>,
+    params: Params,
+    m: Tensor,
+    v: Tensor,
 }
 
 impl Adam {
@@ -344,38 +458,24 @@ impl Adam {
     const BETA2: f64 = 0.999;
     const EPS: f64 = 1e-8;
 
-    /// Over the named parameters (taken in name order).
-    pub fn new(mut params: Vec<(String, Tensor)>, lr: f64) -> Self {
-        params.sort_by(|a, b| a.0.cmp(&b.0));
-        let zeros = |p: &[(String, Tensor)]| p.iter().map(|(_, t)| t.zeros_like()).collect();
+    /// Over the named parameters (taken in name order; moved into one buffer, [`Params::adopt`]).
+    pub fn new(params: Vec<(String, Tensor)>, lr: f64) -> Self {
+        Self::over(Params::adopt(params), lr)
+    }
+
+    /// Over parameters already in one buffer.
+    fn over(params: Params, lr: f64) -> Self {
         Self {
             lr,
             t: 0,
-            m: zeros(&params),
-            v: zeros(&params),
+            m: params.flat.zeros_like(),
+            v: params.flat.zeros_like(),
             params,
         }
     }
 
-    fn of_store(vs: &nn::VarStore, lr: f64) -> Self {
-        Self::new(vs.variables().into_iter().collect(), lr)
-    }
-
-    /// Clears the gradients of its parameters.
-    pub fn zero_grad(&mut self) {
-        for (_, p) in &mut self.params {
-            p.zero_grad();
-        }
-    }
-
-    /// One step along the accumulated gradients (parameters without a gradient stay).
-    pub fn step(&mut self) {
-        let grads: Vec<Tensor> = self.params.iter().map(|(_, p)| p.grad()).collect();
-        self.step_with(&grads);
-    }
-
     /// One step along `grads`, one per parameter in name order (an undefined one: that parameter
-    /// stays).
+    /// and its moments stay).
     pub fn step_with(&mut self, grads: &[Tensor]) {
         self.t += 1;
         let t = self.t as i32;
@@ -384,45 +484,65 @@ impl Adam {
         // p -= lr m_hat / (sqrt(v_hat) + eps), with the bias corrections folded into the scalars.
         let step = self.lr * bc2.sqrt() / bc1;
         let eps = Self::EPS * bc2.sqrt();
-        tch::no_grad(|| {
-            for ((((_, p), m), v), g) in self
-                .params
-                .iter_mut()
-                .zip(&mut self.m)
-                .zip(&mut self.v)
-                .zip(grads)
-            {
-                if !g.defined() {
-                    continue;
-                }
-                let _ = m.lerp_(g, 1.0 - Self::BETA1);
-                let _ = v.lerp_(&(g * g), 1.0 - Self::BETA2);
-                let denom = v.sqrt() + eps;
-                let _ = p.addcdiv_(&(&*m * -step), &denom);
+        let (b1, b2) = ((1.0 - Self::BETA1) as f32, (1.0 - Self::BETA2) as f32);
+        let (step, eps) = (step as f32, eps as f32);
+        // SAFETY: the parameter buffer and the moments are this optimiser's own; the update's
+        // graph, the only other user of the parameters, is gone when `Sac` steps.
+        let (p, m, v) = unsafe {
+            (
+                f32s_mut(&mut self.params.flat),
+                f32s_mut(&mut self.m),
+                f32s_mut(&mut self.v),
+            )
+        };
+        for ((o, n, _), g) in self.params.spans.iter().zip(grads) {
+            if !g.defined() {
+                continue;
             }
-        });
+            let g = g.to_kind(Kind::Float).contiguous();
+            // SAFETY: a fresh contiguous tensor read only here.
+            let g = unsafe { f32s(&g) };
+            let r = *o as usize..(*o + *n) as usize;
+            assert_eq!(g.len(), r.len(), "a gradient of its parameter's size");
+            for (((p, m), v), &g) in p[r.clone()]
+                .iter_mut()
+                .zip(&mut m[r.clone()])
+                .zip(&mut v[r])
+                .zip(g.iter())
+            {
+                *m += b1 * (g - *m);
+                *v += b2 * (g * g - *v);
+                *p -= step * *m / (v.sqrt() + eps);
+            }
+        }
     }
 
     /// The parameters, in name order.
     fn tensors(&self) -> Vec<Tensor> {
-        self.params.iter().map(|(_, p)| p.shallow_clone()).collect()
+        self.params
+            .named
+            .iter()
+            .map(|(_, p)| p.shallow_clone())
+            .collect()
     }
 
     fn state(&self, prefix: &str) -> Vec<(String, Tensor)> {
         let mut out = Vec::new();
-        for (((name, _), m), v) in self.params.iter().zip(&self.m).zip(&self.v) {
-            out.push((format!("{prefix}.m.{name}"), m.shallow_clone()));
-            out.push((format!("{prefix}.v.{name}"), v.shallow_clone()));
+        for (i, (name, _)) in self.params.named.iter().enumerate() {
+            out.push((format!("{prefix}.m.{name}"), self.params.view(&self.m, i)));
+            out.push((format!("{prefix}.v.{name}"), self.params.view(&self.v, i)));
         }
         out
     }
 
     fn load(&mut self, prefix: &str, t: u64, src: &HashMap<String, Tensor>) -> Result<(), String> {
         tch::no_grad(|| {
-            for (((name, _), m), v) in self.params.iter().zip(&mut self.m).zip(&mut self.v) {
-                for (kind, dst) in [("m", &mut *m), ("v", &mut *v)] {
+            for i in 0..self.params.named.len() {
+                let name = &self.params.named[i].0;
+                for (kind, buf) in [("m", &self.m), ("v", &self.v)] {
                     let key = format!("{prefix}.{kind}.{name}");
                     let s = src.get(&key).ok_or_else(|| format!("no tensor {key}"))?;
+                    let mut dst = self.params.view(buf, i);
                     if s.size() != dst.size() {
                         return Err(format!(
                             "{key}: shape {:?}, expected {:?}",
@@ -743,6 +863,7 @@ pub struct Losses {
 pub struct Net {
     /// Its variables.
     pub vs: nn::VarStore,
+    params: Params,
     trunk: Mlp,
     out: nn::Linear,
 }
@@ -754,7 +875,13 @@ impl Net {
         let last = *hidden.last().unwrap_or(&input);
         let trunk = Mlp::new(&p, input, hidden);
         let out = nn::linear(&p / "out", last, 1, Default::default());
-        Self { vs, trunk, out }
+        let params = Params::of_store(&vs);
+        Self {
+            vs,
+            params,
+            trunk,
+            out,
+        }
     }
 
     fn forward(&self, x: &Tensor) -> Tensor {
@@ -789,18 +916,12 @@ impl Net {
 
     /// target <- tau self + (1 - tau) target.
     fn polyak_into(&self, target: &mut Net, tau: f64) {
-        let src = self.vs.variables();
-        tch::no_grad(|| {
-            for (name, mut t) in target.vs.variables() {
-                if let Some(s) = src.get(&name) {
-                    let _ = t.lerp_(s, tau);
-                }
-            }
-        });
+        self.params.polyak_into(&mut target.params, tau);
     }
 }
 
-/// The critic side of each variant.
+/// The critic side of each variant (one per agent, so the variants' sizes do not matter).
+#[allow(clippy::large_enum_variant)]
 enum Critic {
     Original {
         v: Net,
@@ -822,6 +943,37 @@ pub enum UpdateForm {
     Fused,
     /// Each loss on its own, one backward pass each ([`Sac::reference_graph`]).
     Reference,
+}
+
+/// How a matrix product of an update lays out its operands (weights are stored [out, in]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Operands {
+    /// A layer's forward: x [m, k] times W^T (W is [n, k]).
+    Forward,
+    /// A weight's gradient: g^T (g is [k, m]) times x [k, n].
+    WeightGrad,
+    /// An input's gradient: g [m, k] times W [k, n].
+    InputGrad,
+}
+
+/// One matrix product of an update: [m, k] x [k, n].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct MatMul {
+    /// Rows of the result.
+    pub m: i64,
+    /// The contracted dimension.
+    pub k: i64,
+    /// Columns of the result.
+    pub n: i64,
+    /// The operands' layout.
+    pub operands: Operands,
+}
+
+impl MatMul {
+    /// Floating-point operations (2 m k n).
+    pub fn flop(&self) -> f64 {
+        2.0 * (self.m * self.k * self.n) as f64
+    }
 }
 
 /// The loss tensors of one update, before any step.
@@ -899,7 +1051,7 @@ impl Sac {
                 let mut v_target = Net::new(o, &cfg.hidden);
                 v_target.copy_from(&v)?;
                 Critic::Original {
-                    opt_v: Adam::of_store(&v.vs, cfg.lr),
+                    opt_v: Adam::over(v.params.share(), cfg.lr),
                     v,
                     v_target,
                 }
@@ -923,10 +1075,10 @@ impl Sac {
             }
         };
         Ok(Self {
-            opt_pi: Adam::of_store(&pi_vs, cfg.lr),
+            opt_pi: Adam::over(Params::of_store(&pi_vs), cfg.lr),
             opt_q: [
-                Adam::of_store(&q[0].vs, cfg.lr),
-                Adam::of_store(&q[1].vs, cfg.lr),
+                Adam::over(q[0].params.share(), cfg.lr),
+                Adam::over(q[1].params.share(), cfg.lr),
             ],
             cfg,
             pi_vs,
@@ -1163,7 +1315,7 @@ impl Sac {
         let grads = self.gradients_of(&g, form);
         let mut named = Vec::new();
         for ((net, opt), gs) in self.optimizers().iter().zip(grads) {
-            for ((name, _), t) in opt.params.iter().zip(gs) {
+            for ((name, _), t) in opt.params.named.iter().zip(gs) {
                 named.push((format!("{net}/{name}"), t));
             }
         }
@@ -1217,6 +1369,94 @@ impl Sac {
                 self.q[1].polyak_into(t1, tau);
             }
         }
+    }
+
+    /// Every matrix product of one [`Sac::update_with`] on a batch of `batch` (forward and
+    /// backward, as autograd runs them): the floor that the `sac_update` benchmark times alone.
+    pub fn update_matmuls(&self, batch: usize) -> Vec<MatMul> {
+        let b = batch as i64;
+        let hidden = &self.cfg.hidden;
+        let obs = self.actor.trunk.layers[0].ws.size()[1];
+        let act = self.actor.act_dim() as i64;
+        let mut out = Vec::new();
+        let mut mm = |m, k, n, operands| out.push(MatMul { m, k, n, operands });
+        let (first, last) = (hidden[0], hidden[hidden.len() - 1]);
+        let pairs: Vec<(i64, i64)> = hidden.windows(2).map(|w| (w[0], w[1])).collect();
+        // Forward through the hidden layers after the first, then the head of width `head`.
+        let trunk_forward = |mm: &mut dyn FnMut(i64, i64, i64, Operands), head: i64| {
+            for &(i, o) in &pairs {
+                mm(b, i, o, Operands::Forward);
+            }
+            mm(b, last, head, Operands::Forward);
+        };
+        // The targets.
+        match self.cfg.variant {
+            Variant::Original => {
+                mm(b, obs, first, Operands::Forward);
+                trunk_forward(&mut mm, 1);
+            }
+            Variant::V2 => {
+                // a' ~ pi(.|s'): the trunk and the two heads; then both target Q networks.
+                mm(b, obs, first, Operands::Forward);
+                for &(i, o) in &pairs {
+                    mm(b, i, o, Operands::Forward);
+                }
+                mm(b, last, act, Operands::Forward);
+                mm(b, last, act, Operands::Forward);
+                for _ in 0..2 {
+                    mm(b, obs + act, first, Operands::Forward);
+                    trunk_forward(&mut mm, 1);
+                }
+            }
+        }
+        // Q(s, a) and Q(s, a~pi), their shared state products, and J_Q's backward.
+        for _ in 0..2 {
+            mm(b, obs, first, Operands::Forward);
+            for _path in 0..2 {
+                mm(b, act, first, Operands::Forward);
+                trunk_forward(&mut mm, 1);
+            }
+            // J_Q: every weight's gradient, the inputs' gradients above the first layer.
+            mm(first, b, obs, Operands::WeightGrad);
+            mm(first, b, act, Operands::WeightGrad);
+            for &(i, o) in &pairs {
+                mm(o, b, i, Operands::WeightGrad);
+            }
+            mm(1, b, last, Operands::WeightGrad);
+            mm(b, 1, last, Operands::InputGrad);
+            for &(i, o) in pairs.iter().rev() {
+                mm(b, o, i, Operands::InputGrad);
+            }
+            // J_pi through the constant Q network, down to the action.
+            mm(b, 1, last, Operands::InputGrad);
+            for &(i, o) in pairs.iter().rev() {
+                mm(b, o, i, Operands::InputGrad);
+            }
+            mm(b, first, act, Operands::InputGrad);
+        }
+        // The policy at s (the two heads as one) and J_pi's backward into it.
+        mm(b, obs, first, Operands::Forward);
+        trunk_forward(&mut mm, 2 * act);
+        mm(2 * act, b, last, Operands::WeightGrad);
+        mm(b, 2 * act, last, Operands::InputGrad);
+        for &(i, o) in pairs.iter().rev() {
+            mm(o, b, i, Operands::WeightGrad);
+            mm(b, o, i, Operands::InputGrad);
+        }
+        mm(first, b, obs, Operands::WeightGrad);
+        // V(s) and J_V's backward.
+        if self.cfg.variant == Variant::Original {
+            mm(b, obs, first, Operands::Forward);
+            trunk_forward(&mut mm, 1);
+            mm(1, b, last, Operands::WeightGrad);
+            mm(b, 1, last, Operands::InputGrad);
+            for &(i, o) in pairs.iter().rev() {
+                mm(o, b, i, Operands::WeightGrad);
+                mm(b, o, i, Operands::InputGrad);
+            }
+            mm(first, b, obs, Operands::WeightGrad);
+        }
+        out
     }
 
     /// A stochastic action for one standardised state, noise from `rng`.

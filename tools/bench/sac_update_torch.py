@@ -202,19 +202,20 @@ def bench(size, variant, threads, iters, warmup):
     torch.set_num_threads(threads)
     torch.manual_seed(0)
     sac, replay = Sac(obs, act, variant), filled_replay(obs, act)
-    times = []
+    times, cpu = [], []
     for i in range(warmup + iters):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.thread_time()
         losses = sac.update(*batch(replay))
-        dt = time.perf_counter() - t0
+        dt, dc = time.perf_counter() - t0, time.thread_time() - c0
         if i >= warmup:
             times.append(dt * 1e3)
+            cpu.append(dc * 1e3)
     assert all(math.isfinite(v) for v in losses.values()), losses
     mean, median = statistics.fmean(times), statistics.median(times)
     print(f"sac_update torch {size} {variant} {threads}t: {mean:.2f} ms/update ({1e3 / mean:.1f} updates/s), "
-          f"median {median:.2f}, n={iters}", flush=True)
+          f"median {median:.2f}, thread CPU median {statistics.median(cpu):.2f}, n={iters}", flush=True)
     return dict(size=size, obs=obs, act=act, variant=variant, threads=threads, iters=iters, warmup=warmup,
-                mean_ms=mean, median_ms=median, updates_per_s=1e3 / mean, torch=torch.__version__)
+                mean_ms=mean, median_ms=median, cpu_median_ms=statistics.median(cpu), updates_per_s=1e3 / mean, torch=torch.__version__)
 
 
 def main():
