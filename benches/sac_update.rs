@@ -3,7 +3,7 @@
 //! it, the same update in its reference form (`UpdateForm::Reference`, each loss on its own) and the
 //! floor: just the update's matrix products (`Sac::update_matmuls`) at their exact shapes and
 //! layouts, through libtorch's sgemm (`mm_out` into preallocated results). Batches come from a
-//! filled replay, standardised, as in training.
+//! filled replay, standardised into one reused batch, as in training.
 //!
 //! `SAC_BENCH_THREADS=1 cargo bench --features train --bench sac_update` and the same with 2: one
 //! thread count per process (changing libtorch's OpenMP pool inside one process skewed the numbers
@@ -15,7 +15,7 @@ use std::time::Duration;
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use gustpilot::sac::{
-    MatMul, Noise, Operands, Replay, Sac, SacConfig, Standardizer, UpdateForm, Variant,
+    Batch, MatMul, Noise, Operands, Replay, Sac, SacConfig, Standardizer, UpdateForm, Variant,
     uniform_index,
 };
 use rand_chacha::ChaCha8Rng;
@@ -85,11 +85,12 @@ fn bench(c: &mut Criterion) {
                 (UpdateForm::Fused, "update"),
                 (UpdateForm::Reference, "reference"),
             ] {
+                let mut batch = Batch::zeros(cfg.batch, obs, act);
                 g.bench_function(format!("{label}/{tag}"), |b| {
                     b.iter(|| {
                         let idx =
                             rb.sample_indices(cfg.batch, true, |n| uniform_index(&mut rng, n));
-                        let batch = rb.batch(&idx, &norm);
+                        rb.batch_into(&idx, &norm, &mut batch);
                         let noise = Noise::draw(&mut rng, cfg.batch, act, variant);
                         black_box(sac.update_in(&batch, &noise, form))
                     })

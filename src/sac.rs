@@ -637,24 +637,40 @@ impl Replay {
 
     /// The batch as tensors (s, a, r, s', terminated), the states standardised by `norm`.
     pub fn batch(&self, idx: &[usize], norm: &Standardizer) -> Batch {
-        let gather = |src: &[f32], d: usize, norm: Option<&Standardizer>| {
-            let mut v = Vec::with_capacity(idx.len() * d);
-            for &i in idx {
+        let mut out = Batch::zeros(idx.len(), self.obs_dim, self.act_dim);
+        self.batch_into(idx, norm, &mut out);
+        out
+    }
+
+    /// [`Replay::batch`] into the tensors of `out` (made by [`Batch::zeros`] for `idx.len()`
+    /// transitions of this buffer's sizes), without allocating: training reuses one batch.
+    ///
+    /// # Panics
+    /// If `out` has other sizes.
+    pub fn batch_into(&self, idx: &[usize], norm: &Standardizer, out: &mut Batch) {
+        let rows = idx.len();
+        let gather = |src: &[f32], d: usize, norm: Option<&Standardizer>, dst: &mut Tensor| {
+            assert_eq!(
+                dst.size(),
+                [rows as i64, d as i64],
+                "a batch of this buffer's sizes"
+            );
+            // SAFETY: `out` is borrowed mutably, and its tensors are only read by an update's
+            // graph, which is gone when the update returns.
+            let dst = unsafe { f32s_mut(dst) };
+            for (&i, row_out) in idx.iter().zip(dst.chunks_exact_mut(d)) {
                 let row = &src[i * d..(i + 1) * d];
                 match norm {
-                    Some(n) => n.extend(row, &mut v),
-                    None => v.extend_from_slice(row),
+                    Some(n) => n.write(row, row_out),
+                    None => row_out.copy_from_slice(row),
                 }
             }
-            Tensor::from_slice(&v).view([idx.len() as i64, d as i64])
         };
-        Batch {
-            s: gather(&self.obs, self.obs_dim, Some(norm)),
-            a: gather(&self.act, self.act_dim, None),
-            r: gather(&self.rew, 1, None),
-            s2: gather(&self.next_obs, self.obs_dim, Some(norm)),
-            terminated: gather(&self.terminated, 1, None),
-        }
+        gather(&self.obs, self.obs_dim, Some(norm), &mut out.s);
+        gather(&self.act, self.act_dim, None, &mut out.a);
+        gather(&self.rew, 1, None, &mut out.r);
+        gather(&self.next_obs, self.obs_dim, Some(norm), &mut out.s2);
+        gather(&self.terminated, 1, None, &mut out.terminated);
     }
 
     /// Writes the stored transitions to `path` atomically: a magic line, six little-endian u64
@@ -793,13 +809,17 @@ impl Standardizer {
 
     /// Appends the standardised `x` to `out`.
     pub fn extend(&self, x: &[f32], out: &mut Vec<f32>) {
+        let start = out.len();
+        out.resize(start + x.len(), 0.0);
+        self.write(x, &mut out[start..]);
+    }
+
+    /// Writes the standardised `x` into `out` (of `x`'s length).
+    pub fn write(&self, x: &[f32], out: &mut [f32]) {
         let clip = crate::task::NORM_CLIP as f32;
-        out.extend(
-            x.iter()
-                .zip(&self.mean)
-                .zip(&self.inv_std)
-                .map(|((&x, &m), &k)| ((x - m) * k).clamp(-clip, clip)),
-        );
+        for (((o, &x), &m), &k) in out.iter_mut().zip(x).zip(&self.mean).zip(&self.inv_std) {
+            *o = ((x - m) * k).clamp(-clip, clip);
+        }
     }
 }
 
@@ -815,6 +835,20 @@ pub struct Batch {
     pub s2: Tensor,
     /// 1 where the episode terminated (success/failure), 0 otherwise (also on truncation) [B, 1].
     pub terminated: Tensor,
+}
+
+impl Batch {
+    /// A batch of `rows` zero transitions, to fill with [`Replay::batch_into`].
+    pub fn zeros(rows: usize, obs: usize, act: usize) -> Self {
+        let z = |d: usize| Tensor::zeros([rows as i64, d as i64], (Kind::Float, Device::Cpu));
+        Self {
+            s: z(obs),
+            a: z(act),
+            r: z(1),
+            s2: z(obs),
+            terminated: z(1),
+        }
+    }
 }
 
 /// The standard normal draws of one update: for the policy's actions at s, and (v2) at s'.
@@ -1972,6 +2006,45 @@ mod tests {
                 assert_fused_matches_reference(variant, unit_actions);
             }
         }
+    }
+
+    #[test]
+    fn a_reused_batch_holds_exactly_what_a_fresh_one_does() {
+        let mut rb = Replay::new(32, 3, 2);
+        for k in 0..32 {
+            let s = [k as f32, (k * k) as f32, -(k as f32)];
+            rb.push(
+                &s,
+                &[k as f32 * 0.1, 1.0],
+                k as f32,
+                &s.map(|x| x + 1.0),
+                k % 3 == 0,
+            );
+        }
+        let mut n = crate::task::RunningNorm::new(3);
+        n.update(&[1.0, 4.0, -2.0]);
+        n.update(&[3.0, 0.0, 5.0]);
+        let norm = Standardizer::from_norm(&n);
+        let mut reused = Batch::zeros(4, 3, 2);
+        for idx in [[0usize, 5, 9, 31], [7, 7, 2, 30]] {
+            rb.batch_into(&idx, &norm, &mut reused);
+            let fresh = rb.batch(&idx, &norm);
+            for (a, b) in [
+                (&reused.s, &fresh.s),
+                (&reused.a, &fresh.a),
+                (&reused.r, &fresh.r),
+                (&reused.s2, &fresh.s2),
+                (&reused.terminated, &fresh.terminated),
+            ] {
+                assert!(a.equal(b), "{a:?} vs {b:?}");
+            }
+            let r: Vec<f32> = Vec::try_from(reused.r.flatten(0, -1)).unwrap();
+            assert_eq!(r, idx.map(|i| i as f32).to_vec());
+        }
+        let wrong = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+            rb.batch_into(&[0, 1], &norm, &mut Batch::zeros(2, 4, 2))
+        }));
+        assert!(wrong.is_err(), "a batch of other sizes is refused");
     }
 
     #[test]
