@@ -128,6 +128,31 @@ impl SacConfig {
     }
 }
 
+/// Sets glibc's allocator to keep freed memory for reuse instead of handing it back to the kernel
+/// (`M_MMAP_THRESHOLD` 32 MiB, glibc's maximum, and `M_TRIM_THRESHOLD` 1 GiB). An update allocates
+/// and frees the same few hundred tensors every time; with glibc's defaults the larger ones (over
+/// 128 KiB, such as a batch's 256 x 256 activations) are fresh mmap'd pages that the kernel zeroes
+/// on every update: about 0.7 ms of system time per LB update on the benchmark machine (BENCHMARKS.md).
+/// Process-wide and once per process ([`Sac::new`] calls it); a no-op where the C library is not
+/// glibc. Returns whether the allocator took both settings.
+pub fn keep_freed_memory() -> bool {
+    static DONE: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
+    *DONE.get_or_init(|| {
+        #[cfg(all(target_os = "linux", target_env = "gnu"))]
+        {
+            // SAFETY: mallopt only changes the allocator's thresholds; any value is valid input.
+            unsafe {
+                libc::mallopt(libc::M_MMAP_THRESHOLD, 32 << 20) == 1
+                    && libc::mallopt(libc::M_TRIM_THRESHOLD, 1 << 30) == 1
+            }
+        }
+        #[cfg(not(all(target_os = "linux", target_env = "gnu")))]
+        {
+            false
+        }
+    })
+}
+
 /// A standard normal draw (Box-Muller on the 53-bit uniforms of `rng`).
 pub fn standard_normal(rng: &mut ChaCha8Rng) -> f32 {
     let unit = |r: &mut ChaCha8Rng| (r.next_u64() >> 11) as f64 / (1u64 << 53) as f64;
@@ -1065,7 +1090,8 @@ pub enum CheckpointError {
 }
 
 impl Sac {
-    /// A fresh agent for `obs_dim` states and actions within [low, high].
+    /// A fresh agent for `obs_dim` states and actions within [low, high]. Sets the process's
+    /// allocator for the update loop first ([`keep_freed_memory`]).
     ///
     /// # Errors
     /// If libtorch fails to set the networks up.
@@ -1075,6 +1101,7 @@ impl Sac {
         high: &[f32],
         cfg: SacConfig,
     ) -> Result<Self, tch::TchError> {
+        keep_freed_memory();
         let (o, a) = (obs_dim as i64, low.len() as i64);
         let pi_vs = nn::VarStore::new(Device::Cpu);
         let actor = Actor::new(&pi_vs.root(), o, a, &cfg.hidden, low, high, &cfg);
@@ -2045,6 +2072,12 @@ mod tests {
             rb.batch_into(&[0, 1], &norm, &mut Batch::zeros(2, 4, 2))
         }));
         assert!(wrong.is_err(), "a batch of other sizes is refused");
+    }
+
+    #[test]
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    fn glibc_takes_the_allocator_settings() {
+        assert!(keep_freed_memory(), "mallopt refused a threshold");
     }
 
     #[test]
