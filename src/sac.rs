@@ -2081,6 +2081,44 @@ mod tests {
     }
 
     #[test]
+    fn adam_follows_kingma_and_ba_and_skips_a_parameter_without_gradient() {
+        let p = Tensor::from_slice(&[0.5f32, -1.0, 2.0]).set_requires_grad(true);
+        let q = Tensor::from_slice(&[3.0f32]).set_requires_grad(true);
+        let mut opt = Adam::new(
+            vec![
+                ("p".into(), p.shallow_clone()),
+                ("q".into(), q.shallow_clone()),
+            ],
+            0.1,
+        );
+        let grads = [[0.3f64, -2.0, 0.0], [1.0, 0.5, -4.0], [-0.7, 0.1, 2.5]];
+        let (mut x, mut m, mut v) = ([0.5f64, -1.0, 2.0], [0.0f64; 3], [0.0f64; 3]);
+        for (t, g) in grads.iter().enumerate() {
+            let gt = Tensor::from_slice(&g.map(|x| x as f32));
+            opt.step_with(&[gt, Tensor::new()]);
+            let t = t as i32 + 1;
+            for i in 0..3 {
+                m[i] = 0.9 * m[i] + 0.1 * g[i];
+                v[i] = 0.999 * v[i] + 0.001 * g[i] * g[i];
+                let (mh, vh) = (
+                    m[i] / (1.0 - 0.9f64.powi(t)),
+                    v[i] / (1.0 - 0.999f64.powi(t)),
+                );
+                x[i] -= 0.1 * mh / (vh.sqrt() + 1e-8);
+            }
+            let got: Vec<f32> = Vec::try_from(&p).unwrap();
+            for i in 0..3 {
+                assert!(
+                    (f64::from(got[i]) - x[i]).abs() < 1e-5,
+                    "step {t}: {got:?} vs {x:?}"
+                );
+            }
+        }
+        assert_eq!(q.double_value(&[0]), 3.0, "no gradient, no step");
+        assert_eq!(opt.t, 3);
+    }
+
+    #[test]
     fn a_checkpoint_restores_the_agent_exactly() {
         for variant in [Variant::Original, Variant::V2] {
             let dir = tempfile::tempdir().unwrap();
