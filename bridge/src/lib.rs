@@ -39,6 +39,7 @@ pub mod faults;
 pub mod geo;
 pub mod mission;
 pub mod params;
+pub mod ports;
 pub mod position;
 pub mod signing;
 pub mod vehicle;
@@ -52,6 +53,9 @@ pub enum BridgeError {
     /// The simulator refused a reset or a step.
     #[error(transparent)]
     Sim(#[from] gustpilot_sim::SimError),
+    /// An instance has no usable ports.
+    #[error(transparent)]
+    Ports(#[from] ports::PortError),
     /// A parameter could not be set.
     #[error("parameter: {0}")]
     Param(String),

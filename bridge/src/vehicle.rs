@@ -19,6 +19,7 @@ use crate::BridgeError;
 use crate::autopilot::{Autopilot, Dest, LinkId, Out};
 use crate::codec::{self, Incoming, ParseStats};
 use crate::faults::{Direction, FaultState, LinkFaults};
+use crate::ports::{InstancePorts, PortError};
 use crate::signing::{Signing, Verdict};
 use mavlink::Message;
 use mavlink::dialects::common::MavMessage;
@@ -33,20 +34,17 @@ pub struct LinkConfig {
 }
 
 impl LinkConfig {
-    /// PX4 SITL's GCS link for `instance`: local 18570+N, remote 14550+N on `ip`.
-    pub fn px4_gcs(ip: std::net::IpAddr, instance: u16) -> Self {
-        Self {
-            local: SocketAddr::new(ip, 18570 + instance),
-            remote: SocketAddr::new(ip, 14550 + instance),
-        }
+    /// PX4 SITL's GCS link for `instance` ([`crate::ports`]): local 18570+N, remote 14550+N on `ip`.
+    pub fn px4_gcs(ip: std::net::IpAddr, instance: u16) -> Result<Self, PortError> {
+        let (local, remote) = InstancePorts::for_instance(instance)?.gcs(ip, ip);
+        Ok(Self { local, remote })
     }
 
-    /// PX4 SITL's offboard/API link for `instance`: local 14580+N, remote 14540+N on `ip`.
-    pub fn px4_offboard(ip: std::net::IpAddr, instance: u16) -> Self {
-        Self {
-            local: SocketAddr::new(ip, 14580 + instance),
-            remote: SocketAddr::new(ip, 14540 + instance),
-        }
+    /// PX4 SITL's offboard/API link for `instance` ([`crate::ports`]): local 14580+N, remote
+    /// 14540+N on `ip`.
+    pub fn px4_offboard(ip: std::net::IpAddr, instance: u16) -> Result<Self, PortError> {
+        let (local, remote) = InstancePorts::for_instance(instance)?.offboard(ip, ip);
+        Ok(Self { local, remote })
     }
 }
 
