@@ -270,7 +270,7 @@ impl OverMavlink {
         // (`sim --link-*`), keep streaming until it does, as PX4 offboard programs do.
         let mut tries = 0;
         loop {
-            match env.client.set_px4_mode(6, 0, timeout) {
+            match env.client.set_px4_mode(FlightMode::Offboard, timeout) {
                 Ok(()) => break,
                 Err(ClientError::Refused {
                     result: MavResult::MAV_RESULT_TEMPORARILY_REJECTED,
@@ -300,7 +300,8 @@ impl Backend for OverMavlink {
         // the mode it is in are acknowledged and change nothing, so this runs every time, and the
         // second reset starts a re-armed vehicle with the rotors at hover.
         self.client.arm(self.timeout)?;
-        self.client.set_px4_mode(6, 0, self.timeout)?;
+        self.client
+            .set_px4_mode(FlightMode::Offboard, self.timeout)?;
         self.client
             .reset_simulation([p[0], p[1], p[2]], p[3], p[4], self.timeout)?;
         // The reset's effect shows in the next ODOMETRY: ask for it without stepping.

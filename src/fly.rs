@@ -250,10 +250,11 @@ pub fn run(
             obs = current(&mut c, opts, &hold, obs.euler[2], hover, scenario, t)?;
         }
     }
-    c.set_px4_mode(6, 0, t).map_err(|e| FlyError::Refused {
-        what: "OFFBOARD",
-        detail: e.to_string(),
-    })?;
+    c.set_px4_mode(gustpilot_bridge::mode::FlightMode::Offboard, t)
+        .map_err(|e| FlyError::Refused {
+            what: "OFFBOARD",
+            detail: e.to_string(),
+        })?;
     println!(
         "armed, OFFBOARD; {} with {} targets",
         policy.name(),
@@ -332,10 +333,11 @@ pub fn run(
     }
     let mut landed = false;
     if opts.land || mission_lands {
-        c.set_px4_mode(4, 6, t).map_err(|e| FlyError::Refused {
-            what: "AUTO.LAND",
-            detail: e.to_string(),
-        })?;
+        c.set_px4_mode(gustpilot_bridge::mode::FlightMode::Land, t)
+            .map_err(|e| FlyError::Refused {
+                what: "AUTO.LAND",
+                detail: e.to_string(),
+            })?;
         println!("landing");
         let deadline = Instant::now() + Duration::from_secs(if opts.lockstep { 30 } else { 90 });
         while Instant::now() < deadline {

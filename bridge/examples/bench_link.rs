@@ -12,6 +12,7 @@ use std::time::{Duration, Instant};
 
 use gustpilot_bridge::autopilot::{Autopilot, AutopilotConfig};
 use gustpilot_bridge::client::Client;
+use gustpilot_bridge::mode::FlightMode;
 use gustpilot_bridge::vehicle::{Clock, LinkConfig, VehicleConfig, VehicleThread};
 use gustpilot_sim::SimConfig;
 use nalgebra::UnitQuaternion;
@@ -39,7 +40,7 @@ fn lockstep_round_trips(binary: &str, steps: usize) -> f64 {
     let level = UnitQuaternion::identity();
     c.lockstep_step(&level, hover, T).unwrap();
     c.arm(T).unwrap();
-    c.set_px4_mode(6, 0, T).unwrap();
+    c.set_px4_mode(FlightMode::Offboard, T).unwrap();
     c.reset_simulation([0.0, 0.0, -10.0], f32::NAN, 1.0, T)
         .unwrap();
     let north = UnitQuaternion::from_euler_angles(0.0, 0.0, std::f64::consts::FRAC_PI_2);

@@ -16,6 +16,7 @@ use crate::BridgeError;
 use crate::codec::{self, AttitudeSetpoint, Incoming, LocalFrame, NedState};
 use crate::geo::GeoOrigin;
 use crate::mission::{MissionEvent, MissionManager};
+pub use crate::mode::FlightMode;
 use crate::params::{ParamValue, Params, vehicle_params};
 use crate::position::{Gains, PositionController, Target, Vertical, wrap_pi};
 
@@ -68,83 +69,6 @@ pub struct Out {
     pub to: Dest,
     /// The message.
     pub msg: MavMessage,
-}
-
-/// PX4 flight modes the vehicle flies.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum FlightMode {
-    /// MANUAL: the sticks (MANUAL_CONTROL or RC override) fly attitude and thrust, as STABILIZED.
-    Manual,
-    /// STABILIZED: the sticks fly attitude and thrust.
-    Stabilized,
-    /// ALTCTL: the sticks fly velocities as in POSCTL (centred: hold).
-    Altitude,
-    /// POSCTL: the sticks fly velocities; centred sticks, or no manual input, hold position.
-    Position,
-    /// AUTO.LOITER (Hold).
-    Hold,
-    /// AUTO.TAKEOFF.
-    Takeoff,
-    /// AUTO.MISSION.
-    Mission,
-    /// AUTO.RTL.
-    Rtl,
-    /// AUTO.LAND.
-    Land,
-    /// OFFBOARD.
-    Offboard,
-}
-
-impl FlightMode {
-    /// PX4's custom_mode: (main << 16) | (sub << 24).
-    pub fn custom_mode(self) -> u32 {
-        let (main, sub) = match self {
-            FlightMode::Manual => (1, 0),
-            FlightMode::Stabilized => (7, 0),
-            FlightMode::Altitude => (2, 0),
-            FlightMode::Position => (3, 0),
-            FlightMode::Hold => (4, 3),
-            FlightMode::Takeoff => (4, 2),
-            FlightMode::Mission => (4, 4),
-            FlightMode::Rtl => (4, 5),
-            FlightMode::Land => (4, 6),
-            FlightMode::Offboard => (6, 0),
-        };
-        (main << 16) | (sub << 24)
-    }
-
-    /// The mode for PX4's main and sub mode numbers, if the vehicle can fly it.
-    pub fn from_px4(main: u32, sub: u32) -> Option<Self> {
-        match (main, sub) {
-            (1, _) => Some(FlightMode::Manual),
-            (7, _) => Some(FlightMode::Stabilized),
-            (2, _) => Some(FlightMode::Altitude),
-            (3, _) => Some(FlightMode::Position),
-            (4, 2) => Some(FlightMode::Takeoff),
-            (4, 3) | (4, 0) => Some(FlightMode::Hold),
-            (4, 4) => Some(FlightMode::Mission),
-            (4, 5) => Some(FlightMode::Rtl),
-            (4, 6) => Some(FlightMode::Land),
-            (6, _) => Some(FlightMode::Offboard),
-            _ => None,
-        }
-    }
-
-    /// PX4's name for it.
-    pub fn name(self) -> &'static str {
-        match self {
-            FlightMode::Manual => "Manual",
-            FlightMode::Stabilized => "Stabilized",
-            FlightMode::Altitude => "Altitude",
-            FlightMode::Position => "Position",
-            FlightMode::Hold => "Hold",
-            FlightMode::Takeoff => "Takeoff",
-            FlightMode::Mission => "Mission",
-            FlightMode::Rtl => "Return",
-            FlightMode::Land => "Land",
-            FlightMode::Offboard => "Offboard",
-        }
-    }
 }
 
 /// Fixed settings of the autopilot.
@@ -743,8 +667,7 @@ impl Autopilot {
             MavMessage::SET_MODE(d) => {
                 // As PX4: a DO_SET_MODE (base mode, custom main, custom sub), acknowledged as one.
                 if d.target_system == self.sysid {
-                    let main = (d.custom_mode >> 16) & 0xff;
-                    let sub = (d.custom_mode >> 24) & 0xff;
+                    let (main, sub) = crate::mode::split_custom_mode(d.custom_mode);
                     let p = [
                         f32::from(d.base_mode.bits()),
                         main as f32,
@@ -1083,7 +1006,7 @@ impl Autopilot {
                         return MAV_RESULT_ACCEPTED;
                     }
                 } else {
-                    FlightMode::from_px4(p[1] as u32, p[2] as u32)
+                    FlightMode::decode(p[1] as u8, p[2] as u8)
                 };
                 if matches!(mode, Some(FlightMode::Manual | FlightMode::Stabilized))
                     && !self.manual_alive()

@@ -14,6 +14,7 @@ use mavlink::dialects::common::*;
 use nalgebra::UnitQuaternion;
 
 use crate::codec::{self, Incoming};
+use crate::mode::FlightMode;
 
 /// Client errors.
 #[derive(Debug, thiserror::Error)]
@@ -339,13 +340,9 @@ impl Client {
         )
     }
 
-    /// Switches to a PX4 mode by main and sub mode number (OFFBOARD: 6, 0).
-    pub fn set_px4_mode(
-        &mut self,
-        main: u8,
-        sub: u8,
-        timeout: Duration,
-    ) -> Result<(), ClientError> {
+    /// Switches to a PX4 mode (DO_SET_MODE with PX4's main and sub mode, [`FlightMode::encode`]).
+    pub fn set_px4_mode(&mut self, mode: FlightMode, timeout: Duration) -> Result<(), ClientError> {
+        let (main, sub) = mode.encode();
         self.command(
             MavCmd::MAV_CMD_DO_SET_MODE,
             [1.0, f32::from(main), f32::from(sub), 0.0, 0.0, 0.0, 0.0],

@@ -38,6 +38,7 @@ pub mod codec;
 pub mod faults;
 pub mod geo;
 pub mod mission;
+pub mod mode;
 pub mod params;
 pub mod ports;
 pub mod position;

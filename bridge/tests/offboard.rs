@@ -7,6 +7,7 @@ use common::{T, TestVehicle};
 use gustpilot_bridge::autopilot::AutopilotConfig;
 use gustpilot_bridge::client::ClientError;
 use gustpilot_bridge::faults::LinkFaults;
+use gustpilot_bridge::mode::FlightMode;
 use gustpilot_bridge::vehicle::{Clock, VehicleConfig};
 use gustpilot_sim::{FieldSource, RandomGustConfig, SimConfig};
 use mavlink::dialects::common::{MavModeFlag, MavResult};
@@ -32,7 +33,7 @@ fn offboard_climb_in_lockstep_follows_the_thrust() {
     let hover = c.param_read("MPC_THR_HOVER", T).unwrap() as f64;
     assert!((hover - 0.42).abs() < 0.01, "hover {hover}");
     // OFFBOARD is refused without a setpoint stream.
-    match c.set_px4_mode(6, 0, T) {
+    match c.set_px4_mode(FlightMode::Offboard, T) {
         Err(ClientError::Refused { result, .. }) => {
             assert_eq!(result, MavResult::MAV_RESULT_TEMPORARILY_REJECTED)
         }
@@ -41,7 +42,7 @@ fn offboard_climb_in_lockstep_follows_the_thrust() {
     let level = UnitQuaternion::identity();
     let start = c.lockstep_step(&level, hover, T).unwrap();
     c.arm(T).unwrap();
-    c.set_px4_mode(6, 0, T).unwrap();
+    c.set_px4_mode(FlightMode::Offboard, T).unwrap();
     let hb = c.wait_heartbeat(T).unwrap();
     assert!(
         hb.base_mode
@@ -126,7 +127,7 @@ fn the_client_flies_a_vehicle_of_any_system_id() {
     let level = UnitQuaternion::identity();
     let start = c.lockstep_step(&level, hover, T).unwrap();
     c.arm(T).unwrap();
-    c.set_px4_mode(6, 0, T).unwrap();
+    c.set_px4_mode(FlightMode::Offboard, T).unwrap();
     let mut odo = start.clone();
     for _ in 0..40 {
         odo = c.lockstep_step(&level, hover + 0.1, T).unwrap();
@@ -159,7 +160,7 @@ fn fly_through_faults(faults: LinkFaults) -> (Vec<(f32, f32, f32)>, u64) {
         c.lockstep_step(&level, hover, T).unwrap();
     }
     c.arm(T).unwrap();
-    c.set_px4_mode(6, 0, T).unwrap();
+    c.set_px4_mode(FlightMode::Offboard, T).unwrap();
     c.reset_simulation([0.0, 0.0, -3.0], 0.0, 3.0, T).unwrap();
     let mut out = Vec::new();
     for k in 0..150 {

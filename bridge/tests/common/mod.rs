@@ -5,6 +5,7 @@ use std::time::Duration;
 
 use gustpilot_bridge::autopilot::{Autopilot, AutopilotConfig};
 use gustpilot_bridge::client::Client;
+use gustpilot_bridge::mode::FlightMode;
 use gustpilot_bridge::vehicle::{Clock, LinkConfig, RunSummary, VehicleConfig, VehicleThread};
 use gustpilot_sim::SimConfig;
 
@@ -61,7 +62,7 @@ impl TestVehicle {
         c.lockstep_step(&nalgebra::UnitQuaternion::identity(), hover, T)
             .unwrap();
         c.arm(T).unwrap();
-        c.set_px4_mode(6, 0, T).unwrap();
+        c.set_px4_mode(FlightMode::Offboard, T).unwrap();
         hover
     }
 
