@@ -35,14 +35,17 @@ pub use gustpilot_sim::frames;
 pub mod autopilot;
 pub mod client;
 pub mod codec;
+pub mod commander;
 pub mod faults;
 pub mod geo;
 pub mod mission;
 pub mod mode;
+pub mod navigator;
 pub mod params;
 pub mod ports;
 pub mod position;
 pub mod signing;
+pub mod telemetry;
 pub mod vehicle;
 
 /// Errors of the bridge.

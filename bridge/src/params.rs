@@ -535,6 +535,11 @@ impl Params {
         self.get(name).map(|v| v.as_f32())
     }
 
+    /// The current value as `f64`, or `default` for an unknown name.
+    pub fn f64_or(&self, name: &str, default: f64) -> f64 {
+        self.get_f32(name).map_or(default, f64::from)
+    }
+
     /// The current value of an integer parameter; `None` for unknown names and float parameters.
     pub fn get_i32(&self, name: &str) -> Option<i32> {
         match self.get(name)? {

@@ -1,0 +1,525 @@
+//! Telemetry, as PX4's mavlink module has it: the message streams of each link and their intervals
+//! (SET_MESSAGE_INTERVAL, GET_MESSAGE_INTERVAL), the messages built from one [`Snapshot`] of the
+//! vehicle (through [`codec::NedState`], the one place ENU/FLU becomes NED/FRD), and STATUSTEXT
+//! (chunking and flood control).
+
+use gustpilot_sim::{AttitudeCommand, VehicleState};
+use mavlink::dialects::common::*;
+use nalgebra::{UnitQuaternion, Vector3};
+
+use crate::autopilot::{Dest, LinkId, Out};
+use crate::codec::{self, LocalFrame, NedState};
+use crate::mission::MissionManager;
+use crate::mode::FlightMode;
+
+/// ODOMETRY's message id: the lockstep end-of-step marker.
+pub const ODOMETRY_ID: u32 = 331;
+
+/// PX4's GCS-link defaults (Hz), plus WIND_COV.
+pub const GCS_STREAMS: &[(u32, f64)] = &[
+    (30, 15.0), // ATTITUDE
+    (31, 10.0), // ATTITUDE_QUATERNION
+    (33, 5.0),  // GLOBAL_POSITION_INT
+    (24, 5.0),  // GPS_RAW_INT
+    (32, 1.0),  // LOCAL_POSITION_NED
+    (1, 1.0),   // SYS_STATUS
+    (245, 1.0), // EXTENDED_SYS_STATE
+    (74, 4.0),  // VFR_HUD
+    (141, 1.0), // ALTITUDE
+    (83, 2.0),  // ATTITUDE_TARGET
+    (147, 0.5), // BATTERY_STATUS
+    (242, 0.5), // HOME_POSITION
+    (231, 1.0), // WIND_COV
+    (42, 1.0),  // MISSION_CURRENT
+];
+
+/// PX4's onboard-link defaults (Hz), plus what MAVSDK's health checks read.
+pub const OFFBOARD_STREAMS: &[(u32, f64)] = &[
+    (105, 50.0), // HIGHRES_IMU
+    (30, 100.0), // ATTITUDE
+    (31, 50.0),  // ATTITUDE_QUATERNION
+    (32, 30.0),  // LOCAL_POSITION_NED
+    (331, 30.0), // ODOMETRY
+    (33, 50.0),  // GLOBAL_POSITION_INT
+    (111, 10.0), // TIMESYNC
+    (1, 5.0),    // SYS_STATUS
+    (245, 5.0),  // EXTENDED_SYS_STATE
+    (2, 1.0),    // SYSTEM_TIME
+    (24, 5.0),   // GPS_RAW_INT
+    (242, 0.5),  // HOME_POSITION
+    (147, 0.5),  // BATTERY_STATUS
+    (231, 5.0),  // WIND_COV
+    (83, 10.0),  // ATTITUDE_TARGET
+    (74, 4.0),   // VFR_HUD
+    (42, 1.0),   // MISSION_CURRENT
+];
+
+#[derive(Debug, Clone)]
+struct Stream {
+    id: u32,
+    default_interval_s: f64,
+    interval_s: f64,
+    next_s: f64,
+}
+
+fn streams(defaults: &[(u32, f64)]) -> Vec<Stream> {
+    defaults
+        .iter()
+        .map(|&(id, hz)| Stream {
+            id,
+            default_interval_s: 1.0 / hz,
+            interval_s: 1.0 / hz,
+            next_s: 0.0,
+        })
+        .collect()
+}
+
+/// What the messages are built from: the vehicle at one instant.
+pub struct Snapshot<'a> {
+    /// The state in MAVLink's frames.
+    pub ned: NedState,
+    /// The simulator's state.
+    pub state: &'a VehicleState,
+    /// The local frame.
+    pub frame: &'a LocalFrame,
+    /// Home, ENU.
+    pub home_enu: Vector3<f64>,
+    /// The flight mode.
+    pub mode: FlightMode,
+    /// Armed.
+    pub armed: bool,
+    /// A failsafe fired.
+    pub failsafe: bool,
+    /// A crash or flight termination happened.
+    pub crashed: bool,
+    /// EXTENDED_SYS_STATE's landed state.
+    pub landed_state: MavLandedState,
+    /// The mission (MISSION_CURRENT).
+    pub mission: &'a MissionManager,
+    /// The last low-level command.
+    pub last_cmd: &'a AttitudeCommand,
+    /// The maximum collective thrust, N.
+    pub max_thrust_n: f64,
+    /// Battery charge used, 0..0.5.
+    pub battery_used: f64,
+    /// Sim time since boot, s.
+    pub time_s: f64,
+}
+
+/// The streams of both links and what SYSTEM_TIME counts from.
+#[derive(Debug, Clone)]
+pub struct Telemetry {
+    streams: [Vec<Stream>; 2],
+    /// Unix time at boot, us: SYSTEM_TIME's Unix time runs on sim time from here (as PX4 lockstep SITL).
+    unix_boot_us: u64,
+}
+
+impl Default for Telemetry {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl Telemetry {
+    /// PX4's default streams on both links.
+    pub fn new() -> Self {
+        Self {
+            streams: [streams(GCS_STREAMS), streams(OFFBOARD_STREAMS)],
+            unix_boot_us: std::time::SystemTime::now()
+                .duration_since(std::time::UNIX_EPOCH)
+                .map_or(0, |d| d.as_micros() as u64),
+        }
+    }
+
+    /// The streams due at sim time `t` (GCS link first, each in its table's order), each at most
+    /// once; their next times move on.
+    pub fn due(&mut self, t: f64) -> Vec<(LinkId, u32)> {
+        let mut due = Vec::new();
+        for link in [LinkId::Gcs, LinkId::Offboard] {
+            for s in self.streams[link as usize].iter_mut() {
+                if s.interval_s.is_finite() && t + 1e-9 >= s.next_s {
+                    due.push((link, s.id));
+                    s.next_s = if s.next_s + s.interval_s > t {
+                        s.next_s + s.interval_s
+                    } else {
+                        t + s.interval_s
+                    };
+                }
+            }
+        }
+        due
+    }
+
+    /// SET_MESSAGE_INTERVAL on `link`: param1 the message id, param2 the interval in us (negative:
+    /// stop, 0: the default). `known`: whether the vehicle has the message (one that is not a
+    /// stream of the link is added). NaN or infinite values: DENIED.
+    pub fn set_interval(
+        &mut self,
+        link: LinkId,
+        param1: f32,
+        param2: f32,
+        known: bool,
+    ) -> MavResult {
+        if !(param1.is_finite() && param1 >= 0.0 && param1.fract() == 0.0 && param2.is_finite()) {
+            return MavResult::MAV_RESULT_DENIED;
+        }
+        let id = param1 as u32;
+        let interval_us = param2;
+        let link_streams = &mut self.streams[link as usize];
+        let Some(stream) = link_streams.iter_mut().find(|s| s.id == id) else {
+            return if known {
+                // Known but not a stream of this link: add it.
+                if interval_us > 0.0 {
+                    link_streams.push(Stream {
+                        id,
+                        default_interval_s: f64::INFINITY,
+                        interval_s: f64::from(interval_us) * 1e-6,
+                        next_s: 0.0,
+                    });
+                }
+                MavResult::MAV_RESULT_ACCEPTED
+            } else {
+                MavResult::MAV_RESULT_UNSUPPORTED
+            };
+        };
+        stream.interval_s = if interval_us < 0.0 {
+            f64::INFINITY
+        } else if interval_us == 0.0 {
+            stream.default_interval_s
+        } else {
+            f64::from(interval_us) * 1e-6
+        };
+        stream.next_s = 0.0;
+        MavResult::MAV_RESULT_ACCEPTED
+    }
+
+    /// GET_MESSAGE_INTERVAL's answer on `link`: the interval in us, -1 for a stopped stream or a
+    /// message sent only on request (`known`: the vehicle has it), 0 for a message it does not have.
+    pub fn interval_us(&self, link: LinkId, id: u32, known: bool) -> i32 {
+        if id == 0 {
+            return 1_000_000; // HEARTBEAT, on wall time
+        }
+        match self.streams[link as usize].iter().find(|s| s.id == id) {
+            Some(s) if s.interval_s.is_finite() => {
+                (s.interval_s * 1e6).round().min(f64::from(i32::MAX)) as i32
+            }
+            Some(_) => -1,
+            None if known => -1,
+            None => 0,
+        }
+    }
+
+    /// The message with MAVLink id `id`, built from `v`, if the vehicle produces it.
+    pub fn message(&self, id: u32, v: &Snapshot<'_>) -> Option<MavMessage> {
+        let n = &v.ned;
+        let home_alt = v.frame.global(&v.home_enu).2;
+        Some(match id {
+            0 => heartbeat(v.mode, v.armed, v.failsafe, v.crashed),
+            1 => sys_status(v),
+            2 => MavMessage::SYSTEM_TIME(SYSTEM_TIME_DATA {
+                time_unix_usec: self.unix_boot_us + n.time_usec,
+                time_boot_ms: n.time_boot_ms,
+            }),
+            24 => n.gps_raw_int(),
+            30 => n.attitude(),
+            31 => n.attitude_quaternion(),
+            32 => n.local_position_ned(),
+            33 => n.global_position_int(home_alt),
+            42 => v.mission.mission_current_msg(),
+            74 => n.vfr_hud(v.last_cmd.thrust_n / v.max_thrust_n),
+            83 => attitude_target(v),
+            105 => n.highres_imu(),
+            111 => MavMessage::TIMESYNC(TIMESYNC_DATA {
+                tc1: 0,
+                ts1: (v.time_s * 1e9) as i64,
+                target_system: 0,
+                target_component: 0,
+            }),
+            141 => n.altitude(home_alt),
+            147 => battery_status(v.battery_used),
+            148 => autopilot_version(),
+            231 => n.wind_cov(),
+            242 => home_position(v.frame, &v.home_enu, v.time_s),
+            245 => MavMessage::EXTENDED_SYS_STATE(EXTENDED_SYS_STATE_DATA {
+                vtol_state: MavVtolState::MAV_VTOL_STATE_UNDEFINED,
+                landed_state: v.landed_state,
+            }),
+            ODOMETRY_ID => n.odometry(),
+            _ => return None,
+        })
+    }
+}
+
+/// HEARTBEAT as PX4 sends it.
+pub fn heartbeat(mode: FlightMode, armed: bool, failsafe: bool, crashed: bool) -> MavMessage {
+    let mut base = MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED;
+    if armed {
+        base |= MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED;
+    }
+    base |= match mode {
+        FlightMode::Offboard => {
+            MavModeFlag::MAV_MODE_FLAG_STABILIZE_ENABLED | MavModeFlag::MAV_MODE_FLAG_GUIDED_ENABLED
+        }
+        FlightMode::Position => {
+            MavModeFlag::MAV_MODE_FLAG_MANUAL_INPUT_ENABLED
+                | MavModeFlag::MAV_MODE_FLAG_STABILIZE_ENABLED
+                | MavModeFlag::MAV_MODE_FLAG_GUIDED_ENABLED
+        }
+        FlightMode::Altitude | FlightMode::Stabilized => {
+            MavModeFlag::MAV_MODE_FLAG_MANUAL_INPUT_ENABLED
+                | MavModeFlag::MAV_MODE_FLAG_STABILIZE_ENABLED
+        }
+        FlightMode::Manual => MavModeFlag::MAV_MODE_FLAG_MANUAL_INPUT_ENABLED,
+        _ => {
+            MavModeFlag::MAV_MODE_FLAG_STABILIZE_ENABLED
+                | MavModeFlag::MAV_MODE_FLAG_GUIDED_ENABLED
+                | MavModeFlag::MAV_MODE_FLAG_AUTO_ENABLED
+        }
+    };
+    let system_status = if failsafe || crashed {
+        MavState::MAV_STATE_CRITICAL
+    } else if armed {
+        MavState::MAV_STATE_ACTIVE
+    } else {
+        MavState::MAV_STATE_STANDBY
+    };
+    MavMessage::HEARTBEAT(HEARTBEAT_DATA {
+        custom_mode: mode.custom_mode(),
+        mavtype: MavType::MAV_TYPE_HEXAROTOR,
+        autopilot: MavAutopilot::MAV_AUTOPILOT_PX4,
+        base_mode: base,
+        system_status,
+        mavlink_version: 3,
+    })
+}
+
+/// HOME_POSITION for home at `home_enu`.
+pub fn home_position(frame: &LocalFrame, home_enu: &Vector3<f64>, time_s: f64) -> MavMessage {
+    let (lat, lon, alt) = frame.global(home_enu);
+    let h = frame.position_ned(home_enu);
+    MavMessage::HOME_POSITION(HOME_POSITION_DATA {
+        latitude: (lat * 1e7).round() as i32,
+        longitude: (lon * 1e7).round() as i32,
+        altitude: (alt * 1e3).round() as i32,
+        x: h.x as f32,
+        y: h.y as f32,
+        z: h.z as f32,
+        q: [1.0, 0.0, 0.0, 0.0],
+        approach_x: 0.0,
+        approach_y: 0.0,
+        approach_z: 0.0,
+        time_usec: (time_s * 1e6) as u64,
+    })
+}
+
+fn attitude_target(v: &Snapshot<'_>) -> MavMessage {
+    let c = v.last_cmd;
+    let q_enu = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), v.state.euler_rpy()[2])
+        * UnitQuaternion::from_axis_angle(&Vector3::x_axis(), c.roll_rad)
+        * UnitQuaternion::from_axis_angle(&Vector3::y_axis(), c.pitch_rad);
+    let q = gustpilot_sim::frames::attitude_enu_flu_to_ned_frd(&q_enu);
+    let qc = q.quaternion();
+    MavMessage::ATTITUDE_TARGET(ATTITUDE_TARGET_DATA {
+        time_boot_ms: v.ned.time_boot_ms,
+        q: [qc.w as f32, qc.i as f32, qc.j as f32, qc.k as f32],
+        body_roll_rate: 0.0,
+        body_pitch_rate: 0.0,
+        body_yaw_rate: -c.yaw_rate_rad_s as f32,
+        thrust: (c.thrust_n / v.max_thrust_n) as f32,
+        type_mask: AttitudeTargetTypemask::from_bits_truncate(0x03),
+    })
+}
+
+fn sys_status(v: &Snapshot<'_>) -> MavMessage {
+    use MavSysStatusSensor as S;
+    let present = S::MAV_SYS_STATUS_SENSOR_3D_GYRO
+        | S::MAV_SYS_STATUS_SENSOR_3D_ACCEL
+        | S::MAV_SYS_STATUS_SENSOR_3D_MAG
+        | S::MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
+        | S::MAV_SYS_STATUS_SENSOR_GPS
+        | S::MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL
+        | S::MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION
+        | S::MAV_SYS_STATUS_SENSOR_YAW_POSITION
+        | S::MAV_SYS_STATUS_SENSOR_Z_ALTITUDE_CONTROL
+        | S::MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL
+        | S::MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
+        | S::MAV_SYS_STATUS_AHRS
+        | S::MAV_SYS_STATUS_SENSOR_BATTERY
+        | S::MAV_SYS_STATUS_PREARM_CHECK;
+    // No fence here; but MAVProxy announces a "fence breach" whenever the GEOFENCE health bit is
+    // clear, so it is reported healthy (not present).
+    let mut health = present | S::MAV_SYS_STATUS_GEOFENCE;
+    if v.crashed {
+        health.remove(S::MAV_SYS_STATUS_PREARM_CHECK);
+    }
+    let (voltage, remaining) = battery(v.battery_used);
+    MavMessage::SYS_STATUS(SYS_STATUS_DATA {
+        onboard_control_sensors_present: present,
+        onboard_control_sensors_enabled: present,
+        onboard_control_sensors_health: health,
+        load: 250,
+        voltage_battery: (voltage * 1e3) as u16,
+        current_battery: -1,
+        drop_rate_comm: 0,
+        errors_comm: 0,
+        errors_count1: 0,
+        errors_count2: 0,
+        errors_count3: 0,
+        errors_count4: 0,
+        battery_remaining: (remaining * 100.0) as i8,
+        onboard_control_sensors_present_extended: MavSysStatusSensorExtended::empty(),
+        onboard_control_sensors_enabled_extended: MavSysStatusSensorExtended::empty(),
+        onboard_control_sensors_health_extended: MavSysStatusSensorExtended::empty(),
+    })
+}
+
+/// Voltage (V) and remaining charge (0..1): a 4S pack draining with thrust, held at 50 % or more
+/// like PX4 SITL's simulated battery, full again after a reset.
+fn battery(used: f64) -> (f64, f64) {
+    let remaining = 1.0 - used;
+    (4.0 * (3.5 + 0.7 * remaining), remaining)
+}
+
+fn battery_status(used: f64) -> MavMessage {
+    let (v, remaining) = battery(used);
+    let mut voltages = [u16::MAX; 10];
+    for c in voltages.iter_mut().take(4) {
+        *c = (v / 4.0 * 1e3) as u16;
+    }
+    MavMessage::BATTERY_STATUS(BATTERY_STATUS_DATA {
+        current_consumed: (used * 5000.0) as i32,
+        energy_consumed: -1,
+        temperature: i16::MAX,
+        voltages,
+        current_battery: -1,
+        id: 0,
+        battery_function: MavBatteryFunction::MAV_BATTERY_FUNCTION_ALL,
+        mavtype: MavBatteryType::MAV_BATTERY_TYPE_LIPO,
+        battery_remaining: (remaining * 100.0) as i8,
+        time_remaining: 0,
+        charge_state: MavBatteryChargeState::MAV_BATTERY_CHARGE_STATE_OK,
+        voltages_ext: [0; 4],
+        mode: MavBatteryMode::MAV_BATTERY_MODE_UNKNOWN,
+        fault_bitmask: MavBatteryFault::empty(),
+    })
+}
+
+/// AUTOPILOT_VERSION as PX4 1.15 describes itself.
+pub fn autopilot_version() -> MavMessage {
+    use MavProtocolCapability as C;
+    MavMessage::AUTOPILOT_VERSION(AUTOPILOT_VERSION_DATA {
+        capabilities: C::MAV_PROTOCOL_CAPABILITY_MAVLINK2
+            | C::MAV_PROTOCOL_CAPABILITY_MISSION_INT
+            | C::MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT
+            | C::MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+            | C::MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
+            | C::MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE,
+        uid: 0x6775_7374_7069_6c74, // "gustpilt"
+        flight_sw_version: (1 << 24) | (15 << 16) | 255,
+        middleware_sw_version: 0,
+        os_sw_version: 0,
+        board_version: 0,
+        vendor_id: 0,
+        product_id: 0,
+        flight_custom_version: [0; 8],
+        middleware_custom_version: [0; 8],
+        os_custom_version: [0; 8],
+        uid2: [0; 18],
+    })
+}
+
+/// STATUSTEXT: chunking (MAVLink 2's id and chunk_seq for texts over 50 bytes) and flood control.
+#[derive(Debug, Clone, Default)]
+pub struct StatusTexts {
+    limiter: TextLimiter,
+    /// The id of the last chunked STATUSTEXT (0: none yet).
+    text_id: u16,
+}
+
+impl StatusTexts {
+    /// Appends `text` (to every link) as one STATUSTEXT, or its chunks; logged too.
+    pub fn say(&mut self, severity: MavSeverity, text: &str, out: &mut Vec<Out>) {
+        tracing::info!("STATUSTEXT: {text}");
+        let id = if text.len() > 50 {
+            self.text_id = self.text_id.wrapping_add(1).max(1);
+            self.text_id
+        } else {
+            0
+        };
+        for msg in codec::statustext_chunks(severity, text, id) {
+            out.push(Out { to: Dest::All, msg });
+        }
+    }
+
+    /// STATUSTEXTs dropped by the flood control so far.
+    pub fn dropped(&self) -> u64 {
+        self.limiter.dropped
+    }
+
+    /// Applies the flood control (at sim time `now`) to what was appended to `out` after `mark`.
+    pub fn limit(&mut self, now: f64, out: &mut Vec<Out>, mark: usize) {
+        let mut i = mark;
+        let mut dropped_ids: Vec<u16> = Vec::new();
+        while i < out.len() {
+            let keep = match &out[i].msg {
+                MavMessage::STATUSTEXT(t) if t.chunk_seq > 0 => {
+                    // Later chunks of one long text go (or are dropped) with the first.
+                    !dropped_ids.contains(&t.id)
+                }
+                MavMessage::STATUSTEXT(t) => {
+                    let text = String::from_utf8_lossy(t.text.as_slice())
+                        .trim_end_matches('\0')
+                        .to_owned();
+                    let ok = self.limiter.allow(now, &text);
+                    if !ok && t.id != 0 {
+                        dropped_ids.push(t.id);
+                    }
+                    ok
+                }
+                _ => true,
+            };
+            if keep {
+                i += 1;
+            } else {
+                out.remove(i);
+            }
+        }
+    }
+}
+
+/// STATUSTEXT flood control (sim time, so lockstep stays deterministic): the same text again within
+/// [`TextLimiter::REPEAT_S`] is dropped, and at most [`TextLimiter::BURST`] texts go out at once,
+/// refilled at [`TextLimiter::RATE_HZ`]. Dropped texts are counted.
+#[derive(Debug, Clone, Default)]
+struct TextLimiter {
+    tokens: f64,
+    last_s: f64,
+    started: bool,
+    recent: Vec<(f64, String)>,
+    dropped: u64,
+}
+
+impl TextLimiter {
+    const BURST: f64 = 10.0;
+    const RATE_HZ: f64 = 2.0;
+    const REPEAT_S: f64 = 1.0;
+
+    fn allow(&mut self, now_s: f64, text: &str) -> bool {
+        if !self.started {
+            self.started = true;
+            self.tokens = Self::BURST;
+            self.last_s = now_s;
+        }
+        let dt = (now_s - self.last_s).max(0.0);
+        self.tokens = (self.tokens + dt * Self::RATE_HZ).min(Self::BURST);
+        self.last_s = now_s;
+        self.recent.retain(|(t, _)| now_s - t < Self::REPEAT_S);
+        if self.tokens < 1.0 || self.recent.iter().any(|(_, r)| r == text) {
+            self.dropped += 1;
+            return false;
+        }
+        self.tokens -= 1.0;
+        self.recent.push((now_s, text.to_owned()));
+        true
+    }
+}
