@@ -11,14 +11,20 @@
 //!    |               per link and tick; signing::Signing (MAVLink 2 signatures);
 //!    |               faults::FaultState (simulated loss, latency, duplication, reordering)
 //!    |  codec::parse_datagram -> Incoming (typed message, or an unknown command id to NAK)
-//!  autopilot::Autopilot::handle ---- commands and ACKs, modes, arming, offboard setpoints,
-//!    |                               params::Params, mission::MissionManager, MAVFTP NAK, PING, TIMESYNC
-//!  autopilot::Autopilot::tick ---- per 0.01 s: the mode's command (offboard setpoint, or
-//!    |                             position::PositionController for Hold/Takeoff/Land/RTL/Mission),
-//!    |                             failsafe, land detector, crash and envelope checks, one Sim tick
-//!  autopilot::Autopilot::telemetry ---- the streams due on each link, built by codec::NedState:
-//!                                       the one place ENU/FLU becomes NED/FRD (via gustpilot_sim::frames)
+//!  autopilot::Autopilot::handle ---- routes messages and commands: params::Params,
+//!    |                               mission::MissionManager, MAVFTP NAK, PING, TIMESYNC, and
+//!    |    commander::Commander ---- arming and its checks, mode changes, failsafes, land detector
+//!    |    navigator::Navigator ---- Hold/Takeoff/Land/RTL/Mission/reposition targets, home
+//!  autopilot::Autopilot::tick ---- per 0.01 s: the commander's failsafes, the mode's command
+//!    |                             (offboard setpoint, or the navigator's target flown by
+//!    |                             position::PositionController), one Sim tick, crash and envelope
+//!    |                             checks, the commander's land detector
+//!  telemetry::Telemetry ---- the streams due on each link, built by codec::NedState:
+//!                            the one place ENU/FLU becomes NED/FRD (via gustpilot_sim::frames)
 //! ```
+//! [`mode::FlightMode`] is shared by the vehicle and the client; [`ports`] holds the PX4 instance ->
+//! port scheme and the tools' instance pools.
+//!
 //! The client side, [`client::Client`], is blocking and standard-MAVLink only: it listens where the
 //! vehicle sends, waits for the heartbeat, reads parameters, arms, switches modes, streams
 //! SET_ATTITUDE_TARGET, and in lockstep waits for the end-of-step ODOMETRY.
