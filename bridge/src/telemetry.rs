@@ -523,3 +523,131 @@ impl TextLimiter {
         true
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use MavResult::*;
+
+    fn due_on(t: &mut Telemetry, link: LinkId, now: f64) -> Vec<u32> {
+        t.due(now)
+            .into_iter()
+            .filter(|(l, _)| *l == link)
+            .map(|(_, id)| id)
+            .collect()
+    }
+
+    #[test]
+    fn every_default_stream_is_due_at_start_and_then_at_its_rate() {
+        let mut t = Telemetry::new();
+        assert_eq!(due_on(&mut t, LinkId::Gcs, 0.0).len(), GCS_STREAMS.len());
+        // 0.05 s later on the offboard link: only the streams faster than 20 Hz (ATTITUDE 100,
+        // ATTITUDE_QUATERNION / GLOBAL_POSITION_INT / HIGHRES_IMU 50, ODOMETRY / LOCAL_POSITION 30).
+        let mut t = Telemetry::new();
+        t.due(0.0);
+        let mut ids = due_on(&mut t, LinkId::Offboard, 0.05);
+        ids.sort_unstable();
+        assert_eq!(ids, vec![30, 31, 32, 33, 105, ODOMETRY_ID]);
+        // Each at most once however late the call.
+        let mut t = Telemetry::new();
+        t.due(0.0);
+        let late = t.due(100.0);
+        assert_eq!(late.len(), GCS_STREAMS.len() + OFFBOARD_STREAMS.len());
+    }
+
+    #[test]
+    fn set_message_interval_stops_changes_and_restores_a_stream() {
+        let mut t = Telemetry::new();
+        // Stop ATTITUDE on the GCS link: -1 (stopped), and not due any more.
+        assert_eq!(
+            t.set_interval(LinkId::Gcs, 30.0, -1.0, true),
+            MAV_RESULT_ACCEPTED
+        );
+        assert_eq!(t.interval_us(LinkId::Gcs, 30, true), -1);
+        assert!(!due_on(&mut t, LinkId::Gcs, 0.0).contains(&30));
+        // The offboard link keeps its own.
+        assert_eq!(t.interval_us(LinkId::Offboard, 30, true), 10_000);
+        // 0 restores PX4's default (15 Hz).
+        assert_eq!(
+            t.set_interval(LinkId::Gcs, 30.0, 0.0, true),
+            MAV_RESULT_ACCEPTED
+        );
+        assert_eq!(t.interval_us(LinkId::Gcs, 30, true), 66_667);
+        // A new interval.
+        assert_eq!(
+            t.set_interval(LinkId::Gcs, 30.0, 200_000.0, true),
+            MAV_RESULT_ACCEPTED
+        );
+        assert_eq!(t.interval_us(LinkId::Gcs, 30, true), 200_000);
+    }
+
+    #[test]
+    fn set_message_interval_adds_known_messages_and_refuses_the_rest() {
+        let mut t = Telemetry::new();
+        // ODOMETRY is no GCS stream: on request only (-1) until an interval adds it.
+        assert_eq!(t.interval_us(LinkId::Gcs, ODOMETRY_ID, true), -1);
+        assert_eq!(
+            t.set_interval(LinkId::Gcs, ODOMETRY_ID as f32, 100_000.0, true),
+            MAV_RESULT_ACCEPTED
+        );
+        assert_eq!(t.interval_us(LinkId::Gcs, ODOMETRY_ID, true), 100_000);
+        assert!(due_on(&mut t, LinkId::Gcs, 0.0).contains(&ODOMETRY_ID));
+        // A message the vehicle does not have.
+        assert_eq!(
+            t.set_interval(LinkId::Gcs, 9999.0, 1e5, false),
+            MAV_RESULT_UNSUPPORTED
+        );
+        assert_eq!(t.interval_us(LinkId::Gcs, 9999, false), 0);
+        // NaN, infinite, negative or fractional ids and intervals change nothing.
+        for (id, us) in [
+            (f32::NAN, 1e5),
+            (30.0, f32::INFINITY),
+            (-1.0, 1e5),
+            (30.5, 1e5),
+        ] {
+            assert_eq!(t.set_interval(LinkId::Gcs, id, us, true), MAV_RESULT_DENIED);
+        }
+        assert_eq!(t.interval_us(LinkId::Gcs, 30, true), 66_667);
+        // HEARTBEAT: 1 Hz on wall time.
+        assert_eq!(t.interval_us(LinkId::Offboard, 0, true), 1_000_000);
+    }
+
+    #[test]
+    fn heartbeat_reports_mode_arming_and_failsafe() {
+        let MavMessage::HEARTBEAT(h) = heartbeat(FlightMode::Offboard, true, false, false) else {
+            panic!("not a heartbeat");
+        };
+        assert_eq!(h.custom_mode, 0x60000);
+        assert!(
+            h.base_mode
+                .contains(MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED)
+        );
+        assert_eq!(h.system_status, MavState::MAV_STATE_ACTIVE);
+        let MavMessage::HEARTBEAT(h) = heartbeat(FlightMode::Hold, false, true, false) else {
+            panic!("not a heartbeat");
+        };
+        assert!(
+            !h.base_mode
+                .contains(MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED)
+        );
+        assert!(
+            h.base_mode
+                .contains(MavModeFlag::MAV_MODE_FLAG_AUTO_ENABLED)
+        );
+        assert_eq!(h.system_status, MavState::MAV_STATE_CRITICAL);
+    }
+
+    #[test]
+    fn a_repeated_statustext_is_dropped_within_a_second() {
+        let mut texts = StatusTexts::default();
+        let mut out = Vec::new();
+        texts.say(MavSeverity::MAV_SEVERITY_INFO, "Mode: Hold", &mut out);
+        texts.say(MavSeverity::MAV_SEVERITY_INFO, "Mode: Hold", &mut out);
+        texts.limit(0.0, &mut out, 0);
+        assert_eq!(out.len(), 1);
+        assert_eq!(texts.dropped(), 1);
+        texts.say(MavSeverity::MAV_SEVERITY_INFO, "Mode: Hold", &mut out);
+        texts.limit(1.5, &mut out, 1);
+        assert_eq!(out.len(), 2, "again after a second");
+    }
+}
