@@ -919,7 +919,10 @@ impl Autopilot {
                     self.sim = match Sim::new(Arc::new(model), &InitialState::default(), self.seed)
                     {
                         Ok(s) => s,
-                        Err(_) => return,
+                        Err(e) => {
+                            tracing::warn!("simulation reset: the new model failed: {e}");
+                            return;
+                        }
                     };
                     self.sim_config = cfg;
                 }
@@ -933,8 +936,7 @@ impl Autopilot {
         let enu = self.frame.position_enu(&ned);
         let init = InitialState {
             position_enu: enu.into(),
-            // NED yaw psi (clockwise from north) is ENU yaw pi/2 - psi.
-            yaw_rad: std::f64::consts::FRAC_PI_2 - yaw_ned,
+            yaw_rad: codec::yaw_ned_to_enu(yaw_ned),
             velocity_enu: [0.0; 3],
             rotors: if self.commander.armed() {
                 RotorStart::Hover
@@ -944,7 +946,8 @@ impl Autopilot {
         };
         self.time_offset_s += elapsed;
         // The offboard timer needs no adjustment: time_s() runs on across resets.
-        if self.sim.reset(&init, self.seed).is_err() {
+        if let Err(e) = self.sim.reset(&init, self.seed) {
+            tracing::warn!("simulation reset refused by the simulator: {e}");
             return;
         }
         self.commander.reset(self.sim.state().on_ground);

@@ -311,6 +311,13 @@ pub fn decode_rc_override(m: &RC_CHANNELS_OVERRIDE_DATA) -> Option<ManualInput> 
     })
 }
 
+/// A NED heading (clockwise from north, rad) as the simulator's ENU yaw (counter-clockwise from
+/// east): pi/2 - psi, not wrapped. The one place MAVLink's yaw parameters (DO_REPOSITION,
+/// SET_POSITION_TARGET_LOCAL_NED, the reset command) become ENU.
+pub fn yaw_ned_to_enu(yaw_ned: f64) -> f64 {
+    std::f64::consts::FRAC_PI_2 - yaw_ned
+}
+
 /// MANUAL / STABILIZED: sticks as an attitude setpoint. Roll and pitch (FRD, up to `max_tilt_rad`)
 /// about the current NED heading `yaw_ned`, the throttle as the thrust fraction, the yaw stick as a
 /// yaw rate (FRD, up to `max_yaw_rate`); converted to ENU/FLU here.

@@ -12,7 +12,7 @@ use mavlink::dialects::common::*;
 use nalgebra::Vector3;
 
 use crate::autopilot::{Dest, Out, RESET_MAX_DISTANCE_M};
-use crate::codec::{LocalFrame, ManualInput};
+use crate::codec::{self, LocalFrame, ManualInput};
 use crate::mission::MissionManager;
 use crate::mode::FlightMode;
 use crate::params::Params;
@@ -360,7 +360,7 @@ impl Navigator {
             self.cruise_speed = Some(f64::from(p[0]));
         }
         let yaw = if p[3].is_finite() {
-            Some(wrap_pi(std::f64::consts::FRAC_PI_2 - f64::from(p[3])))
+            Some(wrap_pi(codec::yaw_ned_to_enu(f64::from(p[3]))))
         } else {
             None
         };
@@ -758,8 +758,7 @@ pub(crate) fn decode_position_target(
         return None; // neither position nor velocity
     }
     let yaw = if used(1024) {
-        // NED yaw psi (clockwise from north) is ENU yaw pi/2 - psi.
-        Some(wrap_pi(std::f64::consts::FRAC_PI_2 - fin(d.yaw)?))
+        Some(wrap_pi(codec::yaw_ned_to_enu(fin(d.yaw)?)))
     } else {
         None
     };
