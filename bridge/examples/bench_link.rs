@@ -6,13 +6,13 @@
 //!
 //! `cargo build --release --bin gustpilot && cargo run --release -p gustpilot-bridge --example bench_link`
 
-use std::net::SocketAddr;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 use gustpilot_bridge::autopilot::{Autopilot, AutopilotConfig};
 use gustpilot_bridge::client::Client;
 use gustpilot_bridge::mode::FlightMode;
+use gustpilot_bridge::ports::InstancePorts;
 use gustpilot_bridge::vehicle::{Clock, LinkConfig, VehicleConfig, VehicleThread};
 use gustpilot_sim::SimConfig;
 use nalgebra::UnitQuaternion;
@@ -33,7 +33,9 @@ fn lockstep_round_trips(binary: &str, steps: usize) -> f64 {
         .stdout(Stdio::null())
         .spawn()
         .expect("start gustpilot sim (build it with cargo build --release --bin gustpilot)");
-    let listen: SocketAddr = format!("127.0.0.1:{}", 14540 + instance).parse().unwrap();
+    let ports = InstancePorts::for_instance(instance).expect("instance 9 has ports");
+    let localhost = std::net::IpAddr::from([127, 0, 0, 1]);
+    let (_, listen) = ports.offboard(localhost, localhost);
     let mut c = Client::bind(listen).expect("bind the offboard client port");
     c.wait_heartbeat(T).expect("heartbeat");
     let hover = f64::from(c.param_read("MPC_THR_HOVER", T).unwrap());
