@@ -117,6 +117,42 @@ pub struct Handled {
     pub unsupported_command: Option<(u16, MavHeader)>,
 }
 
+/// Why a simulation reset (MAV_CMD_USER_1) was refused (the STATUSTEXT says "Simulation reset
+/// refused: " and this).
+#[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
+pub enum ResetRefused {
+    /// A parameter is infinite.
+    #[error("param{param} is infinite")]
+    Infinite {
+        /// 1-based.
+        param: usize,
+    },
+    /// The position is outside the flight envelope.
+    #[error("position ({n:.0}, {e:.0}, {d:.0}) m is {max_m:.0} m or more from home")]
+    TooFar {
+        /// North, m.
+        n: f64,
+        /// East, m.
+        e: f64,
+        /// Down, m.
+        d: f64,
+        /// The limit, m.
+        max_m: f64,
+    },
+    /// The position is below the ground.
+    #[error("down = {d} m is below the ground")]
+    BelowGround {
+        /// Down, m.
+        d: f64,
+    },
+    /// The seed is no whole number in [0, 2^24).
+    #[error("seed {seed} is not a whole number in [0, 2^24)")]
+    BadSeed {
+        /// param5.
+        seed: f32,
+    },
+}
+
 /// The autopilot and the vehicle it flies.
 pub struct Autopilot {
     sim: Sim,
@@ -866,26 +902,29 @@ impl Autopilot {
 
     /// Whether USER_1's parameters make a reset: each one NaN (the default) or finite, the position
     /// inside the flight envelope and not below the ground, the seed a whole number below 2^24.
-    fn check_reset(&self, p: &[f32; 7]) -> Result<(), String> {
+    fn check_reset(&self, p: &[f32; 7]) -> Result<(), ResetRefused> {
         for (i, v) in p.iter().take(5).enumerate() {
             if v.is_infinite() {
-                return Err(format!("param{} is infinite", i + 1));
+                return Err(ResetRefused::Infinite { param: i + 1 });
             }
         }
         let or0 = |v: f32| if v.is_nan() { 0.0 } else { f64::from(v) };
         let (n, e, d) = (or0(p[0]), or0(p[1]), or0(p[2]));
         if (n * n + e * e + d * d).sqrt() >= RESET_MAX_DISTANCE_M {
-            return Err(format!(
-                "position ({n:.0}, {e:.0}, {d:.0}) m is {RESET_MAX_DISTANCE_M:.0} m or more from home"
-            ));
+            return Err(ResetRefused::TooFar {
+                n,
+                e,
+                d,
+                max_m: RESET_MAX_DISTANCE_M,
+            });
         }
         if d > 0.0 {
-            return Err(format!("down = {d} m is below the ground"));
+            return Err(ResetRefused::BelowGround { d });
         }
         let seed = p[4];
         let whole_below_2_24 = (0.0..16_777_216.0).contains(&seed) && seed.fract() == 0.0;
         if !seed.is_nan() && !whole_below_2_24 {
-            return Err(format!("seed {seed} is not a whole number in [0, 2^24)"));
+            return Err(ResetRefused::BadSeed { seed });
         }
         Ok(())
     }
