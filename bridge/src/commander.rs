@@ -16,8 +16,8 @@ use crate::navigator::PositionSetpoint;
 
 /// Manual input older than this is lost (PX4's COM_RC_LOSS_T default), s.
 pub const MANUAL_LOSS_S: f64 = 0.5;
-/// A disarmed vehicle that was armed on the ground and never took off disarms after this long in
-/// Hold, Position, Altitude or Land, s (PX4's COM_DISARM_PRFLT).
+/// A vehicle armed on the ground that never takes off disarms after this long in Hold, Position,
+/// Altitude or Land, s (PX4's COM_DISARM_PRFLT default).
 pub const PREFLIGHT_DISARM_S: f64 = 10.0;
 /// ARM_DISARM's param2 that forces arming or disarming (PX4's magic number).
 pub const FORCE_MAGIC: f32 = 21196.0;
