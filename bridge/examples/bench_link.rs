@@ -6,12 +6,13 @@
 //!
 //! `cargo build --release --bin gustpilot && cargo run --release -p gustpilot-bridge --example bench_link`
 
-use std::net::SocketAddr;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 use gustpilot_bridge::autopilot::{Autopilot, AutopilotConfig};
 use gustpilot_bridge::client::Client;
+use gustpilot_bridge::mode::FlightMode;
+use gustpilot_bridge::ports::InstancePorts;
 use gustpilot_bridge::vehicle::{Clock, LinkConfig, VehicleConfig, VehicleThread};
 use gustpilot_sim::SimConfig;
 use nalgebra::UnitQuaternion;
@@ -32,14 +33,16 @@ fn lockstep_round_trips(binary: &str, steps: usize) -> f64 {
         .stdout(Stdio::null())
         .spawn()
         .expect("start gustpilot sim (build it with cargo build --release --bin gustpilot)");
-    let listen: SocketAddr = format!("127.0.0.1:{}", 14540 + instance).parse().unwrap();
+    let ports = InstancePorts::for_instance(instance).expect("instance 9 has ports");
+    let localhost = std::net::IpAddr::from([127, 0, 0, 1]);
+    let (_, listen) = ports.offboard(localhost, localhost);
     let mut c = Client::bind(listen).expect("bind the offboard client port");
     c.wait_heartbeat(T).expect("heartbeat");
     let hover = f64::from(c.param_read("MPC_THR_HOVER", T).unwrap());
     let level = UnitQuaternion::identity();
     c.lockstep_step(&level, hover, T).unwrap();
     c.arm(T).unwrap();
-    c.set_px4_mode(6, 0, T).unwrap();
+    c.set_px4_mode(FlightMode::Offboard, T).unwrap();
     c.reset_simulation([0.0, 0.0, -10.0], f32::NAN, 1.0, T)
         .unwrap();
     let north = UnitQuaternion::from_euler_angles(0.0, 0.0, std::f64::consts::FRAC_PI_2);
