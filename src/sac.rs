@@ -3,7 +3,9 @@
 //! a fixed temperature, and Combined Experience Replay (each batch holds the newest transition).
 //! SAC v2 (Haarnoja et al. 2018b: no V, twin target Q networks, automatic temperature) is an option.
 //!
-//! One method per loss, each quoting the loss it implements (CleanRL style). As in the reference
+//! One method per loss, each quoting the loss it implements (CleanRL style): `Sac::q_losses`,
+//! `Sac::policy_loss`, and J_V or J_alpha in `temperature_or_value_loss`; `Sac::fused_graph`
+//! composes them so that one backward pass serves every network. As in the reference
 //! implementation, every loss of an update is computed with the parameters from before the update,
 //! then every network takes its Adam step. The Adam state and every random draw (the policy's noise
 //! comes from a ChaCha8 stream the caller owns) are plain data, so a checkpoint holds all of it and a
@@ -1004,6 +1006,16 @@ pub enum UpdateForm {
     Reference,
 }
 
+/// J_pi and what the value and temperature losses take from it.
+struct PolicyLoss {
+    /// J_pi.
+    loss: Tensor,
+    /// log pi(a~|s) of the batch's fresh actions, [B, 1].
+    logp: Tensor,
+    /// min_i Q_i(s, a~), [B, 1] (the Q networks as constants).
+    min_q: Tensor,
+}
+
 /// How a matrix product of an update lays out its operands (weights are stored [out, in]).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Operands {
@@ -1235,39 +1247,57 @@ impl Sac {
     /// (`fused_update_matches_the_reference`).
     fn fused_graph(&self, b: &Batch, noise: &Noise) -> Graph {
         let alpha = self.alpha();
-        // J_Q = E[0.5 (Q(s, a) - (r + gamma (1 - terminated) next_value(s')))^2], for Q1 and Q2.
-        let y = tch::no_grad(|| {
-            &b.r + (1.0 - &b.terminated) * self.cfg.gamma * self.next_value(b, noise, alpha)
-        });
+        let y = self.q_target(b, noise, alpha);
         let xs = [self.q[0].state_share(&b.s), self.q[1].state_share(&b.s)];
-        let a_data = self.critic_action(&b.a);
-        let q_loss = |i: usize| {
-            (self.q[i].of_share(&xs[i], &a_data, false) - &y)
-                .pow_tensor_scalar(2)
-                .mean(Kind::Float)
-                * 0.5
-        };
-        let q = [q_loss(0), q_loss(1)];
-        // J_pi = E[alpha log pi(a|s) - min_i Q_i(s, a)], a reparameterised, plus the reference
-        // code's mean and log-std regularisation; the Q networks as constants.
-        let (a, logp, mean, log_std) = self.actor.sample_fused(&b.s, &noise.pi);
-        let a_pi = self.critic_action(&a);
-        let q_pi = |i: usize| self.q[i].of_share(&xs[i].detach(), &a_pi, true);
-        let min_q = q_pi(0).minimum(&q_pi(1));
-        let logp = logp.unsqueeze(1);
-        let reg = (mean.pow_tensor_scalar(2).mean(Kind::Float)
-            + log_std.pow_tensor_scalar(2).mean(Kind::Float))
-            * self.cfg.policy_reg;
-        let pi = (&logp * alpha - &min_q).mean(Kind::Float) + reg;
-        let log_pi = logp.mean(Kind::Float).double_value(&[]);
-        let (v, alpha_loss) = self.temperature_or_value_loss(b, &min_q, &logp, alpha);
+        let q = self.q_losses(b, &xs, &y);
+        let p = self.policy_loss(b, noise, &xs, alpha);
+        let (v, alpha_loss) = self.temperature_or_value_loss(b, &p.min_q, &p.logp, alpha);
         Graph {
-            pi,
+            log_pi: p.logp.mean(Kind::Float).double_value(&[]),
+            pi: p.loss,
             q,
             v,
             alpha: alpha_loss,
             alpha_value: alpha,
-            log_pi,
+        }
+    }
+
+    /// The Q networks' regression target, without gradient:
+    /// y = r + gamma (1 - terminated) next_value(s').
+    fn q_target(&self, b: &Batch, noise: &Noise, alpha: f64) -> Tensor {
+        tch::no_grad(|| {
+            &b.r + (1.0 - &b.terminated) * self.cfg.gamma * self.next_value(b, noise, alpha)
+        })
+    }
+
+    /// J_Q(theta_i) = E[0.5 (Q_i(s, a) - y)^2] for Q1 and Q2, from their state shares `xs`.
+    fn q_losses(&self, b: &Batch, xs: &[Tensor; 2], y: &Tensor) -> [Tensor; 2] {
+        let a = self.critic_action(&b.a);
+        let j = |i: usize| {
+            (self.q[i].of_share(&xs[i], &a, false) - y)
+                .pow_tensor_scalar(2)
+                .mean(Kind::Float)
+                * 0.5
+        };
+        [j(0), j(1)]
+    }
+
+    /// J_pi(phi) = E[alpha log pi(a~|s) - min_i Q_i(s, a~)], a~ reparameterised, plus the reference
+    /// code's mean and log-std regularisation; the Q networks are constants here (their state
+    /// shares `xs` detached), so the gradient reaches the policy only.
+    fn policy_loss(&self, b: &Batch, noise: &Noise, xs: &[Tensor; 2], alpha: f64) -> PolicyLoss {
+        let (a, logp, mean, log_std) = self.actor.sample_fused(&b.s, &noise.pi);
+        let a = self.critic_action(&a);
+        let q = |i: usize| self.q[i].of_share(&xs[i].detach(), &a, true);
+        let min_q = q(0).minimum(&q(1));
+        let logp = logp.unsqueeze(1);
+        let reg = (mean.pow_tensor_scalar(2).mean(Kind::Float)
+            + log_std.pow_tensor_scalar(2).mean(Kind::Float))
+            * self.cfg.policy_reg;
+        PolicyLoss {
+            loss: (&logp * alpha - &min_q).mean(Kind::Float) + reg,
+            logp,
+            min_q,
         }
     }
 
