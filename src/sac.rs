@@ -195,7 +195,8 @@ impl Mlp {
     fn forward(&self, x: &Tensor) -> Tensor {
         let mut h = x.shallow_clone();
         for l in &self.layers {
-            h = l.forward(&h).leaky_relu();
+            h = l.forward(&h);
+            let _ = h.leaky_relu_();
         }
         h
     }
@@ -964,9 +965,11 @@ impl Net {
         let act = a.size()[1];
         let wa = weight(&first.ws.narrow(1, in_dim - act, act), detach);
         let b = first.bs.as_ref().map(|b| weight(b, detach));
-        let mut h = (xs + a.linear(&wa, b.as_ref())).leaky_relu();
+        let mut h = xs + a.linear(&wa, b.as_ref());
+        let _ = h.leaky_relu_();
         for l in &self.trunk.layers[1..] {
-            h = linear_with(&h, l, detach).leaky_relu();
+            h = linear_with(&h, l, detach);
+            let _ = h.leaky_relu_();
         }
         linear_with(&h, &self.out, detach)
     }
