@@ -128,6 +128,11 @@ impl ControlLimits {
         Ok(())
     }
 
+    /// Hover thrust, N: `m g`, the weight (the one copy of it).
+    pub fn hover_thrust_n(&self) -> f64 {
+        self.mass_kg * self.gravity_m_s2
+    }
+
     /// Lowest collective thrust, N: `m (g - max_descent_accel_m_s2)`; by default `m g` (hover: the
     /// vehicle descends only by tilting).
     pub fn min_thrust_n(&self) -> f64 {
@@ -154,6 +159,15 @@ pub struct LowLevel {
 }
 
 impl LowLevel {
+    /// Level at hover thrust ([`ControlLimits::hover_thrust_n`]): the hold command.
+    pub fn hover(limits: &ControlLimits) -> Self {
+        Self {
+            roll_rad: 0.0,
+            pitch_rad: 0.0,
+            thrust_n: limits.hover_thrust_n(),
+        }
+    }
+
     /// `[roll (rad), pitch (rad), thrust (N)]`: the MF action order and the LB "PID outputs" order.
     pub fn as_array(&self) -> [f64; 3] {
         [self.roll_rad, self.pitch_rad, self.thrust_n]

@@ -21,7 +21,7 @@ use nalgebra::{UnitQuaternion, Vector3};
 
 use crate::control::{ControlLimits, LowLevel};
 use crate::scenario::Scenario;
-use crate::task::VehicleObs;
+use crate::task::{Outcome, RewardConfig, VehicleObs, distance, reward};
 
 /// Environment errors.
 #[derive(Debug, thiserror::Error)]
@@ -43,6 +43,9 @@ pub enum EnvError {
     /// A command is not finite.
     #[error("non-finite command {0:?}")]
     NonFinite(LowLevel),
+    /// The backend cannot do this (a live vehicle has no simulation reset).
+    #[error("the backend cannot {0}")]
+    Unsupported(&'static str),
 }
 
 /// A vehicle the task can fly.
@@ -55,6 +58,212 @@ pub trait Backend {
     /// The wind at the vehicle (ENU, m/s), if the backend can see it (for plots).
     fn wind(&self) -> Option<[f64; 3]> {
         None
+    }
+}
+
+impl<B: Backend + ?Sized> Backend for Box<B> {
+    fn reset(&mut self, start: [f64; 3], gust_seed: u64) -> Result<VehicleObs, EnvError> {
+        (**self).reset(start, gust_seed)
+    }
+    fn step(&mut self, cmd: &LowLevel) -> Result<VehicleObs, EnvError> {
+        (**self).step(cmd)
+    }
+    fn wind(&self) -> Option<[f64; 3]> {
+        (**self).wind()
+    }
+}
+
+impl<B: Backend + ?Sized> Backend for &mut B {
+    fn reset(&mut self, start: [f64; 3], gust_seed: u64) -> Result<VehicleObs, EnvError> {
+        (**self).reset(start, gust_seed)
+    }
+    fn step(&mut self, cmd: &LowLevel) -> Result<VehicleObs, EnvError> {
+        (**self).step(cmd)
+    }
+    fn wind(&self) -> Option<[f64; 3]> {
+        (**self).wind()
+    }
+}
+
+/// The rules of an episode: when it ends and what it scores.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Rules {
+    /// Reach radius, m (the curriculum's in training, the scenario's in evaluation and flight).
+    pub d_reached: f64,
+    /// Step limit: the episode is truncated (not terminated) at this many steps.
+    pub max_steps: u32,
+    /// The reward's constants and the altitude band.
+    pub reward: RewardConfig,
+}
+
+/// Where the running (or last) episode stands.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Episode {
+    /// Target, mission frame ENU, m.
+    pub target: [f64; 3],
+    /// Steps taken.
+    pub steps: u32,
+    /// Sum of rewards.
+    pub total_reward: f64,
+    /// Steps with a positive reward.
+    pub positive_steps: u32,
+    /// Distance to the target now, m.
+    pub distance_m: f64,
+    /// Closest approach so far, m.
+    pub closest_m: f64,
+    /// How it stands: [`Outcome::Running`] until it ends.
+    pub outcome: Outcome,
+}
+
+/// One step of an [`Env`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Step {
+    /// The observation after the step.
+    pub obs: VehicleObs,
+    /// Its reward.
+    pub reward: f64,
+    /// How the episode stands after it: terminated ([`Outcome::Success`], [`Outcome::Failure`]),
+    /// truncated at the step limit ([`Outcome::Truncated`]) or [`Outcome::Running`].
+    pub outcome: Outcome,
+}
+
+/// The task on a backend: the one place that starts, steps, scores and ends episodes (training,
+/// evaluation and flight all run theirs through it).
+///
+/// - An episode starts at [`Env::reset`] (the simulation reset to a start, then [`Env::begin`]) or,
+///   on a vehicle already flying (a mission's next target), at [`Env::begin`] from where it is. It is
+///   over at once ([`Outcome::Success`], no step) if it starts within the reach radius.
+/// - Each [`Env::step`] scores the new state with [`reward`] (failure outside the altitude band
+///   first, then success within the reach radius, else the progress shaping) and truncates at
+///   [`Rules::max_steps`].
+pub struct Env<B> {
+    backend: B,
+    rules: Rules,
+    obs: VehicleObs,
+    episode: Episode,
+}
+
+impl<B: Backend> Env<B> {
+    /// The task on `backend` under `rules`; no episode yet (call [`Env::reset`] or [`Env::begin`]).
+    pub fn new(backend: B, rules: Rules) -> Self {
+        Self {
+            backend,
+            rules,
+            obs: VehicleObs::default(),
+            episode: Episode {
+                target: [0.0; 3],
+                steps: 0,
+                total_reward: 0.0,
+                positive_steps: 0,
+                distance_m: 0.0,
+                closest_m: 0.0,
+                outcome: Outcome::Running,
+            },
+        }
+    }
+
+    /// Changes the rules from the next step on (the training curriculum sets its reach radius per
+    /// episode).
+    pub fn set_rules(&mut self, rules: Rules) {
+        self.rules = rules;
+    }
+
+    /// The rules.
+    pub fn rules(&self) -> &Rules {
+        &self.rules
+    }
+
+    /// Resets the simulation (start: mission frame ENU, m; the gust seed) and begins an episode
+    /// towards `target`. Returns the first observation.
+    ///
+    /// # Errors
+    /// The backend's.
+    pub fn reset(
+        &mut self,
+        start: [f64; 3],
+        target: [f64; 3],
+        gust_seed: u64,
+    ) -> Result<VehicleObs, EnvError> {
+        let obs = self.backend.reset(start, gust_seed)?;
+        self.begin(obs, target);
+        Ok(obs)
+    }
+
+    /// Begins an episode towards `target` from `obs`, the vehicle's state now (no reset).
+    pub fn begin(&mut self, obs: VehicleObs, target: [f64; 3]) {
+        let d = distance(obs.pos, target);
+        self.obs = obs;
+        self.episode = Episode {
+            target,
+            steps: 0,
+            total_reward: 0.0,
+            positive_steps: 0,
+            distance_m: d,
+            closest_m: d,
+            outcome: if d <= self.rules.d_reached {
+                Outcome::Success
+            } else {
+                Outcome::Running
+            },
+        };
+    }
+
+    /// Applies `cmd` for one agent period, scores the step and says whether the episode ended.
+    ///
+    /// # Errors
+    /// The backend's.
+    pub fn step(&mut self, cmd: &LowLevel) -> Result<Step, EnvError> {
+        let obs = self.backend.step(cmd)?;
+        let ep = &mut self.episode;
+        ep.steps += 1;
+        let d = distance(obs.pos, ep.target);
+        let (r, o) = reward(
+            ep.distance_m,
+            d,
+            obs.pos[2],
+            self.rules.d_reached,
+            &self.rules.reward,
+        );
+        ep.distance_m = d;
+        ep.closest_m = ep.closest_m.min(d);
+        ep.total_reward += r;
+        ep.positive_steps += u32::from(r > 0.0);
+        ep.outcome = if o == Outcome::Running && ep.steps >= self.rules.max_steps {
+            Outcome::Truncated
+        } else {
+            o
+        };
+        self.obs = obs;
+        Ok(Step {
+            obs,
+            reward: r,
+            outcome: ep.outcome,
+        })
+    }
+
+    /// The episode so far (or the last one, once over).
+    pub fn episode(&self) -> &Episode {
+        &self.episode
+    }
+
+    /// The latest observation.
+    pub fn obs(&self) -> &VehicleObs {
+        &self.obs
+    }
+
+    /// The backend.
+    pub fn backend(&self) -> &B {
+        &self.backend
+    }
+
+    /// The backend, mutably.
+    pub fn backend_mut(&mut self) -> &mut B {
+        &mut self.backend
+    }
+
+    /// The backend back.
+    pub fn into_backend(self) -> B {
+        self.backend
     }
 }
 
@@ -82,7 +291,7 @@ pub fn setpoint(
     let q = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), yaw)
         * UnitQuaternion::from_axis_angle(&Vector3::x_axis(), cmd.roll_rad)
         * UnitQuaternion::from_axis_angle(&Vector3::y_axis(), cmd.pitch_rad);
-    let thrust = (cmd.thrust_n / (limits.mass_kg * limits.gravity_m_s2) * hover).clamp(0.0, 1.0);
+    let thrust = (cmd.thrust_n / limits.hover_thrust_n() * hover).clamp(0.0, 1.0);
     (q, thrust)
 }
 
@@ -133,11 +342,7 @@ impl InProcess {
             yaw: 0.0,
             out: Vec::new(),
         };
-        env.send_setpoint(&LowLevel {
-            roll_rad: 0.0,
-            pitch_rad: 0.0,
-            thrust_n: scenario.limits.mass_kg * scenario.limits.gravity_m_s2,
-        });
+        env.send_setpoint(&LowLevel::hover(&scenario.limits));
         env.arm_offboard()?;
         Ok(env)
     }
@@ -180,10 +385,11 @@ impl InProcess {
 
 /// NED reset parameters for a mission-frame ENU start, facing east (ENU yaw 0 = NED yaw 90 deg).
 fn reset_params(start: [f64; 3], gust_seed: u64) -> [f32; 7] {
+    let ned = gustpilot_sim::frames::enu_to_ned(&Vector3::from(start));
     [
-        start[1] as f32,
-        start[0] as f32,
-        -start[2] as f32,
+        ned.x as f32,
+        ned.y as f32,
+        ned.z as f32,
         std::f32::consts::FRAC_PI_2,
         (gust_seed % (1 << 24)) as f32,
         0.0,
@@ -254,16 +460,7 @@ impl OverMavlink {
             yaw: 0.0,
             timeout,
         };
-        let (q, t) = setpoint(
-            &LowLevel {
-                roll_rad: 0.0,
-                pitch_rad: 0.0,
-                thrust_n: limits.mass_kg * limits.gravity_m_s2,
-            },
-            0.0,
-            hover,
-            limits,
-        );
+        let (q, t) = setpoint(&LowLevel::hover(limits), 0.0, hover, limits);
         env.client.lockstep_step(&q, t, timeout)?;
         env.client.arm(timeout)?;
         // PX4 takes OFFBOARD only while setpoints arrive: over a link that delays or drops them

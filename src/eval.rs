@@ -6,10 +6,10 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use anyhow::{Context, Result, bail};
 use serde::{Deserialize, Serialize};
 
-use crate::env::{Backend, EnvError};
+use crate::env::{Backend, Env, EnvError, Rules};
 use crate::policy::Policy;
 use crate::scenario::Scenario;
-use crate::task::{EpisodeSpec, Outcome, VehicleObs, episode_set, reward};
+use crate::task::{EpisodeSpec, Outcome, episode_set};
 
 /// One step of a recorded trajectory.
 #[derive(Debug, Clone, Copy, Serialize, Deserialize)]
@@ -34,7 +34,7 @@ pub struct EpisodeResult {
     /// Steps with a positive reward.
     pub positive_steps: u32,
     /// How it ended.
-    pub outcome: String,
+    pub outcome: Outcome,
     /// Distance to the target at the end, m.
     pub final_distance_m: f64,
     /// Closest approach to the target during the episode, m.
@@ -70,29 +70,22 @@ pub enum Ending {
 impl EpisodeResult {
     /// Whether the target was reached.
     pub fn success(&self) -> bool {
-        self.outcome == "success"
+        self.outcome == Outcome::Success
     }
 
     /// How it ended; `max_altitude_m` is the band's top (a failure above or below it).
     pub fn ending(&self, max_altitude_m: f64) -> Ending {
         let near = self.closest_m <= NEAR_TARGET_M;
-        match self.outcome.as_str() {
-            "success" => Ending::Success,
-            "failure" if self.final_altitude_m > max_altitude_m => Ending::Above { near },
-            "failure" => Ending::Below { near },
+        match self.outcome {
+            Outcome::Success => Ending::Success,
+            Outcome::Failure if self.final_altitude_m > max_altitude_m => Ending::Above { near },
+            Outcome::Failure => Ending::Below { near },
             _ => Ending::Truncated { near },
         }
     }
 }
 
-fn distance(obs: &VehicleObs, target: [f64; 3]) -> f64 {
-    (0..3)
-        .map(|i| (obs.pos[i] - target[i]).powi(2))
-        .sum::<f64>()
-        .sqrt()
-}
-
-/// Runs one episode of `spec` to success, failure or `max_steps`.
+/// Runs one episode of `spec` to success, failure or `max_steps`, through the [`Env`].
 pub fn run_episode(
     backend: &mut dyn Backend,
     policy: &mut dyn Policy,
@@ -103,59 +96,42 @@ pub fn run_episode(
     record: bool,
 ) -> Result<EpisodeResult, EnvError> {
     let task = &scenario.task;
-    let start = [0.0, 0.0, task.start_altitude_m];
-    let mut obs = backend.reset(start, spec.gust_seed)?;
+    let rules = Rules {
+        d_reached,
+        max_steps,
+        reward: task.reward,
+    };
+    let mut env = Env::new(backend, rules);
+    let mut obs = env.reset(task.start(), spec.target, spec.gust_seed)?;
     policy.reset(&obs, spec.target);
-    let mut d_prev = distance(&obs, spec.target);
-    let mut closest = d_prev;
-    let mut total = 0.0;
-    let mut positive = 0;
-    let mut steps = 0;
-    let mut outcome = Outcome::Running;
     let mut traj = record.then(Vec::new);
     if let Some(t) = &mut traj {
         t.push(TrajPoint {
             pos: obs.pos,
-            wind: backend.wind(),
+            wind: env.backend().wind(),
         });
     }
-    while outcome == Outcome::Running {
+    while env.episode().outcome == Outcome::Running {
         let cmd = policy.act(&obs, spec.target, task.agent_dt_s);
-        obs = backend.step(&cmd)?;
-        steps += 1;
-        let d = distance(&obs, spec.target);
-        let (r, o) = reward(d_prev, d, obs.pos[2], d_reached, &task.reward);
-        d_prev = d;
-        closest = closest.min(d);
-        total += r;
-        positive += u32::from(r > 0.0);
-        outcome = if o == Outcome::Running && steps >= max_steps {
-            Outcome::Truncated
-        } else {
-            o
-        };
+        obs = env.step(&cmd)?.obs;
         if let Some(t) = &mut traj {
             t.push(TrajPoint {
                 pos: obs.pos,
-                wind: backend.wind(),
+                wind: env.backend().wind(),
             });
         }
     }
-    policy.end_episode(outcome);
+    let ep = *env.episode();
+    policy.end_episode(ep.outcome);
     Ok(EpisodeResult {
         index: spec.index,
         target: spec.target,
-        steps,
-        total_reward: total,
-        positive_steps: positive,
-        outcome: match outcome {
-            Outcome::Success => "success",
-            Outcome::Failure => "failure",
-            _ => "truncated",
-        }
-        .to_owned(),
-        final_distance_m: d_prev,
-        closest_m: closest,
+        steps: ep.steps,
+        total_reward: ep.total_reward,
+        positive_steps: ep.positive_steps,
+        outcome: ep.outcome,
+        final_distance_m: ep.distance_m,
+        closest_m: ep.closest_m,
         final_altitude_m: obs.pos[2],
         trajectory: traj,
     })
@@ -464,6 +440,8 @@ pub fn out_paths(dir: &Path) -> (PathBuf, PathBuf, PathBuf, PathBuf) {
 mod tests {
     use super::*;
 
+    use crate::task::VehicleObs;
+
     fn result(z: f64, outcome: &str) -> EpisodeResult {
         EpisodeResult {
             index: 0,
@@ -471,7 +449,7 @@ mod tests {
             steps: 1,
             total_reward: 0.0,
             positive_steps: 0,
-            outcome: outcome.to_owned(),
+            outcome: outcome.parse().unwrap(),
             final_distance_m: 0.0,
             closest_m: 10.0,
             final_altitude_m: z,

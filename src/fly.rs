@@ -11,11 +11,14 @@ use gustpilot_bridge::geo::GeoOrigin;
 use mavlink::dialects::common::*;
 use serde::{Deserialize, Serialize};
 
-use crate::control::LowLevel;
-use crate::env::{observe, setpoint};
+use gustpilot_sim::frames::ned_to_enu;
+use nalgebra::Vector3;
+
+use crate::control::{ControlLimits, LowLevel};
+use crate::env::{Backend, Env, EnvError, Rules, observe, setpoint};
 use crate::policy::Policy;
 use crate::scenario::Scenario;
-use crate::task::VehicleObs;
+use crate::task::{Outcome, VehicleObs};
 
 /// Failures with their own exit codes.
 #[derive(Debug, thiserror::Error)]
@@ -115,10 +118,6 @@ pub struct FlySummary {
     pub trajectory: Vec<([f64; 3], Option<[f64; 3]>)>,
 }
 
-fn dist(a: [f64; 3], b: [f64; 3]) -> f64 {
-    (0..3).map(|i| (a[i] - b[i]).powi(2)).sum::<f64>().sqrt()
-}
-
 /// Targets of the vehicle's mission (takeoff and waypoints) in its local ENU frame, and whether it
 /// ends with a landing.
 #[allow(deprecated)] // the _INT frames are what clients send
@@ -206,11 +205,7 @@ pub fn run(
     let limits = &scenario.limits;
     let dt = scenario.task.agent_dt_s;
     let period = Duration::from_secs_f64(dt);
-    let hold = LowLevel {
-        roll_rad: 0.0,
-        pitch_rad: 0.0,
-        thrust_n: limits.mass_kg * limits.gravity_m_s2,
-    };
+    let hold = LowLevel::hover(limits);
     // Proof of life first: PX4 takes OFFBOARD only while setpoints arrive.
     let mut obs = current(&mut c, opts, &hold, 0.0, hover, scenario, t)?;
     for _ in 0..if opts.lockstep { 1 } else { 10 } {
@@ -261,75 +256,79 @@ pub fn run(
     );
     let mut legs = Vec::new();
     let mut traj = Vec::new();
-    let mut aborted = false;
+    // Each target is one episode of the task, begun from where the vehicle is (no reset): the Env
+    // decides when it is reached, when the altitude band is left and when the step budget is spent.
+    let rules = Rules {
+        d_reached: opts.d_reached,
+        max_steps: opts.max_steps,
+        reward: scenario.task.reward,
+    };
+    let live = Live {
+        client: c,
+        lockstep: opts.lockstep,
+        hover,
+        limits: limits.clone(),
+        yaw: obs.euler[2],
+        period,
+        next: Instant::now(),
+        timeout: t,
+    };
+    let mut env = Env::new(live, rules);
     for (k, target) in targets.iter().enumerate() {
-        if aborted {
-            break;
-        }
         policy.reset(&obs, *target);
-        let mut closest = dist(obs.pos, *target);
-        let mut steps = 0;
-        let mut reached = closest <= opts.d_reached;
-        let mut next = Instant::now();
-        while !reached && steps < opts.max_steps {
+        env.begin(obs, *target);
+        env.backend_mut().next = Instant::now();
+        while env.episode().outcome == Outcome::Running {
             let cmd = policy.act(&obs, *target, dt);
-            if !opts.lockstep {
-                next += period;
-                while Instant::now() < next {
-                    let _ = c.recv(next.saturating_duration_since(Instant::now()));
-                }
-            }
-            obs = current(&mut c, opts, &cmd, obs.euler[2], hover, scenario, t)?;
-            steps += 1;
-            let d = dist(obs.pos, *target);
-            closest = closest.min(d);
-            reached = d <= opts.d_reached;
-            let band = &scenario.task.reward;
-            if obs.pos[2] < band.min_altitude_m || obs.pos[2] > band.max_altitude_m {
+            let step = env.step(&cmd).map_err(env_error)?;
+            obs = step.obs;
+            let ep = env.episode();
+            if step.outcome == Outcome::Failure {
+                let band = &scenario.task.reward;
                 println!(
                     "altitude {:.1} m left the task's band [{}, {}] m: giving up on the targets",
                     obs.pos[2], band.min_altitude_m, band.max_altitude_m
                 );
-                aborted = true;
                 break;
             }
-            traj.push((
-                obs.pos,
-                c.telemetry.wind.as_ref().map(|w| {
-                    [
-                        f64::from(w.wind_y),
-                        f64::from(w.wind_x),
-                        -f64::from(w.wind_z),
-                    ]
-                }),
-            ));
-            if steps % 40 == 0 {
+            traj.push((obs.pos, env.backend().wind()));
+            if ep.steps % 40 == 0 {
                 println!(
-                    "target {}/{} ({:.1}, {:.1}, {:.1}): step {steps}, at ({:.1}, {:.1}, {:.1}), {d:.1} m to go",
+                    "target {}/{} ({:.1}, {:.1}, {:.1}): step {}, at ({:.1}, {:.1}, {:.1}), {:.1} m to go",
                     k + 1,
                     targets.len(),
                     target[0],
                     target[1],
                     target[2],
+                    ep.steps,
                     obs.pos[0],
                     obs.pos[1],
-                    obs.pos[2]
+                    obs.pos[2],
+                    ep.distance_m,
                 );
             }
         }
+        let ep = *env.episode();
+        let reached = ep.outcome == Outcome::Success;
         println!(
-            "target {}/{}: {} after {steps} steps (closest {closest:.2} m)",
+            "target {}/{}: {} after {} steps (closest {:.2} m)",
             k + 1,
             targets.len(),
-            if reached { "reached" } else { "not reached" }
+            if reached { "reached" } else { "not reached" },
+            ep.steps,
+            ep.closest_m,
         );
         legs.push(LegResult {
             target: *target,
             reached,
-            steps,
-            closest_m: closest,
+            steps: ep.steps,
+            closest_m: ep.closest_m,
         });
+        if ep.outcome == Outcome::Failure {
+            break;
+        }
     }
+    let Live { client: mut c, .. } = env.into_backend();
     let mut landed = false;
     if opts.land || mission_lands {
         c.set_px4_mode(4, 6, t).map_err(|e| FlyError::Refused {
@@ -371,6 +370,66 @@ pub fn run(
     })
 }
 
+/// A live vehicle (ours or a PX4) as the [`Env`]'s backend: a step is one setpoint, paced at the agent
+/// rate in real time (in lockstep the setpoint is the clock).
+struct Live {
+    client: Client,
+    lockstep: bool,
+    hover: f64,
+    limits: ControlLimits,
+    yaw: f64,
+    period: Duration,
+    /// When the next real-time step is due.
+    next: Instant,
+    timeout: Duration,
+}
+
+impl Backend for Live {
+    fn reset(&mut self, _start: [f64; 3], _gust_seed: u64) -> Result<VehicleObs, EnvError> {
+        Err(EnvError::Unsupported("reset a live vehicle"))
+    }
+
+    fn step(&mut self, cmd: &LowLevel) -> Result<VehicleObs, EnvError> {
+        if !self.lockstep {
+            self.next += self.period;
+            while Instant::now() < self.next {
+                let _ = self
+                    .client
+                    .recv(self.next.saturating_duration_since(Instant::now()));
+            }
+        }
+        let obs = current_raw(
+            &mut self.client,
+            self.lockstep,
+            cmd,
+            self.yaw,
+            self.hover,
+            &self.limits,
+            self.timeout,
+        )?;
+        self.yaw = obs.euler[2];
+        Ok(obs)
+    }
+
+    fn wind(&self) -> Option<[f64; 3]> {
+        self.client.telemetry.wind.as_ref().map(|w| {
+            let ned = Vector3::new(
+                f64::from(w.wind_x),
+                f64::from(w.wind_y),
+                f64::from(w.wind_z),
+            );
+            ned_to_enu(&ned).into()
+        })
+    }
+}
+
+fn env_error(e: EnvError) -> FlyError {
+    match e {
+        EnvError::Link(c) => link(c),
+        other => FlyError::Other(other.into()),
+    }
+}
+
 /// Sends `cmd` and returns the vehicle's state: in lockstep the end-of-step ODOMETRY, in real time the
 /// latest ODOMETRY received.
 fn current(
@@ -382,16 +441,28 @@ fn current(
     scenario: &Scenario,
     t: Duration,
 ) -> Result<VehicleObs, FlyError> {
-    let (q, thrust) = setpoint(cmd, yaw, hover, &scenario.limits);
-    if opts.lockstep {
-        let o = c.lockstep_step(&q, thrust, t).map_err(link)?;
+    current_raw(c, opts.lockstep, cmd, yaw, hover, &scenario.limits, t).map_err(env_error)
+}
+
+fn current_raw(
+    c: &mut Client,
+    lockstep: bool,
+    cmd: &LowLevel,
+    yaw: f64,
+    hover: f64,
+    limits: &ControlLimits,
+    t: Duration,
+) -> Result<VehicleObs, EnvError> {
+    let (q, thrust) = setpoint(cmd, yaw, hover, limits);
+    if lockstep {
+        let o = c.lockstep_step(&q, thrust, t)?;
         return Ok(observe(&o));
     }
-    c.set_attitude(&q, thrust).map_err(link)?;
+    c.set_attitude(&q, thrust)?;
     // Real time: the newest ODOMETRY (30 Hz on the offboard link); the link counts as lost when none
     // has arrived for 2 s.
     // Take in everything that has arrived, so the state is the newest, not the oldest queued.
-    while c.recv(Duration::from_micros(200)).map_err(link)?.is_some() {}
+    while c.recv(Duration::from_micros(200))?.is_some() {}
     let deadline = Instant::now() + Duration::from_secs(2);
     loop {
         let fresh = c
@@ -402,8 +473,11 @@ fn current(
             return Ok(observe(o));
         }
         if Instant::now() > deadline {
-            return Err(FlyError::LinkLost { timeout_s: 2.0 });
+            return Err(EnvError::Link(ClientError::Timeout {
+                what: "fresh ODOMETRY".to_owned(),
+                timeout_s: 2.0,
+            }));
         }
-        let _ = c.recv(Duration::from_millis(20)).map_err(link)?;
+        let _ = c.recv(Duration::from_millis(20))?;
     }
 }

@@ -322,7 +322,13 @@ pub fn training_curve_svg(
     let rewards: Vec<f64> = episodes.iter().map(|e| e.reward).collect();
     let success: Vec<f64> = episodes
         .iter()
-        .map(|e| if e.outcome == "success" { 100.0 } else { 0.0 })
+        .map(|e| {
+            if e.outcome == crate::task::Outcome::Success {
+                100.0
+            } else {
+                0.0
+            }
+        })
         .collect();
     let mr = crate::train::moving_mean(&rewards, 100);
     let ms = crate::train::moving_mean(&success, 100);

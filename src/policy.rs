@@ -410,7 +410,7 @@ impl Agent for MfAgent {
     }
 
     fn reset(&mut self, first: &VehicleObs, target: [f64; 3]) {
-        let hover = self.limits.mass_kg * self.limits.gravity_m_s2;
+        let hover = self.limits.hover_thrust_n();
         self.last_action = [0.0, 0.0, hover];
         let o = mf_observation(self.last_action, first, target);
         self.stack.reset(&o);

@@ -92,8 +92,7 @@ fn error_and_distance(s: &VehicleObs, target: [f64; 3]) -> ([f64; 3], f64) {
         s.pos[1] - target[1],
         s.pos[2] - target[2],
     ];
-    let d = (e[0] * e[0] + e[1] * e[1] + e[2] * e[2]).sqrt();
-    (e, d)
+    (e, distance(s.pos, target))
 }
 
 /// Writes the vehicle part shared by MF and LB: euler, vel, omega, pos, e (3 each), d (16 values).
@@ -430,7 +429,11 @@ impl RunningNorm {
 /// How a step left the episode. Termination ([`Outcome::Success`], [`Outcome::Failure`]) is a
 /// terminal state; truncation at the step limit ([`Outcome::Truncated`]) is not (bootstrap
 /// through it).
+///
+/// Its text (serde, [`std::fmt::Display`], [`std::str::FromStr`]) is lower case: `running`, `success`,
+/// `failure`, `truncated`, the `outcome` column of every CSV (`episodes*.csv`, a run's `episodes.csv`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
 pub enum Outcome {
     /// The episode goes on.
     Running,
@@ -452,6 +455,49 @@ impl Outcome {
     pub fn is_terminal(self) -> bool {
         matches!(self, Outcome::Success | Outcome::Failure)
     }
+
+    /// The outcome's text: `running`, `success`, `failure` or `truncated` (the one name table).
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Outcome::Running => "running",
+            Outcome::Success => "success",
+            Outcome::Failure => "failure",
+            Outcome::Truncated => "truncated",
+        }
+    }
+}
+
+impl std::fmt::Display for Outcome {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
+/// An outcome's text that is none of [`Outcome::as_str`]'s.
+#[derive(Debug, Clone, PartialEq, Eq, Error)]
+#[error("unknown outcome `{0}` (expected running, success, failure or truncated)")]
+pub struct UnknownOutcome(pub String);
+
+impl std::str::FromStr for Outcome {
+    type Err = UnknownOutcome;
+
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        [
+            Outcome::Running,
+            Outcome::Success,
+            Outcome::Failure,
+            Outcome::Truncated,
+        ]
+        .into_iter()
+        .find(|o| o.as_str() == s)
+        .ok_or_else(|| UnknownOutcome(s.to_owned()))
+    }
+}
+
+/// Distance between two points (mission frame, m): the one copy (observations, reward, episodes).
+pub fn distance(a: [f64; 3], b: [f64; 3]) -> f64 {
+    let e = [a[0] - b[0], a[1] - b[1], a[2] - b[2]];
+    (e[0] * e[0] + e[1] * e[1] + e[2] * e[2]).sqrt()
 }
 
 /// The reward's constants (the paper's as defaults; TOML-ready).
@@ -926,6 +972,16 @@ mod tests {
         assert!(reward(6.0, 5.0, 5.0, 1.0, &c).0 > reward(5.1, 5.0, 5.0, 1.0, &c).0);
         assert!(Outcome::Success.is_terminal() && !Outcome::Truncated.is_terminal());
         assert!(Outcome::Truncated.is_done() && !Outcome::Running.is_done());
+        for o in [
+            Outcome::Running,
+            Outcome::Success,
+            Outcome::Failure,
+            Outcome::Truncated,
+        ] {
+            assert_eq!(o.to_string().parse::<Outcome>(), Ok(o));
+            assert_eq!(serde_json::to_string(&o).unwrap(), format!("\"{o}\""));
+        }
+        assert!("Success".parse::<Outcome>().is_err());
     }
 
     #[test]

@@ -28,14 +28,14 @@ use rand_chacha::ChaCha8Rng;
 use rand_core::{Rng, SeedableRng};
 use serde::{Deserialize, Serialize};
 
-use crate::env::{Backend, InProcess};
+use crate::env::{Backend, Env, InProcess, Rules};
 use crate::eval::{self, EpisodeResult};
 use crate::nn::PolicyNet;
 use crate::policy::{Agent, ControllerChoice, LbAgent, Learned, MfAgent, TauStart};
 use crate::sac::{Replay, Sac, SacConfig, Standardizer, uniform_index};
 use crate::scenario::Scenario;
 use crate::simulate::write_atomic;
-use crate::task::{self, Outcome, RunningNorm, VehicleObs, episode_set, reward, sample_target};
+use crate::task::{self, Outcome, RunningNorm, episode_set, sample_target};
 
 /// Settings of a training run (the paper's protocol as defaults; TOML-ready).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -211,8 +211,8 @@ pub struct EpisodeRow {
     pub steps: u32,
     /// Sum of rewards.
     pub reward: f64,
-    /// "success", "failure" or "truncated".
-    pub outcome: String,
+    /// How it ended (`success`, `failure` or `truncated` in the CSV).
+    pub outcome: Outcome,
     /// The reach radius it ran with, m.
     pub d_reached: f64,
     /// Distance to the target at its end, m.
@@ -253,13 +253,6 @@ fn make_agent(
             c.name()
         ),
     })
-}
-
-fn distance(o: &VehicleObs, t: [f64; 3]) -> f64 {
-    (0..3)
-        .map(|i| (o.pos[i] - t[i]).powi(2))
-        .sum::<f64>()
-        .sqrt()
 }
 
 fn to_f32(x: &[f64]) -> Vec<f32> {
@@ -382,7 +375,7 @@ fn read_episodes(path: &Path) -> Vec<EpisodeRow> {
             step: f.get(1)?.parse().ok()?,
             steps: f.get(2)?.parse().ok()?,
             reward: f.get(3)?.parse().ok()?,
-            outcome: (*f.get(4)?).to_owned(),
+            outcome: f.get(4)?.parse().ok()?,
             d_reached: f.get(5)?.parse().ok()?,
             final_distance_m: f.get(6)?.parse().ok()?,
         })
@@ -665,10 +658,17 @@ pub fn train(opts: &TrainOptions, make_backend: &mut BackendFactory<'_>) -> Resu
         success: Default::default(),
     };
     for e in read_episodes(&out.join("episodes.csv")) {
-        recent.push(e.reward, e.outcome == "success");
+        recent.push(e.reward, e.outcome == Outcome::Success);
     }
 
-    let mut backend = make_backend()?;
+    let mut env = Env::new(
+        make_backend()?,
+        Rules {
+            d_reached: task::d_reached(st.step, cfg.steps),
+            max_steps: task_cfg.train_max_steps,
+            reward: task_cfg.reward,
+        },
+    );
     let mut eval_backend: Option<InProcess> = None;
     let eval_specs = episode_set(cfg.eval_seed, cfg.eval_episodes, &task_cfg.evaluation_area);
 
@@ -705,13 +705,18 @@ pub fn train(opts: &TrainOptions, make_backend: &mut BackendFactory<'_>) -> Resu
         // One episode.
         let target = sample_target(&mut st.env_rng, &task_cfg.training_area);
         let gust_seed = st.env_rng.next_u64();
-        let mut obs = backend.reset(task_cfg.start(), gust_seed)?;
+        let d_reached = task::d_reached(st.step, cfg.steps);
+        env.set_rules(Rules {
+            d_reached,
+            ..*env.rules()
+        });
+        let mut obs = env.reset(task_cfg.start(), target, gust_seed)?;
         agent.reset(&obs, target);
         agent.state().write_state(&mut s);
-        let d_reached = task::d_reached(st.step, cfg.steps);
-        let mut d_prev = distance(&obs, target);
-        let (mut ep_reward, mut ep_steps) = (0.0, 0u32);
         let outcome = loop {
+            if env.episode().outcome.is_done() {
+                break env.episode().outcome;
+            }
             st.norm.update(&s);
             // The statistics of this step, for the action and for the update's batch.
             let std = Standardizer::from_norm(&st.norm);
@@ -729,12 +734,9 @@ pub fn train(opts: &TrainOptions, make_backend: &mut BackendFactory<'_>) -> Resu
                 }
             }
             let cmd = agent.apply(&action, &obs, target, dt);
-            let obs2 = backend.step(&cmd)?;
-            ep_steps += 1;
+            let step = env.step(&cmd)?;
+            let (obs2, r) = (step.obs, step.reward);
             st.step += 1;
-            let d = distance(&obs2, target);
-            let (r, o) = reward(d_prev, d, obs2.pos[2], d_reached, &task_cfg.reward);
-            ep_reward += r;
             agent.observe(&obs2, target);
             agent.state().write_state(&mut s2);
             replay.push(
@@ -742,7 +744,7 @@ pub fn train(opts: &TrainOptions, make_backend: &mut BackendFactory<'_>) -> Resu
                 &to_f32(&action),
                 r as f32,
                 &to_f32(&s2),
-                o.is_terminal(),
+                step.outcome.is_terminal(),
             );
             if st.step > cfg.sac.initial_random_steps && replay.len() >= cfg.sac.batch {
                 let idx = replay.sample_indices(cfg.sac.batch, cfg.sac.cer, |n| {
@@ -779,26 +781,15 @@ pub fn train(opts: &TrainOptions, make_backend: &mut BackendFactory<'_>) -> Resu
             }
             bar.set_position(st.step);
             obs = obs2;
-            d_prev = d;
             std::mem::swap(&mut s, &mut s2);
-            if o.is_done() {
-                break o;
-            }
-            if ep_steps >= task_cfg.train_max_steps {
-                break Outcome::Truncated;
-            }
         };
         st.episodes += 1;
         agent.end_episode(outcome);
-        let outcome_name = match outcome {
-            Outcome::Success => "success",
-            Outcome::Failure => "failure",
-            _ => "truncated",
-        };
-        recent.push(ep_reward, outcome == Outcome::Success);
+        let ep = *env.episode();
+        recent.push(ep.total_reward, outcome == Outcome::Success);
         episodes_csv.row(&format!(
             "{},{},{},{:.4},{},{},{:.4}",
-            st.episodes, st.step, ep_steps, ep_reward, outcome_name, d_reached, d_prev
+            st.episodes, st.step, ep.steps, ep.total_reward, outcome, d_reached, ep.distance_m
         ))?;
         bar.set_message(format!(
             "ep {} | last 100: success {:.0}%, reward {:.0} | d_reached {d_reached} m",

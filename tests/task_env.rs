@@ -137,7 +137,7 @@ fn after_a_crash_the_next_episode_starts_armed_at_hover_on_both_backends() {
     let hover = LowLevel {
         roll_rad: 0.0,
         pitch_rad: 0.0,
-        thrust_n: sc.limits.mass_kg * sc.limits.gravity_m_s2,
+        thrust_n: sc.limits.hover_thrust_n(),
     };
     let fly = |env: &mut dyn Backend| -> Vec<[f64; 3]> {
         env.reset([0.0, 0.0, 3.0], 5).unwrap();
@@ -266,7 +266,7 @@ fn learned_controllers_load_a_policy_file_and_fly_within_their_limits() {
         vec![-0.01; 9],
         vec![0.01; 9],
     );
-    let mg = (lim.mass_kg * lim.gravity_m_s2) as f32;
+    let mg = lim.hover_thrust_n() as f32;
     let a = lim.max_tilt_rad as f32;
     let mf_path = write_policy(
         ControllerKind::Mf,

@@ -358,7 +358,9 @@ fn an_lb_run_that_carries_its_taus_until_a_failure_resumes_bit_for_bit() {
     };
     let until_failure = direct(TauStart::CarryUntilFailure);
     assert!(
-        until_failure[..5].iter().any(|e| e.outcome == "failure"),
+        until_failure[..5]
+            .iter()
+            .any(|e| e.outcome == gustpilot::task::Outcome::Failure),
         "{:?}",
         rows(&until_failure)
     );
