@@ -6,7 +6,7 @@
 use std::hint::black_box;
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use gustpilot::nn::{ControllerKind, PolicyNet};
+use gustpilot::policy::net::{ControllerKind, PolicyNet};
 
 fn bench(c: &mut Criterion) {
     for (name, kind, obs, act) in [

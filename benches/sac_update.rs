@@ -10,7 +10,7 @@ use std::hint::black_box;
 use std::time::Duration;
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use gustpilot::sac::{Replay, Sac, SacConfig, Standardizer, Variant, uniform_index};
+use gustpilot::learn::sac::{Replay, Sac, SacConfig, Standardizer, Variant, uniform_index};
 use rand_chacha::ChaCha8Rng;
 use rand_core::SeedableRng;
 

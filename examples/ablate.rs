@@ -15,7 +15,7 @@ use anyhow::{Context, Result};
 use common::{Episodes, Positions};
 use gustpilot::control::LowLevel;
 use gustpilot::eval::table;
-use gustpilot::nn::{ControllerKind, PolicyNet};
+use gustpilot::policy::net::{ControllerKind, PolicyNet};
 use gustpilot::policy::{Agent, LbAgent, Learned};
 use gustpilot::task::{Outcome, StateStack, VehicleObs};
 

@@ -12,7 +12,7 @@ mod common;
 use anyhow::{Context, Result, bail};
 use common::{Episodes, Positions};
 use gustpilot::eval::table;
-use gustpilot::nn::PolicyNet;
+use gustpilot::policy::net::PolicyNet;
 use gustpilot::policy::{Agent, LbAgent, Learned, TauStart};
 use std::path::Path;
 

@@ -6,7 +6,7 @@
 use anyhow::{Context, Result};
 use gustpilot::env::{Backend, InProcess};
 use gustpilot::eval::evaluation_episodes;
-use gustpilot::nn::PolicyNet;
+use gustpilot::policy::net::PolicyNet;
 use gustpilot::policy::{FixedPid, LearningBased, ModelFree, Policy};
 use gustpilot::scenario::Scenario;
 

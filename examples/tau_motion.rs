@@ -13,7 +13,7 @@ use anyhow::{Context, Result};
 use gustpilot::control::{LowLevel, MAX_INCREMENT, PolePlacementPid};
 use gustpilot::env::InProcess;
 use gustpilot::eval::{evaluation_episodes, run_episode};
-use gustpilot::nn::PolicyNet;
+use gustpilot::policy::net::PolicyNet;
 use gustpilot::policy::{LearningBased, Policy, ScriptedTaus};
 use gustpilot::scenario::Scenario;
 use gustpilot::task::{Outcome, VehicleObs};

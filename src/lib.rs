@@ -6,27 +6,42 @@
 //!   field and gusts, the RotorS low-level attitude controller, ground. No I/O, no clock, no global RNG.
 //! - `gustpilot_bridge` (`bridge/`): the vehicle on MAVLink 2 over UDP (PX4 flavour) and the blocking
 //!   client a controller uses.
-//! - this crate: the `gustpilot` command line and what it runs: the controllers ([`control`],
-//!   [`policy`]), the paper's task ([`task`], [`scenario`]), one environment with two backends
-//!   ([`env`](mod@env): in process, or over MAVLink in lockstep), evaluation ([`eval`], [`eval_cli`]), the
-//!   controller process ([`fly`]), the two-process [`demo`], the policy file and its pure-Rust forward
-//!   pass ([`nn`]), and with the `train` feature SAC on tch (`sac`) and its training loop (`train`).
+//! - this crate, from the bottom up (each module uses only those above it in this list):
+//!   - [`util`]: atomic writes, child processes that die with their parent, the machine description;
+//!   - [`plot`]: SVG plots of plain data (a leaf: it knows no other module);
+//!   - [`control`]: vehicle limits, pole placement (taus -> gains), the PID law, acceleration ->
+//!     attitude and thrust;
+//!   - [`task`]: the paper's task: observations, the six-block state, normalisation, reward,
+//!     curriculum, target sets, the [`task::Outcome`];
+//!   - [`scenario`]: a run's world: vehicle, wind, task settings, limits, baselines;
+//!   - [`env`](mod@env): the one copy of the episode rules ([`env::Env`]: reset, step, reward,
+//!     termination vs truncation) on two backends, in process or over MAVLink in lockstep;
+//!   - [`policy`]: the controllers (the fixed-pole PID, scripted taus, the learned LB and MF agents)
+//!     and the policy file with its pure-Rust forward pass ([`policy::net`]);
+//!   - [`learn`]: SAC on tch (`learn::sac`, feature `train`) and the pendulum it is tested on;
+//!   - [`eval`]: the paper's evaluation protocol, its metrics and tables, the pole search;
+//!   - [`flight`]: the controller process (`fly`, a mission of targets through the [`env::Env`]), the
+//!     two-process demo, the open-loop `simulate`;
+//!   - `train` (feature `train`): the SAC training loop, its run folder, logs and periodic
+//!     evaluation.
+//!
+//! The `gustpilot` binary (`src/main.rs`, `src/cli/`) parses the command line and prints; the library
+//! returns typed errors.
 
 pub mod control;
-pub mod demo;
 pub mod env;
 pub mod eval;
-pub mod eval_cli;
-pub mod fly;
-pub mod nn;
-pub mod pendulum;
+pub mod flight;
+pub mod learn;
 pub mod plot;
-pub mod pole_search;
 pub mod policy;
-#[cfg(feature = "train")]
-pub mod sac;
 pub mod scenario;
-pub mod simulate;
 pub mod task;
 #[cfg(feature = "train")]
 pub mod train;
+pub mod util;
+
+// `learn/sac.rs` still names the policy file module by its old path; it is being rewritten (issue 22)
+// and is left untouched until that lands.
+#[cfg(feature = "train")]
+pub(crate) use policy::net as nn;

@@ -5,7 +5,7 @@ use std::process::ExitCode;
 
 use anyhow::{Context, Result, bail};
 use clap::{Parser, Subcommand};
-use gustpilot::simulate::{self, SimulateOptions};
+use gustpilot::flight::simulate::{self, SimulateOptions};
 use gustpilot_sim::{FieldSource, InitialState, RandomGustConfig, SimConfig};
 
 #[derive(Parser)]
@@ -148,9 +148,9 @@ fn train(args: TrainArgs) -> Result<()> {
     }
     if let Some(v) = &args.variant {
         cfg.sac.variant = if v == "v2" {
-            gustpilot::sac::Variant::V2
+            gustpilot::learn::sac::Variant::V2
         } else {
-            gustpilot::sac::Variant::Original
+            gustpilot::learn::sac::Variant::Original
         };
     }
     cfg.validate()?;
@@ -173,7 +173,7 @@ fn train(args: TrainArgs) -> Result<()> {
         stop: Some(stop_flag()?),
     };
     let exe = std::env::current_exe().context("locating the gustpilot binary")?;
-    let mut keep: Vec<gustpilot::eval_cli::KillOnDrop> = Vec::new();
+    let mut keep: Vec<gustpilot::util::process::KillOnDrop> = Vec::new();
     let mut factory = || -> Result<Box<dyn gustpilot::env::Backend>> {
         if args.over_mavlink {
             // The vehicle's settings, kept in the run folder beside config.json.
@@ -183,7 +183,7 @@ fn train(args: TrainArgs) -> Result<()> {
                 &cfg_path,
                 toml::to_string(&scenario.sim).context("encoding the sim config")?,
             )?;
-            let (child, backend) = gustpilot::eval_cli::spawn_lockstep(
+            let (child, backend) = gustpilot::env::spawn_lockstep(
                 &exe,
                 &cfg_path,
                 &scenario,
@@ -348,7 +348,7 @@ struct PoleSearchArgs {
 }
 
 fn pole_search(args: PoleSearchArgs) -> Result<()> {
-    use gustpilot::pole_search;
+    use gustpilot::eval::pole_search;
     let scenario = gustpilot::scenario::Scenario::load(&args.scenario)?;
     let total = (pole_search::triples().len() * pole_search::Stage::ORDER.len()) as u64;
     let bar = indicatif::ProgressBar::new(total);
@@ -367,14 +367,14 @@ fn pole_search(args: PoleSearchArgs) -> Result<()> {
         .with_context(|| format!("creating {}", args.out.display()))?;
     let command = format!("gustpilot pole-search --scenario {}", args.scenario);
     let md = report.markdown(&scenario, &command);
-    gustpilot::simulate::write_atomic(&args.out.join("search.md"), md.as_bytes())?;
+    gustpilot::util::fs::write_atomic(&args.out.join("search.md"), md.as_bytes())?;
     let toml_lines = format!(
         "# gustpilot pole-search --scenario {}: {}\n[baselines]\nbest_taus = {:?}\n",
         args.scenario,
         pole_search::describe(&report.best.taus),
         report.best.taus
     );
-    gustpilot::simulate::write_atomic(&args.out.join("baselines.toml"), toml_lines.as_bytes())?;
+    gustpilot::util::fs::write_atomic(&args.out.join("baselines.toml"), toml_lines.as_bytes())?;
     println!("{md}");
     println!("wrote {}", args.out.display());
     Ok(())
@@ -717,8 +717,8 @@ fn sim_vehicle(args: SimArgs) -> Result<()> {
     Ok(())
 }
 
-fn fly(args: FlyArgs) -> Result<(), gustpilot::fly::FlyError> {
-    use gustpilot::fly::{self, FlyOptions};
+fn fly(args: FlyArgs) -> Result<(), gustpilot::flight::fly::FlyError> {
+    use gustpilot::flight::fly::{self, FlyOptions};
     let scenario = gustpilot::scenario::Scenario::load(&args.scenario)?;
     let mut policy = gustpilot::policy::build(args.controller, args.policy.as_deref(), &scenario)?;
     if args.target.is_empty() && !args.mission {
@@ -751,13 +751,13 @@ fn fly(args: FlyArgs) -> Result<(), gustpilot::fly::FlyError> {
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("creating {}", args.out.display()))?;
     let json = serde_json::to_string_pretty(&summary).context("encoding the summary")?;
-    gustpilot::simulate::write_atomic(&args.out.join("flight.json"), json.as_bytes())?;
+    gustpilot::util::fs::write_atomic(&args.out.join("flight.json"), json.as_bytes())?;
     let traj: Vec<[f64; 3]> = summary.trajectory.iter().map(|(p, _)| *p).collect();
     let mut csv = String::from("step,x_m,y_m,z_m\n");
     for (i, p) in traj.iter().enumerate() {
         csv.push_str(&format!("{i},{:.4},{:.4},{:.4}\n", p[0], p[1], p[2]));
     }
-    gustpilot::simulate::write_atomic(&args.out.join("flight.csv"), csv.as_bytes())?;
+    gustpilot::util::fs::write_atomic(&args.out.join("flight.csv"), csv.as_bytes())?;
     let targets: Vec<[f64; 3]> = summary.legs.iter().map(|l| l.target).collect();
     let caption = format!(
         "gustpilot fly --controller {}{}: {reached}/{} targets (local ENU frame)",
@@ -770,7 +770,7 @@ fn fly(args: FlyArgs) -> Result<(), gustpilot::fly::FlyError> {
     Ok(())
 }
 
-impl From<EvalArgs> for gustpilot::eval_cli::EvalOptions {
+impl From<EvalArgs> for gustpilot::eval::run::EvalOptions {
     fn from(a: EvalArgs) -> Self {
         Self {
             controllers: a.controllers,
@@ -788,7 +788,7 @@ impl From<EvalArgs> for gustpilot::eval_cli::EvalOptions {
 }
 
 fn demo(args: DemoArgs) -> Result<()> {
-    use gustpilot::demo::{self, DemoOptions};
+    use gustpilot::flight::demo::{self, DemoOptions};
     let opts = DemoOptions {
         controller: args.controller,
         instance: args.instance,
@@ -847,7 +847,7 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Cmd::Simulate(args) => simulate(args),
         Cmd::Sim(args) => sim_vehicle(args),
-        Cmd::Eval(args) => gustpilot::eval_cli::run(args.into()),
+        Cmd::Eval(args) => gustpilot::eval::run::run(args.into()),
         Cmd::Demo(args) => demo(args),
         Cmd::Train(args) => train(args),
         Cmd::Export(args) => export(args),

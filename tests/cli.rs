@@ -78,14 +78,7 @@ fn bad_arguments_are_rejected() {
     assert!(String::from_utf8_lossy(&status.stderr).contains("x,y,z"));
 }
 
-struct Kill(std::process::Child);
-
-impl Drop for Kill {
-    fn drop(&mut self) {
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
-}
+use gustpilot::util::process::KillOnDrop as Kill;
 
 /// Starts `gustpilot sim` on `instance` and flies `fly --target 8,-6,5` against it; returns fly's
 /// stdout after checking it exited successfully.
@@ -239,7 +232,7 @@ fn training_over_mavlink_equals_training_in_process() {
         .output()
         .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let net = gustpilot::nn::PolicyNet::load(&dest).unwrap();
+    let net = gustpilot::policy::net::PolicyNet::load(&dest).unwrap();
     assert_eq!((net.obs_dim(), net.act_dim()), (276, 9));
     // Running again without --resume is refused; --resume on a finished run does nothing more.
     let o = gustpilot()

@@ -7,7 +7,7 @@ use std::time::Duration;
 use gustpilot::control::{ControlLimits, LowLevel};
 use gustpilot::env::{Backend, InProcess, OverMavlink};
 use gustpilot::eval::{self, run_episode};
-use gustpilot::nn::{ControllerKind, PolicyNet};
+use gustpilot::policy::net::{ControllerKind, PolicyNet};
 use gustpilot::policy::{Agent, FixedPid, LbAgent, LearningBased, ModelFree, Policy};
 use gustpilot::scenario::Scenario;
 use gustpilot::task::{EpisodeSpec, LB_OBS, MF_OBS};

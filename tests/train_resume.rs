@@ -6,11 +6,11 @@
 use std::path::Path;
 
 use gustpilot::env::{Backend, InProcess};
-use gustpilot::nn::PolicyNet;
+use gustpilot::learn::sac::SacConfig;
+use gustpilot::policy::net::PolicyNet;
 use gustpilot::policy::{
     ControllerChoice, LbAgent, Learned, LearningBased, ModelFree, Policy, TauStart,
 };
-use gustpilot::sac::SacConfig;
 use gustpilot::scenario::Scenario;
 use gustpilot::train::{TrainConfig, TrainOptions, export, train};
 
@@ -366,13 +366,13 @@ fn an_lb_run_that_carries_its_taus_until_a_failure_resumes_bit_for_bit() {
     );
     assert_ne!(rows(&until_failure), rows(&direct(TauStart::Carry)));
     let bar = indicatif::ProgressBar::hidden();
-    let runner = gustpilot::eval_cli::Runner {
+    let runner = gustpilot::eval::run::Runner {
         threads: 2,
         over_mavlink: false,
         link_faults: Default::default(),
         bar: &bar,
     };
-    let via_cli = gustpilot::eval_cli::evaluate(
+    let via_cli = gustpilot::eval::run::evaluate(
         &scenario,
         ControllerChoice::Lb,
         Some(&dir.path().join("lb.safetensors")),
@@ -409,7 +409,7 @@ fn a_model_free_v2_run_trains_and_exports_within_its_action_limits() {
     o.cfg.steps = 300;
     o.cfg.eval_every = 0;
     // SAC v2 through the whole loop (checkpoint, export) too.
-    o.cfg.sac.variant = gustpilot::sac::Variant::V2;
+    o.cfg.sac.variant = gustpilot::learn::sac::Variant::V2;
     let s = run(&o);
     assert!(s.finished);
     let losses = read(&out.join("losses.csv"));

@@ -2,12 +2,14 @@
 //! PID's poles) and the model-free controller (a SAC policy flies roll, pitch and thrust). All map the
 //! task's observation of the vehicle and the target to the same low-level command.
 
+pub mod net;
+
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
 
 use crate::control::{ControlLimits, LowLevel, MAX_INCREMENT, PolePlacementPid};
-use crate::nn::{ControllerKind, PolicyNet};
+use crate::policy::net::{ControllerKind, PolicyNet};
 use crate::task::{
     LB_OBS, MF_OBS, Outcome, StateStack, VehicleObs, lb_observation, mf_observation,
 };

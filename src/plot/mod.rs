@@ -5,7 +5,7 @@ use std::path::Path;
 use anyhow::{Result, anyhow};
 use plotters::prelude::*;
 
-use crate::simulate::Sample;
+use crate::flight::simulate::Sample;
 
 fn err<E: std::fmt::Display>(e: E) -> anyhow::Error {
     anyhow!("plot: {e}")
@@ -234,21 +234,6 @@ pub fn trajectories_over_wind_svg(
     }
     root.present().map_err(err)?;
     Ok(())
-}
-
-/// "<CPU model>, <n> cores" from /proc/cpuinfo (Linux), or "unknown machine".
-pub fn machine() -> String {
-    let cores = std::thread::available_parallelism().map_or(0, std::num::NonZero::get);
-    let model = std::fs::read_to_string("/proc/cpuinfo").ok().and_then(|t| {
-        t.lines()
-            .find(|l| l.starts_with("model name"))
-            .and_then(|l| l.split_once(':'))
-            .map(|(_, v)| v.trim().to_owned())
-    });
-    match model {
-        Some(m) => format!("{m}, {cores} cores"),
-        None => format!("unknown machine, {cores} cores"),
-    }
 }
 
 /// Success rate per bin (see [`crate::eval::success_bins`]), one line per controller; `x_desc`

@@ -5,15 +5,17 @@
 
 use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
+use std::process::{Command, Stdio};
 use std::time::Duration;
 
 use anyhow::{Context, Result, bail};
 use gustpilot_bridge::client::Client;
 use gustpilot_bridge::geo::GeoOrigin;
+use gustpilot_sim::frames::enu_to_ned;
 use mavlink::dialects::common::*;
+use nalgebra::Vector3;
 
-use crate::fly::FlySummary;
+use crate::flight::fly::FlySummary;
 use crate::policy::ControllerChoice;
 
 /// What the demo flies.
@@ -65,7 +67,8 @@ pub fn mission_items() -> Vec<MISSION_ITEM_INT_DATA> {
     let geo = GeoOrigin::default();
     let mut items = vec![item(0, MavCmd::MAV_CMD_NAV_TAKEOFF, 0.0, 0.0, 5.0)];
     for (i, w) in WAYPOINTS.iter().enumerate() {
-        let (lat, lon, _) = geo.to_global([w[1], w[0], 0.0]);
+        let ned = enu_to_ned(&Vector3::new(w[0], w[1], 0.0));
+        let (lat, lon, _) = geo.to_global([ned.x, ned.y, 0.0]);
         items.push(item(
             i as u16 + 1,
             MavCmd::MAV_CMD_NAV_WAYPOINT,
@@ -82,15 +85,6 @@ pub fn mission_items() -> Vec<MISSION_ITEM_INT_DATA> {
         0.0,
     ));
     items
-}
-
-struct KillOnDrop(Child);
-
-impl Drop for KillOnDrop {
-    fn drop(&mut self) {
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
 }
 
 /// Runs the demo; returns the controller's summary.
@@ -122,7 +116,7 @@ pub fn run(opts: &DemoOptions) -> Result<FlySummary> {
     if !opts.real_time {
         sim.arg("--lockstep");
     }
-    let _sim = KillOnDrop(sim.spawn().context("starting `gustpilot sim`")?);
+    let _sim = crate::util::process::KillOnDrop(sim.spawn().context("starting `gustpilot sim`")?);
     println!(
         "vehicle: gustpilot sim{} (GCS link 127.0.0.1:{}, offboard 127.0.0.1:{}), gust seed {}",
         if opts.real_time { "" } else { " --lockstep" },

@@ -30,12 +30,12 @@ use serde::{Deserialize, Serialize};
 
 use crate::env::{Backend, Env, InProcess, Rules};
 use crate::eval::{self, EpisodeResult};
-use crate::nn::PolicyNet;
+use crate::learn::sac::{Replay, Sac, SacConfig, Standardizer, uniform_index};
+use crate::policy::net::PolicyNet;
 use crate::policy::{Agent, ControllerChoice, LbAgent, Learned, MfAgent, TauStart};
-use crate::sac::{Replay, Sac, SacConfig, Standardizer, uniform_index};
 use crate::scenario::Scenario;
-use crate::simulate::write_atomic;
 use crate::task::{self, Outcome, RunningNorm, episode_set, sample_target};
+use crate::util::fs::write_atomic;
 
 /// Settings of a training run (the paper's protocol as defaults; TOML-ready).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -267,8 +267,8 @@ pub fn export_policy(
     meta: &[(&str, String)],
 ) -> Result<PolicyNet> {
     let kind = match controller {
-        ControllerChoice::Lb => crate::nn::ControllerKind::Lb,
-        ControllerChoice::Mf => crate::nn::ControllerKind::Mf,
+        ControllerChoice::Lb => crate::policy::net::ControllerKind::Lb,
+        ControllerChoice::Mf => crate::policy::net::ControllerKind::Mf,
         c => bail!("no policy for the scripted {} controller", c.name()),
     };
     let (mean, var): (Vec<f32>, Vec<f32>) = if norm.count > 0.0 {
@@ -353,7 +353,7 @@ fn truncate_csv(path: &Path, step_col: usize, step: u64) -> Result<()> {
             out.push_str(line);
         }
     }
-    write_atomic(path, out.as_bytes())
+    Ok(write_atomic(path, out.as_bytes())?)
 }
 
 /// The data rows of one of the run's CSV files (none if it is missing), each parsed by `row`;
@@ -419,7 +419,7 @@ fn run_caption(st: &TrainState) -> String {
         st.cfg.sac.variant,
         st.step,
         st.episodes,
-        crate::plot::machine()
+        crate::util::machine::machine()
     )
 }
 

@@ -2,15 +2,13 @@
 //! and the plots.
 
 use std::path::PathBuf;
-use std::process::{Child, Command, Stdio};
-use std::time::Duration;
 
 use anyhow::{Context, Result, bail};
 use indicatif::{ProgressBar, ProgressStyle};
 
 use gustpilot_bridge::faults::LinkFaults;
 
-use crate::env::{InProcess, OverMavlink};
+use crate::env::{InProcess, spawn_lockstep};
 use crate::eval::{self, EpisodeResult, Summary};
 use crate::policy::{self, ControllerChoice, Policy};
 use crate::scenario::Scenario;
@@ -37,16 +35,6 @@ pub struct EvalOptions {
     pub policies: Vec<String>,
     /// Output folder.
     pub out: PathBuf,
-}
-
-/// A child process killed (and reaped) when this is dropped.
-pub struct KillOnDrop(pub Child);
-
-impl Drop for KillOnDrop {
-    fn drop(&mut self) {
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
 }
 
 /// A boxed policy is a policy.
@@ -167,54 +155,6 @@ pub fn evaluate(
     result
 }
 
-/// Starts `gustpilot sim --lockstep` (instance `n`, the sim config at `cfg_path`, the vehicle at the
-/// scenario's origin, the link faults `faults`) and connects to its offboard link.
-///
-/// # Errors
-/// If the process cannot start or does not answer.
-pub fn spawn_lockstep(
-    exe: &std::path::Path,
-    cfg_path: &std::path::Path,
-    scenario: &Scenario,
-    n: u16,
-    faults: &LinkFaults,
-) -> Result<(KillOnDrop, OverMavlink)> {
-    let o = scenario.origin_enu;
-    let mut cmd = Command::new(exe);
-    cmd.args([
-        "sim",
-        "--lockstep",
-        "--log",
-        "warn",
-        "--instance",
-        &n.to_string(),
-    ])
-    .arg("--config")
-    .arg(cfg_path)
-    .arg("--start")
-    .arg(format!("{},{},0", o[0], o[1]));
-    if !faults.is_off() {
-        cmd.arg("--link-loss")
-            .arg(faults.loss.to_string())
-            .arg("--link-delay")
-            .arg(format!("{}s..{}s", faults.delay_s.0, faults.delay_s.1))
-            .arg("--link-dup")
-            .arg(faults.duplicate.to_string())
-            .arg("--link-reorder")
-            .arg(faults.reorder.to_string())
-            .arg("--link-seed")
-            .arg(faults.seed.to_string());
-    }
-    let child = cmd
-        .stdout(Stdio::null())
-        .spawn()
-        .context("starting `gustpilot sim --lockstep`")?;
-    let child = KillOnDrop(child);
-    let listen = format!("127.0.0.1:{}", 14540 + n).parse()?;
-    let backend = OverMavlink::connect(listen, &scenario.limits, Duration::from_secs(10))?;
-    Ok((child, backend))
-}
-
 /// Runs `gustpilot eval`.
 pub fn run(opts: EvalOptions) -> Result<()> {
     let mut scenario = Scenario::load(&opts.scenario)?;
@@ -289,11 +229,11 @@ pub fn run(opts: EvalOptions) -> Result<()> {
         "summaries": summaries,
         "paper": opts.controllers.iter().filter_map(|c| eval::paper_row(c.name())).collect::<Vec<_>>(),
     });
-    crate::simulate::write_atomic(
+    crate::util::fs::write_atomic(
         &opts.out.join("summary.json"),
         serde_json::to_string_pretty(&json)?.as_bytes(),
     )?;
-    crate::simulate::write_atomic(&opts.out.join("table.md"), table.as_bytes())?;
+    crate::util::fs::write_atomic(&opts.out.join("table.md"), table.as_bytes())?;
     // Plots.
     let field = scenario
         .sim
@@ -316,7 +256,7 @@ pub fn run(opts: EvalOptions) -> Result<()> {
             scenario.name,
             trajs.len(),
             results.len(),
-            crate::plot::machine()
+            crate::util::machine::machine()
         );
         crate::plot::trajectories_over_wind_svg(
             &opts.out.join(format!("trajectories_{}.svg", c.name())),
@@ -338,12 +278,7 @@ pub fn run(opts: EvalOptions) -> Result<()> {
             })
             .collect::<Vec<_>>()
     };
-    let distance = |r: &eval::EpisodeResult| {
-        (0..3)
-            .map(|i| (r.target[i] - start[i]).powi(2))
-            .sum::<f64>()
-            .sqrt()
-    };
+    let distance = |r: &eval::EpisodeResult| crate::task::distance(r.target, start);
     let max_distance = (2.0 * area.hi * area.hi
         + (area.z_hi - start[2])
             .abs()
@@ -356,7 +291,7 @@ pub fn run(opts: EvalOptions) -> Result<()> {
             "gustpilot eval: success against {what}, `{}`, {} episodes ({})",
             scenario.name,
             episodes.len(),
-            crate::plot::machine()
+            crate::util::machine::machine()
         )
     };
     crate::plot::success_binned_svg(

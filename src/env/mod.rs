@@ -9,18 +9,22 @@
 //!
 //! Hence one seed gives the same episode on both, bit for bit (a test holds it): the only lossy steps,
 //! f32 fields on the wire, are taken by both.
+//!
+//! [`Env`] runs the task on a backend: the one copy of the episode rules (reset, step, reward,
+//! termination vs truncation, the [`Outcome`]).
 
-use std::time::Duration;
+mod in_process;
+mod over_mavlink;
 
-use gustpilot_bridge::autopilot::{Autopilot, AutopilotConfig, FlightMode, LinkId, Out};
-use gustpilot_bridge::client::{Client, ClientError};
-use gustpilot_bridge::codec::{self, Incoming};
-use mavlink::MavHeader;
+pub use in_process::InProcess;
+pub use over_mavlink::{OverMavlink, spawn_lockstep};
+
+use gustpilot_bridge::client::ClientError;
+use gustpilot_bridge::codec;
 use mavlink::dialects::common::*;
 use nalgebra::{UnitQuaternion, Vector3};
 
 use crate::control::{ControlLimits, LowLevel};
-use crate::scenario::Scenario;
 use crate::task::{Outcome, RewardConfig, VehicleObs, distance, reward};
 
 /// Environment errors.
@@ -43,6 +47,9 @@ pub enum EnvError {
     /// A command is not finite.
     #[error("non-finite command {0:?}")]
     NonFinite(LowLevel),
+    /// The lockstep vehicle process could not start.
+    #[error("starting `gustpilot sim --lockstep`: {0}")]
+    Spawn(#[source] std::io::Error),
     /// The backend cannot do this (a live vehicle has no simulation reset).
     #[error("the backend cannot {0}")]
     Unsupported(&'static str),
@@ -295,96 +302,8 @@ pub fn setpoint(
     (q, thrust)
 }
 
-/// Setpoint steps `OverMavlink::connect` streams at most while OFFBOARD is refused (5 s at 20 Hz).
-const OFFBOARD_TRIES: u32 = 100;
-
-const ME: MavHeader = MavHeader {
-    system_id: 1,
-    component_id: 191,
-    sequence: 0,
-};
-
-/// The autopilot and simulator in this process.
-pub struct InProcess {
-    ap: Autopilot,
-    limits: ControlLimits,
-    hover: f64,
-    ticks: u32,
-    yaw: f64,
-    out: Vec<Out>,
-}
-
-fn odometry(ap: &Autopilot) -> ODOMETRY_DATA {
-    match ap.odometry() {
-        MavMessage::ODOMETRY(o) => o,
-        _ => unreachable!("Autopilot::odometry returns ODOMETRY"),
-    }
-}
-
-impl InProcess {
-    /// Builds the vehicle of `scenario`, armed in OFFBOARD, ready for [`Backend::reset`].
-    pub fn new(scenario: &Scenario) -> Result<Self, EnvError> {
-        let cfg = AutopilotConfig {
-            origin_enu: scenario.origin_enu,
-            start_altitude_m: scenario.task.start_altitude_m,
-            ..Default::default()
-        };
-        let ap = Autopilot::new(&cfg, scenario.sim.clone())?;
-        let af = &scenario.sim.airframe;
-        let hover = af.mass_kg * scenario.sim.gravity_m_s2 / af.max_thrust_n();
-        let ticks = (scenario.task.agent_dt_s / ap.tick_s()).round().max(1.0) as u32;
-        let mut env = Self {
-            ap,
-            limits: scenario.limits.clone(),
-            // What MPC_THR_HOVER says (an f32 parameter), as a client reads it.
-            hover: f64::from(hover as f32),
-            ticks,
-            yaw: 0.0,
-            out: Vec::new(),
-        };
-        env.send_setpoint(&LowLevel::hover(&scenario.limits));
-        env.arm_offboard()?;
-        Ok(env)
-    }
-
-    fn arm_offboard(&mut self) -> Result<(), EnvError> {
-        self.command(
-            "arming",
-            MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
-            [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
-        )?;
-        self.command(
-            "OFFBOARD",
-            MavCmd::MAV_CMD_DO_SET_MODE,
-            [1.0, 6.0, 0.0, 0.0, 0.0, 0.0, 0.0],
-        )
-    }
-
-    /// The autopilot (for tests and plots).
-    pub fn autopilot(&self) -> &Autopilot {
-        &self.ap
-    }
-
-    fn command(&mut self, what: &'static str, cmd: MavCmd, p: [f32; 7]) -> Result<(), EnvError> {
-        let (result, _) = self.ap.command_long(LinkId::Offboard, ME, cmd, p);
-        if result == MavResult::MAV_RESULT_ACCEPTED {
-            Ok(())
-        } else {
-            Err(EnvError::Refused { what, result })
-        }
-    }
-
-    fn send_setpoint(&mut self, cmd: &LowLevel) {
-        let (q, thrust) = setpoint(cmd, self.yaw, self.hover, &self.limits);
-        let msg = codec::encode_attitude_target(0, &q, thrust, 1, 1);
-        self.out.clear();
-        self.ap
-            .handle(LinkId::Offboard, Incoming::Message(ME, msg), &mut self.out);
-    }
-}
-
 /// NED reset parameters for a mission-frame ENU start, facing east (ENU yaw 0 = NED yaw 90 deg).
-fn reset_params(start: [f64; 3], gust_seed: u64) -> [f32; 7] {
+pub(crate) fn reset_params(start: [f64; 3], gust_seed: u64) -> [f32; 7] {
     let ned = gustpilot_sim::frames::enu_to_ned(&Vector3::from(start));
     [
         ned.x as f32,
@@ -395,136 +314,4 @@ fn reset_params(start: [f64; 3], gust_seed: u64) -> [f32; 7] {
         0.0,
         0.0,
     ]
-}
-
-impl Backend for InProcess {
-    fn reset(&mut self, start: [f64; 3], gust_seed: u64) -> Result<VehicleObs, EnvError> {
-        let p = reset_params(start, gust_seed);
-        self.command("the simulation reset", MavCmd::MAV_CMD_USER_1, p)?;
-        // A crash in the last episode disarmed the vehicle (and a failsafe leaves OFFBOARD), and the
-        // reset keeps that: re-arm, take OFFBOARD, and reset again so the episode starts with the
-        // rotors at hover like every other. Over MAVLink the same sequence runs unconditionally;
-        // on an armed vehicle in OFFBOARD it changes nothing (a reset is idempotent).
-        if !(self.ap.armed() && self.ap.mode() == FlightMode::Offboard) {
-            self.arm_offboard()?;
-            self.command("the simulation reset", MavCmd::MAV_CMD_USER_1, p)?;
-        }
-        let obs = observe(&odometry(&self.ap));
-        self.yaw = obs.euler[2];
-        Ok(obs)
-    }
-
-    fn step(&mut self, cmd: &LowLevel) -> Result<VehicleObs, EnvError> {
-        if !cmd.as_array().iter().all(|v| v.is_finite()) {
-            return Err(EnvError::NonFinite(*cmd));
-        }
-        self.send_setpoint(cmd);
-        for _ in 0..self.ticks {
-            self.out.clear();
-            self.ap.tick(&mut self.out);
-        }
-        let obs = observe(&odometry(&self.ap));
-        self.yaw = obs.euler[2];
-        Ok(obs)
-    }
-
-    fn wind(&self) -> Option<[f64; 3]> {
-        Some(self.ap.state().wind_velocity_enu.into())
-    }
-}
-
-/// A vehicle in lockstep over MAVLink, through the bridge client.
-pub struct OverMavlink {
-    client: Client,
-    limits: ControlLimits,
-    hover: f64,
-    yaw: f64,
-    timeout: Duration,
-}
-
-impl OverMavlink {
-    /// Connects to a lockstep vehicle that sends to `listen` (e.g. 127.0.0.1:14540), reads
-    /// MPC_THR_HOVER, arms and switches to OFFBOARD.
-    pub fn connect(
-        listen: std::net::SocketAddr,
-        limits: &ControlLimits,
-        timeout: Duration,
-    ) -> Result<Self, EnvError> {
-        let mut client = Client::bind(listen)?;
-        client.wait_heartbeat(timeout)?;
-        let hover = f64::from(client.param_read("MPC_THR_HOVER", timeout)?);
-        let mut env = Self {
-            client,
-            limits: limits.clone(),
-            hover,
-            yaw: 0.0,
-            timeout,
-        };
-        let (q, t) = setpoint(&LowLevel::hover(limits), 0.0, hover, limits);
-        env.client.lockstep_step(&q, t, timeout)?;
-        env.client.arm(timeout)?;
-        // PX4 takes OFFBOARD only while setpoints arrive: over a link that delays or drops them
-        // (`sim --link-*`), keep streaming until it does, as PX4 offboard programs do.
-        let mut tries = 0;
-        loop {
-            match env.client.set_px4_mode(6, 0, timeout) {
-                Ok(()) => break,
-                Err(ClientError::Refused {
-                    result: MavResult::MAV_RESULT_TEMPORARILY_REJECTED,
-                    ..
-                }) if tries < OFFBOARD_TRIES => {
-                    tries += 1;
-                    env.client.lockstep_step(&q, t, timeout)?;
-                }
-                Err(e) => return Err(e.into()),
-            }
-        }
-        Ok(env)
-    }
-
-    /// The client.
-    pub fn client(&mut self) -> &mut Client {
-        &mut self.client
-    }
-}
-
-impl Backend for OverMavlink {
-    fn reset(&mut self, start: [f64; 3], gust_seed: u64) -> Result<VehicleObs, EnvError> {
-        let p = reset_params(start, gust_seed);
-        self.client
-            .reset_simulation([p[0], p[1], p[2]], p[3], p[4], self.timeout)?;
-        // As in process: a crash may have disarmed the vehicle. Arming an armed vehicle and taking
-        // the mode it is in are acknowledged and change nothing, so this runs every time, and the
-        // second reset starts a re-armed vehicle with the rotors at hover.
-        self.client.arm(self.timeout)?;
-        self.client.set_px4_mode(6, 0, self.timeout)?;
-        self.client
-            .reset_simulation([p[0], p[1], p[2]], p[3], p[4], self.timeout)?;
-        // The reset's effect shows in the next ODOMETRY: ask for it without stepping.
-        self.client.command(
-            MavCmd::MAV_CMD_REQUEST_MESSAGE,
-            [331.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
-            self.timeout,
-        )?;
-        let o = self
-            .client
-            .wait_for("ODOMETRY after the reset", self.timeout, |m| match m {
-                MavMessage::ODOMETRY(o) => Some(o.clone()),
-                _ => None,
-            })?;
-        let obs = observe(&o);
-        self.yaw = obs.euler[2];
-        Ok(obs)
-    }
-
-    fn step(&mut self, cmd: &LowLevel) -> Result<VehicleObs, EnvError> {
-        if !cmd.as_array().iter().all(|v| v.is_finite()) {
-            return Err(EnvError::NonFinite(*cmd));
-        }
-        let (q, t) = setpoint(cmd, self.yaw, self.hover, &self.limits);
-        let o = self.client.lockstep_step(&q, t, self.timeout)?;
-        let obs = observe(&o);
-        self.yaw = obs.euler[2];
-        Ok(obs)
-    }
 }

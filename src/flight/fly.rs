@@ -11,7 +11,7 @@ use gustpilot_bridge::geo::GeoOrigin;
 use mavlink::dialects::common::*;
 use serde::{Deserialize, Serialize};
 
-use gustpilot_sim::frames::ned_to_enu;
+use gustpilot_sim::frames::{enu_to_ned, ned_to_enu};
 use nalgebra::Vector3;
 
 use crate::control::{ControlLimits, LowLevel};
@@ -45,6 +45,9 @@ pub enum FlyError {
         /// How long, s.
         timeout_s: f64,
     },
+    /// A result file could not be written (exit code 1).
+    #[error(transparent)]
+    Write(#[from] crate::util::fs::WriteError),
     /// Anything else (exit code 1).
     #[error(transparent)]
     Other(#[from] anyhow::Error),
@@ -57,7 +60,7 @@ impl FlyError {
             FlyError::NoHeartbeat { .. } => 2,
             FlyError::Refused { .. } => 3,
             FlyError::LinkLost { .. } => 4,
-            FlyError::Other(_) => 1,
+            FlyError::Write(_) | FlyError::Other(_) => 1,
         }
     }
 }
@@ -146,14 +149,15 @@ pub fn mission_targets(
     let home_ned = [f64::from(home.x), f64::from(home.y), f64::from(home.z)];
     let mut targets = Vec::new();
     let mut lands = false;
-    let mut last = [home_ned[1], home_ned[0], -home_ned[2]];
+    let mut last: [f64; 3] = ned_to_enu(&Vector3::from(home_ned)).into();
     for it in &items {
         let alt = f64::from(it.z);
         let (north, east) = if it.x != 0 || it.y != 0 {
             let n = geo.to_local_ned(f64::from(it.x) * 1e-7, f64::from(it.y) * 1e-7, geo.alt_m);
             (home_ned[0] + n[0], home_ned[1] + n[1])
         } else {
-            (last[1], last[0])
+            let ned = enu_to_ned(&Vector3::from(last));
+            (ned.x, ned.y)
         };
         let up = match it.frame {
             MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT
@@ -166,7 +170,7 @@ pub fn mission_targets(
                 targets.push(last);
             }
             MavCmd::MAV_CMD_NAV_WAYPOINT => {
-                last = [east, north, up];
+                last = ned_to_enu(&Vector3::new(north, east, -up)).into();
                 targets.push(last);
             }
             MavCmd::MAV_CMD_NAV_LAND | MavCmd::MAV_CMD_NAV_RETURN_TO_LAUNCH => lands = true,

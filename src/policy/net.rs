@@ -37,11 +37,10 @@
 
 use std::collections::{BTreeMap, HashMap};
 use std::fmt;
-use std::fs::{self, File, OpenOptions};
-use std::io::{self, Write};
+use std::fs;
+use std::io;
 use std::path::{Path, PathBuf};
 use std::str::FromStr;
-use std::sync::atomic::{AtomicU64, Ordering};
 
 use safetensors::{Dtype, SafeTensorError, SafeTensors};
 
@@ -791,49 +790,11 @@ fn check_linear(
     check_vec(bname, &l.bias, l.out_dim)
 }
 
-static TEMP_COUNTER: AtomicU64 = AtomicU64::new(0);
-
 fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), PolicyFileError> {
-    let io_err = |p: &Path| {
-        let p = p.to_owned();
-        move |source| PolicyFileError::Io { path: p, source }
-    };
-    let Some(file_name) = path.file_name() else {
-        return Err(PolicyFileError::Io {
-            path: path.to_owned(),
-            source: io::Error::new(io::ErrorKind::InvalidInput, "not a file path"),
-        });
-    };
-    let dir = match path.parent() {
-        Some(d) if !d.as_os_str().is_empty() => d,
-        _ => Path::new("."),
-    };
-    let n = TEMP_COUNTER.fetch_add(1, Ordering::Relaxed);
-    let mut tmp_name = std::ffi::OsString::from(".");
-    tmp_name.push(file_name);
-    tmp_name.push(format!(".{}.{n}.tmp", std::process::id()));
-    let tmp = dir.join(tmp_name);
-
-    let mut file = OpenOptions::new()
-        .write(true)
-        .create_new(true)
-        .open(&tmp)
-        .map_err(io_err(&tmp))?;
-    let written = file
-        .write_all(bytes)
-        .and_then(|()| file.sync_all())
-        .map_err(io_err(&tmp));
-    drop(file);
-    let renamed = written.and_then(|()| fs::rename(&tmp, path).map_err(io_err(path)));
-    if let Err(e) = renamed {
-        let _ = fs::remove_file(&tmp);
-        return Err(e);
-    }
-    // Make the rename itself durable; not every platform or filesystem can sync a folder.
-    if let Ok(d) = File::open(dir) {
-        let _ = d.sync_all();
-    }
-    Ok(())
+    crate::util::fs::write_atomic(path, bytes).map_err(|e| PolicyFileError::Io {
+        path: e.path,
+        source: e.source,
+    })
 }
 
 /// splitmix64 (Steele, Lea, Flood 2014): tiny, deterministic, good enough for initialisation.
@@ -864,6 +825,7 @@ mod tests {
 
     impl TempDir {
         fn new(tag: &str) -> Self {
+            use std::sync::atomic::{AtomicU64, Ordering};
             static N: AtomicU64 = AtomicU64::new(0);
             let dir = std::env::temp_dir().join(format!(
                 "gustpilot-nn-{tag}-{}-{}",

@@ -2,11 +2,12 @@
 //! does to the vehicle. It shows the physics without any controller in the way: in the hemicyl lee the
 //! vehicle drifts downwind, and each gust kicks it.
 
-use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use anyhow::{Context, Result};
+
+use crate::util::fs::write_atomic;
 use gustpilot_sim::{Command, InitialState, Sim, SimConfig, SimModel, VehicleState};
 
 /// What to simulate.
@@ -135,7 +136,7 @@ pub fn probe(opts: &SimulateOptions) -> Result<ProbeSummary> {
         p[1],
         p[2],
         opts.seed,
-        crate::plot::machine()
+        crate::util::machine::machine()
     );
     let panels = [
         crate::plot::Panel {
@@ -193,22 +194,7 @@ pub fn write_csv(path: &Path, samples: &[Sample]) -> Result<()> {
         text.push_str(&cols.join(","));
         text.push_str(&format!(",{},{}\n", st.on_ground as u8, st.crashed as u8));
     }
-    write_atomic(path, text.as_bytes())
-}
-
-/// Writes `bytes` to `path` through a temporary file in the same folder and a rename, so a reader never
-/// sees a half-written file.
-pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
-    let tmp = path.with_extension("tmp");
-    {
-        let mut f =
-            std::fs::File::create(&tmp).with_context(|| format!("creating {}", tmp.display()))?;
-        f.write_all(bytes)
-            .with_context(|| format!("writing {}", tmp.display()))?;
-        f.sync_all()
-            .with_context(|| format!("syncing {}", tmp.display()))?;
-    }
-    std::fs::rename(&tmp, path).with_context(|| format!("renaming into {}", path.display()))
+    Ok(write_atomic(path, text.as_bytes())?)
 }
 
 #[cfg(test)]

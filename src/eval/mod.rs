@@ -1,5 +1,8 @@
 //! The evaluation protocol (the paper's Table 1): every controller on the same fixed set of episodes.
 
+pub mod pole_search;
+pub mod run;
+
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicUsize, Ordering};
 
@@ -406,7 +409,7 @@ pub fn write_csv(path: &Path, controller: &str, results: &[EpisodeResult]) -> Re
         "controller,episode,target_x_m,target_y_m,target_z_m,target_distance_m,steps,total_reward,positive_steps,outcome,final_distance_m,closest_m,final_altitude_m\n",
     );
     for r in results {
-        let dist = r.target.iter().map(|v| v * v).sum::<f64>().sqrt();
+        let dist = crate::task::distance(r.target, [0.0; 3]);
         s.push_str(&format!(
             "{controller},{},{:.4},{:.4},{:.4},{:.4},{},{:.4},{},{},{:.4},{:.4},{:.4}\n",
             r.index,
@@ -423,7 +426,7 @@ pub fn write_csv(path: &Path, controller: &str, results: &[EpisodeResult]) -> Re
             r.final_altitude_m
         ));
     }
-    crate::simulate::write_atomic(path, s.as_bytes())
+    Ok(crate::util::fs::write_atomic(path, s.as_bytes())?)
 }
 
 /// Where an evaluation writes.
