@@ -225,12 +225,13 @@ impl Scenario {
         s
     }
 
-    /// The limits a controller flies with: the model-free box for MF, the model-based limits for the
-    /// rest.
-    pub fn limits_for(&self, choice: crate::policy::ControllerChoice) -> &ControlLimits {
-        match choice {
-            crate::policy::ControllerChoice::Mf => &self.mf_limits,
-            _ => &self.limits,
+    /// The limits a controller flies with: the model-free box when `model_free`, the model-based
+    /// limits otherwise (`policy::ControllerChoice::limits` picks by controller).
+    pub fn limits_for(&self, model_free: bool) -> &ControlLimits {
+        if model_free {
+            &self.mf_limits
+        } else {
+            &self.limits
         }
     }
 

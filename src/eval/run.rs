@@ -267,14 +267,17 @@ pub fn run(opts: EvalOptions) -> Result<()> {
         )?;
     }
     let start = [0.0, 0.0, scenario.task.start_altitude_m];
+    // Success per bin, as the plot's plain series: (bin centre, success %) of the non-empty bins.
     let binned = |value: &dyn Fn(&eval::EpisodeResult) -> f64, lo: f64, hi: f64, width: f64| {
         all.iter()
             .map(|(c, rs)| {
                 let points: Vec<_> = rs.iter().map(|r| (value(r), r.success())).collect();
-                (
-                    c.name().to_owned(),
-                    eval::success_bins(&points, lo, hi, width),
-                )
+                let line = eval::success_bins(&points, lo, hi, width)
+                    .iter()
+                    .filter(|b| b.episodes > 0)
+                    .map(|b| (0.5 * (b.lo + b.hi), b.rate_pct()))
+                    .collect();
+                (c.name().to_owned(), line)
             })
             .collect::<Vec<_>>()
     };
@@ -297,12 +300,14 @@ pub fn run(opts: EvalOptions) -> Result<()> {
     crate::plot::success_binned_svg(
         &opts.out.join("success_vs_distance.svg"),
         &binned(&distance, (area.lo / 5.0).floor() * 5.0, max_distance, 5.0),
+        ((area.lo / 5.0).floor() * 5.0, max_distance),
         "distance from the start to the target [m]",
         &caption("target distance"),
     )?;
     crate::plot::success_binned_svg(
         &opts.out.join("success_vs_altitude.svg"),
         &binned(&|r| r.target[2], area.z_lo, area.z_hi, 2.0),
+        (area.z_lo, area.z_hi),
         "target altitude [m]",
         &caption("target altitude"),
     )?;

@@ -48,6 +48,9 @@ pub enum FlyError {
     /// A result file could not be written (exit code 1).
     #[error(transparent)]
     Write(#[from] crate::util::fs::WriteError),
+    /// A plot could not be drawn (exit code 1).
+    #[error(transparent)]
+    Plot(#[from] crate::plot::PlotError),
     /// Anything else (exit code 1).
     #[error(transparent)]
     Other(#[from] anyhow::Error),
@@ -60,7 +63,7 @@ impl FlyError {
             FlyError::NoHeartbeat { .. } => 2,
             FlyError::Refused { .. } => 3,
             FlyError::LinkLost { .. } => 4,
-            FlyError::Write(_) | FlyError::Other(_) => 1,
+            FlyError::Write(_) | FlyError::Plot(_) | FlyError::Other(_) => 1,
         }
     }
 }

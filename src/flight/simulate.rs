@@ -72,7 +72,7 @@ pub fn run(opts: &SimulateOptions) -> Result<SimulateSummary> {
     let csv = opts.out_dir.join("trajectory.csv");
     write_csv(&csv, &samples)?;
     let svg = opts.out_dir.join("trajectory.svg");
-    crate::plot::trajectory_svg(&svg, &samples, &caption(opts))
+    trajectory_svg(&svg, &samples, &caption(opts))
         .with_context(|| format!("plotting {}", svg.display()))?;
     Ok(SimulateSummary {
         samples,
@@ -195,6 +195,37 @@ pub fn write_csv(path: &Path, samples: &[Sample]) -> Result<()> {
         text.push_str(&format!(",{},{}\n", st.on_ground as u8, st.crashed as u8));
     }
     Ok(write_atomic(path, text.as_bytes())?)
+}
+
+/// Three panels over time: position (ENU), wind velocity at the vehicle, wind force on it.
+pub fn trajectory_svg(path: &Path, samples: &[Sample], caption: &str) -> Result<()> {
+    let origin: [f64; 3] = samples
+        .first()
+        .map_or([0.0; 3], |s| s.state.position_enu.into());
+    let series = |get: &dyn Fn(&Sample) -> [f64; 3]| -> Vec<(f64, [f64; 3])> {
+        samples.iter().map(|s| (s.state.time_s, get(s))).collect()
+    };
+    let panels = [
+        crate::plot::Panel {
+            title: "position offset from start (ENU)",
+            unit: "m",
+            series: series(&|s| {
+                let p: [f64; 3] = s.state.position_enu.into();
+                [p[0] - origin[0], p[1] - origin[1], p[2] - origin[2]]
+            }),
+        },
+        crate::plot::Panel {
+            title: "wind velocity at the vehicle (ENU)",
+            unit: "m/s",
+            series: series(&|s| s.state.wind_velocity_enu.into()),
+        },
+        crate::plot::Panel {
+            title: "wind force on the body (ENU)",
+            unit: "N",
+            series: series(&|s| s.state.wind_force_enu.into()),
+        },
+    ];
+    Ok(crate::plot::panels_svg(path, &panels, caption)?)
 }
 
 #[cfg(test)]

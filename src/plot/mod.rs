@@ -1,14 +1,20 @@
-//! Plots (SVG, through plotters).
+//! Plots (SVG, through plotters). A leaf: every function takes plain numbers (slices, arrays) and
+//! knows no other module of the crate; the callers turn their results into series.
 
 use std::path::Path;
 
-use anyhow::{Result, anyhow};
 use plotters::prelude::*;
 
-use crate::flight::simulate::Sample;
+/// A plot that could not be drawn or written.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("plot: {0}")]
+pub struct PlotError(pub String);
 
-fn err<E: std::fmt::Display>(e: E) -> anyhow::Error {
-    anyhow!("plot: {e}")
+/// A plot's result.
+pub type Result<T> = std::result::Result<T, PlotError>;
+
+fn err<E: std::fmt::Display>(e: E) -> PlotError {
+    PlotError(e.to_string())
 }
 
 fn range(values: impl Iterator<Item = f64> + Clone) -> (f64, f64) {
@@ -75,37 +81,6 @@ pub fn panels_svg(path: &Path, panels: &[Panel], caption: &str) -> Result<()> {
     }
     root.present().map_err(err)?;
     Ok(())
-}
-
-/// Three panels over time: position (ENU), wind velocity at the vehicle, wind force on it.
-pub fn trajectory_svg(path: &Path, samples: &[Sample], caption: &str) -> Result<()> {
-    let origin: [f64; 3] = samples
-        .first()
-        .map_or([0.0; 3], |s| s.state.position_enu.into());
-    let series = |get: &dyn Fn(&Sample) -> [f64; 3]| -> Vec<(f64, [f64; 3])> {
-        samples.iter().map(|s| (s.state.time_s, get(s))).collect()
-    };
-    let panels = [
-        Panel {
-            title: "position offset from start (ENU)",
-            unit: "m",
-            series: series(&|s| {
-                let p: [f64; 3] = s.state.position_enu.into();
-                [p[0] - origin[0], p[1] - origin[1], p[2] - origin[2]]
-            }),
-        },
-        Panel {
-            title: "wind velocity at the vehicle (ENU)",
-            unit: "m/s",
-            series: series(&|s| s.state.wind_velocity_enu.into()),
-        },
-        Panel {
-            title: "wind force on the body (ENU)",
-            unit: "N",
-            series: series(&|s| s.state.wind_force_enu.into()),
-        },
-    ];
-    panels_svg(path, &panels, caption)
 }
 
 /// A flight: top view (x east, y north) and side view (x east, z up), with the targets.
@@ -236,21 +211,24 @@ pub fn trajectories_over_wind_svg(
     Ok(())
 }
 
-/// Success rate per bin (see [`crate::eval::success_bins`]), one line per controller; `x_desc`
-/// labels the binned quantity (distance, altitude).
+/// Success rate against a binned quantity (distance, altitude), one line per controller: `series` is
+/// `(name, points)` with each point `(bin centre, success %)`; `x_range` the axis (the bins' span);
+/// `x_desc` labels the quantity.
 pub fn success_binned_svg(
     path: &Path,
-    series: &[(String, Vec<crate::eval::SuccessBin>)],
+    series: &[(String, Vec<(f64, f64)>)],
+    x_range: (f64, f64),
     x_desc: &str,
     caption: &str,
 ) -> Result<()> {
     let root = SVGBackend::new(path, (900, 500)).into_drawing_area();
     root.fill(&WHITE).map_err(err)?;
     let root = root.titled(caption, ("sans-serif", 15)).map_err(err)?;
-    let bins = || series.iter().flat_map(|(_, b)| b.iter());
-    let lo = bins().map(|b| b.lo).fold(f64::INFINITY, f64::min);
-    let hi = bins().map(|b| b.hi).fold(f64::NEG_INFINITY, f64::max);
-    let (lo, hi) = if lo < hi { (lo, hi) } else { (0.0, 1.0) };
+    let (lo, hi) = if x_range.0 < x_range.1 {
+        x_range
+    } else {
+        (0.0, 1.0)
+    };
     let mut chart = ChartBuilder::on(&root)
         .margin(10)
         .x_label_area_size(35)
@@ -264,12 +242,7 @@ pub fn success_binned_svg(
         .draw()
         .map_err(err)?;
     let colours = [BLUE, RED, GREEN, MAGENTA, CYAN];
-    for (j, (name, bins)) in series.iter().enumerate() {
-        let line: Vec<(f64, f64)> = bins
-            .iter()
-            .filter(|b| b.episodes > 0)
-            .map(|b| (0.5 * (b.lo + b.hi), b.rate_pct()))
-            .collect();
+    for (j, (name, line)) in series.iter().enumerate() {
         let colour = colours[j % colours.len()];
         chart
             .draw_series(LineSeries::new(line.clone(), colour.stroke_width(2)))
@@ -290,33 +263,22 @@ pub fn success_binned_svg(
     Ok(())
 }
 
-/// The paper's training-curve figure: mean reward and success rate per episode over a moving window
-/// of 100 episodes, with the periodic evaluations' success rate as points on the same episode axis.
-#[cfg(feature = "train")]
+/// The paper's training-curve figure: mean reward and success rate (%) per episode over a moving
+/// window (`mean_reward`, `success_pct`: one value per episode, from the first), with the periodic
+/// evaluations' success rate as points `(episode, success 0..1)` on the same episode axis.
 pub fn training_curve_svg(
     path: &Path,
-    episodes: &[crate::train::EpisodeRow],
-    evals: &[crate::train::EvalRow],
+    mean_reward: &[f64],
+    success_pct: &[f64],
+    evals: &[(f64, f64)],
     caption: &str,
 ) -> Result<()> {
     let root = SVGBackend::new(path, (1000, 700)).into_drawing_area();
     root.fill(&WHITE).map_err(err)?;
     let root = root.titled(caption, ("sans-serif", 15)).map_err(err)?;
     let panels = root.split_evenly((2, 1));
-    let n = episodes.len().max(1) as f64;
-    let rewards: Vec<f64> = episodes.iter().map(|e| e.reward).collect();
-    let success: Vec<f64> = episodes
-        .iter()
-        .map(|e| {
-            if e.outcome == crate::task::Outcome::Success {
-                100.0
-            } else {
-                0.0
-            }
-        })
-        .collect();
-    let mr = crate::train::moving_mean(&rewards, 100);
-    let ms = crate::train::moving_mean(&success, 100);
+    let n = mean_reward.len().max(1) as f64;
+    let (mr, ms) = (mean_reward, success_pct);
     let (lo, hi) = if mr.is_empty() {
         (-1.0, 1.0)
     } else {
@@ -362,9 +324,9 @@ pub fn training_curve_svg(
         .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], RED));
     chart
         .draw_series(
-            evals
-                .iter()
-                .map(|e| Circle::new((e.episode as f64, 100.0 * e.success), 4, BLACK.filled())),
+            evals.iter().map(|&(episode, success)| {
+                Circle::new((episode, 100.0 * success), 4, BLACK.filled())
+            }),
         )
         .map_err(err)?
         .label("periodic evaluation (held-out targets, 1 m, 1000 steps)")

@@ -10,6 +10,7 @@ use anyhow::{Context, Result, bail};
 
 use crate::control::{ControlLimits, LowLevel, MAX_INCREMENT, PolePlacementPid};
 use crate::policy::net::{ControllerKind, PolicyNet};
+use crate::scenario::Scenario;
 use crate::task::{
     LB_OBS, MF_OBS, Outcome, StateStack, VehicleObs, lb_observation, mf_observation,
 };
@@ -600,6 +601,12 @@ impl ControllerChoice {
         matches!(self, ControllerChoice::Lb | ControllerChoice::Mf)
     }
 
+    /// The limits it flies with: the scenario's model-free box for MF, its model-based limits for
+    /// the rest.
+    pub fn limits(self, scenario: &Scenario) -> &ControlLimits {
+        scenario.limits_for(self == ControllerChoice::Mf)
+    }
+
     /// The shipped policy file of a learned controller.
     pub fn default_policy_path(self) -> Option<&'static str> {
         match self {
@@ -629,7 +636,7 @@ pub fn build(
     policy: Option<&Path>,
     scenario: &crate::scenario::Scenario,
 ) -> Result<Box<dyn Policy>> {
-    let limits = scenario.limits_for(choice);
+    let limits = choice.limits(scenario);
     let best = &scenario.baselines.best_taus;
     let load = || -> Result<PolicyNet> {
         let path = match (policy, choice.default_policy_path()) {
@@ -814,8 +821,8 @@ mod tests {
             assert_eq!(p.name(), c.name());
             assert!(!c.learned());
         }
-        assert_eq!(s.limits_for(ControllerChoice::Mf), &s.mf_limits);
-        assert_eq!(s.limits_for(ControllerChoice::Lb), &s.limits);
+        assert_eq!(ControllerChoice::Mf.limits(&s), &s.mf_limits);
+        assert_eq!(ControllerChoice::Lb.limits(&s), &s.limits);
         // pid-best flies the scenario's best poles, the same from every reset.
         let mut best = FixedPid::with_taus("pid-best", &s.baselines.best_taus, &s.limits).unwrap();
         let goal = [0.3, 0.2, 3.1]; // near: no command saturates

@@ -427,7 +427,28 @@ fn run_caption(st: &TrainState) -> String {
 pub fn plot_run(out: &Path, caption: &str) -> Result<()> {
     let eps = read_episodes(&out.join("episodes.csv"));
     let evals = read_evals(&out.join("eval.csv"));
-    crate::plot::training_curve_svg(&out.join("training_curve.svg"), &eps, &evals, caption)
+    let rewards: Vec<f64> = eps.iter().map(|e| e.reward).collect();
+    let success: Vec<f64> = eps
+        .iter()
+        .map(|e| {
+            if e.outcome == Outcome::Success {
+                100.0
+            } else {
+                0.0
+            }
+        })
+        .collect();
+    let evals: Vec<(f64, f64)> = evals
+        .iter()
+        .map(|e| (e.episode as f64, e.success))
+        .collect();
+    Ok(crate::plot::training_curve_svg(
+        &out.join("training_curve.svg"),
+        &moving_mean(&rewards, 100),
+        &moving_mean(&success, 100),
+        &evals,
+        caption,
+    )?)
 }
 
 /// What a finished (or stopped) run reports.
@@ -611,7 +632,7 @@ pub fn train(opts: &TrainOptions, make_backend: &mut BackendFactory<'_>) -> Resu
             loss_acc: [0.0; 7],
             loss_n: 0,
             scenario: opts.scenario_name.clone(),
-            limits: scenario.limits_for(opts.controller).clone(),
+            limits: opts.controller.limits(scenario).clone(),
             carried: None,
         };
         (st, sac, replay)
@@ -631,7 +652,7 @@ pub fn train(opts: &TrainOptions, make_backend: &mut BackendFactory<'_>) -> Resu
         "scenario": opts.scenario_name,
         "train": cfg,
         "task": scenario.task,
-        "limits": scenario.limits_for(opts.controller),
+        "limits": opts.controller.limits(scenario),
     });
     if let Some(o) = config_json.as_object_mut() {
         o.insert("gustpilot".into(), env!("CARGO_PKG_VERSION").into());
