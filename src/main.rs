@@ -19,21 +19,15 @@ fn main() -> ExitCode {
         cli::Cmd::Train(args) => cli::train::train(args),
         cli::Cmd::Export(args) => cli::train::export(args),
         cli::Cmd::PoleSearch(args) => cli::pole_search::pole_search(args),
-        cli::Cmd::Fly(args) => {
-            return match cli::fly::fly(args) {
-                Ok(()) => ExitCode::SUCCESS,
-                Err(e) => {
-                    eprintln!("error: {e:#}");
-                    ExitCode::from(e.exit_code())
-                }
-            };
-        }
+        cli::Cmd::Fly(args) => cli::fly::fly(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("error: {e:#}");
-            ExitCode::FAILURE
+            // `fly`'s failures have their own exit codes (2 no heartbeat, 3 refused, 4 link lost).
+            e.downcast_ref::<gustpilot::flight::fly::FlyError>()
+                .map_or(ExitCode::FAILURE, |f| ExitCode::from(f.exit_code()))
         }
     }
 }

@@ -33,7 +33,7 @@ pub(crate) fn demo(args: DemoArgs) -> Result<()> {
         out_dir: args.out.clone(),
         real_time: args.real_time,
     };
-    let s = demo::run(&opts)?;
+    let s = demo::run(&opts, &mut |e| println!("{e}"))?;
     let reached = s.legs.iter().filter(|l| l.reached).count();
     println!(
         "demo summary: {} flew {reached}/{} mission targets through the gusty lee, {} agent steps, {}",

@@ -2,7 +2,7 @@
 
 use std::path::PathBuf;
 
-use anyhow::Context;
+use anyhow::{Context, Result, bail};
 
 use super::parse_vec3;
 
@@ -48,12 +48,12 @@ pub(crate) struct FlyArgs {
     out: PathBuf,
 }
 
-pub(crate) fn fly(args: FlyArgs) -> Result<(), gustpilot::flight::fly::FlyError> {
+pub(crate) fn fly(args: FlyArgs) -> Result<()> {
     use gustpilot::flight::fly::{self, FlyOptions};
     let scenario = gustpilot::scenario::Scenario::load(&args.scenario)?;
     let mut policy = gustpilot::policy::build(args.controller, args.policy.as_deref(), &scenario)?;
     if args.target.is_empty() && !args.mission {
-        return Err(anyhow::anyhow!("give --target X,Y,Z (one or more) or --mission").into());
+        bail!("give --target X,Y,Z (one or more) or --mission");
     }
     let opts = FlyOptions {
         listen: args.listen,
@@ -66,7 +66,7 @@ pub(crate) fn fly(args: FlyArgs) -> Result<(), gustpilot::flight::fly::FlyError>
         connect_timeout_s: args.connect_timeout,
         out_dir: Some(args.out.clone()),
     };
-    let summary = fly::run(&opts, policy.as_mut(), &scenario)?;
+    let summary = fly::run(&opts, policy.as_mut(), &scenario, &mut |e| println!("{e}"))?;
     let reached = summary.legs.iter().filter(|l| l.reached).count();
     println!(
         "summary: {} reached {reached}/{} targets in {} steps; {}",

@@ -8,8 +8,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::Duration;
 
-use anyhow::{Context, Result, bail};
-use gustpilot_bridge::client::Client;
+use gustpilot_bridge::client::{Client, ClientError};
 use gustpilot_bridge::geo::GeoOrigin;
 use gustpilot_sim::frames::enu_to_ned;
 use mavlink::dialects::common::*;
@@ -17,6 +16,94 @@ use nalgebra::Vector3;
 
 use crate::flight::fly::FlySummary;
 use crate::policy::ControllerChoice;
+
+/// Why the demo stopped.
+#[derive(Debug, thiserror::Error)]
+pub enum DemoError {
+    /// A file, a folder or a process.
+    #[error("{what}: {source}")]
+    Io {
+        /// What was being done.
+        what: String,
+        /// Why it failed.
+        #[source]
+        source: std::io::Error,
+    },
+    /// The ground station's link to the vehicle.
+    #[error("{what}: {source}")]
+    Link {
+        /// What was being done.
+        what: &'static str,
+        /// Why it failed.
+        #[source]
+        source: ClientError,
+    },
+    /// The controller process failed.
+    #[error("`gustpilot fly` failed ({0})")]
+    Fly(std::process::ExitStatus),
+    /// The controller's summary could not be read.
+    #[error("parsing {}: {source}", path.display())]
+    Summary {
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        #[source]
+        source: serde_json::Error,
+    },
+}
+
+fn io(what: impl Into<String>) -> impl FnOnce(std::io::Error) -> DemoError {
+    let what = what.into();
+    move |source| DemoError::Io { what, source }
+}
+
+fn link(what: &'static str) -> impl FnOnce(ClientError) -> DemoError {
+    move |source| DemoError::Link { what, source }
+}
+
+/// What the demo reports as it goes (the command line prints each as a line).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum DemoEvent {
+    /// The vehicle process is up.
+    VehicleUp {
+        /// Lockstep (else real time).
+        lockstep: bool,
+        /// GCS port (127.0.0.1).
+        gcs_port: u16,
+        /// Offboard port (127.0.0.1).
+        offboard_port: u16,
+        /// Gust seed.
+        seed: u64,
+    },
+    /// The mission is on the vehicle.
+    MissionUploaded {
+        /// Its waypoints (after the takeoff, before the landing).
+        waypoints: usize,
+    },
+}
+
+impl std::fmt::Display for DemoEvent {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            DemoEvent::VehicleUp {
+                lockstep,
+                gcs_port,
+                offboard_port,
+                seed,
+            } => write!(
+                f,
+                "vehicle: gustpilot sim{} (GCS link 127.0.0.1:{gcs_port}, offboard 127.0.0.1:{offboard_port}), gust seed {seed}",
+                if *lockstep { " --lockstep" } else { "" },
+            ),
+            DemoEvent::MissionUploaded { waypoints } => {
+                write!(
+                    f,
+                    "mission uploaded: takeoff 5 m, {waypoints} waypoints, land"
+                )
+            }
+        }
+    }
+}
 
 /// What the demo flies.
 pub struct DemoOptions {
@@ -87,11 +174,17 @@ pub fn mission_items() -> Vec<MISSION_ITEM_INT_DATA> {
     items
 }
 
-/// Runs the demo; returns the controller's summary.
-pub fn run(opts: &DemoOptions) -> Result<FlySummary> {
-    let exe = std::env::current_exe().context("locating the gustpilot binary")?;
+/// Runs the demo; returns the controller's summary. `report` hears the steps as they happen.
+///
+/// # Errors
+/// [`DemoError`].
+pub fn run(
+    opts: &DemoOptions,
+    report: &mut dyn FnMut(&DemoEvent),
+) -> Result<FlySummary, DemoError> {
+    let exe = std::env::current_exe().map_err(io("locating the gustpilot binary"))?;
     std::fs::create_dir_all(&opts.out_dir)
-        .with_context(|| format!("creating {}", opts.out_dir.display()))?;
+        .map_err(io(format!("creating {}", opts.out_dir.display())))?;
     let n = opts.instance;
     let tlog = opts.out_dir.join("vehicle.tlog");
     let mut sim = Command::new(&exe);
@@ -116,25 +209,24 @@ pub fn run(opts: &DemoOptions) -> Result<FlySummary> {
     if !opts.real_time {
         sim.arg("--lockstep");
     }
-    let _sim = crate::util::process::KillOnDrop(sim.spawn().context("starting `gustpilot sim`")?);
-    println!(
-        "vehicle: gustpilot sim{} (GCS link 127.0.0.1:{}, offboard 127.0.0.1:{}), gust seed {}",
-        if opts.real_time { "" } else { " --lockstep" },
-        14550 + n,
-        14540 + n,
-        opts.seed
-    );
+    let _sim =
+        crate::util::process::KillOnDrop(sim.spawn().map_err(io("starting `gustpilot sim`"))?);
+    report(&DemoEvent::VehicleUp {
+        lockstep: !opts.real_time,
+        gcs_port: 14550 + n,
+        offboard_port: 14540 + n,
+        seed: opts.seed,
+    });
     // The ground station: upload the mission.
-    let gcs_listen: SocketAddr = format!("127.0.0.1:{}", 14550 + n).parse()?;
-    let mut gcs = Client::bind(gcs_listen).context("binding the GCS port")?;
+    let gcs_listen = SocketAddr::from(([127, 0, 0, 1], 14550 + n));
+    let mut gcs = Client::bind(gcs_listen).map_err(link("binding the GCS port"))?;
     gcs.wait_heartbeat(Duration::from_secs(15))
-        .context("no heartbeat from the vehicle")?;
+        .map_err(link("no heartbeat from the vehicle"))?;
     gcs.upload_mission(&mission_items(), Duration::from_secs(5))
-        .context("uploading the mission")?;
-    println!(
-        "mission uploaded: takeoff 5 m, {} waypoints, land",
-        WAYPOINTS.len()
-    );
+        .map_err(link("uploading the mission"))?;
+    report(&DemoEvent::MissionUploaded {
+        waypoints: WAYPOINTS.len(),
+    });
     drop(gcs);
     // The controller: a separate process, flying the uploaded mission in OFFBOARD.
     let json = opts.out_dir.join("flight.json");
@@ -148,15 +240,17 @@ pub fn run(opts: &DemoOptions) -> Result<FlySummary> {
     if !opts.real_time {
         fly.arg("--lockstep");
     }
-    let status = fly.status().context("running `gustpilot fly`")?;
+    let status = fly.status().map_err(io("running `gustpilot fly`"))?;
     if !status.success() {
-        bail!("`gustpilot fly` failed ({status})");
+        return Err(DemoError::Fly(status));
     }
     read_summary(&json)
 }
 
-fn read_summary(path: &Path) -> Result<FlySummary> {
-    let text =
-        std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
-    serde_json::from_str(&text).with_context(|| format!("parsing {}", path.display()))
+fn read_summary(path: &Path) -> Result<FlySummary, DemoError> {
+    let text = std::fs::read_to_string(path).map_err(io(format!("reading {}", path.display())))?;
+    serde_json::from_str(&text).map_err(|source| DemoError::Summary {
+        path: path.to_owned(),
+        source,
+    })
 }

@@ -51,9 +51,15 @@ pub enum FlyError {
     /// A plot could not be drawn (exit code 1).
     #[error(transparent)]
     Plot(#[from] crate::plot::PlotError),
-    /// Anything else (exit code 1).
+    /// The takeoff before the controller took over did not finish (exit code 1).
+    #[error("takeoff did not complete in {0} s")]
+    Takeoff(f64),
+    /// The link failed otherwise (exit code 1).
     #[error(transparent)]
-    Other(#[from] anyhow::Error),
+    Link(ClientError),
+    /// The environment failed otherwise (exit code 1).
+    #[error(transparent)]
+    Env(EnvError),
 }
 
 impl FlyError {
@@ -63,7 +69,11 @@ impl FlyError {
             FlyError::NoHeartbeat { .. } => 2,
             FlyError::Refused { .. } => 3,
             FlyError::LinkLost { .. } => 4,
-            FlyError::Write(_) | FlyError::Plot(_) | FlyError::Other(_) => 1,
+            FlyError::Write(_)
+            | FlyError::Plot(_)
+            | FlyError::Takeoff(_)
+            | FlyError::Link(_)
+            | FlyError::Env(_) => 1,
         }
     }
 }
@@ -71,7 +81,7 @@ impl FlyError {
 fn link(e: ClientError) -> FlyError {
     match e {
         ClientError::Timeout { timeout_s, .. } => FlyError::LinkLost { timeout_s },
-        other => FlyError::Other(other.into()),
+        other => FlyError::Link(other),
     }
 }
 
@@ -183,28 +193,151 @@ pub fn mission_targets(
     Ok((targets, lands))
 }
 
-/// Flies `policy` to every target.
+/// What a flight reports as it goes (the command line prints each as a line, [`std::fmt::Display`]).
+#[derive(Debug, Clone, PartialEq)]
+pub enum FlyEvent<'a> {
+    /// Connected; the vehicle's MPC_THR_HOVER.
+    Connected {
+        /// Hover throttle, 0..1.
+        hover: f64,
+    },
+    /// The vehicle's mission was read.
+    Mission {
+        /// Targets in it.
+        targets: usize,
+        /// Whether it ends with a landing.
+        lands: bool,
+    },
+    /// The vehicle takes off on its own first.
+    TakingOff {
+        /// To this altitude, m.
+        altitude_m: f64,
+    },
+    /// Armed and in OFFBOARD: the controller takes over.
+    Offboard {
+        /// The controller's name.
+        controller: &'a str,
+        /// Targets to fly.
+        targets: usize,
+    },
+    /// The altitude left the task's band: the flight gives up on the targets.
+    LeftBand {
+        /// Altitude, m.
+        altitude_m: f64,
+        /// The band, m.
+        band_m: (f64, f64),
+    },
+    /// Every 40 steps of a leg.
+    Progress {
+        /// Leg, from 1.
+        leg: usize,
+        /// Legs in all.
+        legs: usize,
+        /// Its target, local ENU, m.
+        target: [f64; 3],
+        /// Steps so far.
+        step: u32,
+        /// Position, local ENU, m.
+        pos: [f64; 3],
+        /// Distance to go, m.
+        distance_m: f64,
+    },
+    /// A leg ended.
+    LegDone {
+        /// Leg, from 1.
+        leg: usize,
+        /// Legs in all.
+        legs: usize,
+        /// Whether its target was reached.
+        reached: bool,
+        /// Steps taken.
+        steps: u32,
+        /// Closest approach, m.
+        closest_m: f64,
+    },
+    /// AUTO.LAND taken.
+    Landing,
+    /// The landing ended (disarmed) or timed out.
+    Landed {
+        /// Whether the vehicle disarmed.
+        disarmed: bool,
+    },
+}
+
+impl std::fmt::Display for FlyEvent<'_> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            FlyEvent::Connected { hover } => write!(f, "connected; MPC_THR_HOVER = {hover:.3}"),
+            FlyEvent::Mission { targets, lands } => write!(
+                f,
+                "mission: {targets} targets{}",
+                if *lands { ", then land" } else { "" }
+            ),
+            FlyEvent::TakingOff { altitude_m } => write!(f, "taking off to {altitude_m:.1} m"),
+            FlyEvent::Offboard {
+                controller,
+                targets,
+            } => write!(f, "armed, OFFBOARD; {controller} with {targets} targets"),
+            FlyEvent::LeftBand { altitude_m, band_m } => write!(
+                f,
+                "altitude {altitude_m:.1} m left the task's band [{}, {}] m: giving up on the targets",
+                band_m.0, band_m.1
+            ),
+            FlyEvent::Progress {
+                leg,
+                legs,
+                target,
+                step,
+                pos,
+                distance_m,
+            } => write!(
+                f,
+                "target {leg}/{legs} ({:.1}, {:.1}, {:.1}): step {step}, at ({:.1}, {:.1}, {:.1}), {distance_m:.1} m to go",
+                target[0], target[1], target[2], pos[0], pos[1], pos[2],
+            ),
+            FlyEvent::LegDone {
+                leg,
+                legs,
+                reached,
+                steps,
+                closest_m,
+            } => write!(
+                f,
+                "target {leg}/{legs}: {} after {steps} steps (closest {closest_m:.2} m)",
+                if *reached { "reached" } else { "not reached" },
+            ),
+            FlyEvent::Landing => f.write_str("landing"),
+            FlyEvent::Landed { disarmed } => f.write_str(if *disarmed {
+                "landed and disarmed"
+            } else {
+                "still not disarmed"
+            }),
+        }
+    }
+}
+
+/// Flies `policy` to every target; `report` hears what happens as it happens.
 pub fn run(
     opts: &FlyOptions,
     policy: &mut dyn Policy,
     scenario: &Scenario,
+    report: &mut dyn FnMut(&FlyEvent<'_>),
 ) -> Result<FlySummary, FlyError> {
     let t = Duration::from_secs(5);
-    let mut c = Client::bind(opts.listen).map_err(|e| FlyError::Other(e.into()))?;
+    let mut c = Client::bind(opts.listen).map_err(FlyError::Link)?;
     c.wait_heartbeat(Duration::from_secs_f64(opts.connect_timeout_s))
         .map_err(|_| FlyError::NoHeartbeat {
             listen: opts.listen,
             timeout_s: opts.connect_timeout_s,
         })?;
     let hover = f64::from(c.param_read("MPC_THR_HOVER", t).map_err(link)?);
-    println!("connected; MPC_THR_HOVER = {hover:.3}");
+    report(&FlyEvent::Connected { hover });
     let (targets, mission_lands) = if opts.mission {
         let (t, l) = mission_targets(&mut c, t)?;
-        println!(
-            "mission: {} targets{}",
-            t.len(),
-            if l { ", then land" } else { "" }
-        );
+        report(&FlyEvent::Mission {
+            targets: t.len(),
+            lands: l,
+        });
         (t, l)
     } else {
         (opts.targets.clone(), false)
@@ -235,13 +368,11 @@ pub fn run(
             detail: e.to_string(),
         })?;
         let alt = f64::from(c.param_read("MIS_TAKEOFF_ALT", t).map_err(link)?);
-        println!("taking off to {alt:.1} m");
+        report(&FlyEvent::TakingOff { altitude_m: alt });
         let deadline = Instant::now() + Duration::from_secs(30);
         while obs.pos[2] < alt - 0.3 || obs.vel[2].abs() > 0.3 {
             if Instant::now() > deadline {
-                return Err(FlyError::Other(anyhow::anyhow!(
-                    "takeoff did not complete in 30 s"
-                )));
+                return Err(FlyError::Takeoff(30.0));
             }
             if !opts.lockstep {
                 let next = Instant::now() + period;
@@ -256,11 +387,10 @@ pub fn run(
         what: "OFFBOARD",
         detail: e.to_string(),
     })?;
-    println!(
-        "armed, OFFBOARD; {} with {} targets",
-        policy.name(),
-        targets.len()
-    );
+    report(&FlyEvent::Offboard {
+        controller: policy.name(),
+        targets: targets.len(),
+    });
     let mut legs = Vec::new();
     let mut traj = Vec::new();
     // Each target is one episode of the task, begun from where the vehicle is (no reset): the Env
@@ -292,39 +422,33 @@ pub fn run(
             let ep = env.episode();
             if step.outcome == Outcome::Failure {
                 let band = &scenario.task.reward;
-                println!(
-                    "altitude {:.1} m left the task's band [{}, {}] m: giving up on the targets",
-                    obs.pos[2], band.min_altitude_m, band.max_altitude_m
-                );
+                report(&FlyEvent::LeftBand {
+                    altitude_m: obs.pos[2],
+                    band_m: (band.min_altitude_m, band.max_altitude_m),
+                });
                 break;
             }
             traj.push((obs.pos, env.backend().wind()));
             if ep.steps % 40 == 0 {
-                println!(
-                    "target {}/{} ({:.1}, {:.1}, {:.1}): step {}, at ({:.1}, {:.1}, {:.1}), {:.1} m to go",
-                    k + 1,
-                    targets.len(),
-                    target[0],
-                    target[1],
-                    target[2],
-                    ep.steps,
-                    obs.pos[0],
-                    obs.pos[1],
-                    obs.pos[2],
-                    ep.distance_m,
-                );
+                report(&FlyEvent::Progress {
+                    leg: k + 1,
+                    legs: targets.len(),
+                    target: *target,
+                    step: ep.steps,
+                    pos: obs.pos,
+                    distance_m: ep.distance_m,
+                });
             }
         }
         let ep = *env.episode();
         let reached = ep.outcome == Outcome::Success;
-        println!(
-            "target {}/{}: {} after {} steps (closest {:.2} m)",
-            k + 1,
-            targets.len(),
-            if reached { "reached" } else { "not reached" },
-            ep.steps,
-            ep.closest_m,
-        );
+        report(&FlyEvent::LegDone {
+            leg: k + 1,
+            legs: targets.len(),
+            reached,
+            steps: ep.steps,
+            closest_m: ep.closest_m,
+        });
         legs.push(LegResult {
             target: *target,
             reached,
@@ -342,7 +466,7 @@ pub fn run(
             what: "AUTO.LAND",
             detail: e.to_string(),
         })?;
-        println!("landing");
+        report(&FlyEvent::Landing);
         let deadline = Instant::now() + Duration::from_secs(if opts.lockstep { 30 } else { 90 });
         while Instant::now() < deadline {
             if opts.lockstep {
@@ -360,14 +484,7 @@ pub fn run(
                 break;
             }
         }
-        println!(
-            "{}",
-            if landed {
-                "landed and disarmed"
-            } else {
-                "still not disarmed"
-            }
-        );
+        report(&FlyEvent::Landed { disarmed: landed });
     }
     Ok(FlySummary {
         controller: policy.name().to_owned(),
@@ -433,7 +550,7 @@ impl Backend for Live {
 fn env_error(e: EnvError) -> FlyError {
     match e {
         EnvError::Link(c) => link(c),
-        other => FlyError::Other(other.into()),
+        other => FlyError::Env(other),
     }
 }
 
