@@ -5,12 +5,77 @@
 
 use std::path::Path;
 
-use anyhow::{Context, Result, bail};
-use gustpilot_sim::{DrydenConfig, FieldSource, RandomGustConfig, SimConfig};
+use gustpilot_sim::{ConfigError, DrydenConfig, FieldSource, RandomGustConfig, SimConfig};
 use serde::{Deserialize, Serialize};
 
-use crate::control::{ControlLimits, NOMINAL_TAUS};
+use crate::control::{ControlError, ControlLimits, NOMINAL_TAUS};
 use crate::task::TaskConfig;
+
+/// Why a scenario was refused. Each message carries its cause, so `{}` alone names the bad field.
+#[derive(Debug, thiserror::Error)]
+pub enum ScenarioError {
+    /// The simulator settings.
+    #[error("[sim]: {0}")]
+    Sim(ConfigError),
+    /// A table of controller limits (`limits` or `mf_limits`).
+    #[error("[{table}]: {error}")]
+    Limits {
+        /// The table.
+        table: &'static str,
+        /// What is wrong.
+        error: ControlError,
+    },
+    /// The baseline poles.
+    #[error("[baselines] best_taus: {0}")]
+    BestTaus(ControlError),
+    /// No search episodes.
+    #[error("[baselines] search_episodes must be at least 1")]
+    NoSearchEpisodes,
+    /// The search would tune on the evaluation's episodes.
+    #[error(
+        "[baselines] search_seed {0} is the evaluation's own seed: the pole search must not tune on \
+         the episodes it is judged on"
+    )]
+    SearchSeed(u64),
+    /// Not TOML.
+    #[error("not valid TOML: {0}")]
+    Toml(toml::de::Error),
+    /// `base` names no preset.
+    #[error("base = \"{name}\" is not a preset ({presets})")]
+    UnknownBase {
+        /// The name given.
+        name: String,
+        /// The presets there are.
+        presets: String,
+    },
+    /// `base` is not a string.
+    #[error("base must be a preset name, not {0}")]
+    BaseNotAName(String),
+    /// The base preset could not be written as TOML (a bug).
+    #[error("encoding the base preset: {0}")]
+    EncodeBase(toml::ser::Error),
+    /// A key or value the scenario does not take.
+    #[error("{0}")]
+    Invalid(toml::de::Error),
+    /// Neither a preset nor a readable file.
+    #[error("scenario `{name}` is neither a preset ({presets}) nor a readable file: {error}")]
+    Unreadable {
+        /// What was given.
+        name: String,
+        /// The presets there are.
+        presets: String,
+        /// Why the file could not be read.
+        error: std::io::Error,
+    },
+    /// A scenario file with an error.
+    #[error("scenario {}: {error}", path.display())]
+    File {
+        /// The file.
+        path: std::path::PathBuf,
+        /// What is wrong in it.
+        error: Box<ScenarioError>,
+    },
+}
 
 /// The scripted baselines every evaluation can show beside a learned controller.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -239,21 +304,20 @@ impl Scenario {
     ///
     /// # Errors
     /// Naming the first bad field.
-    pub fn validate(&self) -> Result<()> {
-        self.sim.validate().context("[sim]")?;
-        self.limits.validate().context("[limits]")?;
-        self.mf_limits.validate().context("[mf_limits]")?;
+    pub fn validate(&self) -> Result<(), ScenarioError> {
+        self.sim.validate().map_err(ScenarioError::Sim)?;
+        for (table, limits) in [("limits", &self.limits), ("mf_limits", &self.mf_limits)] {
+            limits
+                .validate()
+                .map_err(|error| ScenarioError::Limits { table, error })?;
+        }
         crate::control::PolePlacementPid::with_taus(&self.baselines.best_taus)
-            .context("[baselines] best_taus")?;
+            .map_err(ScenarioError::BestTaus)?;
         if self.baselines.search_episodes == 0 {
-            bail!("[baselines] search_episodes must be at least 1");
+            return Err(ScenarioError::NoSearchEpisodes);
         }
         if self.baselines.search_seed == self.eval_seed {
-            bail!(
-                "[baselines] search_seed {} is the evaluation's own seed: the pole search must not \
-                 tune on the episodes it is judged on",
-                self.eval_seed
-            );
+            return Err(ScenarioError::SearchSeed(self.eval_seed));
         }
         Ok(())
     }
@@ -264,22 +328,22 @@ impl Scenario {
     ///
     /// # Errors
     /// On TOML errors, unknown keys, an unknown base and invalid values.
-    pub fn from_toml(text: &str) -> Result<Self> {
-        let mut file: toml::Table = toml::from_str(text).context("not valid TOML")?;
+    pub fn from_toml(text: &str) -> Result<Self, ScenarioError> {
+        let mut file: toml::Table = toml::from_str(text).map_err(ScenarioError::Toml)?;
         let base = match file.remove("base") {
             None => Preset::default(),
-            Some(toml::Value::String(name)) => Preset::from_name(&name).with_context(|| {
-                format!(
-                    "base = \"{name}\" is not a preset ({})",
-                    preset_names().join(", ")
-                )
-            })?,
-            Some(v) => bail!("base must be a preset name, not {v}"),
+            Some(toml::Value::String(name)) => {
+                Preset::from_name(&name).ok_or_else(|| ScenarioError::UnknownBase {
+                    name,
+                    presets: preset_names().join(", "),
+                })?
+            }
+            Some(v) => return Err(ScenarioError::BaseNotAName(v.to_string())),
         };
         let mut merged =
-            toml::Table::try_from(base.scenario()).context("encoding the base preset")?;
+            toml::Table::try_from(base.scenario()).map_err(ScenarioError::EncodeBase)?;
         merge(&mut merged, file);
-        let s: Scenario = merged.try_into()?;
+        let s: Scenario = merged.try_into().map_err(ScenarioError::Invalid)?;
         s.validate()?;
         Ok(s)
     }
@@ -288,18 +352,20 @@ impl Scenario {
     ///
     /// # Errors
     /// If it is neither, or the file is broken.
-    pub fn load(name_or_path: &str) -> Result<Self> {
+    pub fn load(name_or_path: &str) -> Result<Self, ScenarioError> {
         if let Some(p) = Preset::from_name(name_or_path) {
             return Ok(p.scenario());
         }
         let path = Path::new(name_or_path);
-        let text = std::fs::read_to_string(path).with_context(|| {
-            format!(
-                "scenario `{name_or_path}` is neither a preset ({}) nor a readable file",
-                preset_names().join(", ")
-            )
+        let text = std::fs::read_to_string(path).map_err(|error| ScenarioError::Unreadable {
+            name: name_or_path.to_owned(),
+            presets: preset_names().join(", "),
+            error,
         })?;
-        Self::from_toml(&text).with_context(|| format!("scenario {}", path.display()))
+        Self::from_toml(&text).map_err(|error| ScenarioError::File {
+            path: path.to_owned(),
+            error: Box::new(error),
+        })
     }
 }
 

@@ -61,7 +61,7 @@ impl Episodes {
     pub fn summary<P: Policy>(
         &self,
         name: &str,
-        make: impl Fn() -> Result<P> + Sync,
+        make: impl Fn() -> Result<P, gustpilot::policy::PolicyError> + Sync,
     ) -> Result<Summary> {
         let results = run_parallel(
             &self.episodes,

@@ -6,13 +6,54 @@ pub mod run;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicUsize, Ordering};
 
-use anyhow::{Context, Result, bail};
 use serde::{Deserialize, Serialize};
 
 use crate::env::{Backend, Env, EnvError, Rules};
 use crate::policy::Policy;
 use crate::scenario::Scenario;
 use crate::task::{EpisodeSpec, Outcome, episode_set};
+
+/// Why an evaluation stopped.
+#[derive(Debug, thiserror::Error)]
+pub enum EvalError {
+    /// A backend could not be built.
+    #[error(transparent)]
+    Env(#[from] EnvError),
+    /// A controller could not be built.
+    #[error(transparent)]
+    Policy(#[from] crate::policy::PolicyError),
+    /// An episode failed.
+    #[error("episode {index}: {error}")]
+    Episode {
+        /// Its index in the set.
+        index: usize,
+        /// Why.
+        error: EnvError,
+    },
+    /// A policy that carries state between episodes on several threads.
+    #[error(
+        "the {0} policy carries state from one episode to the next; evaluate it on one thread so \
+         that the episodes run in order"
+    )]
+    Sequential(String),
+    /// A worker thread panicked.
+    #[error("an evaluation worker panicked")]
+    WorkerPanicked,
+    /// A file, a folder or the binary's path.
+    #[error("{what}: {error}")]
+    Io {
+        /// What was being done.
+        what: String,
+        /// Why it failed.
+        error: std::io::Error,
+    },
+    /// The vehicles' simulator settings could not be written as TOML.
+    #[error("encoding the sim config: {0}")]
+    SimConfig(toml::ser::Error),
+    /// A result file.
+    #[error(transparent)]
+    Write(#[from] crate::util::fs::WriteError),
+}
 
 /// One step of a recorded trajectory.
 #[derive(Debug, Clone, Copy, Serialize, Deserialize)]
@@ -205,9 +246,9 @@ pub fn run_parallel<B, P>(
     scenario: &Scenario,
     threads: usize,
     record: impl Fn(usize) -> bool + Sync,
-    make: impl Fn() -> Result<(B, P)> + Sync,
+    make: impl Fn() -> Result<(B, P), EvalError> + Sync,
     progress: impl Fn() + Sync,
-) -> Result<Vec<EpisodeResult>>
+) -> Result<Vec<EpisodeResult>, EvalError>
 where
     B: Backend,
     P: Policy,
@@ -219,14 +260,10 @@ where
     let mut all: Vec<EpisodeResult> = std::thread::scope(|s| {
         let workers: Vec<_> = (0..threads)
             .map(|_| {
-                s.spawn(|| -> Result<Vec<EpisodeResult>> {
+                s.spawn(|| -> Result<Vec<EpisodeResult>, EvalError> {
                     let (mut backend, mut policy) = make()?;
                     if threads > 1 && policy.sequential() {
-                        bail!(
-                            "the {} policy carries state from one episode to the next; \
-                             evaluate it on one thread so that the episodes run in order",
-                            policy.name()
-                        );
+                        return Err(EvalError::Sequential(policy.name().to_owned()));
                     }
                     let mut out = Vec::new();
                     loop {
@@ -241,7 +278,7 @@ where
                             max,
                             record(i),
                         )
-                        .with_context(|| format!("episode {i}"))?;
+                        .map_err(|error| EvalError::Episode { index: i, error })?;
                         out.push(r);
                         progress();
                     }
@@ -253,7 +290,7 @@ where
         for w in workers {
             match w.join() {
                 Ok(r) => all.extend(r?),
-                Err(_) => anyhow::bail!("an evaluation worker panicked"),
+                Err(_) => return Err(EvalError::WorkerPanicked),
             }
         }
         Ok(all)
@@ -404,7 +441,11 @@ pub fn outcome_table(results: &[(&str, &[EpisodeResult])], max_altitude_m: f64) 
 }
 
 /// Writes `results` as CSV (one row per episode), atomically.
-pub fn write_csv(path: &Path, controller: &str, results: &[EpisodeResult]) -> Result<()> {
+pub fn write_csv(
+    path: &Path,
+    controller: &str,
+    results: &[EpisodeResult],
+) -> Result<(), crate::util::fs::WriteError> {
     let mut s = String::from(
         "controller,episode,target_x_m,target_y_m,target_z_m,target_distance_m,steps,total_reward,positive_steps,outcome,final_distance_m,closest_m,final_altitude_m\n",
     );
@@ -426,7 +467,7 @@ pub fn write_csv(path: &Path, controller: &str, results: &[EpisodeResult]) -> Re
             r.final_altitude_m
         ));
     }
-    Ok(crate::util::fs::write_atomic(path, s.as_bytes())?)
+    crate::util::fs::write_atomic(path, s.as_bytes())
 }
 
 /// Where an evaluation writes.

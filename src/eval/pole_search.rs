@@ -11,8 +11,6 @@
 //! 2. the thrust (z) triple, roll and pitch at stage 1's best;
 //! 3. the roll and pitch triple (shared: the task is symmetric in x and y), thrust at stage 2's best.
 
-use anyhow::Result;
-
 use crate::env::InProcess;
 use crate::eval::{self, Summary};
 use crate::policy::FixedPid;
@@ -135,10 +133,10 @@ pub fn search(
     scenario: &Scenario,
     threads: usize,
     progress: impl Fn(usize, usize),
-) -> Result<SearchReport> {
+) -> Result<SearchReport, eval::EvalError> {
     let episodes = search_episodes(scenario);
     let limits = &scenario.limits;
-    let evaluate = |taus: [f64; 9], name: &str| -> Result<Candidate> {
+    let evaluate = |taus: [f64; 9], name: &str| -> Result<Candidate, eval::EvalError> {
         let results = eval::run_parallel(
             &episodes,
             scenario,

@@ -1,13 +1,12 @@
 //! Running the evaluation protocol: one controller on a set of episodes, in process (worker threads)
 //! or through lockstep vehicle processes over MAVLink.
 
-use anyhow::{Context, Result};
 use indicatif::ProgressBar;
 
 use gustpilot_bridge::faults::LinkFaults;
 
 use crate::env::{InProcess, spawn_lockstep};
-use crate::eval::{self, EpisodeResult};
+use crate::eval::{self, EpisodeResult, EvalError};
 use crate::policy::{self, ControllerChoice, Policy};
 use crate::scenario::Scenario;
 
@@ -57,7 +56,7 @@ pub fn evaluate(
     episodes: &[crate::task::EpisodeSpec],
     runner: &Runner<'_>,
     record: impl Fn(usize) -> bool + Sync,
-) -> Result<Vec<EpisodeResult>> {
+) -> Result<Vec<EpisodeResult>, EvalError> {
     let (mut threads, over_mavlink, bar) = (runner.threads, runner.over_mavlink, runner.bar);
     // Fail early (and once) on a missing policy file.
     if policy::build(choice, policy_file, scenario)?.sequential() && threads > 1 {
@@ -83,14 +82,16 @@ pub fn evaluate(
             progress,
         );
     }
-    let exe = std::env::current_exe().context("locating the gustpilot binary")?;
+    let io = |what: String| move |error| EvalError::Io { what, error };
+    let exe = std::env::current_exe().map_err(io("locating the gustpilot binary".into()))?;
     let dir = std::env::temp_dir().join(format!("gustpilot-eval-{}", std::process::id()));
-    std::fs::create_dir_all(&dir)?;
+    std::fs::create_dir_all(&dir).map_err(io(format!("creating {}", dir.display())))?;
     let cfg_path = dir.join("sim.toml");
     std::fs::write(
         &cfg_path,
-        toml::to_string(&scenario.sim).context("encoding the sim config")?,
-    )?;
+        toml::to_string(&scenario.sim).map_err(EvalError::SimConfig)?,
+    )
+    .map_err(io(format!("writing {}", cfg_path.display())))?;
     let instance = std::sync::atomic::AtomicU16::new(100);
     let children = std::sync::Mutex::new(Vec::new());
     let result = eval::run_parallel(

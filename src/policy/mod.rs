@@ -6,14 +6,69 @@ pub mod net;
 
 use std::path::{Path, PathBuf};
 
-use anyhow::{Context, Result, bail};
-
 use crate::control::{ControlLimits, LowLevel, MAX_INCREMENT, PolePlacementPid};
 use crate::policy::net::{ControllerKind, PolicyNet};
 use crate::scenario::Scenario;
 use crate::task::{
     LB_OBS, MF_OBS, Outcome, StateStack, VehicleObs, lb_observation, mf_observation,
 };
+
+/// Why a controller could not be built.
+#[derive(Debug, thiserror::Error)]
+pub enum PolicyError {
+    /// Poles out of range.
+    #[error(transparent)]
+    Taus(#[from] crate::control::ControlError),
+    /// The policy file's tau start names no setting.
+    #[error("the policy file's {key} is `{value}`; expected one of {expected}", key = TauStart::METADATA_KEY)]
+    TauStart {
+        /// The value in the file.
+        value: String,
+        /// The settings there are.
+        expected: String,
+    },
+    /// A policy file for the other controller.
+    #[error("the policy file is for the {file} controller, not {expected}")]
+    WrongKind {
+        /// What the file is for.
+        file: ControllerKind,
+        /// What was asked for.
+        expected: ControllerKind,
+    },
+    /// A policy file of other sizes.
+    #[error(
+        "the {kind} policy must take {inputs} inputs and give {actions} actions; this one takes \
+         {got_inputs} and gives {got_actions}"
+    )]
+    WrongSizes {
+        /// The controller.
+        kind: ControllerKind,
+        /// Inputs it needs.
+        inputs: usize,
+        /// Actions it gives.
+        actions: usize,
+        /// Inputs of the file.
+        got_inputs: usize,
+        /// Actions of the file.
+        got_actions: usize,
+    },
+    /// A scripted controller has no policy file.
+    #[error("the {0} controller has no policy file")]
+    NoPolicyFile(&'static str),
+    /// The policy file could not be loaded.
+    #[error(
+        "loading the {controller} policy {} (train one with `gustpilot train`, or pass --policy): {error}",
+        path.display()
+    )]
+    Load {
+        /// The controller.
+        controller: &'static str,
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        error: crate::policy::net::PolicyFileError,
+    },
+}
 
 /// A controller that flies the task.
 pub trait Policy: Send {
@@ -79,7 +134,11 @@ impl FixedPid {
     ///
     /// # Errors
     /// On a tau outside `[TAU_MIN, TAU_MAX]`.
-    pub fn with_taus(name: &'static str, taus: &[f64; 9], limits: &ControlLimits) -> Result<Self> {
+    pub fn with_taus(
+        name: &'static str,
+        taus: &[f64; 9],
+        limits: &ControlLimits,
+    ) -> Result<Self, PolicyError> {
         let pid = PolePlacementPid::with_taus(taus)?;
         Ok(Self {
             name,
@@ -122,7 +181,7 @@ impl ScriptedTaus {
     ///
     /// # Errors
     /// On a tau outside `[TAU_MIN, TAU_MAX]`.
-    pub fn new(target: &[f64; 9], limits: &ControlLimits) -> Result<Self> {
+    pub fn new(target: &[f64; 9], limits: &ControlLimits) -> Result<Self, PolicyError> {
         let sorted = PolePlacementPid::with_taus(target)?.taus();
         Ok(Self {
             target: sorted,
@@ -187,7 +246,7 @@ pub trait Agent: Send {
     ///
     /// # Errors
     /// On values the agent cannot take (a tau out of range).
-    fn restore_carried(&mut self, _values: &[f64; 9]) -> Result<()> {
+    fn restore_carried(&mut self, _values: &[f64; 9]) -> Result<(), PolicyError> {
         Ok(())
     }
 }
@@ -237,19 +296,18 @@ impl TauStart {
     ///
     /// # Errors
     /// On a value that names no setting.
-    pub fn from_metadata(meta: &std::collections::BTreeMap<String, String>) -> Result<Self> {
+    pub fn from_metadata(
+        meta: &std::collections::BTreeMap<String, String>,
+    ) -> Result<Self, PolicyError> {
         let Some(value) = meta.get(Self::METADATA_KEY) else {
             return Ok(TauStart::Nominal);
         };
         Self::ALL
             .into_iter()
             .find(|t| t.name() == value)
-            .with_context(|| {
-                format!(
-                    "the policy file's {} is `{value}`; expected one of {}",
-                    Self::METADATA_KEY,
-                    Self::ALL.map(TauStart::name).join(", ")
-                )
+            .ok_or_else(|| PolicyError::TauStart {
+                value: value.clone(),
+                expected: Self::ALL.map(TauStart::name).join(", "),
             })
     }
 
@@ -350,7 +408,7 @@ impl Agent for LbAgent {
         (self.start != TauStart::Nominal).then(|| self.pid.taus())
     }
 
-    fn restore_carried(&mut self, taus: &[f64; 9]) -> Result<()> {
+    fn restore_carried(&mut self, taus: &[f64; 9]) -> Result<(), PolicyError> {
         if self.start != TauStart::Nominal {
             self.pid = PolePlacementPid::with_taus(taus)?;
         }
@@ -460,20 +518,26 @@ pub type LearningBased = Learned<LbAgent>;
 /// The model-free controller: the policy outputs roll, pitch and thrust.
 pub type ModelFree = Learned<MfAgent>;
 
-fn check_net(net: &PolicyNet, kind: ControllerKind, obs: usize, act: usize) -> Result<()> {
+fn check_net(
+    net: &PolicyNet,
+    kind: ControllerKind,
+    obs: usize,
+    act: usize,
+) -> Result<(), PolicyError> {
     if net.kind != kind {
-        bail!(
-            "the policy file is for the {} controller, not {kind}",
-            net.kind
-        );
+        return Err(PolicyError::WrongKind {
+            file: net.kind,
+            expected: kind,
+        });
     }
     if net.obs_dim() != 6 * obs || net.act_dim() != act {
-        bail!(
-            "the {kind} policy must take {} inputs and give {act} actions; this one takes {} and gives {}",
-            6 * obs,
-            net.obs_dim(),
-            net.act_dim()
-        );
+        return Err(PolicyError::WrongSizes {
+            kind,
+            inputs: 6 * obs,
+            actions: act,
+            got_inputs: net.obs_dim(),
+            got_actions: net.act_dim(),
+        });
     }
     Ok(())
 }
@@ -483,7 +547,7 @@ impl<A: Agent> Learned<A> {
     ///
     /// # Errors
     /// If the network is for the other controller or has other sizes.
-    pub fn with_agent(net: PolicyNet, agent: A) -> Result<Self> {
+    pub fn with_agent(net: PolicyNet, agent: A) -> Result<Self, PolicyError> {
         check_net(
             &net,
             agent.kind(),
@@ -509,7 +573,7 @@ impl LearningBased {
     ///
     /// # Errors
     /// If the network is not an LB policy of the right sizes.
-    pub fn new(net: PolicyNet, limits: &ControlLimits) -> Result<Self> {
+    pub fn new(net: PolicyNet, limits: &ControlLimits) -> Result<Self, PolicyError> {
         let start = TauStart::from_metadata(&net.metadata)?;
         Self::with_agent(net, LbAgent::with_tau_start(limits, start))
     }
@@ -525,7 +589,7 @@ impl ModelFree {
     ///
     /// # Errors
     /// If the network is not an MF policy of the right sizes.
-    pub fn new(net: PolicyNet, limits: &ControlLimits) -> Result<Self> {
+    pub fn new(net: PolicyNet, limits: &ControlLimits) -> Result<Self, PolicyError> {
         Self::with_agent(net, MfAgent::new(limits))
     }
 }
@@ -635,21 +699,19 @@ pub fn build(
     choice: ControllerChoice,
     policy: Option<&Path>,
     scenario: &crate::scenario::Scenario,
-) -> Result<Box<dyn Policy>> {
+) -> Result<Box<dyn Policy>, PolicyError> {
     let limits = choice.limits(scenario);
     let best = &scenario.baselines.best_taus;
-    let load = || -> Result<PolicyNet> {
+    let load = || -> Result<PolicyNet, PolicyError> {
         let path = match (policy, choice.default_policy_path()) {
             (Some(p), _) => p.to_path_buf(),
             (None, Some(shipped)) => shipped_policy(shipped),
-            (None, None) => anyhow::bail!("the {} controller has no policy file", choice.name()),
+            (None, None) => return Err(PolicyError::NoPolicyFile(choice.name())),
         };
-        PolicyNet::load(&path).with_context(|| {
-            format!(
-                "loading the {} policy {} (train one with `gustpilot train`, or pass --policy)",
-                choice.name(),
-                path.display()
-            )
+        PolicyNet::load(&path).map_err(|error| PolicyError::Load {
+            controller: choice.name(),
+            path,
+            error,
         })
     };
     Ok(match choice {
