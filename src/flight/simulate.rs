@@ -5,7 +5,7 @@
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
-use anyhow::{Context, Result};
+use gustpilot_sim::{ConfigError, SimError};
 
 use crate::util::fs::write_atomic;
 use gustpilot_sim::{Command, InitialState, Sim, SimConfig, SimModel, VehicleState};
@@ -47,10 +47,55 @@ pub struct SimulateSummary {
     pub crashes: usize,
 }
 
+/// Why an open-loop simulation stopped.
+#[derive(Debug, thiserror::Error)]
+pub enum SimulateError {
+    /// The simulator settings.
+    #[error("building the simulator model: {0}")]
+    Model(ConfigError),
+    /// The initial state.
+    #[error("resetting the simulator: {0}")]
+    Reset(SimError),
+    /// A step.
+    #[error("stepping the simulator: {0}")]
+    Step(SimError),
+    /// The output folder.
+    #[error("creating {}: {error}", path.display())]
+    Folder {
+        /// The folder.
+        path: PathBuf,
+        /// Why.
+        error: std::io::Error,
+    },
+    /// A result file.
+    #[error(transparent)]
+    Write(#[from] crate::util::fs::WriteError),
+    /// A plot.
+    #[error("plotting {}: {error}", path.display())]
+    Plot {
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        error: crate::plot::PlotError,
+    },
+}
+
+type Result<T> = std::result::Result<T, SimulateError>;
+
+fn folder(path: &Path) -> impl FnOnce(std::io::Error) -> SimulateError {
+    let path = path.to_owned();
+    move |error| SimulateError::Folder { path, error }
+}
+
+fn plot(path: &Path) -> impl FnOnce(crate::plot::PlotError) -> SimulateError {
+    let path = path.to_owned();
+    move |error| SimulateError::Plot { path, error }
+}
+
 /// Runs the simulation and writes `trajectory.csv` and `trajectory.svg` into `out_dir`.
 pub fn run(opts: &SimulateOptions) -> Result<SimulateSummary> {
-    let model = Arc::new(SimModel::new(&opts.config).context("building the simulator model")?);
-    let mut sim = Sim::new(model, &opts.initial, opts.seed).context("resetting the simulator")?;
+    let model = Arc::new(SimModel::new(&opts.config).map_err(SimulateError::Model)?);
+    let mut sim = Sim::new(model, &opts.initial, opts.seed).map_err(SimulateError::Reset)?;
     let hover = Command::Attitude(sim.hover_command());
     let steps = (opts.duration_s / opts.sample_s).round() as usize;
     let mut samples = Vec::with_capacity(steps + 1);
@@ -61,19 +106,17 @@ pub fn run(opts: &SimulateOptions) -> Result<SimulateSummary> {
     for _ in 0..steps {
         let report = sim
             .step_for(&hover, opts.sample_s)
-            .context("stepping the simulator")?;
+            .map_err(SimulateError::Step)?;
         crashes += usize::from(report.crash.is_some());
         samples.push(Sample {
             state: *sim.state(),
         });
     }
-    std::fs::create_dir_all(&opts.out_dir)
-        .with_context(|| format!("creating {}", opts.out_dir.display()))?;
+    std::fs::create_dir_all(&opts.out_dir).map_err(folder(&opts.out_dir))?;
     let csv = opts.out_dir.join("trajectory.csv");
     write_csv(&csv, &samples)?;
     let svg = opts.out_dir.join("trajectory.svg");
-    trajectory_svg(&svg, &samples, &caption(opts))
-        .with_context(|| format!("plotting {}", svg.display()))?;
+    trajectory_svg(&svg, &samples, &caption(opts)).map_err(plot(&svg))?;
     Ok(SimulateSummary {
         samples,
         csv,
@@ -100,7 +143,7 @@ pub struct ProbeSummary {
 /// # Errors
 /// On an invalid config or an unwritable folder.
 pub fn probe(opts: &SimulateOptions) -> Result<ProbeSummary> {
-    let model = SimModel::new(&opts.config).context("building the simulator model")?;
+    let model = SimModel::new(&opts.config).map_err(SimulateError::Model)?;
     let dt = model.physics_dt_s();
     let per_sample = (opts.sample_s / dt).round().max(1.0) as usize;
     let steps = (opts.duration_s / dt).round() as usize;
@@ -113,8 +156,7 @@ pub fn probe(opts: &SimulateOptions) -> Result<ProbeSummary> {
             samples.push((t, v.into(), f.into()));
         }
     }
-    std::fs::create_dir_all(&opts.out_dir)
-        .with_context(|| format!("creating {}", opts.out_dir.display()))?;
+    std::fs::create_dir_all(&opts.out_dir).map_err(folder(&opts.out_dir))?;
     let mut text =
         String::from("time_s,wind_x_m_s,wind_y_m_s,wind_z_m_s,force_x_n,force_y_n,force_z_n\n");
     for (t, v, f) in &samples {
@@ -150,8 +192,7 @@ pub fn probe(opts: &SimulateOptions) -> Result<ProbeSummary> {
             series: samples.iter().map(|(t, _, f)| (*t, *f)).collect(),
         },
     ];
-    crate::plot::panels_svg(&svg, &panels, &caption)
-        .with_context(|| format!("plotting {}", svg.display()))?;
+    crate::plot::panels_svg(&svg, &panels, &caption).map_err(plot(&svg))?;
     Ok(ProbeSummary { samples, csv, svg })
 }
 
@@ -198,7 +239,11 @@ pub fn write_csv(path: &Path, samples: &[Sample]) -> Result<()> {
 }
 
 /// Three panels over time: position (ENU), wind velocity at the vehicle, wind force on it.
-pub fn trajectory_svg(path: &Path, samples: &[Sample], caption: &str) -> Result<()> {
+pub fn trajectory_svg(
+    path: &Path,
+    samples: &[Sample],
+    caption: &str,
+) -> std::result::Result<(), crate::plot::PlotError> {
     let origin: [f64; 3] = samples
         .first()
         .map_or([0.0; 3], |s| s.state.position_enu.into());
@@ -225,7 +270,7 @@ pub fn trajectory_svg(path: &Path, samples: &[Sample], caption: &str) -> Result<
             series: series(&|s| s.state.wind_force_enu.into()),
         },
     ];
-    Ok(crate::plot::panels_svg(path, &panels, caption)?)
+    crate::plot::panels_svg(path, &panels, caption)
 }
 
 #[cfg(test)]
