@@ -6,12 +6,13 @@
 use std::hint::black_box;
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use gustpilot::policy::net::{ControllerKind, PolicyNet};
+use gustpilot::policy::ControllerChoice;
+use gustpilot::policy::net::PolicyNet;
 
 fn bench(c: &mut Criterion) {
     for (name, kind, obs, act) in [
-        ("lb_276x256x256x9", ControllerKind::Lb, 276, 9),
-        ("mf_114x256x256x3", ControllerKind::Mf, 114, 3),
+        ("lb_276x256x256x9", ControllerChoice::Lb, 276, 9),
+        ("mf_114x256x256x3", ControllerChoice::Mf, 114, 3),
     ] {
         let net = PolicyNet::random(
             kind,

@@ -15,7 +15,8 @@ use anyhow::{Context, Result};
 use common::{Episodes, Positions};
 use gustpilot::control::LowLevel;
 use gustpilot::eval::table;
-use gustpilot::policy::net::{ControllerKind, PolicyNet};
+use gustpilot::policy::ControllerChoice;
+use gustpilot::policy::net::PolicyNet;
 use gustpilot::policy::{Agent, LbAgent, Learned};
 use gustpilot::task::{Outcome, StateStack, VehicleObs};
 
@@ -26,7 +27,7 @@ struct Frozen {
 }
 
 impl Agent for Frozen {
-    fn kind(&self) -> ControllerKind {
+    fn kind(&self) -> ControllerChoice {
         self.inner.kind()
     }
     fn obs_dim(&self) -> usize {

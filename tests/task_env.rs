@@ -7,7 +7,8 @@ use std::time::Duration;
 use gustpilot::control::{ControlLimits, LowLevel};
 use gustpilot::env::{Backend, InProcess, OverMavlink};
 use gustpilot::eval::{self, run_episode};
-use gustpilot::policy::net::{ControllerKind, PolicyNet};
+use gustpilot::policy::ControllerChoice;
+use gustpilot::policy::net::PolicyNet;
 use gustpilot::policy::{Agent, FixedPid, LbAgent, LearningBased, ModelFree, Policy};
 use gustpilot::scenario::Scenario;
 use gustpilot::task::{EpisodeSpec, LB_OBS, MF_OBS};
@@ -240,7 +241,7 @@ fn an_evaluation_repeats_exactly_with_one_seed() {
 }
 
 fn write_policy(
-    kind: ControllerKind,
+    kind: ControllerChoice,
     obs: usize,
     act: usize,
     low: Vec<f32>,
@@ -260,7 +261,7 @@ fn learned_controllers_load_a_policy_file_and_fly_within_their_limits() {
     let sc = Scenario::paper_literal();
     let lim = ControlLimits::default();
     let lb_path = write_policy(
-        ControllerKind::Lb,
+        ControllerChoice::Lb,
         6 * LB_OBS,
         9,
         vec![-0.01; 9],
@@ -269,7 +270,7 @@ fn learned_controllers_load_a_policy_file_and_fly_within_their_limits() {
     let mg = lim.hover_thrust_n() as f32;
     let a = lim.max_tilt_rad as f32;
     let mf_path = write_policy(
-        ControllerKind::Mf,
+        ControllerChoice::Mf,
         6 * MF_OBS,
         3,
         vec![-a, -a, mg],

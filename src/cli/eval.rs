@@ -40,8 +40,8 @@ pub(crate) struct EvalArgs {
     #[command(flatten)]
     faults: LinkFaultArgs,
     /// Policy files, "lb=PATH,mf=PATH" (default: policies/lb.safetensors, policies/mf.safetensors).
-    #[arg(long, value_delimiter = ',')]
-    policy: Vec<String>,
+    #[arg(long, value_delimiter = ',', value_parser = parse_policy)]
+    policy: Vec<(ControllerChoice, PathBuf)>,
     /// Output folder for summary.json, episodes.csv and the plots.
     #[arg(long, default_value = "runs/eval")]
     out: PathBuf,
@@ -83,21 +83,28 @@ pub(crate) struct EvalOptions {
     /// Link faults of those vehicles (`sim --link-*`); off by default.
     pub link_faults: LinkFaults,
     /// "lb=PATH" / "mf=PATH".
-    pub policies: Vec<String>,
+    pub policies: Vec<(ControllerChoice, PathBuf)>,
     /// Output folder.
     pub out: PathBuf,
 }
 
-fn policy_path(opts: &EvalOptions, c: ControllerChoice) -> Result<Option<PathBuf>> {
-    for p in &opts.policies {
-        let Some((k, v)) = p.split_once('=') else {
-            bail!("--policy takes NAME=PATH, got `{p}`");
-        };
-        if k == c.name() {
-            return Ok(Some(PathBuf::from(v)));
-        }
+/// `--policy NAME=PATH`: a learned controller and its policy file.
+fn parse_policy(s: &str) -> Result<(ControllerChoice, PathBuf), String> {
+    let Some((k, v)) = s.split_once('=') else {
+        return Err(format!("--policy takes NAME=PATH, got `{s}`"));
+    };
+    let c: ControllerChoice = k.parse().map_err(|e| format!("{e}"))?;
+    if !c.learned() {
+        return Err(format!("the {c} controller has no policy file"));
     }
-    Ok(None)
+    Ok((c, PathBuf::from(v)))
+}
+
+fn policy_path(opts: &EvalOptions, c: ControllerChoice) -> Option<PathBuf> {
+    opts.policies
+        .iter()
+        .find(|(k, _)| *k == c)
+        .map(|(_, p)| p.clone())
 }
 
 /// Runs `gustpilot eval`.
@@ -130,7 +137,7 @@ pub(crate) fn run(opts: EvalOptions) -> Result<()> {
             .progress_chars("=> "),
         );
         bar.set_prefix(c.name());
-        let path = policy_path(&opts, c)?;
+        let path = policy_path(&opts, c);
         let results = evaluate(
             &scenario,
             c,

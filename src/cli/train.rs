@@ -28,8 +28,9 @@ pub(crate) struct TrainArgs {
     #[arg(long)]
     threads: Option<usize>,
     /// SAC variant: original (the paper's, with V and a fixed alpha) or v2 (no V, automatic alpha).
-    #[arg(long, value_parser = ["original", "v2"])]
-    variant: Option<String>,
+    #[cfg(feature = "train")]
+    #[arg(long, value_enum)]
+    variant: Option<gustpilot::learn::sac::Variant>,
     /// LB: where the taus start each episode: nominal (every episode) or carry (where the previous
     /// episode left them).
     #[arg(long, value_enum)]
@@ -100,12 +101,8 @@ pub(crate) fn train(args: TrainArgs) -> Result<()> {
     if let Some(t) = args.lb_taus {
         cfg.lb_taus = t;
     }
-    if let Some(v) = &args.variant {
-        cfg.sac.variant = if v == "v2" {
-            gustpilot::learn::sac::Variant::V2
-        } else {
-            gustpilot::learn::sac::Variant::Original
-        };
+    if let Some(v) = args.variant {
+        cfg.sac.variant = v;
     }
     cfg.validate()?;
     let out = args.out.clone().unwrap_or_else(|| {

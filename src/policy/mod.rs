@@ -2,13 +2,15 @@
 //! PID's poles) and the model-free controller (a SAC policy flies roll, pitch and thrust). All map the
 //! task's observation of the vehicle and the target to the same low-level command.
 
+mod kind;
 pub mod net;
+
+pub use kind::{ControllerChoice, UnknownController};
 
 use std::path::{Path, PathBuf};
 
 use crate::control::{ControlLimits, LowLevel, MAX_INCREMENT, PolePlacementPid};
-use crate::policy::net::{ControllerKind, PolicyNet};
-use crate::scenario::Scenario;
+use crate::policy::net::PolicyNet;
 use crate::task::{
     LB_OBS, MF_OBS, Outcome, StateStack, VehicleObs, lb_observation, mf_observation,
 };
@@ -31,9 +33,9 @@ pub enum PolicyError {
     #[error("the policy file is for the {file} controller, not {expected}")]
     WrongKind {
         /// What the file is for.
-        file: ControllerKind,
+        file: ControllerChoice,
         /// What was asked for.
-        expected: ControllerKind,
+        expected: ControllerChoice,
     },
     /// A policy file of other sizes.
     #[error(
@@ -42,7 +44,7 @@ pub enum PolicyError {
     )]
     WrongSizes {
         /// The controller.
-        kind: ControllerKind,
+        kind: ControllerChoice,
         /// Inputs it needs.
         inputs: usize,
         /// Actions it gives.
@@ -220,7 +222,7 @@ impl Policy for ScriptedTaus {
 /// two cannot drift apart.
 pub trait Agent: Send {
     /// Which controller.
-    fn kind(&self) -> ControllerKind;
+    fn kind(&self) -> ControllerChoice;
     /// Length of one observation block (MF 19, LB 46).
     fn obs_dim(&self) -> usize;
     /// The action's bounds, per element.
@@ -365,8 +367,8 @@ impl LbAgent {
 }
 
 impl Agent for LbAgent {
-    fn kind(&self) -> ControllerKind {
-        ControllerKind::Lb
+    fn kind(&self) -> ControllerChoice {
+        ControllerChoice::Lb
     }
 
     fn obs_dim(&self) -> usize {
@@ -453,8 +455,8 @@ impl MfAgent {
 }
 
 impl Agent for MfAgent {
-    fn kind(&self) -> ControllerKind {
-        ControllerKind::Mf
+    fn kind(&self) -> ControllerChoice {
+        ControllerChoice::Mf
     }
 
     fn obs_dim(&self) -> usize {
@@ -520,7 +522,7 @@ pub type ModelFree = Learned<MfAgent>;
 
 fn check_net(
     net: &PolicyNet,
-    kind: ControllerKind,
+    kind: ControllerChoice,
     obs: usize,
     act: usize,
 ) -> Result<(), PolicyError> {
@@ -596,10 +598,7 @@ impl ModelFree {
 
 impl<A: Agent> Policy for Learned<A> {
     fn name(&self) -> &str {
-        match self.agent.kind() {
-            ControllerKind::Lb => "lb",
-            ControllerKind::Mf => "mf",
-        }
+        self.agent.kind().name()
     }
 
     fn reset(&mut self, first: &VehicleObs, target: [f64; 3]) {
@@ -625,59 +624,6 @@ impl<A: Agent> Policy for Learned<A> {
         self.agent.state().write_state(&mut self.state);
         let a = self.net.act(&self.state);
         self.agent.apply(&a, obs, target, dt_s)
-    }
-}
-
-/// Which controller.
-#[derive(
-    Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum, serde::Serialize, serde::Deserialize,
-)]
-#[serde(rename_all = "kebab-case")]
-pub enum ControllerChoice {
-    /// The fixed-pole PID (the paper's nominal poles).
-    Pid,
-    /// The PID with the scenario's best constant poles (`[baselines] best_taus`, found by
-    /// `gustpilot pole-search`).
-    PidBest,
-    /// The scripted tau schedule: from the nominal poles towards the best constant ones at the LB
-    /// action's limit, every episode.
-    LbScript,
-    /// Learning-based: SAC tunes the PID's poles.
-    Lb,
-    /// Model-free: SAC flies roll, pitch and thrust.
-    Mf,
-}
-
-impl ControllerChoice {
-    /// The name used in reports, file names and on the command line.
-    pub fn name(self) -> &'static str {
-        match self {
-            ControllerChoice::Pid => "pid",
-            ControllerChoice::PidBest => "pid-best",
-            ControllerChoice::LbScript => "lb-script",
-            ControllerChoice::Lb => "lb",
-            ControllerChoice::Mf => "mf",
-        }
-    }
-
-    /// Whether SAC trains it (LB, MF); the others are scripted.
-    pub fn learned(self) -> bool {
-        matches!(self, ControllerChoice::Lb | ControllerChoice::Mf)
-    }
-
-    /// The limits it flies with: the scenario's model-free box for MF, its model-based limits for
-    /// the rest.
-    pub fn limits(self, scenario: &Scenario) -> &ControlLimits {
-        scenario.limits_for(self == ControllerChoice::Mf)
-    }
-
-    /// The shipped policy file of a learned controller.
-    pub fn default_policy_path(self) -> Option<&'static str> {
-        match self {
-            ControllerChoice::Lb => Some("policies/lb.safetensors"),
-            ControllerChoice::Mf => Some("policies/mf.safetensors"),
-            _ => None,
-        }
     }
 }
 

@@ -36,13 +36,13 @@
 //! `safetensors.torch.save_file`).
 
 use std::collections::{BTreeMap, HashMap};
-use std::fmt;
 use std::fs;
 use std::io;
 use std::path::{Path, PathBuf};
-use std::str::FromStr;
 
 use safetensors::{Dtype, SafeTensorError, SafeTensors};
+
+use super::ControllerChoice;
 
 /// The value of the `format` metadata key this module reads and writes.
 pub const FORMAT: &str = "gustpilot-policy/1";
@@ -83,47 +83,9 @@ fn format_err(msg: impl Into<String>) -> PolicyFileError {
     PolicyFileError::Format(msg.into())
 }
 
-/// Which controller a policy drives.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
-pub enum ControllerKind {
-    /// Learning-based: the policy outputs increments of the PID time constants.
-    Lb,
-    /// Model-free: the policy outputs roll, pitch and thrust.
-    Mf,
-}
-
-impl ControllerKind {
-    /// `"lb"` or `"mf"`, as in the file's `controller` key.
-    pub fn as_str(self) -> &'static str {
-        match self {
-            ControllerKind::Lb => "lb",
-            ControllerKind::Mf => "mf",
-        }
-    }
-}
-
-impl fmt::Display for ControllerKind {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(self.as_str())
-    }
-}
-
-/// A string that is neither `"lb"` nor `"mf"`.
-#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
-#[error("unknown controller kind {0:?} (expected \"lb\" or \"mf\")")]
-pub struct ParseControllerKindError(pub String);
-
-impl FromStr for ControllerKind {
-    type Err = ParseControllerKindError;
-
-    fn from_str(s: &str) -> Result<Self, Self::Err> {
-        match s {
-            "lb" => Ok(ControllerKind::Lb),
-            "mf" => Ok(ControllerKind::Mf),
-            other => Err(ParseControllerKindError(other.to_owned())),
-        }
-    }
-}
+/// The controller kind of a policy file: [`ControllerChoice`], the one controller enum (a file holds
+/// `lb` or `mf`). The alias is kept for `learn/sac.rs`, being rewritten (issue 22); drop it there.
+pub type ControllerKind = ControllerChoice;
 
 /// A fully connected layer, `y = W x + b`, with `W` row-major `[out_dim, in_dim]` like PyTorch's.
 #[derive(Debug, Clone, PartialEq)]
@@ -243,7 +205,7 @@ impl Scratch {
 /// The exported actor (see the module docs for the network and the file format).
 #[derive(Debug, Clone, PartialEq)]
 pub struct PolicyNet {
-    pub kind: ControllerKind,
+    pub kind: ControllerChoice,
     /// The hidden layers `actor.l0`, `actor.l1`, ...; each is followed by a LeakyReLU.
     pub layers: Vec<Linear>,
     /// `actor.mean`: the pre-tanh mean of the Gaussian.
@@ -426,7 +388,7 @@ impl PolicyNet {
     /// If the arguments do not make a valid net (a zero dimension, bounds of the wrong length,
     /// non-finite or `low > high` bounds).
     pub fn random(
-        kind: ControllerKind,
+        kind: ControllerChoice,
         obs_dim: usize,
         act_dim: usize,
         hidden: &[usize],
@@ -606,9 +568,14 @@ impl PolicyNet {
                 "metadata `format`: {format:?}, expected {FORMAT:?}"
             )));
         }
-        let kind: ControllerKind = get("controller")?
+        let kind: ControllerChoice = get("controller")?
             .parse()
             .map_err(|e| format_err(format!("metadata `controller`: {e}")))?;
+        if !kind.learned() {
+            return Err(format_err(format!(
+                "metadata `controller`: {kind} is scripted; a policy file is for lb or mf"
+            )));
+        }
         let parse_dim = |key: &str| -> Result<usize, PolicyFileError> {
             let s = get(key)?;
             match s.trim().parse::<usize>() {
@@ -856,7 +823,7 @@ mod tests {
     /// 2 -> 2 hidden -> 1, weights chosen by hand (see `tiny_forward_by_hand`).
     fn tiny() -> PolicyNet {
         PolicyNet {
-            kind: ControllerKind::Mf,
+            kind: ControllerChoice::Mf,
             layers: vec![Linear {
                 out_dim: 2,
                 in_dim: 2,
@@ -880,7 +847,7 @@ mod tests {
 
     fn medium(seed: u64) -> PolicyNet {
         let mut net = PolicyNet::random(
-            ControllerKind::Lb,
+            ControllerChoice::Lb,
             7,
             3,
             &[5, 4, 6],
@@ -943,13 +910,17 @@ mod tests {
 
     #[test]
     fn controller_kind_display_and_parse() {
-        for k in [ControllerKind::Lb, ControllerKind::Mf] {
-            assert_eq!(k.to_string().parse::<ControllerKind>(), Ok(k));
+        for k in [ControllerChoice::Lb, ControllerChoice::Mf] {
+            assert_eq!(k.to_string().parse::<ControllerChoice>(), Ok(k));
         }
-        assert_eq!(ControllerKind::Lb.to_string(), "lb");
-        assert_eq!(ControllerKind::Mf.to_string(), "mf");
-        assert!("LB".parse::<ControllerKind>().is_err());
-        assert!("pid".parse::<ControllerKind>().is_err());
+        assert_eq!(ControllerChoice::Lb.to_string(), "lb");
+        assert_eq!(ControllerChoice::Mf.to_string(), "mf");
+        assert!("LB".parse::<ControllerChoice>().is_err());
+        assert!(
+            "pid"
+                .parse::<ControllerChoice>()
+                .is_ok_and(|c| !c.learned())
+        );
     }
 
     #[test]
@@ -1077,7 +1048,7 @@ mod tests {
     #[test]
     fn random_is_deterministic_and_uses_fan_in_bounds() {
         let a = PolicyNet::random(
-            ControllerKind::Mf,
+            ControllerChoice::Mf,
             114,
             3,
             &[256, 256],
@@ -1086,7 +1057,7 @@ mod tests {
             vec![1.0; 3],
         );
         let b = PolicyNet::random(
-            ControllerKind::Mf,
+            ControllerChoice::Mf,
             114,
             3,
             &[256, 256],
@@ -1095,7 +1066,7 @@ mod tests {
             vec![1.0; 3],
         );
         let c = PolicyNet::random(
-            ControllerKind::Mf,
+            ControllerChoice::Mf,
             114,
             3,
             &[256, 256],

@@ -266,11 +266,13 @@ pub fn export_policy(
     norm: &RunningNorm,
     meta: &[(&str, String)],
 ) -> Result<PolicyNet> {
-    let kind = match controller {
-        ControllerChoice::Lb => crate::policy::net::ControllerKind::Lb,
-        ControllerChoice::Mf => crate::policy::net::ControllerKind::Mf,
-        c => bail!("no policy for the scripted {} controller", c.name()),
-    };
+    if !controller.learned() {
+        bail!(
+            "no policy for the scripted {} controller",
+            controller.name()
+        );
+    }
+    let kind = controller;
     let (mean, var): (Vec<f32>, Vec<f32>) = if norm.count > 0.0 {
         (to_f32(&norm.mean), to_f32(&norm.var))
     } else {
