@@ -16,223 +16,32 @@
 //! any moment resumes (`--resume`) from the last published one, and the CSV rows written after it
 //! are dropped, so the logs match the state.
 
-use std::fmt::Write as _;
-use std::fs::OpenOptions;
-use std::io::Write as _;
-use std::path::{Path, PathBuf};
+mod config;
+mod logs;
+mod periodic;
+mod run_dir;
+
+pub use config::{TrainConfig, TrainOptions};
+pub use logs::{EpisodeRow, EvalRow, LossSums, moving_mean, plot_run};
+pub use run_dir::TrainState;
+
+use std::path::Path;
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, bail};
 use indicatif::{ProgressBar, ProgressStyle};
-use rand_chacha::ChaCha8Rng;
-use rand_core::{Rng, SeedableRng};
-use serde::{Deserialize, Serialize};
+use rand_core::Rng;
+use serde::Serialize;
 
-use crate::env::{Backend, Env, InProcess, Rules};
-use crate::eval::{self, EpisodeResult};
-use crate::learn::sac::{Replay, Sac, SacConfig, Standardizer, uniform_index};
+use crate::env::{Backend, Env, Rules, Step};
+use crate::learn::sac::{Losses, Replay, Sac, Standardizer, uniform_index};
 use crate::policy::net::PolicyNet;
-use crate::policy::{Agent, ControllerChoice, LbAgent, Learned, MfAgent, TauStart};
+use crate::policy::{Agent, ControllerChoice, LbAgent, MfAgent, TauStart};
 use crate::scenario::Scenario;
-use crate::task::{self, Outcome, RunningNorm, episode_set, sample_target};
-use crate::util::fs::write_atomic;
-
-/// Settings of a training run (the paper's protocol as defaults; TOML-ready).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct TrainConfig {
-    /// Environment steps (paper: 1,000,000); the curriculum scales with it.
-    pub steps: u64,
-    /// Seed of the run: network initialisation, exploration, targets, gusts, batches.
-    pub seed: u64,
-    /// Torch threads.
-    pub threads: usize,
-    /// Steps between checkpoints (taken at the next episode boundary).
-    pub checkpoint_every: u64,
-    /// Keep the replay in checkpoints (needed for an exact resume; large: about 2.3 KB per LB
-    /// transition).
-    pub checkpoint_replay: bool,
-    /// Steps between periodic evaluations (at the next episode boundary); 0: none.
-    pub eval_every: u64,
-    /// Episodes of the periodic evaluation (held out: evaluation area, its own seed).
-    pub eval_episodes: usize,
-    /// Seed of the periodic evaluation's episodes (not the Table 1 seed).
-    pub eval_seed: u64,
-    /// Updates averaged into one row of `losses.csv`.
-    pub log_every: u64,
-    /// Where the LB controller's taus start each episode: `nominal` (every episode, the default)
-    /// or `carry` (from where the previous episode left them). LB only.
-    pub lb_taus: TauStart,
-    /// SAC.
-    pub sac: SacConfig,
-}
-
-impl Default for TrainConfig {
-    fn default() -> Self {
-        Self {
-            steps: 1_000_000,
-            seed: 0,
-            threads: 2,
-            checkpoint_every: 50_000,
-            checkpoint_replay: true,
-            eval_every: 25_000,
-            eval_episodes: 100,
-            eval_seed: 7,
-            log_every: 1000,
-            lb_taus: TauStart::Nominal,
-            sac: SacConfig::default(),
-        }
-    }
-}
-
-impl TrainConfig {
-    /// Reads a TOML file (every field optional).
-    ///
-    /// # Errors
-    /// If the file cannot be read or parsed, naming it.
-    pub fn load(path: &Path) -> Result<Self> {
-        let text =
-            std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
-        let cfg: Self =
-            toml::from_str(&text).with_context(|| format!("parsing {}", path.display()))?;
-        cfg.validate()
-            .with_context(|| format!("checking {}", path.display()))?;
-        Ok(cfg)
-    }
-
-    /// Checks the values a run cannot work without.
-    ///
-    /// # Errors
-    /// Naming the field.
-    pub fn validate(&self) -> Result<()> {
-        if self.steps == 0 {
-            bail!("steps must be > 0");
-        }
-        if self.threads == 0 {
-            bail!("threads must be > 0");
-        }
-        if self.checkpoint_every == 0 || self.log_every == 0 {
-            bail!("checkpoint_every and log_every must be > 0");
-        }
-        if self.eval_every > 0 && self.eval_episodes == 0 {
-            bail!("eval_episodes must be > 0 when eval_every > 0");
-        }
-        self.sac.validate().map_err(anyhow::Error::msg)
-    }
-}
-
-/// What the loop needs to know about the run, beyond the config.
-pub struct TrainOptions {
-    /// LB or MF.
-    pub controller: ControllerChoice,
-    /// The scenario (wind, gusts, limits, task).
-    pub scenario: Scenario,
-    /// Scenario name or file (recorded).
-    pub scenario_name: String,
-    /// Settings.
-    pub cfg: TrainConfig,
-    /// Run folder.
-    pub out: PathBuf,
-    /// Continue from the run folder's last checkpoint.
-    pub resume: bool,
-    /// Stop (with a checkpoint) after this many steps of this invocation (tests, time-boxed runs).
-    pub stop_after: Option<u64>,
-    /// Show a progress bar.
-    pub progress: bool,
-    /// Set from outside (SIGINT, SIGTERM) to stop at the next episode boundary, with a checkpoint.
-    pub stop: Option<std::sync::Arc<std::sync::atomic::AtomicBool>>,
-}
-
-/// The loop's counters and random streams: everything beyond the networks and the replay that a
-/// resumed run needs to continue exactly.
-#[derive(Debug, Clone, Serialize, Deserialize)]
-pub struct TrainState {
-    /// Format marker.
-    pub format: String,
-    /// The controller.
-    pub controller: ControllerChoice,
-    /// The settings the run started with.
-    pub cfg: TrainConfig,
-    /// Environment steps taken.
-    pub step: u64,
-    /// Episodes finished.
-    pub episodes: u64,
-    /// SAC updates made.
-    pub updates: u64,
-    /// Targets and gust seeds.
-    pub env_rng: ChaCha8Rng,
-    /// Exploration, batches and the policy's noise.
-    pub learn_rng: ChaCha8Rng,
-    /// Observation statistics (of the six-block state).
-    pub norm: RunningNorm,
-    /// The step of the next checkpoint.
-    pub next_checkpoint: u64,
-    /// The step of the next periodic evaluation.
-    pub next_eval: u64,
-    /// Best periodic evaluation so far: (success rate, mean reward).
-    pub best_eval: Option<(f64, f64)>,
-    /// Wall time spent in the loop, s (all invocations).
-    pub wall_s: f64,
-    /// Whether the replay file is part of the checkpoint.
-    pub with_replay: bool,
-    /// Loss sums of the `losses.csv` row in progress (q1, q2, v, pi, alpha_loss, alpha, log_pi).
-    pub loss_acc: [f64; 7],
-    /// Updates summed in `loss_acc`.
-    pub loss_n: u64,
-    /// The scenario's name or file, as given.
-    pub scenario: String,
-    /// The vehicle limits of the run (the MF action bounds).
-    pub limits: crate::control::ControlLimits,
-    /// What the agent carries into the next episode (the LB taus under `lb_taus = "carry"`), as
-    /// of this checkpoint.
-    #[serde(default)]
-    pub carried: Option<[f64; 9]>,
-}
-
-const STATE_FORMAT: &str = "gustpilot-train/1";
-
-static TORCH_INIT: std::sync::Mutex<()> = std::sync::Mutex::new(());
-
-/// The pointer to the newest complete checkpoint.
-#[derive(Debug, Serialize, Deserialize)]
-struct Pointer {
-    dir: String,
-    step: u64,
-}
-
-/// One finished episode.
-#[derive(Debug, Clone, Serialize, Deserialize)]
-pub struct EpisodeRow {
-    /// Episode number (from 1).
-    pub episode: u64,
-    /// Environment step at its end.
-    pub step: u64,
-    /// Its length.
-    pub steps: u32,
-    /// Sum of rewards.
-    pub reward: f64,
-    /// How it ended (`success`, `failure` or `truncated` in the CSV).
-    pub outcome: Outcome,
-    /// The reach radius it ran with, m.
-    pub d_reached: f64,
-    /// Distance to the target at its end, m.
-    pub final_distance_m: f64,
-}
-
-/// One periodic evaluation.
-#[derive(Debug, Clone, Serialize, Deserialize)]
-pub struct EvalRow {
-    /// Environment step.
-    pub step: u64,
-    /// Episodes finished by then.
-    pub episode: u64,
-    /// Success rate.
-    pub success: f64,
-    /// Mean steps.
-    pub mean_steps: f64,
-    /// Mean total reward.
-    pub mean_reward: f64,
-}
+use crate::task::{self, RunningNorm, VehicleObs, sample_target};
+use logs::{Csv, EPISODES_HEADER, EVAL_HEADER, Recent, read_episodes, run_caption};
+use periodic::PeriodicEval;
+use run_dir::{Pointer, read_state};
 
 fn make_agent(
     c: ControllerChoice,
@@ -308,151 +117,6 @@ fn run_metadata(st: &TrainState) -> Vec<(&'static str, String)> {
     meta
 }
 
-/// A CSV file that rows are appended to, flushed row by row.
-struct Csv {
-    file: std::fs::File,
-}
-
-impl Csv {
-    fn open(path: &Path, header: &str) -> Result<Self> {
-        let fresh = !path.exists();
-        let mut file = OpenOptions::new()
-            .create(true)
-            .append(true)
-            .open(path)
-            .with_context(|| format!("opening {}", path.display()))?;
-        if fresh {
-            writeln!(file, "{header}")?;
-        }
-        Ok(Self { file })
-    }
-
-    fn row(&mut self, line: &str) -> Result<()> {
-        writeln!(self.file, "{line}")?;
-        self.file.flush()?;
-        Ok(())
-    }
-}
-
-/// Rewrites `path` (atomically) without the rows whose first column (a step) is above `step`, and
-/// without a torn last line.
-fn truncate_csv(path: &Path, step_col: usize, step: u64) -> Result<()> {
-    let Ok(text) = std::fs::read_to_string(path) else {
-        return Ok(());
-    };
-    let mut out = String::new();
-    for (i, line) in text.split_inclusive('\n').enumerate() {
-        if !line.ends_with('\n') {
-            break; // torn
-        }
-        let keep = i == 0
-            || line
-                .split(',')
-                .nth(step_col)
-                .and_then(|v| v.trim().parse::<u64>().ok())
-                .is_some_and(|s| s <= step);
-        if keep {
-            out.push_str(line);
-        }
-    }
-    Ok(write_atomic(path, out.as_bytes())?)
-}
-
-/// The data rows of one of the run's CSV files (none if it is missing), each parsed by `row`;
-/// a row that does not parse is skipped.
-fn read_rows<T>(path: &Path, row: impl Fn(&[&str]) -> Option<T>) -> Vec<T> {
-    let Ok(text) = std::fs::read_to_string(path) else {
-        return Vec::new();
-    };
-    text.lines()
-        .skip(1)
-        .filter_map(|l| row(&l.split(',').collect::<Vec<_>>()))
-        .collect()
-}
-
-fn read_episodes(path: &Path) -> Vec<EpisodeRow> {
-    read_rows(path, |f| {
-        Some(EpisodeRow {
-            episode: f.first()?.parse().ok()?,
-            step: f.get(1)?.parse().ok()?,
-            steps: f.get(2)?.parse().ok()?,
-            reward: f.get(3)?.parse().ok()?,
-            outcome: f.get(4)?.parse().ok()?,
-            d_reached: f.get(5)?.parse().ok()?,
-            final_distance_m: f.get(6)?.parse().ok()?,
-        })
-    })
-}
-
-fn read_evals(path: &Path) -> Vec<EvalRow> {
-    read_rows(path, |f| {
-        Some(EvalRow {
-            step: f.first()?.parse().ok()?,
-            episode: f.get(1)?.parse().ok()?,
-            success: f.get(2)?.parse().ok()?,
-            mean_steps: f.get(3)?.parse().ok()?,
-            mean_reward: f.get(4)?.parse().ok()?,
-        })
-    })
-}
-
-/// Mean over the last `window` values at each index (the paper's "per 100 episodes over a moving
-/// window of 100").
-pub fn moving_mean(v: &[f64], window: usize) -> Vec<f64> {
-    let mut out = Vec::with_capacity(v.len());
-    let mut sum = 0.0;
-    for i in 0..v.len() {
-        sum += v[i];
-        if i >= window {
-            sum -= v[i - window];
-        }
-        out.push(sum / (i + 1).min(window) as f64);
-    }
-    out
-}
-
-/// The figure caption of a run: the command, how far it got, the machine.
-fn run_caption(st: &TrainState) -> String {
-    format!(
-        "gustpilot train --controller {} --seed {} --threads {} ({:?} SAC): {} steps, {} episodes; {}",
-        st.controller.name(),
-        st.cfg.seed,
-        st.cfg.threads,
-        st.cfg.sac.variant,
-        st.step,
-        st.episodes,
-        crate::util::machine::machine()
-    )
-}
-
-/// Redraws `training_curve.svg` from the run's CSVs.
-pub fn plot_run(out: &Path, caption: &str) -> Result<()> {
-    let eps = read_episodes(&out.join("episodes.csv"));
-    let evals = read_evals(&out.join("eval.csv"));
-    let rewards: Vec<f64> = eps.iter().map(|e| e.reward).collect();
-    let success: Vec<f64> = eps
-        .iter()
-        .map(|e| {
-            if e.outcome == Outcome::Success {
-                100.0
-            } else {
-                0.0
-            }
-        })
-        .collect();
-    let evals: Vec<(f64, f64)> = evals
-        .iter()
-        .map(|e| (e.episode as f64, e.success))
-        .collect();
-    Ok(crate::plot::training_curve_svg(
-        &out.join("training_curve.svg"),
-        &moving_mean(&rewards, 100),
-        &moving_mean(&success, 100),
-        &evals,
-        caption,
-    )?)
-}
-
 /// What a finished (or stopped) run reports.
 #[derive(Debug, Clone, Serialize)]
 pub struct TrainSummary {
@@ -478,33 +142,12 @@ pub struct TrainSummary {
     pub wall_s: f64,
 }
 
-struct Recent {
-    rewards: std::collections::VecDeque<f64>,
-    success: std::collections::VecDeque<f64>,
-}
-
-impl Recent {
-    fn push(&mut self, r: f64, s: bool) {
-        if self.rewards.len() == 100 {
-            self.rewards.pop_front();
-            self.success.pop_front();
-        }
-        self.rewards.push_back(r);
-        self.success.push_back(f64::from(u8::from(s)));
-    }
-    fn mean(v: &std::collections::VecDeque<f64>) -> f64 {
-        if v.is_empty() {
-            0.0
-        } else {
-            v.iter().sum::<f64>() / v.len() as f64
-        }
-    }
-}
-
 /// The backend a run flies: in process, or a lockstep vehicle process reached over MAVLink.
 pub type BackendFactory<'a> = dyn FnMut() -> Result<Box<dyn Backend>> + 'a;
 
-/// Runs (or resumes) a training run.
+/// Runs (or resumes) a training run: one episode after another until the step budget (or
+/// `stop_after`, or a stop request) is spent, every environment step stored and followed by one SAC
+/// update, a periodic evaluation and a checkpoint at the episode boundaries they fall due at.
 ///
 /// # Errors
 /// On a broken run folder or checkpoint, a failed link, or a file that cannot be written.
@@ -512,178 +155,27 @@ pub fn train(opts: &TrainOptions, make_backend: &mut BackendFactory<'_>) -> Resu
     let out = &opts.out;
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
     let pointer_path = out.join("checkpoint.json");
-    let scenario = &opts.scenario;
-    let task_cfg = &scenario.task;
-
-    let mut agent = make_agent(opts.controller, scenario, opts.cfg.lb_taus)?;
+    let task_cfg = &opts.scenario.task;
+    let mut agent = make_agent(opts.controller, &opts.scenario, opts.cfg.lb_taus)?;
     let (low, high) = agent.action_bounds();
     let obs_dim = 6 * agent.obs_dim();
-    let act_dim = low.len();
-
     let (mut st, mut sac, mut replay) = if opts.resume && pointer_path.exists() {
-        let p: Pointer = serde_json::from_slice(&std::fs::read(&pointer_path)?)
-            .with_context(|| format!("reading {}", pointer_path.display()))?;
-        let dir = out.join(&p.dir);
-        let st = read_state(&dir.join("state.json"))?;
-        if st.format != STATE_FORMAT {
-            bail!(
-                "{}: format {}, expected {STATE_FORMAT}",
-                dir.display(),
-                st.format
-            );
-        }
-        if st.controller != opts.controller {
-            bail!(
-                "{} holds a {} run, not {}",
-                out.display(),
-                st.controller.name(),
-                opts.controller.name()
-            );
-        }
-        let preset = crate::scenario::Preset::from_name;
-        let same_scenario = st.scenario == opts.scenario_name
-            || matches!(
-                (preset(&st.scenario), preset(&opts.scenario_name)),
-                (Some(a), Some(b)) if a == b
-            );
-        if !same_scenario {
-            bail!(
-                "{} was trained in scenario `{}`, not `{}`: resume it with --scenario {}",
-                out.display(),
-                st.scenario,
-                opts.scenario_name,
-                st.scenario
-            );
-        }
-        st.norm.validate(obs_dim)?;
-        tch::set_num_threads(st.cfg.threads as i32);
-        let mut sac = Sac::new(obs_dim, &low, &high, st.cfg.sac.clone())?;
-        sac.load(&dir.join("agent.safetensors"))?;
-        let mut replay = Replay::new(st.cfg.sac.replay_capacity, obs_dim, act_dim);
-        let replay_file = dir.join("replay.bin");
-        if st.with_replay && replay_file.exists() {
-            replay.load(&replay_file)?;
-        } else {
-            // A checkpoint copied without its (large) replay file still resumes: the networks,
-            // optimisers, statistics and counters go on; the buffer refills from here.
-            tracing::warn!(
-                "the checkpoint has no replay file: resuming with an empty buffer (not bit-exact)"
-            );
-        }
-        // The settings of the run stay; only the length may be extended.
-        let mut st = st;
-        if opts.cfg.steps != st.cfg.steps {
-            tracing::info!(
-                from = st.cfg.steps,
-                to = opts.cfg.steps,
-                "changing the run length"
-            );
-            st.cfg.steps = opts.cfg.steps;
-        }
-        for (file, col) in [("episodes.csv", 1), ("losses.csv", 0), ("eval.csv", 0)] {
-            truncate_csv(&out.join(file), col, st.step)?;
-        }
-        tracing::info!(step = st.step, episodes = st.episodes, dir = %dir.display(), "resuming");
-        (st, sac, replay)
+        run_dir::resume(opts, &pointer_path, obs_dim, &low, &high)?
     } else {
-        if pointer_path.exists() {
-            bail!(
-                "{} already holds a run; pass --resume to continue it or choose another --out",
-                out.display()
-            );
-        }
-        for f in ["episodes.csv", "losses.csv", "eval.csv"] {
-            let _ = std::fs::remove_file(out.join(f));
-        }
-        let cfg = opts.cfg.clone();
-        cfg.validate()?;
-        tch::set_num_threads(cfg.threads as i32);
-        let sac = {
-            // torch's generator is global: hold it while seeding and drawing the initial weights,
-            // so runs started side by side (tests) still start from their own seed's networks.
-            let _guard = TORCH_INIT
-                .lock()
-                .unwrap_or_else(std::sync::PoisonError::into_inner);
-            tch::manual_seed(cfg.seed as i64);
-            Sac::new(obs_dim, &low, &high, cfg.sac.clone())?
-        };
-        let replay = Replay::new(cfg.sac.replay_capacity, obs_dim, act_dim);
-        let mut env_rng = ChaCha8Rng::seed_from_u64(cfg.seed);
-        env_rng.set_stream(1);
-        let mut learn_rng = ChaCha8Rng::seed_from_u64(cfg.seed);
-        learn_rng.set_stream(2);
-        let st = TrainState {
-            format: STATE_FORMAT.into(),
-            controller: opts.controller,
-            next_checkpoint: cfg.checkpoint_every,
-            next_eval: if cfg.eval_every > 0 {
-                cfg.eval_every
-            } else {
-                u64::MAX
-            },
-            cfg,
-            step: 0,
-            episodes: 0,
-            updates: 0,
-            env_rng,
-            learn_rng,
-            norm: RunningNorm::new(obs_dim),
-            best_eval: None,
-            wall_s: 0.0,
-            with_replay: false,
-            loss_acc: [0.0; 7],
-            loss_n: 0,
-            scenario: opts.scenario_name.clone(),
-            limits: opts.controller.limits(scenario).clone(),
-            carried: None,
-        };
-        (st, sac, replay)
+        run_dir::start(opts, &pointer_path, obs_dim, &low, &high)?
     };
     let cfg = st.cfg.clone();
     // A resumed run keeps its own tau start, and its taus where they were.
     if cfg.lb_taus != opts.cfg.lb_taus {
-        agent = make_agent(opts.controller, scenario, cfg.lb_taus)?;
+        agent = make_agent(opts.controller, &opts.scenario, cfg.lb_taus)?;
     }
     if let Some(taus) = &st.carried {
         agent
             .restore_carried(taus)
             .context("restoring the taus carried over by the checkpoint")?;
     }
-    let mut config_json = serde_json::json!({
-        "controller": opts.controller.name(),
-        "scenario": opts.scenario_name,
-        "train": cfg,
-        "task": scenario.task,
-        "limits": opts.controller.limits(scenario),
-    });
-    if let Some(o) = config_json.as_object_mut() {
-        o.insert("gustpilot".into(), env!("CARGO_PKG_VERSION").into());
-    }
-    write_atomic(
-        &out.join("config.json"),
-        serde_json::to_string_pretty(&config_json)?.as_bytes(),
-    )?;
-
-    let mut episodes_csv = Csv::open(
-        &out.join("episodes.csv"),
-        "episode,step,steps,reward,outcome,d_reached,final_distance_m",
-    )?;
-    let mut losses_csv = Csv::open(
-        &out.join("losses.csv"),
-        "step,updates,q1,q2,v,pi,alpha_loss,alpha,log_pi",
-    )?;
-    let mut eval_csv = Csv::open(
-        &out.join("eval.csv"),
-        "step,episode,success,mean_steps,mean_reward",
-    )?;
-    let mut recent = Recent {
-        rewards: Default::default(),
-        success: Default::default(),
-    };
-    for e in read_episodes(&out.join("episodes.csv")) {
-        recent.push(e.reward, e.outcome == Outcome::Success);
-    }
-
+    run_dir::write_config(opts, &cfg)?;
+    let mut logs = Logs::open(out)?;
     let mut env = Env::new(
         make_backend()?,
         Rules {
@@ -692,40 +184,19 @@ pub fn train(opts: &TrainOptions, make_backend: &mut BackendFactory<'_>) -> Resu
             reward: task_cfg.reward,
         },
     );
-    let mut eval_backend: Option<InProcess> = None;
-    let eval_specs = episode_set(cfg.eval_seed, cfg.eval_episodes, &task_cfg.evaluation_area);
-
-    let bar = if opts.progress {
-        let b = ProgressBar::new(cfg.steps);
-        b.set_style(
-            ProgressStyle::with_template(
-                "{elapsed_precise} [{bar:30}] {pos}/{len} steps ({per_sec}, eta {eta}) {msg}",
-            )
-            .unwrap_or_else(|_| ProgressStyle::default_bar())
-            .progress_chars("=> "),
-        );
-        b.set_position(st.step);
-        b
-    } else {
-        ProgressBar::hidden()
-    };
-
+    let mut periodic = PeriodicEval::new(&st, &opts.scenario);
+    let bar = progress_bar(opts.progress, cfg.steps, st.step);
     let started = Instant::now();
     let mut last_wall = started;
-    let (mut batch_s, mut update_s) = (0.0, 0.0);
+    let mut timing = Timing::default();
     let start_step = st.step;
     let stop_at = opts
         .stop_after
         .map_or(cfg.steps, |n| (st.step + n).min(cfg.steps));
-    let dt = task_cfg.agent_dt_s;
-    let mut s = vec![0.0f64; obs_dim];
-    let mut s2 = vec![0.0f64; obs_dim];
-    let mut s_norm: Vec<f32> = Vec::with_capacity(obs_dim);
-    let mut action = vec![0.0f64; act_dim];
-    let meta = run_metadata;
+    let mut buf = StepBuffers::new(obs_dim, low.len());
 
     while st.step < stop_at {
-        // One episode.
+        // One episode: a target from the training area, its own gusts, the curriculum's radius.
         let target = sample_target(&mut st.env_rng, &task_cfg.training_area);
         let gust_seed = st.env_rng.next_u64();
         let d_reached = task::d_reached(st.step, cfg.steps);
@@ -735,116 +206,31 @@ pub fn train(opts: &TrainOptions, make_backend: &mut BackendFactory<'_>) -> Resu
         });
         let mut obs = env.reset(task_cfg.start(), target, gust_seed)?;
         agent.reset(&obs, target);
-        agent.state().write_state(&mut s);
-        let outcome = loop {
-            if env.episode().outcome.is_done() {
-                break env.episode().outcome;
-            }
-            st.norm.update(&s);
-            // The statistics of this step, for the action and for the update's batch.
-            let std = Standardizer::from_norm(&st.norm);
-            if st.step < cfg.sac.initial_random_steps {
-                for (a, (&lo, &hi)) in action.iter_mut().zip(low.iter().zip(&high)) {
-                    let u = (st.learn_rng.next_u64() >> 11) as f64 / (1u64 << 53) as f64;
-                    *a = f64::from(lo) + u * f64::from(hi - lo);
-                }
-            } else {
-                s_norm.clear();
-                std.extend(&to_f32(&s), &mut s_norm);
-                let a = sac.act(&s_norm, &mut st.learn_rng);
-                for (x, y) in action.iter_mut().zip(&a) {
-                    *x = f64::from(*y);
-                }
-            }
-            let cmd = agent.apply(&action, &obs, target, dt);
-            let step = env.step(&cmd)?;
-            let (obs2, r) = (step.obs, step.reward);
-            st.step += 1;
-            agent.observe(&obs2, target);
-            agent.state().write_state(&mut s2);
-            replay.push(
-                &to_f32(&s),
-                &to_f32(&action),
-                r as f32,
-                &to_f32(&s2),
-                step.outcome.is_terminal(),
-            );
-            if st.step > cfg.sac.initial_random_steps && replay.len() >= cfg.sac.batch {
-                let idx = replay.sample_indices(cfg.sac.batch, cfg.sac.cer, |n| {
-                    uniform_index(&mut st.learn_rng, n)
-                });
-                let t0 = Instant::now();
-                let batch = replay.batch(&idx, &std);
-                let t1 = Instant::now();
-                let l = sac.update(&batch, &mut st.learn_rng);
-                batch_s += (t1 - t0).as_secs_f64();
-                update_s += t1.elapsed().as_secs_f64();
-                st.updates += 1;
-                for (acc, v) in st.loss_acc.iter_mut().zip([
-                    l.q1,
-                    l.q2,
-                    l.v,
-                    l.pi,
-                    l.alpha_loss,
-                    l.alpha,
-                    l.log_pi,
-                ]) {
-                    *acc += v;
-                }
-                st.loss_n += 1;
-                if st.loss_n == cfg.log_every {
-                    let mut line = format!("{},{}", st.step, st.updates);
-                    for v in st.loss_acc {
-                        let _ = write!(line, ",{:.6}", v / st.loss_n as f64);
-                    }
-                    losses_csv.row(&line)?;
-                    st.loss_acc = [0.0; 7];
-                    st.loss_n = 0;
-                }
+        agent.state().write_state(&mut buf.s);
+        while !env.episode().outcome.is_done() {
+            let (step, std) = rollout_step(
+                &mut env,
+                agent.as_mut(),
+                &mut st,
+                &sac,
+                &mut replay,
+                &mut buf,
+                (&low, &high),
+                (&obs, target, task_cfg.agent_dt_s),
+            )?;
+            if let Some(l) = update(&mut st, &mut sac, &replay, &std, &mut timing) {
+                logs.record_update(&mut st, &l)?;
             }
             bar.set_position(st.step);
-            obs = obs2;
-            std::mem::swap(&mut s, &mut s2);
-        };
+            obs = step.obs;
+            std::mem::swap(&mut buf.s, &mut buf.s2);
+        }
+        let outcome = env.episode().outcome;
         st.episodes += 1;
         agent.end_episode(outcome);
-        let ep = *env.episode();
-        recent.push(ep.total_reward, outcome == Outcome::Success);
-        episodes_csv.row(&format!(
-            "{},{},{},{:.4},{},{},{:.4}",
-            st.episodes, st.step, ep.steps, ep.total_reward, outcome, d_reached, ep.distance_m
-        ))?;
-        bar.set_message(format!(
-            "ep {} | last 100: success {:.0}%, reward {:.0} | d_reached {d_reached} m",
-            st.episodes,
-            100.0 * Recent::mean(&recent.success),
-            Recent::mean(&recent.rewards)
-        ));
-
-        if st.step >= st.next_eval {
-            st.next_eval = st.step + cfg.eval_every;
-            let net = export_policy(&sac, opts.controller, &st.norm, &meta(&st))?;
-            let eb = match &mut eval_backend {
-                Some(b) => b,
-                None => eval_backend.insert(InProcess::new(scenario)?),
-            };
-            let row = periodic_eval(eb, &net, opts.controller, scenario, &eval_specs, &st)?;
-            eval_csv.row(&format!(
-                "{},{},{:.4},{:.2},{:.3}",
-                row.step, row.episode, row.success, row.mean_steps, row.mean_reward
-            ))?;
-            tracing::info!(
-                step = st.step,
-                success = row.success,
-                reward = row.mean_reward,
-                "periodic evaluation"
-            );
-            let key = (row.success, row.mean_reward);
-            if st.best_eval.is_none_or(|b| key > b) {
-                st.best_eval = Some(key);
-                net.save(&out.join("best.safetensors"))?;
-            }
-        }
+        logs.record_episode(&st, env.episode(), d_reached)?;
+        bar.set_message(logs.message(st.episodes, d_reached));
+        periodic.run_if_due(opts, &mut st, &sac, &mut logs.eval)?;
         let interrupted = opts
             .stop
             .as_ref()
@@ -852,20 +238,11 @@ pub fn train(opts: &TrainOptions, make_backend: &mut BackendFactory<'_>) -> Resu
         if interrupted {
             tracing::warn!(step = st.step, "stopping on request: writing a checkpoint");
         }
-        let stopping = st.step >= stop_at || interrupted;
-        if st.step >= st.next_checkpoint || stopping {
-            while st.next_checkpoint <= st.step {
-                st.next_checkpoint += cfg.checkpoint_every;
-            }
+        if st.step >= st.next_checkpoint || st.step >= stop_at || interrupted {
             st.wall_s += last_wall.elapsed().as_secs_f64();
             last_wall = Instant::now();
             st.carried = agent.carried();
-            checkpoint(out, &mut st, &sac, &replay, &cfg)?;
-            export_policy(&sac, opts.controller, &st.norm, &meta(&st))?
-                .save(&out.join("policy.safetensors"))?;
-            if let Err(e) = plot_run(out, &run_caption(&st)) {
-                tracing::warn!("training curve: {e:#}");
-            }
+            save(opts, &mut st, &sac, &replay)?;
         }
         if interrupted {
             break;
@@ -877,116 +254,207 @@ pub fn train(opts: &TrainOptions, make_backend: &mut BackendFactory<'_>) -> Resu
         steps: st.step,
         episodes: st.episodes,
         updates: st.updates,
-        recent_success: Recent::mean(&recent.success),
-        recent_reward: Recent::mean(&recent.rewards),
+        recent_success: Recent::mean(&logs.recent.success),
+        recent_reward: Recent::mean(&logs.recent.rewards),
         steps_per_s: (st.step - start_step) as f64 / secs,
         finished: st.step >= cfg.steps,
-        batch_s,
-        update_s,
+        batch_s: timing.batch_s,
+        update_s: timing.update_s,
         wall_s: secs,
     })
 }
 
-fn periodic_eval(
-    backend: &mut InProcess,
-    net: &PolicyNet,
-    controller: ControllerChoice,
-    scenario: &Scenario,
-    specs: &[task::EpisodeSpec],
-    st: &TrainState,
-) -> Result<EvalRow> {
-    let mut policy: Box<dyn crate::policy::Policy> = match controller {
-        ControllerChoice::Lb => Box::new(Learned::with_agent(
-            net.clone(),
-            LbAgent::with_tau_start(&scenario.limits, st.cfg.lb_taus),
-        )?),
-        _ => Box::new(Learned::with_agent(
-            net.clone(),
-            MfAgent::new(&scenario.mf_limits),
-        )?),
-    };
-    let t = &scenario.task;
-    let mut results: Vec<EpisodeResult> = Vec::with_capacity(specs.len());
-    for spec in specs {
-        results.push(eval::run_episode(
-            backend,
-            policy.as_mut(),
-            spec,
-            scenario,
-            t.eval_d_reached_m,
-            t.eval_max_steps,
-            false,
-        )?);
-    }
-    let s = eval::summarize(controller.name(), &results);
-    Ok(EvalRow {
-        step: st.step,
-        episode: st.episodes,
-        success: s.success_rate_pct / 100.0,
-        mean_steps: s.mean_steps,
-        mean_reward: s.mean_total_reward,
-    })
+/// The loop's buffers: the stacked state before and after a step, the standardised state, the
+/// action (no allocation per step beyond the replay's conversions).
+struct StepBuffers {
+    s: Vec<f64>,
+    s2: Vec<f64>,
+    s_norm: Vec<f32>,
+    action: Vec<f64>,
 }
 
-fn checkpoint(
-    out: &Path,
-    st: &mut TrainState,
-    sac: &Sac,
-    replay: &Replay,
-    cfg: &TrainConfig,
-) -> Result<()> {
-    let name = format!("ckpt-{:09}", st.step);
-    let dir = out.join(&name);
-    std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
-    sac.save(&dir.join("agent.safetensors"))?;
-    st.with_replay = cfg.checkpoint_replay;
-    if st.with_replay {
-        replay.save(&dir.join("replay.bin"))?;
-    }
-    write_atomic(
-        &dir.join("state.json"),
-        serde_json::to_string(st)?.as_bytes(),
-    )?;
-    let ptr = Pointer {
-        dir: name.clone(),
-        step: st.step,
-    };
-    write_atomic(
-        &out.join("checkpoint.json"),
-        serde_json::to_string_pretty(&ptr)?.as_bytes(),
-    )?;
-    // Older checkpoints go once the new one is published.
-    if let Ok(entries) = std::fs::read_dir(out) {
-        for e in entries.flatten() {
-            let n = e.file_name().to_string_lossy().into_owned();
-            if n.starts_with("ckpt-") && n != name {
-                let _ = std::fs::remove_dir_all(e.path());
-            }
+impl StepBuffers {
+    fn new(obs_dim: usize, act_dim: usize) -> Self {
+        Self {
+            s: vec![0.0; obs_dim],
+            s2: vec![0.0; obs_dim],
+            s_norm: Vec::with_capacity(obs_dim),
+            action: vec![0.0; act_dim],
         }
     }
-    tracing::info!(step = st.step, dir = %dir.display(), "checkpoint");
+}
+
+/// Seconds gathering batches and in SAC updates (this invocation).
+#[derive(Default)]
+struct Timing {
+    batch_s: f64,
+    update_s: f64,
+}
+
+/// One environment step: the statistics take in the state; the action is uniform in the bounds
+/// during the initial exploration, else SAC's sample on the standardised state; the Env steps and
+/// scores it; the transition goes into the replay (terminal only on success or failure, never on
+/// truncation). Returns the step and the statistics of this step (the update's batch uses them).
+#[allow(clippy::too_many_arguments)]
+fn rollout_step(
+    env: &mut Env<Box<dyn Backend>>,
+    agent: &mut dyn Agent,
+    st: &mut TrainState,
+    sac: &Sac,
+    replay: &mut Replay,
+    buf: &mut StepBuffers,
+    (low, high): (&[f32], &[f32]),
+    (obs, target, dt): (&VehicleObs, [f64; 3], f64),
+) -> Result<(Step, Standardizer)> {
+    st.norm.update(&buf.s);
+    // The statistics of this step, for the action and for the update's batch.
+    let std = Standardizer::from_norm(&st.norm);
+    if st.step < st.cfg.sac.initial_random_steps {
+        for (a, (&lo, &hi)) in buf.action.iter_mut().zip(low.iter().zip(high)) {
+            let u = (st.learn_rng.next_u64() >> 11) as f64 / (1u64 << 53) as f64;
+            *a = f64::from(lo) + u * f64::from(hi - lo);
+        }
+    } else {
+        buf.s_norm.clear();
+        std.extend(&to_f32(&buf.s), &mut buf.s_norm);
+        let a = sac.act(&buf.s_norm, &mut st.learn_rng);
+        for (x, y) in buf.action.iter_mut().zip(&a) {
+            *x = f64::from(*y);
+        }
+    }
+    let cmd = agent.apply(&buf.action, obs, target, dt);
+    let step = env.step(&cmd)?;
+    st.step += 1;
+    agent.observe(&step.obs, target);
+    agent.state().write_state(&mut buf.s2);
+    replay.push(
+        &to_f32(&buf.s),
+        &to_f32(&buf.action),
+        step.reward as f32,
+        &to_f32(&buf.s2),
+        step.outcome.is_terminal(),
+    );
+    Ok((step, std))
+}
+
+/// One SAC update on a batch from the replay (with CER), once the initial exploration is over and
+/// the replay holds a batch; `None` before.
+fn update(
+    st: &mut TrainState,
+    sac: &mut Sac,
+    replay: &Replay,
+    std: &Standardizer,
+    timing: &mut Timing,
+) -> Option<Losses> {
+    let c = &st.cfg.sac;
+    if !(st.step > c.initial_random_steps && replay.len() >= c.batch) {
+        return None;
+    }
+    let idx = replay.sample_indices(c.batch, c.cer, |n| uniform_index(&mut st.learn_rng, n));
+    let t0 = Instant::now();
+    let batch = replay.batch(&idx, std);
+    let t1 = Instant::now();
+    let l = sac.update(&batch, &mut st.learn_rng);
+    timing.batch_s += (t1 - t0).as_secs_f64();
+    timing.update_s += t1.elapsed().as_secs_f64();
+    st.updates += 1;
+    Some(l)
+}
+
+/// A checkpoint, the policy file of the moment and the training curve.
+fn save(opts: &TrainOptions, st: &mut TrainState, sac: &Sac, replay: &Replay) -> Result<()> {
+    let out = &opts.out;
+    while st.next_checkpoint <= st.step {
+        st.next_checkpoint += st.cfg.checkpoint_every;
+    }
+    let cfg = st.cfg.clone();
+    run_dir::checkpoint(out, st, sac, replay, &cfg)?;
+    export_policy(sac, opts.controller, &st.norm, &run_metadata(st))?
+        .save(&out.join("policy.safetensors"))?;
+    if let Err(e) = plot_run(out, &run_caption(st)) {
+        tracing::warn!("training curve: {e:#}");
+    }
     Ok(())
 }
 
-/// A checkpoint's `state.json`. Settings added since a run was saved take the value that reproduces
-/// how that run trained, not today's default: `sac.unit_actions` is off for runs saved before it
-/// existed.
-fn read_state(path: &Path) -> Result<TrainState> {
-    let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
-    let mut v: serde_json::Value =
-        serde_json::from_slice(&bytes).with_context(|| format!("parsing {}", path.display()))?;
-    legacy_settings(&mut v);
-    serde_json::from_value(v).with_context(|| format!("parsing {}", path.display()))
+/// The progress bar (hidden with `show` false), at `pos` of `len` steps.
+fn progress_bar(show: bool, len: u64, pos: u64) -> ProgressBar {
+    if !show {
+        return ProgressBar::hidden();
+    }
+    let b = ProgressBar::new(len);
+    b.set_style(
+        ProgressStyle::with_template(
+            "{elapsed_precise} [{bar:30}] {pos}/{len} steps ({per_sec}, eta {eta}) {msg}",
+        )
+        .unwrap_or_else(|_| ProgressStyle::default_bar())
+        .progress_chars("=> "),
+    );
+    b.set_position(pos);
+    b
 }
 
-/// Fills in, on a stored `state.json`, the settings its run trained with before they existed.
-fn legacy_settings(state: &mut serde_json::Value) {
-    if let Some(sac) = state
-        .pointer_mut("/cfg/sac")
-        .and_then(serde_json::Value::as_object_mut)
-    {
-        sac.entry("unit_actions")
-            .or_insert(serde_json::Value::Bool(false));
+/// The run's three CSV logs and the last 100 episodes (for the progress bar and the summary).
+struct Logs {
+    episodes: Csv,
+    losses: Csv,
+    eval: Csv,
+    recent: Recent,
+}
+
+impl Logs {
+    /// Opens (or creates) the logs of the run in `out`; the recent window from `episodes.csv`.
+    fn open(out: &Path) -> Result<Self> {
+        let mut recent = Recent {
+            rewards: Default::default(),
+            success: Default::default(),
+        };
+        for e in read_episodes(&out.join("episodes.csv")) {
+            recent.push(e.reward, e.outcome == task::Outcome::Success);
+        }
+        Ok(Self {
+            episodes: Csv::open(&out.join("episodes.csv"), EPISODES_HEADER)?,
+            losses: Csv::open(&out.join("losses.csv"), &LossSums::header())?,
+            eval: Csv::open(&out.join("eval.csv"), EVAL_HEADER)?,
+            recent,
+        })
+    }
+
+    /// Adds an update's losses to the row in progress; writes the row every `log_every` updates.
+    fn record_update(&mut self, st: &mut TrainState, l: &Losses) -> Result<()> {
+        st.loss_acc.add(l);
+        st.loss_n += 1;
+        if st.loss_n == st.cfg.log_every {
+            self.losses
+                .row(&st.loss_acc.row(st.step, st.updates, st.loss_n))?;
+            st.loss_acc = LossSums::default();
+            st.loss_n = 0;
+        }
+        Ok(())
+    }
+
+    /// One `episodes.csv` row for the episode just ended.
+    fn record_episode(
+        &mut self,
+        st: &TrainState,
+        ep: &crate::env::Episode,
+        d_reached: f64,
+    ) -> Result<()> {
+        self.recent
+            .push(ep.total_reward, ep.outcome == task::Outcome::Success);
+        self.episodes.row(&format!(
+            "{},{},{},{:.4},{},{},{:.4}",
+            st.episodes, st.step, ep.steps, ep.total_reward, ep.outcome, d_reached, ep.distance_m
+        ))
+    }
+
+    /// The progress bar's message.
+    fn message(&self, episodes: u64, d_reached: f64) -> String {
+        format!(
+            "ep {episodes} | last 100: success {:.0}%, reward {:.0} | d_reached {d_reached} m",
+            100.0 * Recent::mean(&self.recent.success),
+            Recent::mean(&self.recent.rewards)
+        )
     }
 }
 
@@ -1036,6 +504,8 @@ pub const LINK_TIMEOUT: Duration = Duration::from_secs(10);
 
 #[cfg(test)]
 mod tests {
+    use super::logs::truncate_csv;
+    use super::run_dir::legacy_settings;
     use super::*;
 
     #[test]

@@ -1,0 +1,116 @@
+//! A run's settings: the TOML-ready [`TrainConfig`] and the [`TrainOptions`] the loop is called with.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result, bail};
+use serde::{Deserialize, Serialize};
+
+use crate::learn::sac::SacConfig;
+use crate::policy::{ControllerChoice, TauStart};
+use crate::scenario::Scenario;
+
+/// Settings of a training run (the paper's protocol as defaults; TOML-ready).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct TrainConfig {
+    /// Environment steps (paper: 1,000,000); the curriculum scales with it.
+    pub steps: u64,
+    /// Seed of the run: network initialisation, exploration, targets, gusts, batches.
+    pub seed: u64,
+    /// Torch threads.
+    pub threads: usize,
+    /// Steps between checkpoints (taken at the next episode boundary).
+    pub checkpoint_every: u64,
+    /// Keep the replay in checkpoints (needed for an exact resume; large: about 2.3 KB per LB
+    /// transition).
+    pub checkpoint_replay: bool,
+    /// Steps between periodic evaluations (at the next episode boundary); 0: none.
+    pub eval_every: u64,
+    /// Episodes of the periodic evaluation (held out: evaluation area, its own seed).
+    pub eval_episodes: usize,
+    /// Seed of the periodic evaluation's episodes (not the Table 1 seed).
+    pub eval_seed: u64,
+    /// Updates averaged into one row of `losses.csv`.
+    pub log_every: u64,
+    /// Where the LB controller's taus start each episode: `nominal` (every episode, the default)
+    /// or `carry` (from where the previous episode left them). LB only.
+    pub lb_taus: TauStart,
+    /// SAC.
+    pub sac: SacConfig,
+}
+
+impl Default for TrainConfig {
+    fn default() -> Self {
+        Self {
+            steps: 1_000_000,
+            seed: 0,
+            threads: 2,
+            checkpoint_every: 50_000,
+            checkpoint_replay: true,
+            eval_every: 25_000,
+            eval_episodes: 100,
+            eval_seed: 7,
+            log_every: 1000,
+            lb_taus: TauStart::Nominal,
+            sac: SacConfig::default(),
+        }
+    }
+}
+
+impl TrainConfig {
+    /// Reads a TOML file (every field optional).
+    ///
+    /// # Errors
+    /// If the file cannot be read or parsed, naming it.
+    pub fn load(path: &Path) -> Result<Self> {
+        let text =
+            std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+        let cfg: Self =
+            toml::from_str(&text).with_context(|| format!("parsing {}", path.display()))?;
+        cfg.validate()
+            .with_context(|| format!("checking {}", path.display()))?;
+        Ok(cfg)
+    }
+
+    /// Checks the values a run cannot work without.
+    ///
+    /// # Errors
+    /// Naming the field.
+    pub fn validate(&self) -> Result<()> {
+        if self.steps == 0 {
+            bail!("steps must be > 0");
+        }
+        if self.threads == 0 {
+            bail!("threads must be > 0");
+        }
+        if self.checkpoint_every == 0 || self.log_every == 0 {
+            bail!("checkpoint_every and log_every must be > 0");
+        }
+        if self.eval_every > 0 && self.eval_episodes == 0 {
+            bail!("eval_episodes must be > 0 when eval_every > 0");
+        }
+        self.sac.validate().map_err(anyhow::Error::msg)
+    }
+}
+
+/// What the loop needs to know about the run, beyond the config.
+pub struct TrainOptions {
+    /// LB or MF.
+    pub controller: ControllerChoice,
+    /// The scenario (wind, gusts, limits, task).
+    pub scenario: Scenario,
+    /// Scenario name or file (recorded).
+    pub scenario_name: String,
+    /// Settings.
+    pub cfg: TrainConfig,
+    /// Run folder.
+    pub out: PathBuf,
+    /// Continue from the run folder's last checkpoint.
+    pub resume: bool,
+    /// Stop (with a checkpoint) after this many steps of this invocation (tests, time-boxed runs).
+    pub stop_after: Option<u64>,
+    /// Show a progress bar.
+    pub progress: bool,
+    /// Set from outside (SIGINT, SIGTERM) to stop at the next episode boundary, with a checkpoint.
+    pub stop: Option<std::sync::Arc<std::sync::atomic::AtomicBool>>,
+}
