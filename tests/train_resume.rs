@@ -12,7 +12,7 @@ use gustpilot::policy::{
     ControllerChoice, LbAgent, Learned, LearningBased, ModelFree, Policy, TauStart,
 };
 use gustpilot::scenario::Scenario;
-use gustpilot::train::{TrainConfig, TrainOptions, export, train};
+use gustpilot::train::{TrainConfig, TrainError, TrainOptions, export, train};
 
 fn opts(controller: ControllerChoice, out: &Path, resume: bool, stop: Option<u64>) -> TrainOptions {
     opts_taus(controller, out, resume, stop, TauStart::Nominal)
@@ -59,7 +59,7 @@ fn opts_taus(
 fn run(o: &TrainOptions) -> gustpilot::train::TrainSummary {
     let scenario = o.scenario.clone();
     let mut factory =
-        || -> anyhow::Result<Box<dyn Backend>> { Ok(Box::new(InProcess::new(&scenario)?)) };
+        || -> Result<Box<dyn Backend>, TrainError> { Ok(Box::new(InProcess::new(&scenario)?)) };
     train(o, &mut factory).unwrap()
 }
 
@@ -100,7 +100,7 @@ fn a_resumed_run_ends_bit_for_bit_where_the_uninterrupted_run_ends() {
     // Without --resume, an existing run is refused.
     let scenario = Scenario::paper_literal();
     let mut factory =
-        || -> anyhow::Result<Box<dyn Backend>> { Ok(Box::new(InProcess::new(&scenario)?)) };
+        || -> Result<Box<dyn Backend>, TrainError> { Ok(Box::new(InProcess::new(&scenario)?)) };
     let e = train(&opts(ControllerChoice::Lb, &b, false, None), &mut factory).unwrap_err();
     assert!(format!("{e:#}").contains("--resume"), "{e:#}");
     // A copy of the stopped run without its replay file (as a repository keeps a checkpoint) still
@@ -389,7 +389,7 @@ fn carrying_taus_is_refused_for_the_model_free_controller() {
     let dir = tempfile::tempdir().unwrap();
     let scenario = Scenario::paper_literal();
     let mut factory =
-        || -> anyhow::Result<Box<dyn Backend>> { Ok(Box::new(InProcess::new(&scenario)?)) };
+        || -> Result<Box<dyn Backend>, TrainError> { Ok(Box::new(InProcess::new(&scenario)?)) };
     let o = opts_taus(
         ControllerChoice::Mf,
         &dir.path().join("mf"),

@@ -83,7 +83,7 @@ pub(crate) fn export(_: ExportArgs) -> Result<()> {
 
 #[cfg(feature = "train")]
 pub(crate) fn train(args: TrainArgs) -> Result<()> {
-    use gustpilot::train::{TrainConfig, TrainOptions};
+    use gustpilot::train::{TrainConfig, TrainError, TrainOptions};
     let scenario = gustpilot::scenario::Scenario::load(&args.scenario)?;
     let mut cfg = match &args.config {
         Some(p) => TrainConfig::load(p)?,
@@ -125,15 +125,17 @@ pub(crate) fn train(args: TrainArgs) -> Result<()> {
     };
     let exe = std::env::current_exe().context("locating the gustpilot binary")?;
     let mut keep: Vec<gustpilot::util::process::KillOnDrop> = Vec::new();
-    let mut factory = || -> Result<Box<dyn gustpilot::env::Backend>> {
+    let mut factory = || -> Result<Box<dyn gustpilot::env::Backend>, TrainError> {
         if args.over_mavlink {
             // The vehicle's settings, kept in the run folder beside config.json.
-            std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
+            let io = |what: String| move |error| TrainError::Io { what, error };
+            std::fs::create_dir_all(&out).map_err(io(format!("creating {}", out.display())))?;
             let cfg_path = out.join("sim.toml");
             std::fs::write(
                 &cfg_path,
-                toml::to_string(&scenario.sim).context("encoding the sim config")?,
-            )?;
+                toml::to_string(&scenario.sim).map_err(TrainError::SimConfig)?,
+            )
+            .map_err(io(format!("writing {}", cfg_path.display())))?;
             let (child, backend) = gustpilot::env::spawn_lockstep(
                 &exe,
                 &cfg_path,

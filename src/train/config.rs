@@ -2,7 +2,7 @@
 
 use std::path::{Path, PathBuf};
 
-use anyhow::{Context, Result, bail};
+use super::error::{TrainError, io};
 use serde::{Deserialize, Serialize};
 
 use crate::learn::sac::SacConfig;
@@ -62,13 +62,17 @@ impl TrainConfig {
     ///
     /// # Errors
     /// If the file cannot be read or parsed, naming it.
-    pub fn load(path: &Path) -> Result<Self> {
+    pub fn load(path: &Path) -> Result<Self, TrainError> {
         let text =
-            std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
-        let cfg: Self =
-            toml::from_str(&text).with_context(|| format!("parsing {}", path.display()))?;
-        cfg.validate()
-            .with_context(|| format!("checking {}", path.display()))?;
+            std::fs::read_to_string(path).map_err(io(format!("reading {}", path.display())))?;
+        let cfg: Self = toml::from_str(&text).map_err(|error| TrainError::Toml {
+            path: path.to_owned(),
+            error,
+        })?;
+        cfg.validate().map_err(|error| TrainError::ConfigFile {
+            path: path.to_owned(),
+            error: Box::new(error),
+        })?;
         Ok(cfg)
     }
 
@@ -76,20 +80,21 @@ impl TrainConfig {
     ///
     /// # Errors
     /// Naming the field.
-    pub fn validate(&self) -> Result<()> {
+    pub fn validate(&self) -> Result<(), TrainError> {
+        let bad = |why: &str| Err(TrainError::Config(why.to_owned()));
         if self.steps == 0 {
-            bail!("steps must be > 0");
+            return bad("steps must be > 0");
         }
         if self.threads == 0 {
-            bail!("threads must be > 0");
+            return bad("threads must be > 0");
         }
         if self.checkpoint_every == 0 || self.log_every == 0 {
-            bail!("checkpoint_every and log_every must be > 0");
+            return bad("checkpoint_every and log_every must be > 0");
         }
         if self.eval_every > 0 && self.eval_episodes == 0 {
-            bail!("eval_episodes must be > 0 when eval_every > 0");
+            return bad("eval_episodes must be > 0 when eval_every > 0");
         }
-        self.sac.validate().map_err(anyhow::Error::msg)
+        self.sac.validate().map_err(TrainError::Config)
     }
 }
 

@@ -7,7 +7,7 @@ use std::fs::OpenOptions;
 use std::io::Write as _;
 use std::path::Path;
 
-use anyhow::{Context, Result};
+use super::error::{TrainError, io};
 use serde::{Deserialize, Serialize};
 
 use super::TrainState;
@@ -144,32 +144,37 @@ pub struct EvalRow {
 /// A CSV file that rows are appended to, flushed row by row.
 pub(super) struct Csv {
     file: std::fs::File,
+    path: std::path::PathBuf,
 }
 
 impl Csv {
-    pub(super) fn open(path: &Path, header: &str) -> Result<Self> {
+    pub(super) fn open(path: &Path, header: &str) -> Result<Self, TrainError> {
+        let what = || format!("writing {}", path.display());
         let fresh = !path.exists();
         let mut file = OpenOptions::new()
             .create(true)
             .append(true)
             .open(path)
-            .with_context(|| format!("opening {}", path.display()))?;
+            .map_err(io(format!("opening {}", path.display())))?;
         if fresh {
-            writeln!(file, "{header}")?;
+            writeln!(file, "{header}").map_err(io(what()))?;
         }
-        Ok(Self { file })
+        Ok(Self {
+            file,
+            path: path.to_owned(),
+        })
     }
 
-    pub(super) fn row(&mut self, line: &str) -> Result<()> {
-        writeln!(self.file, "{line}")?;
-        self.file.flush()?;
-        Ok(())
+    pub(super) fn row(&mut self, line: &str) -> Result<(), TrainError> {
+        let what = || format!("writing {}", self.path.display());
+        writeln!(self.file, "{line}").map_err(io(what()))?;
+        self.file.flush().map_err(io(what()))
     }
 }
 
 /// Rewrites `path` (atomically) without the rows whose first column (a step) is above `step`, and
 /// without a torn last line.
-pub(super) fn truncate_csv(path: &Path, step_col: usize, step: u64) -> Result<()> {
+pub(super) fn truncate_csv(path: &Path, step_col: usize, step: u64) -> Result<(), TrainError> {
     let Ok(text) = std::fs::read_to_string(path) else {
         return Ok(());
     };
@@ -259,7 +264,7 @@ pub(super) fn run_caption(st: &TrainState) -> String {
 }
 
 /// Redraws `training_curve.svg` from the run's CSVs.
-pub fn plot_run(out: &Path, caption: &str) -> Result<()> {
+pub fn plot_run(out: &Path, caption: &str) -> Result<(), TrainError> {
     let eps = read_episodes(&out.join("episodes.csv"));
     let evals = read_evals(&out.join("eval.csv"));
     let rewards: Vec<f64> = eps.iter().map(|e| e.reward).collect();

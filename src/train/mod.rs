@@ -16,19 +16,28 @@
 //! any moment resumes (`--resume`) from the last published one, and the CSV rows written after it
 //! are dropped, so the logs match the state.
 
+/// `return Err(TrainError::Refused(format!(...)))`: a run folder or controller this run cannot use.
+macro_rules! refuse {
+    ($($t:tt)*) => {
+        return Err($crate::train::TrainError::Refused(format!($($t)*)))
+    };
+}
+
 mod config;
+mod error;
 mod logs;
 mod periodic;
 mod run_dir;
 
 pub use config::{TrainConfig, TrainOptions};
+pub use error::TrainError;
 pub use logs::{EpisodeRow, EvalRow, LossSums, moving_mean, plot_run};
 pub use run_dir::TrainState;
 
 use std::path::Path;
 use std::time::{Duration, Instant};
 
-use anyhow::{Context, Result, bail};
+use error::{Result, io};
 use indicatif::{ProgressBar, ProgressStyle};
 use rand_core::Rng;
 use serde::Serialize;
@@ -51,13 +60,13 @@ fn make_agent(
     Ok(match c {
         ControllerChoice::Lb => Box::new(LbAgent::with_tau_start(&scenario.limits, lb_taus)),
         ControllerChoice::Mf if lb_taus != TauStart::Nominal => {
-            bail!(
+            refuse!(
                 "lb_taus = \"{}\" is for the LB controller only",
                 lb_taus.name()
             )
         }
         ControllerChoice::Mf => Box::new(MfAgent::new(&scenario.mf_limits)),
-        c => bail!(
+        c => refuse!(
             "the {} controller is scripted and has nothing to train; use lb or mf",
             c.name()
         ),
@@ -76,7 +85,7 @@ pub fn export_policy(
     meta: &[(&str, String)],
 ) -> Result<PolicyNet> {
     if !controller.learned() {
-        bail!(
+        refuse!(
             "no policy for the scripted {} controller",
             controller.name()
         );
@@ -91,7 +100,8 @@ pub fn export_policy(
         .iter()
         .map(|(k, v)| ((*k).to_owned(), v.clone()))
         .collect();
-    Ok(sac.export(kind, &mean, &var, metadata)?)
+    sac.export(kind, &mean, &var, metadata)
+        .map_err(TrainError::Export)
 }
 
 /// What a policy file says about the run that made it.
@@ -153,7 +163,7 @@ pub type BackendFactory<'a> = dyn FnMut() -> Result<Box<dyn Backend>> + 'a;
 /// On a broken run folder or checkpoint, a failed link, or a file that cannot be written.
 pub fn train(opts: &TrainOptions, make_backend: &mut BackendFactory<'_>) -> Result<TrainSummary> {
     let out = &opts.out;
-    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    std::fs::create_dir_all(out).map_err(io(format!("creating {}", out.display())))?;
     let pointer_path = out.join("checkpoint.json");
     let task_cfg = &opts.scenario.task;
     let mut agent = make_agent(opts.controller, &opts.scenario, opts.cfg.lb_taus)?;
@@ -170,9 +180,7 @@ pub fn train(opts: &TrainOptions, make_backend: &mut BackendFactory<'_>) -> Resu
         agent = make_agent(opts.controller, &opts.scenario, cfg.lb_taus)?;
     }
     if let Some(taus) = &st.carried {
-        agent
-            .restore_carried(taus)
-            .context("restoring the taus carried over by the checkpoint")?;
+        agent.restore_carried(taus).map_err(TrainError::Carried)?;
     }
     run_dir::write_config(opts, &cfg)?;
     let mut logs = Logs::open(out)?;
@@ -369,8 +377,14 @@ fn save(opts: &TrainOptions, st: &mut TrainState, sac: &Sac, replay: &Replay) ->
     }
     let cfg = st.cfg.clone();
     run_dir::checkpoint(out, st, sac, replay, &cfg)?;
+    let path = out.join("policy.safetensors");
     export_policy(sac, opts.controller, &st.norm, &run_metadata(st))?
-        .save(&out.join("policy.safetensors"))?;
+        .save(&path)
+        .map_err(|error| TrainError::PolicyFile {
+            what: "writing",
+            path,
+            error,
+        })?;
     if let Err(e) = plot_run(out, &run_caption(st)) {
         tracing::warn!("training curve: {e:#}");
     }
@@ -466,14 +480,17 @@ impl Logs {
 pub fn export(run: &Path, best: bool, dest: &Path) -> Result<PolicyNet> {
     let net = if best {
         let p = run.join("best.safetensors");
-        PolicyNet::load(&p).with_context(|| format!("loading {}", p.display()))?
+        PolicyNet::load(&p).map_err(|error| TrainError::PolicyFile {
+            what: "loading",
+            path: p.clone(),
+            error,
+        })?
     } else {
         let pointer_path = run.join("checkpoint.json");
-        let p: Pointer =
-            serde_json::from_slice(&std::fs::read(&pointer_path).with_context(|| {
-                format!("reading {} (is this a run folder?)", pointer_path.display())
-            })?)
-            .with_context(|| format!("parsing {}", pointer_path.display()))?;
+        let p: Pointer = serde_json::from_slice(&std::fs::read(&pointer_path).map_err(io(
+            format!("reading {} (is this a run folder?)", pointer_path.display()),
+        ))?)
+        .map_err(error::json(format!("parsing {}", pointer_path.display())))?;
         let dir = run.join(&p.dir);
         let st = read_state(&dir.join("state.json"))?;
         // The run's figure, redrawn with the current code and caption.
@@ -492,10 +509,13 @@ pub fn export(run: &Path, best: bool, dest: &Path) -> Result<PolicyNet> {
         export_policy(&sac, st.controller, &st.norm, &run_metadata(&st))?
     };
     if let Some(parent) = dest.parent() {
-        std::fs::create_dir_all(parent)?;
+        std::fs::create_dir_all(parent).map_err(io(format!("creating {}", parent.display())))?;
     }
-    net.save(dest)
-        .with_context(|| format!("writing {}", dest.display()))?;
+    net.save(dest).map_err(|error| TrainError::PolicyFile {
+        what: "writing",
+        path: dest.to_owned(),
+        error,
+    })?;
     Ok(net)
 }
 

@@ -1,7 +1,7 @@
 //! The periodic evaluation of a run: the policy of the moment on held-out episodes (the evaluation
 //! area, the run's own evaluation seed), logged to `eval.csv`, the best kept as `best.safetensors`.
 
-use anyhow::Result;
+use super::error::{Result, TrainError};
 
 use super::logs::{Csv, EvalRow};
 use super::run_dir::TrainState;
@@ -66,7 +66,12 @@ impl PeriodicEval {
         let key = (row.success, row.mean_reward);
         if st.best_eval.is_none_or(|b| key > b) {
             st.best_eval = Some(key);
-            net.save(&opts.out.join("best.safetensors"))?;
+            let path = opts.out.join("best.safetensors");
+            net.save(&path).map_err(|error| TrainError::PolicyFile {
+                what: "writing",
+                path,
+                error,
+            })?;
         }
         Ok(())
     }

@@ -4,7 +4,7 @@
 
 use std::path::Path;
 
-use anyhow::{Context, Result, bail};
+use super::error::{Result, io, json};
 use rand_chacha::ChaCha8Rng;
 use rand_core::SeedableRng;
 use serde::{Deserialize, Serialize};
@@ -88,19 +88,20 @@ pub(super) fn resume(
 ) -> Result<Learner> {
     let out = &opts.out;
     let act_dim = low.len();
-    let p: Pointer = serde_json::from_slice(&std::fs::read(&pointer_path)?)
-        .with_context(|| format!("reading {}", pointer_path.display()))?;
+    let what = || format!("reading {}", pointer_path.display());
+    let bytes = std::fs::read(pointer_path).map_err(io(what()))?;
+    let p: Pointer = serde_json::from_slice(&bytes).map_err(json(what()))?;
     let dir = out.join(&p.dir);
     let st = read_state(&dir.join("state.json"))?;
     if st.format != STATE_FORMAT {
-        bail!(
+        refuse!(
             "{}: format {}, expected {STATE_FORMAT}",
             dir.display(),
             st.format
         );
     }
     if st.controller != opts.controller {
-        bail!(
+        refuse!(
             "{} holds a {} run, not {}",
             out.display(),
             st.controller.name(),
@@ -114,7 +115,7 @@ pub(super) fn resume(
             (Some(a), Some(b)) if a == b
         );
     if !same_scenario {
-        bail!(
+        refuse!(
             "{} was trained in scenario `{}`, not `{}`: resume it with --scenario {}",
             out.display(),
             st.scenario,
@@ -167,7 +168,7 @@ pub(super) fn start(
     let act_dim = low.len();
     let scenario = &opts.scenario;
     if pointer_path.exists() {
-        bail!(
+        refuse!(
             "{} already holds a run; pass --resume to continue it or choose another --out",
             out.display()
         );
@@ -236,7 +237,9 @@ pub(super) fn write_config(opts: &TrainOptions, cfg: &TrainConfig) -> Result<()>
     }
     write_atomic(
         &out.join("config.json"),
-        serde_json::to_string_pretty(&config_json)?.as_bytes(),
+        serde_json::to_string_pretty(&config_json)
+            .map_err(json("encoding config.json"))?
+            .as_bytes(),
     )?;
 
     Ok(())
@@ -251,7 +254,7 @@ pub(super) fn checkpoint(
 ) -> Result<()> {
     let name = format!("ckpt-{:09}", st.step);
     let dir = out.join(&name);
-    std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+    std::fs::create_dir_all(&dir).map_err(io(format!("creating {}", dir.display())))?;
     sac.save(&dir.join("agent.safetensors"))?;
     st.with_replay = cfg.checkpoint_replay;
     if st.with_replay {
@@ -259,7 +262,9 @@ pub(super) fn checkpoint(
     }
     write_atomic(
         &dir.join("state.json"),
-        serde_json::to_string(st)?.as_bytes(),
+        serde_json::to_string(st)
+            .map_err(json("encoding state.json"))?
+            .as_bytes(),
     )?;
     let ptr = Pointer {
         dir: name.clone(),
@@ -267,7 +272,9 @@ pub(super) fn checkpoint(
     };
     write_atomic(
         &out.join("checkpoint.json"),
-        serde_json::to_string_pretty(&ptr)?.as_bytes(),
+        serde_json::to_string_pretty(&ptr)
+            .map_err(json("encoding checkpoint.json"))?
+            .as_bytes(),
     )?;
     // Older checkpoints go once the new one is published.
     if let Ok(entries) = std::fs::read_dir(out) {
@@ -286,11 +293,11 @@ pub(super) fn checkpoint(
 /// how that run trained, not today's default: `sac.unit_actions` is off for runs saved before it
 /// existed.
 pub(super) fn read_state(path: &Path) -> Result<TrainState> {
-    let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
+    let bytes = std::fs::read(path).map_err(io(format!("reading {}", path.display())))?;
     let mut v: serde_json::Value =
-        serde_json::from_slice(&bytes).with_context(|| format!("parsing {}", path.display()))?;
+        serde_json::from_slice(&bytes).map_err(json(format!("parsing {}", path.display())))?;
     legacy_settings(&mut v);
-    serde_json::from_value(v).with_context(|| format!("parsing {}", path.display()))
+    serde_json::from_value(v).map_err(json(format!("parsing {}", path.display())))
 }
 
 /// Fills in, on a stored `state.json`, the settings its run trained with before they existed.
