@@ -353,7 +353,7 @@ fn an_lb_run_that_carries_its_taus_until_a_failure_resumes_bit_for_bit() {
     };
     let rows = |r: &[gustpilot::eval::EpisodeResult]| {
         r.iter()
-            .map(|e| (e.steps, e.outcome.clone(), e.total_reward.to_bits()))
+            .map(|e| (e.steps, e.outcome, e.total_reward.to_bits()))
             .collect::<Vec<_>>()
     };
     let until_failure = direct(TauStart::CarryUntilFailure);

@@ -429,7 +429,7 @@ pub fn run(
                 break;
             }
             traj.push((obs.pos, env.backend().wind()));
-            if ep.steps % 40 == 0 {
+            if ep.steps.is_multiple_of(40) {
                 report(&FlyEvent::Progress {
                     leg: k + 1,
                     legs: targets.len(),
