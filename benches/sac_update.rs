@@ -14,7 +14,7 @@ use std::hint::black_box;
 use std::time::Duration;
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use gustpilot::sac::{
+use gustpilot::learn::sac::{
     Batch, MatMul, Noise, Operands, Replay, Sac, SacConfig, Standardizer, UpdateForm, Variant,
     uniform_index,
 };

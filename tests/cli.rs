@@ -78,14 +78,7 @@ fn bad_arguments_are_rejected() {
     assert!(String::from_utf8_lossy(&status.stderr).contains("x,y,z"));
 }
 
-struct Kill(std::process::Child);
-
-impl Drop for Kill {
-    fn drop(&mut self) {
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
-}
+use gustpilot::util::process::KillOnDrop as Kill;
 
 /// Starts `gustpilot sim` on `instance` and flies `fly --target 8,-6,5` against it; returns fly's
 /// stdout after checking it exited successfully.
@@ -184,6 +177,24 @@ fn fly_in_real_time_takes_off_reaches_the_target_and_lands() {
     std::fs::remove_dir_all(out).unwrap();
 }
 
+/// A training vehicle outside the training pool is refused before anything starts, naming the pool:
+/// instance 90 (the old default) shares port 14640 with eval's first vehicle.
+#[cfg(feature = "train")]
+#[test]
+fn training_over_mavlink_refuses_an_instance_outside_its_pool() {
+    let dir = scratch("train_instance_pool");
+    std::fs::create_dir_all(&dir).unwrap();
+    let o = gustpilot()
+        .args(["train", "--controller", "lb", "--quiet", "--steps", "10"])
+        .args(["--over-mavlink", "--instance", "90", "--out"])
+        .arg(dir.join("run"))
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("--instance 90") && err.contains("train"), "{err}");
+}
+
 /// Training through the lockstep vehicle over MAVLink sees exactly the episodes training in process
 /// sees (same seed: same targets, gusts, actions, rewards), and `export` writes the policy file.
 #[cfg(feature = "train")]
@@ -224,7 +235,7 @@ fn training_over_mavlink_equals_training_in_process() {
     };
     let stdout = run("inproc", &[]);
     assert!(stdout.contains("finished"), "{stdout}");
-    run("mavlink", &["--over-mavlink", "--instance", "91"]);
+    run("mavlink", &["--over-mavlink", "--instance", "151"]);
     let episodes = |d: &str| std::fs::read_to_string(dir.join(d).join("episodes.csv")).unwrap();
     let (a, b) = (episodes("inproc"), episodes("mavlink"));
     assert!(a.lines().count() > 2, "{a}");
@@ -239,7 +250,7 @@ fn training_over_mavlink_equals_training_in_process() {
         .output()
         .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let net = gustpilot::nn::PolicyNet::load(&dest).unwrap();
+    let net = gustpilot::policy::net::PolicyNet::load(&dest).unwrap();
     assert_eq!((net.obs_dim(), net.act_dim()), (276, 9));
     // Running again without --resume is refused; --resume on a finished run does nothing more.
     let o = gustpilot()

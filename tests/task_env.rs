@@ -7,7 +7,8 @@ use std::time::Duration;
 use gustpilot::control::{ControlLimits, LowLevel};
 use gustpilot::env::{Backend, InProcess, OverMavlink};
 use gustpilot::eval::{self, run_episode};
-use gustpilot::nn::{ControllerKind, PolicyNet};
+use gustpilot::policy::ControllerChoice;
+use gustpilot::policy::net::PolicyNet;
 use gustpilot::policy::{Agent, FixedPid, LbAgent, LearningBased, ModelFree, Policy};
 use gustpilot::scenario::Scenario;
 use gustpilot::task::{EpisodeSpec, LB_OBS, MF_OBS};
@@ -137,7 +138,7 @@ fn after_a_crash_the_next_episode_starts_armed_at_hover_on_both_backends() {
     let hover = LowLevel {
         roll_rad: 0.0,
         pitch_rad: 0.0,
-        thrust_n: sc.limits.mass_kg * sc.limits.gravity_m_s2,
+        thrust_n: sc.limits.hover_thrust_n(),
     };
     let fly = |env: &mut dyn Backend| -> Vec<[f64; 3]> {
         env.reset([0.0, 0.0, 3.0], 5).unwrap();
@@ -240,7 +241,7 @@ fn an_evaluation_repeats_exactly_with_one_seed() {
 }
 
 fn write_policy(
-    kind: ControllerKind,
+    kind: ControllerChoice,
     obs: usize,
     act: usize,
     low: Vec<f32>,
@@ -260,16 +261,16 @@ fn learned_controllers_load_a_policy_file_and_fly_within_their_limits() {
     let sc = Scenario::paper_literal();
     let lim = ControlLimits::default();
     let lb_path = write_policy(
-        ControllerKind::Lb,
+        ControllerChoice::Lb,
         6 * LB_OBS,
         9,
         vec![-0.01; 9],
         vec![0.01; 9],
     );
-    let mg = (lim.mass_kg * lim.gravity_m_s2) as f32;
+    let mg = lim.hover_thrust_n() as f32;
     let a = lim.max_tilt_rad as f32;
     let mf_path = write_policy(
-        ControllerKind::Mf,
+        ControllerChoice::Mf,
         6 * MF_OBS,
         3,
         vec![-a, -a, mg],

@@ -6,13 +6,13 @@
 use std::path::Path;
 
 use gustpilot::env::{Backend, InProcess};
-use gustpilot::nn::PolicyNet;
+use gustpilot::learn::sac::SacConfig;
+use gustpilot::policy::net::PolicyNet;
 use gustpilot::policy::{
     ControllerChoice, LbAgent, Learned, LearningBased, ModelFree, Policy, TauStart,
 };
-use gustpilot::sac::SacConfig;
 use gustpilot::scenario::Scenario;
-use gustpilot::train::{TrainConfig, TrainOptions, export, train};
+use gustpilot::train::{TrainConfig, TrainError, TrainOptions, export, train};
 
 fn opts(controller: ControllerChoice, out: &Path, resume: bool, stop: Option<u64>) -> TrainOptions {
     opts_taus(controller, out, resume, stop, TauStart::Nominal)
@@ -59,7 +59,7 @@ fn opts_taus(
 fn run(o: &TrainOptions) -> gustpilot::train::TrainSummary {
     let scenario = o.scenario.clone();
     let mut factory =
-        || -> anyhow::Result<Box<dyn Backend>> { Ok(Box::new(InProcess::new(&scenario)?)) };
+        || -> Result<Box<dyn Backend>, TrainError> { Ok(Box::new(InProcess::new(&scenario)?)) };
     train(o, &mut factory).unwrap()
 }
 
@@ -100,7 +100,7 @@ fn a_resumed_run_ends_bit_for_bit_where_the_uninterrupted_run_ends() {
     // Without --resume, an existing run is refused.
     let scenario = Scenario::paper_literal();
     let mut factory =
-        || -> anyhow::Result<Box<dyn Backend>> { Ok(Box::new(InProcess::new(&scenario)?)) };
+        || -> Result<Box<dyn Backend>, TrainError> { Ok(Box::new(InProcess::new(&scenario)?)) };
     let e = train(&opts(ControllerChoice::Lb, &b, false, None), &mut factory).unwrap_err();
     assert!(format!("{e:#}").contains("--resume"), "{e:#}");
     // A copy of the stopped run without its replay file (as a repository keeps a checkpoint) still
@@ -353,24 +353,26 @@ fn an_lb_run_that_carries_its_taus_until_a_failure_resumes_bit_for_bit() {
     };
     let rows = |r: &[gustpilot::eval::EpisodeResult]| {
         r.iter()
-            .map(|e| (e.steps, e.outcome.clone(), e.total_reward.to_bits()))
+            .map(|e| (e.steps, e.outcome, e.total_reward.to_bits()))
             .collect::<Vec<_>>()
     };
     let until_failure = direct(TauStart::CarryUntilFailure);
     assert!(
-        until_failure[..5].iter().any(|e| e.outcome == "failure"),
+        until_failure[..5]
+            .iter()
+            .any(|e| e.outcome == gustpilot::task::Outcome::Failure),
         "{:?}",
         rows(&until_failure)
     );
     assert_ne!(rows(&until_failure), rows(&direct(TauStart::Carry)));
     let bar = indicatif::ProgressBar::hidden();
-    let runner = gustpilot::eval_cli::Runner {
+    let runner = gustpilot::eval::run::Runner {
         threads: 2,
         over_mavlink: false,
         link_faults: Default::default(),
         bar: &bar,
     };
-    let via_cli = gustpilot::eval_cli::evaluate(
+    let via_cli = gustpilot::eval::run::evaluate(
         &scenario,
         ControllerChoice::Lb,
         Some(&dir.path().join("lb.safetensors")),
@@ -387,7 +389,7 @@ fn carrying_taus_is_refused_for_the_model_free_controller() {
     let dir = tempfile::tempdir().unwrap();
     let scenario = Scenario::paper_literal();
     let mut factory =
-        || -> anyhow::Result<Box<dyn Backend>> { Ok(Box::new(InProcess::new(&scenario)?)) };
+        || -> Result<Box<dyn Backend>, TrainError> { Ok(Box::new(InProcess::new(&scenario)?)) };
     let o = opts_taus(
         ControllerChoice::Mf,
         &dir.path().join("mf"),
@@ -407,7 +409,7 @@ fn a_model_free_v2_run_trains_and_exports_within_its_action_limits() {
     o.cfg.steps = 300;
     o.cfg.eval_every = 0;
     // SAC v2 through the whole loop (checkpoint, export) too.
-    o.cfg.sac.variant = gustpilot::sac::Variant::V2;
+    o.cfg.sac.variant = gustpilot::learn::sac::Variant::V2;
     let s = run(&o);
     assert!(s.finished);
     let losses = read(&out.join("losses.csv"));

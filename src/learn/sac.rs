@@ -708,33 +708,27 @@ impl Replay {
     /// [`CheckpointError::Io`].
     pub fn save(&self, path: &Path) -> Result<(), CheckpointError> {
         use std::io::Write;
-        let io = |source| CheckpointError::Io {
-            path: path.display().to_string(),
-            source,
-        };
-        let tmp = path.with_extension("bin.tmp");
-        let mut w = std::io::BufWriter::new(std::fs::File::create(&tmp).map_err(io)?);
-        w.write_all(REPLAY_MAGIC).map_err(io)?;
-        for n in [self.cap, self.obs_dim, self.act_dim, self.len, self.next, 0] {
-            w.write_all(&(n as u64).to_le_bytes()).map_err(io)?;
-        }
-        let n = self.len;
-        for (arr, d) in [
-            (&self.obs, self.obs_dim),
-            (&self.act, self.act_dim),
-            (&self.rew, 1),
-            (&self.next_obs, self.obs_dim),
-            (&self.terminated, 1),
-        ] {
-            for x in &arr[..n * d] {
-                w.write_all(&x.to_le_bytes()).map_err(io)?;
+        crate::util::fs::write_atomic_with(path, |f| {
+            let mut w = std::io::BufWriter::new(f);
+            w.write_all(REPLAY_MAGIC)?;
+            for n in [self.cap, self.obs_dim, self.act_dim, self.len, self.next, 0] {
+                w.write_all(&(n as u64).to_le_bytes())?;
             }
-        }
-        w.into_inner()
-            .map_err(|e| io(e.into_error()))?
-            .sync_all()
-            .map_err(io)?;
-        std::fs::rename(&tmp, path).map_err(io)
+            let n = self.len;
+            for (arr, d) in [
+                (&self.obs, self.obs_dim),
+                (&self.act, self.act_dim),
+                (&self.rew, 1),
+                (&self.next_obs, self.obs_dim),
+                (&self.terminated, 1),
+            ] {
+                for x in &arr[..n * d] {
+                    w.write_all(&x.to_le_bytes())?;
+                }
+            }
+            w.flush()
+        })
+        .map_err(CheckpointError::from)
     }
 
     /// Reads what [`Replay::save`] wrote into this buffer (same capacity and sizes).
@@ -902,7 +896,7 @@ impl Noise {
 }
 
 /// The losses of one update (before the step), and the temperature used.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
 pub struct Losses {
     /// J_V (0 in v2).
     pub v: f64,
@@ -919,6 +913,38 @@ pub struct Losses {
     /// Mean log pi(a|s) of the batch's fresh actions, of the action in its bounds (minus the
     /// entropy estimate; the [-1, 1]^n one is this plus the sum of log half-ranges).
     pub log_pi: f64,
+}
+
+impl Losses {
+    /// The fields' names, in the order of [`Losses::to_array`] (the columns of `losses.csv`).
+    pub const NAMES: [&'static str; 7] = ["q1", "q2", "v", "pi", "alpha_loss", "alpha", "log_pi"];
+
+    /// The values in [`Losses::NAMES`] order.
+    pub fn to_array(&self) -> [f64; 7] {
+        [
+            self.q1,
+            self.q2,
+            self.v,
+            self.pi,
+            self.alpha_loss,
+            self.alpha,
+            self.log_pi,
+        ]
+    }
+
+    /// From values in [`Losses::NAMES`] order.
+    pub fn from_array(a: [f64; 7]) -> Self {
+        let [q1, q2, v, pi, alpha_loss, alpha, log_pi] = a;
+        Self {
+            v,
+            q1,
+            q2,
+            pi,
+            alpha_loss,
+            alpha,
+            log_pi,
+        }
+    }
 }
 
 /// A network and its variables.
@@ -1102,6 +1128,15 @@ pub enum CheckpointError {
         /// What does not fit.
         what: String,
     },
+}
+
+impl From<crate::util::fs::WriteError> for CheckpointError {
+    fn from(e: crate::util::fs::WriteError) -> Self {
+        CheckpointError::Io {
+            path: e.path.display().to_string(),
+            source: e.source,
+        }
+    }
 }
 
 impl Sac {
@@ -1575,25 +1610,25 @@ impl Sac {
     /// and the action bounds.
     pub fn export(
         &self,
-        kind: crate::nn::ControllerKind,
+        kind: crate::policy::ControllerChoice,
         obs_mean: &[f32],
         obs_var: &[f32],
         metadata: std::collections::BTreeMap<String, String>,
-    ) -> Result<crate::nn::PolicyNet, crate::nn::PolicyFileError> {
+    ) -> Result<crate::policy::net::PolicyNet, crate::policy::net::PolicyFileError> {
         let vars = self.pi_vs.variables();
-        let linear = |name: &str| -> Result<crate::nn::Linear, crate::nn::PolicyFileError> {
+        let linear = |name: &str| -> Result<crate::policy::net::Linear, crate::policy::net::PolicyFileError> {
             let get = |suffix: &str| {
                 vars.get(&format!("{name}.{suffix}")).ok_or_else(|| {
-                    crate::nn::PolicyFileError::Format(format!("no variable {name}.{suffix}"))
+                    crate::policy::net::PolicyFileError::Format(format!("no variable {name}.{suffix}"))
                 })
             };
             let w = get("weight")?;
             let size = w.size();
-            let to_vec = |t: &Tensor| -> Result<Vec<f32>, crate::nn::PolicyFileError> {
+            let to_vec = |t: &Tensor| -> Result<Vec<f32>, crate::policy::net::PolicyFileError> {
                 Vec::<f32>::try_from(t.to_kind(Kind::Float).flatten(0, -1))
-                    .map_err(|e| crate::nn::PolicyFileError::Format(e.to_string()))
+                    .map_err(|e| crate::policy::net::PolicyFileError::Format(e.to_string()))
             };
-            Ok(crate::nn::Linear {
+            Ok(crate::policy::net::Linear {
                 out_dim: size[0] as usize,
                 in_dim: size[1] as usize,
                 weight: to_vec(w)?,
@@ -1605,10 +1640,10 @@ impl Sac {
             layers.push(linear(&format!("actor.l{i}"))?);
         }
         let low: Vec<f32> = Vec::<f32>::try_from(&self.actor.low)
-            .map_err(|e| crate::nn::PolicyFileError::Format(e.to_string()))?;
+            .map_err(|e| crate::policy::net::PolicyFileError::Format(e.to_string()))?;
         let high: Vec<f32> = Vec::<f32>::try_from(&self.actor.low + &self.actor.scale * 2.0)
-            .map_err(|e| crate::nn::PolicyFileError::Format(e.to_string()))?;
-        let net = crate::nn::PolicyNet {
+            .map_err(|e| crate::policy::net::PolicyFileError::Format(e.to_string()))?;
+        let net = crate::policy::net::PolicyNet {
             kind,
             layers,
             mean_head: linear("actor.mean")?,
@@ -1682,19 +1717,46 @@ impl Sac {
         out
     }
 
-    /// Writes networks and optimiser states to `path` atomically (a temporary file, then a rename).
+    /// Writes networks and optimiser states to `path` atomically ([`crate::util::fs::write_atomic`]):
+    /// a safetensors file of `Sac::named_tensors` (f32, and the i64 step counts).
     ///
     /// # Errors
     /// [`CheckpointError`] naming the file.
     pub fn save(&self, path: &Path) -> Result<(), CheckpointError> {
-        let p = path.display().to_string();
-        let tmp = path.with_extension("safetensors.tmp");
-        let tensors = self.named_tensors();
-        Tensor::write_safetensors(&tensors, &tmp).map_err(|source| CheckpointError::Torch {
-            path: p.clone(),
-            source,
-        })?;
-        std::fs::rename(&tmp, path).map_err(|source| CheckpointError::Io { path: p, source })
+        let mismatch = |what: String| CheckpointError::Mismatch {
+            path: path.display().to_string(),
+            what,
+        };
+        let mut data = Vec::new();
+        for (name, t) in self.named_tensors() {
+            let t = t.contiguous();
+            let (dtype, bytes): (safetensors::Dtype, Vec<u8>) = match t.kind() {
+                Kind::Float => {
+                    let v = Vec::<f32>::try_from(t.flatten(0, -1))
+                        .map_err(|e| mismatch(format!("{name}: {e}")))?;
+                    (safetensors::Dtype::F32, v.iter().flat_map(|x| x.to_le_bytes()).collect())
+                }
+                Kind::Int64 => {
+                    let v = Vec::<i64>::try_from(t.flatten(0, -1))
+                        .map_err(|e| mismatch(format!("{name}: {e}")))?;
+                    (safetensors::Dtype::I64, v.iter().flat_map(|x| x.to_le_bytes()).collect())
+                }
+                k => return Err(mismatch(format!("{name}: tensors of {k:?} are not saved"))),
+            };
+            let shape: Vec<usize> = t.size().iter().map(|&d| d as usize).collect();
+            data.push((name, dtype, shape, bytes));
+        }
+        let views = data
+            .iter()
+            .map(|(name, dtype, shape, bytes)| {
+                safetensors::tensor::TensorView::new(*dtype, shape.clone(), bytes.as_slice())
+                    .map(|v| (name.clone(), v))
+                    .map_err(|e| mismatch(format!("{name}: {e}")))
+            })
+            .collect::<Result<Vec<_>, _>>()?;
+        let bytes =
+            safetensors::serialize(views, None).map_err(|e| mismatch(e.to_string()))?;
+        crate::util::fs::write_atomic(path, &bytes).map_err(CheckpointError::from)
     }
 
     /// Loads what [`Sac::save`] wrote into this agent (built with the same sizes and variant).
@@ -2272,14 +2334,14 @@ mod tests {
         let var: Vec<f32> = (0..obs).map(|i| 0.5 + (i % 7) as f32).collect();
         let net = sac
             .export(
-                crate::nn::ControllerKind::Lb,
+                crate::policy::ControllerChoice::Lb,
                 &mean,
                 &var,
                 Default::default(),
             )
             .unwrap();
         // Round trip through the file format too.
-        let net = crate::nn::PolicyNet::from_bytes(&net.to_bytes().unwrap()).unwrap();
+        let net = crate::policy::net::PolicyNet::from_bytes(&net.to_bytes().unwrap()).unwrap();
         let mut worst: f64 = 0.0;
         for k in 0..20 {
             let raw: Vec<f64> = (0..obs)

@@ -2,15 +2,75 @@
 //! PID's poles) and the model-free controller (a SAC policy flies roll, pitch and thrust). All map the
 //! task's observation of the vehicle and the target to the same low-level command.
 
+mod kind;
+pub mod net;
+
+pub use kind::{ControllerChoice, UnknownController};
+
 use std::path::{Path, PathBuf};
 
-use anyhow::{Context, Result, bail};
-
 use crate::control::{ControlLimits, LowLevel, MAX_INCREMENT, PolePlacementPid};
-use crate::nn::{ControllerKind, PolicyNet};
+use crate::policy::net::PolicyNet;
 use crate::task::{
     LB_OBS, MF_OBS, Outcome, StateStack, VehicleObs, lb_observation, mf_observation,
 };
+
+/// Why a controller could not be built.
+#[derive(Debug, thiserror::Error)]
+pub enum PolicyError {
+    /// Poles out of range.
+    #[error(transparent)]
+    Taus(#[from] crate::control::ControlError),
+    /// The policy file's tau start names no setting.
+    #[error("the policy file's {key} is `{value}`; expected one of {expected}", key = TauStart::METADATA_KEY)]
+    TauStart {
+        /// The value in the file.
+        value: String,
+        /// The settings there are.
+        expected: String,
+    },
+    /// A policy file for the other controller.
+    #[error("the policy file is for the {file} controller, not {expected}")]
+    WrongKind {
+        /// What the file is for.
+        file: ControllerChoice,
+        /// What was asked for.
+        expected: ControllerChoice,
+    },
+    /// A policy file of other sizes.
+    #[error(
+        "the {kind} policy must take {inputs} inputs and give {actions} actions; this one takes \
+         {got_inputs} and gives {got_actions}"
+    )]
+    WrongSizes {
+        /// The controller.
+        kind: ControllerChoice,
+        /// Inputs it needs.
+        inputs: usize,
+        /// Actions it gives.
+        actions: usize,
+        /// Inputs of the file.
+        got_inputs: usize,
+        /// Actions of the file.
+        got_actions: usize,
+    },
+    /// A scripted controller has no policy file.
+    #[error("the {0} controller has no policy file")]
+    NoPolicyFile(&'static str),
+    /// The policy file could not be loaded.
+    #[error(
+        "loading the {controller} policy {} (train one with `gustpilot train`, or pass --policy): {error}",
+        path.display()
+    )]
+    Load {
+        /// The controller.
+        controller: &'static str,
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        error: crate::policy::net::PolicyFileError,
+    },
+}
 
 /// A controller that flies the task.
 pub trait Policy: Send {
@@ -76,7 +136,11 @@ impl FixedPid {
     ///
     /// # Errors
     /// On a tau outside `[TAU_MIN, TAU_MAX]`.
-    pub fn with_taus(name: &'static str, taus: &[f64; 9], limits: &ControlLimits) -> Result<Self> {
+    pub fn with_taus(
+        name: &'static str,
+        taus: &[f64; 9],
+        limits: &ControlLimits,
+    ) -> Result<Self, PolicyError> {
         let pid = PolePlacementPid::with_taus(taus)?;
         Ok(Self {
             name,
@@ -119,7 +183,7 @@ impl ScriptedTaus {
     ///
     /// # Errors
     /// On a tau outside `[TAU_MIN, TAU_MAX]`.
-    pub fn new(target: &[f64; 9], limits: &ControlLimits) -> Result<Self> {
+    pub fn new(target: &[f64; 9], limits: &ControlLimits) -> Result<Self, PolicyError> {
         let sorted = PolePlacementPid::with_taus(target)?.taus();
         Ok(Self {
             target: sorted,
@@ -158,7 +222,7 @@ impl Policy for ScriptedTaus {
 /// two cannot drift apart.
 pub trait Agent: Send {
     /// Which controller.
-    fn kind(&self) -> ControllerKind;
+    fn kind(&self) -> ControllerChoice;
     /// Length of one observation block (MF 19, LB 46).
     fn obs_dim(&self) -> usize;
     /// The action's bounds, per element.
@@ -184,7 +248,7 @@ pub trait Agent: Send {
     ///
     /// # Errors
     /// On values the agent cannot take (a tau out of range).
-    fn restore_carried(&mut self, _values: &[f64; 9]) -> Result<()> {
+    fn restore_carried(&mut self, _values: &[f64; 9]) -> Result<(), PolicyError> {
         Ok(())
     }
 }
@@ -234,19 +298,18 @@ impl TauStart {
     ///
     /// # Errors
     /// On a value that names no setting.
-    pub fn from_metadata(meta: &std::collections::BTreeMap<String, String>) -> Result<Self> {
+    pub fn from_metadata(
+        meta: &std::collections::BTreeMap<String, String>,
+    ) -> Result<Self, PolicyError> {
         let Some(value) = meta.get(Self::METADATA_KEY) else {
             return Ok(TauStart::Nominal);
         };
         Self::ALL
             .into_iter()
             .find(|t| t.name() == value)
-            .with_context(|| {
-                format!(
-                    "the policy file's {} is `{value}`; expected one of {}",
-                    Self::METADATA_KEY,
-                    Self::ALL.map(TauStart::name).join(", ")
-                )
+            .ok_or_else(|| PolicyError::TauStart {
+                value: value.clone(),
+                expected: Self::ALL.map(TauStart::name).join(", "),
             })
     }
 
@@ -304,8 +367,8 @@ impl LbAgent {
 }
 
 impl Agent for LbAgent {
-    fn kind(&self) -> ControllerKind {
-        ControllerKind::Lb
+    fn kind(&self) -> ControllerChoice {
+        ControllerChoice::Lb
     }
 
     fn obs_dim(&self) -> usize {
@@ -347,7 +410,7 @@ impl Agent for LbAgent {
         (self.start != TauStart::Nominal).then(|| self.pid.taus())
     }
 
-    fn restore_carried(&mut self, taus: &[f64; 9]) -> Result<()> {
+    fn restore_carried(&mut self, taus: &[f64; 9]) -> Result<(), PolicyError> {
         if self.start != TauStart::Nominal {
             self.pid = PolePlacementPid::with_taus(taus)?;
         }
@@ -392,8 +455,8 @@ impl MfAgent {
 }
 
 impl Agent for MfAgent {
-    fn kind(&self) -> ControllerKind {
-        ControllerKind::Mf
+    fn kind(&self) -> ControllerChoice {
+        ControllerChoice::Mf
     }
 
     fn obs_dim(&self) -> usize {
@@ -410,7 +473,7 @@ impl Agent for MfAgent {
     }
 
     fn reset(&mut self, first: &VehicleObs, target: [f64; 3]) {
-        let hover = self.limits.mass_kg * self.limits.gravity_m_s2;
+        let hover = self.limits.hover_thrust_n();
         self.last_action = [0.0, 0.0, hover];
         let o = mf_observation(self.last_action, first, target);
         self.stack.reset(&o);
@@ -457,20 +520,26 @@ pub type LearningBased = Learned<LbAgent>;
 /// The model-free controller: the policy outputs roll, pitch and thrust.
 pub type ModelFree = Learned<MfAgent>;
 
-fn check_net(net: &PolicyNet, kind: ControllerKind, obs: usize, act: usize) -> Result<()> {
+fn check_net(
+    net: &PolicyNet,
+    kind: ControllerChoice,
+    obs: usize,
+    act: usize,
+) -> Result<(), PolicyError> {
     if net.kind != kind {
-        bail!(
-            "the policy file is for the {} controller, not {kind}",
-            net.kind
-        );
+        return Err(PolicyError::WrongKind {
+            file: net.kind,
+            expected: kind,
+        });
     }
     if net.obs_dim() != 6 * obs || net.act_dim() != act {
-        bail!(
-            "the {kind} policy must take {} inputs and give {act} actions; this one takes {} and gives {}",
-            6 * obs,
-            net.obs_dim(),
-            net.act_dim()
-        );
+        return Err(PolicyError::WrongSizes {
+            kind,
+            inputs: 6 * obs,
+            actions: act,
+            got_inputs: net.obs_dim(),
+            got_actions: net.act_dim(),
+        });
     }
     Ok(())
 }
@@ -480,7 +549,7 @@ impl<A: Agent> Learned<A> {
     ///
     /// # Errors
     /// If the network is for the other controller or has other sizes.
-    pub fn with_agent(net: PolicyNet, agent: A) -> Result<Self> {
+    pub fn with_agent(net: PolicyNet, agent: A) -> Result<Self, PolicyError> {
         check_net(
             &net,
             agent.kind(),
@@ -506,7 +575,7 @@ impl LearningBased {
     ///
     /// # Errors
     /// If the network is not an LB policy of the right sizes.
-    pub fn new(net: PolicyNet, limits: &ControlLimits) -> Result<Self> {
+    pub fn new(net: PolicyNet, limits: &ControlLimits) -> Result<Self, PolicyError> {
         let start = TauStart::from_metadata(&net.metadata)?;
         Self::with_agent(net, LbAgent::with_tau_start(limits, start))
     }
@@ -522,17 +591,14 @@ impl ModelFree {
     ///
     /// # Errors
     /// If the network is not an MF policy of the right sizes.
-    pub fn new(net: PolicyNet, limits: &ControlLimits) -> Result<Self> {
+    pub fn new(net: PolicyNet, limits: &ControlLimits) -> Result<Self, PolicyError> {
         Self::with_agent(net, MfAgent::new(limits))
     }
 }
 
 impl<A: Agent> Policy for Learned<A> {
     fn name(&self) -> &str {
-        match self.agent.kind() {
-            ControllerKind::Lb => "lb",
-            ControllerKind::Mf => "mf",
-        }
+        self.agent.kind().name()
     }
 
     fn reset(&mut self, first: &VehicleObs, target: [f64; 3]) {
@@ -561,53 +627,6 @@ impl<A: Agent> Policy for Learned<A> {
     }
 }
 
-/// Which controller.
-#[derive(
-    Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum, serde::Serialize, serde::Deserialize,
-)]
-#[serde(rename_all = "kebab-case")]
-pub enum ControllerChoice {
-    /// The fixed-pole PID (the paper's nominal poles).
-    Pid,
-    /// The PID with the scenario's best constant poles (`[baselines] best_taus`, found by
-    /// `gustpilot pole-search`).
-    PidBest,
-    /// The scripted tau schedule: from the nominal poles towards the best constant ones at the LB
-    /// action's limit, every episode.
-    LbScript,
-    /// Learning-based: SAC tunes the PID's poles.
-    Lb,
-    /// Model-free: SAC flies roll, pitch and thrust.
-    Mf,
-}
-
-impl ControllerChoice {
-    /// The name used in reports, file names and on the command line.
-    pub fn name(self) -> &'static str {
-        match self {
-            ControllerChoice::Pid => "pid",
-            ControllerChoice::PidBest => "pid-best",
-            ControllerChoice::LbScript => "lb-script",
-            ControllerChoice::Lb => "lb",
-            ControllerChoice::Mf => "mf",
-        }
-    }
-
-    /// Whether SAC trains it (LB, MF); the others are scripted.
-    pub fn learned(self) -> bool {
-        matches!(self, ControllerChoice::Lb | ControllerChoice::Mf)
-    }
-
-    /// The shipped policy file of a learned controller.
-    pub fn default_policy_path(self) -> Option<&'static str> {
-        match self {
-            ControllerChoice::Lb => Some("policies/lb.safetensors"),
-            ControllerChoice::Mf => Some("policies/mf.safetensors"),
-            _ => None,
-        }
-    }
-}
-
 /// Where a learned controller's shipped policy is found: `policies/<name>.safetensors` in the
 /// working directory, else in the source tree the binary was built from (so `gustpilot demo` works
 /// from any directory on the machine that built it).
@@ -626,21 +645,19 @@ pub fn build(
     choice: ControllerChoice,
     policy: Option<&Path>,
     scenario: &crate::scenario::Scenario,
-) -> Result<Box<dyn Policy>> {
-    let limits = scenario.limits_for(choice);
+) -> Result<Box<dyn Policy>, PolicyError> {
+    let limits = choice.limits(scenario);
     let best = &scenario.baselines.best_taus;
-    let load = || -> Result<PolicyNet> {
+    let load = || -> Result<PolicyNet, PolicyError> {
         let path = match (policy, choice.default_policy_path()) {
             (Some(p), _) => p.to_path_buf(),
             (None, Some(shipped)) => shipped_policy(shipped),
-            (None, None) => anyhow::bail!("the {} controller has no policy file", choice.name()),
+            (None, None) => return Err(PolicyError::NoPolicyFile(choice.name())),
         };
-        PolicyNet::load(&path).with_context(|| {
-            format!(
-                "loading the {} policy {} (train one with `gustpilot train`, or pass --policy)",
-                choice.name(),
-                path.display()
-            )
+        PolicyNet::load(&path).map_err(|error| PolicyError::Load {
+            controller: choice.name(),
+            path,
+            error,
         })
     };
     Ok(match choice {
@@ -812,8 +829,8 @@ mod tests {
             assert_eq!(p.name(), c.name());
             assert!(!c.learned());
         }
-        assert_eq!(s.limits_for(ControllerChoice::Mf), &s.mf_limits);
-        assert_eq!(s.limits_for(ControllerChoice::Lb), &s.limits);
+        assert_eq!(ControllerChoice::Mf.limits(&s), &s.mf_limits);
+        assert_eq!(ControllerChoice::Lb.limits(&s), &s.limits);
         // pid-best flies the scenario's best poles, the same from every reset.
         let mut best = FixedPid::with_taus("pid-best", &s.baselines.best_taus, &s.limits).unwrap();
         let goal = [0.3, 0.2, 3.1]; // near: no command saturates

@@ -1,15 +1,62 @@
 //! The evaluation protocol (the paper's Table 1): every controller on the same fixed set of episodes.
 
+pub mod pole_search;
+pub mod run;
+
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicUsize, Ordering};
 
-use anyhow::{Context, Result, bail};
 use serde::{Deserialize, Serialize};
 
-use crate::env::{Backend, EnvError};
+use crate::env::{Backend, Env, EnvError, Rules};
 use crate::policy::Policy;
 use crate::scenario::Scenario;
-use crate::task::{EpisodeSpec, Outcome, VehicleObs, episode_set, reward};
+use crate::task::{EpisodeSpec, Outcome, episode_set};
+
+/// Why an evaluation stopped.
+#[derive(Debug, thiserror::Error)]
+pub enum EvalError {
+    /// A backend could not be built.
+    #[error(transparent)]
+    Env(#[from] EnvError),
+    /// A controller could not be built.
+    #[error(transparent)]
+    Policy(#[from] crate::policy::PolicyError),
+    /// An episode failed.
+    #[error("episode {index}: {error}")]
+    Episode {
+        /// Its index in the set.
+        index: usize,
+        /// Why.
+        error: EnvError,
+    },
+    /// A policy that carries state between episodes on several threads.
+    #[error(
+        "the {0} policy carries state from one episode to the next; evaluate it on one thread so \
+         that the episodes run in order"
+    )]
+    Sequential(String),
+    /// A worker thread panicked.
+    /// No vehicle instance left for a worker over MAVLink (more workers than the eval pool has).
+    #[error("{0} (one lockstep vehicle per evaluation thread: use fewer --threads)")]
+    Ports(gustpilot_bridge::ports::PortError),
+    #[error("an evaluation worker panicked")]
+    WorkerPanicked,
+    /// A file, a folder or the binary's path.
+    #[error("{what}: {error}")]
+    Io {
+        /// What was being done.
+        what: String,
+        /// Why it failed.
+        error: std::io::Error,
+    },
+    /// The vehicles' simulator settings could not be written as TOML.
+    #[error("encoding the sim config: {0}")]
+    SimConfig(toml::ser::Error),
+    /// A result file.
+    #[error(transparent)]
+    Write(#[from] crate::util::fs::WriteError),
+}
 
 /// One step of a recorded trajectory.
 #[derive(Debug, Clone, Copy, Serialize, Deserialize)]
@@ -34,7 +81,7 @@ pub struct EpisodeResult {
     /// Steps with a positive reward.
     pub positive_steps: u32,
     /// How it ended.
-    pub outcome: String,
+    pub outcome: Outcome,
     /// Distance to the target at the end, m.
     pub final_distance_m: f64,
     /// Closest approach to the target during the episode, m.
@@ -70,29 +117,22 @@ pub enum Ending {
 impl EpisodeResult {
     /// Whether the target was reached.
     pub fn success(&self) -> bool {
-        self.outcome == "success"
+        self.outcome == Outcome::Success
     }
 
     /// How it ended; `max_altitude_m` is the band's top (a failure above or below it).
     pub fn ending(&self, max_altitude_m: f64) -> Ending {
         let near = self.closest_m <= NEAR_TARGET_M;
-        match self.outcome.as_str() {
-            "success" => Ending::Success,
-            "failure" if self.final_altitude_m > max_altitude_m => Ending::Above { near },
-            "failure" => Ending::Below { near },
+        match self.outcome {
+            Outcome::Success => Ending::Success,
+            Outcome::Failure if self.final_altitude_m > max_altitude_m => Ending::Above { near },
+            Outcome::Failure => Ending::Below { near },
             _ => Ending::Truncated { near },
         }
     }
 }
 
-fn distance(obs: &VehicleObs, target: [f64; 3]) -> f64 {
-    (0..3)
-        .map(|i| (obs.pos[i] - target[i]).powi(2))
-        .sum::<f64>()
-        .sqrt()
-}
-
-/// Runs one episode of `spec` to success, failure or `max_steps`.
+/// Runs one episode of `spec` to success, failure or `max_steps`, through the [`Env`].
 pub fn run_episode(
     backend: &mut dyn Backend,
     policy: &mut dyn Policy,
@@ -103,59 +143,42 @@ pub fn run_episode(
     record: bool,
 ) -> Result<EpisodeResult, EnvError> {
     let task = &scenario.task;
-    let start = [0.0, 0.0, task.start_altitude_m];
-    let mut obs = backend.reset(start, spec.gust_seed)?;
+    let rules = Rules {
+        d_reached,
+        max_steps,
+        reward: task.reward,
+    };
+    let mut env = Env::new(backend, rules);
+    let mut obs = env.reset(task.start(), spec.target, spec.gust_seed)?;
     policy.reset(&obs, spec.target);
-    let mut d_prev = distance(&obs, spec.target);
-    let mut closest = d_prev;
-    let mut total = 0.0;
-    let mut positive = 0;
-    let mut steps = 0;
-    let mut outcome = Outcome::Running;
     let mut traj = record.then(Vec::new);
     if let Some(t) = &mut traj {
         t.push(TrajPoint {
             pos: obs.pos,
-            wind: backend.wind(),
+            wind: env.backend().wind(),
         });
     }
-    while outcome == Outcome::Running {
+    while env.episode().outcome == Outcome::Running {
         let cmd = policy.act(&obs, spec.target, task.agent_dt_s);
-        obs = backend.step(&cmd)?;
-        steps += 1;
-        let d = distance(&obs, spec.target);
-        let (r, o) = reward(d_prev, d, obs.pos[2], d_reached, &task.reward);
-        d_prev = d;
-        closest = closest.min(d);
-        total += r;
-        positive += u32::from(r > 0.0);
-        outcome = if o == Outcome::Running && steps >= max_steps {
-            Outcome::Truncated
-        } else {
-            o
-        };
+        obs = env.step(&cmd)?.obs;
         if let Some(t) = &mut traj {
             t.push(TrajPoint {
                 pos: obs.pos,
-                wind: backend.wind(),
+                wind: env.backend().wind(),
             });
         }
     }
-    policy.end_episode(outcome);
+    let ep = *env.episode();
+    policy.end_episode(ep.outcome);
     Ok(EpisodeResult {
         index: spec.index,
         target: spec.target,
-        steps,
-        total_reward: total,
-        positive_steps: positive,
-        outcome: match outcome {
-            Outcome::Success => "success",
-            Outcome::Failure => "failure",
-            _ => "truncated",
-        }
-        .to_owned(),
-        final_distance_m: d_prev,
-        closest_m: closest,
+        steps: ep.steps,
+        total_reward: ep.total_reward,
+        positive_steps: ep.positive_steps,
+        outcome: ep.outcome,
+        final_distance_m: ep.distance_m,
+        closest_m: ep.closest_m,
         final_altitude_m: obs.pos[2],
         trajectory: traj,
     })
@@ -226,9 +249,9 @@ pub fn run_parallel<B, P>(
     scenario: &Scenario,
     threads: usize,
     record: impl Fn(usize) -> bool + Sync,
-    make: impl Fn() -> Result<(B, P)> + Sync,
+    make: impl Fn() -> Result<(B, P), EvalError> + Sync,
     progress: impl Fn() + Sync,
-) -> Result<Vec<EpisodeResult>>
+) -> Result<Vec<EpisodeResult>, EvalError>
 where
     B: Backend,
     P: Policy,
@@ -240,14 +263,10 @@ where
     let mut all: Vec<EpisodeResult> = std::thread::scope(|s| {
         let workers: Vec<_> = (0..threads)
             .map(|_| {
-                s.spawn(|| -> Result<Vec<EpisodeResult>> {
+                s.spawn(|| -> Result<Vec<EpisodeResult>, EvalError> {
                     let (mut backend, mut policy) = make()?;
                     if threads > 1 && policy.sequential() {
-                        bail!(
-                            "the {} policy carries state from one episode to the next; \
-                             evaluate it on one thread so that the episodes run in order",
-                            policy.name()
-                        );
+                        return Err(EvalError::Sequential(policy.name().to_owned()));
                     }
                     let mut out = Vec::new();
                     loop {
@@ -262,7 +281,7 @@ where
                             max,
                             record(i),
                         )
-                        .with_context(|| format!("episode {i}"))?;
+                        .map_err(|error| EvalError::Episode { index: i, error })?;
                         out.push(r);
                         progress();
                     }
@@ -274,7 +293,7 @@ where
         for w in workers {
             match w.join() {
                 Ok(r) => all.extend(r?),
-                Err(_) => anyhow::bail!("an evaluation worker panicked"),
+                Err(_) => return Err(EvalError::WorkerPanicked),
             }
         }
         Ok(all)
@@ -425,12 +444,16 @@ pub fn outcome_table(results: &[(&str, &[EpisodeResult])], max_altitude_m: f64) 
 }
 
 /// Writes `results` as CSV (one row per episode), atomically.
-pub fn write_csv(path: &Path, controller: &str, results: &[EpisodeResult]) -> Result<()> {
+pub fn write_csv(
+    path: &Path,
+    controller: &str,
+    results: &[EpisodeResult],
+) -> Result<(), crate::util::fs::WriteError> {
     let mut s = String::from(
         "controller,episode,target_x_m,target_y_m,target_z_m,target_distance_m,steps,total_reward,positive_steps,outcome,final_distance_m,closest_m,final_altitude_m\n",
     );
     for r in results {
-        let dist = r.target.iter().map(|v| v * v).sum::<f64>().sqrt();
+        let dist = crate::task::distance(r.target, [0.0; 3]);
         s.push_str(&format!(
             "{controller},{},{:.4},{:.4},{:.4},{:.4},{},{:.4},{},{},{:.4},{:.4},{:.4}\n",
             r.index,
@@ -447,7 +470,7 @@ pub fn write_csv(path: &Path, controller: &str, results: &[EpisodeResult]) -> Re
             r.final_altitude_m
         ));
     }
-    crate::simulate::write_atomic(path, s.as_bytes())
+    crate::util::fs::write_atomic(path, s.as_bytes())
 }
 
 /// Where an evaluation writes.
@@ -464,6 +487,8 @@ pub fn out_paths(dir: &Path) -> (PathBuf, PathBuf, PathBuf, PathBuf) {
 mod tests {
     use super::*;
 
+    use crate::task::VehicleObs;
+
     fn result(z: f64, outcome: &str) -> EpisodeResult {
         EpisodeResult {
             index: 0,
@@ -471,7 +496,7 @@ mod tests {
             steps: 1,
             total_reward: 0.0,
             positive_steps: 0,
-            outcome: outcome.to_owned(),
+            outcome: outcome.parse().unwrap(),
             final_distance_m: 0.0,
             closest_m: 10.0,
             final_altitude_m: z,
