@@ -950,23 +950,26 @@ impl Net {
         self.out.forward(&self.trunk.forward(x))
     }
 
-    /// For a network of `[s, a]`: `s W_s^T`, the state's share of the first layer (no bias), which
-    /// Q(s, a) and Q(s, a~pi) have in common.
-    fn state_share(&self, s: &Tensor) -> Tensor {
-        let w = &self.trunk.layers[0].ws;
-        s.linear::<Tensor>(&w.narrow(1, 0, s.size()[1]), None)
+    /// For a network of `[s, a]`: its first layer's pre-activation `[s, a] W^T + b` (one product
+    /// with the whole, contiguous weight).
+    fn first_layer(&self, s: &Tensor, a: &Tensor) -> Tensor {
+        self.trunk.layers[0].forward(&Tensor::cat(&[s, a], 1))
     }
 
-    /// The network of `[s, a]` from its state share `xs` ([`Net::state_share`]) and `a`; with
-    /// `detach`, the weights are constants (the gradient reaches `a` only).
-    fn of_share(&self, xs: &Tensor, a: &Tensor, detach: bool) -> Tensor {
-        let first = &self.trunk.layers[0];
-        let in_dim = first.ws.size()[1];
-        let act = a.size()[1];
-        let wa = weight(&first.ws.narrow(1, in_dim - act, act), detach);
-        let b = first.bs.as_ref().map(|b| weight(b, detach));
-        let mut h = xs + a.linear(&wa, b.as_ref());
-        let _ = h.leaky_relu_();
+    /// The same network at `[s, a2]` from the pre-activation `pre` at `[s, a]`
+    /// ([`Net::first_layer`]), with its weights as constants (the gradient reaches `a2` only):
+    /// `pre + (a2 - a) W_a^T`, where W_a is the first layer's action columns (a small product).
+    fn first_layer_moved(&self, pre: &Tensor, a: &Tensor, a2: &Tensor) -> Tensor {
+        let w = &self.trunk.layers[0].ws;
+        let (in_dim, act) = (w.size()[1], a.size()[1]);
+        let wa = w.narrow(1, in_dim - act, act).detach();
+        pre.detach() + (a2 - a).linear::<Tensor>(&wa, None)
+    }
+
+    /// The rest of the network from its first layer's pre-activation; with `detach`, the weights
+    /// are constants.
+    fn after_first(&self, pre: &Tensor, detach: bool) -> Tensor {
+        let mut h = pre.leaky_relu();
         for l in &self.trunk.layers[1..] {
             h = linear_with(&h, l, detach);
             let _ = h.leaky_relu_();
@@ -1239,8 +1242,8 @@ impl Sac {
 
     /// The losses of [`Sac::reference_graph`], computed with less work and built so that one
     /// backward pass of their sum gives every network its own loss's gradient:
-    /// - the state's share `s W_s^T` of each Q network's first layer is computed once and serves
-    ///   Q(s, a) and Q(s, a~pi);
+    /// - each Q network's first layer is one product at the batch's `[s, a]`; at `[s, a~pi]` it is
+    ///   that plus the small product `(a~pi - a) W_a^T` of the action columns alone;
     /// - Q(s, a~pi) in J_pi and the V target sees the Q weights as constants (detached), so J_pi's
     ///   gradient reaches the policy only, through the action, as `run_backward` on the policy's
     ///   parameters gives it in the reference form (which also skips the Q weights);
@@ -1251,9 +1254,13 @@ impl Sac {
     fn fused_graph(&self, b: &Batch, noise: &Noise) -> Graph {
         let alpha = self.alpha();
         let y = self.q_target(b, noise, alpha);
-        let xs = [self.q[0].state_share(&b.s), self.q[1].state_share(&b.s)];
-        let q = self.q_losses(b, &xs, &y);
-        let p = self.policy_loss(b, noise, &xs, alpha);
+        let a = self.critic_action(&b.a);
+        let pre = [
+            self.q[0].first_layer(&b.s, &a),
+            self.q[1].first_layer(&b.s, &a),
+        ];
+        let q = self.q_losses(&pre, &y);
+        let p = self.policy_loss(b, noise, &a, &pre, alpha);
         let (v, alpha_loss) = self.temperature_or_value_loss(b, &p.min_q, &p.logp, alpha);
         Graph {
             log_pi: p.logp.mean(Kind::Float).double_value(&[]),
@@ -1273,11 +1280,11 @@ impl Sac {
         })
     }
 
-    /// J_Q(theta_i) = E[0.5 (Q_i(s, a) - y)^2] for Q1 and Q2, from their state shares `xs`.
-    fn q_losses(&self, b: &Batch, xs: &[Tensor; 2], y: &Tensor) -> [Tensor; 2] {
-        let a = self.critic_action(&b.a);
+    /// J_Q(theta_i) = E[0.5 (Q_i(s, a) - y)^2] for Q1 and Q2, from their first layers' `pre` at
+    /// the batch's `[s, a]`.
+    fn q_losses(&self, pre: &[Tensor; 2], y: &Tensor) -> [Tensor; 2] {
         let j = |i: usize| {
-            (self.q[i].of_share(&xs[i], &a, false) - y)
+            (self.q[i].after_first(&pre[i], false) - y)
                 .pow_tensor_scalar(2)
                 .mean(Kind::Float)
                 * 0.5
@@ -1286,12 +1293,22 @@ impl Sac {
     }
 
     /// J_pi(phi) = E[alpha log pi(a~|s) - min_i Q_i(s, a~)], a~ reparameterised, plus the reference
-    /// code's mean and log-std regularisation; the Q networks are constants here (their state
-    /// shares `xs` detached), so the gradient reaches the policy only.
-    fn policy_loss(&self, b: &Batch, noise: &Noise, xs: &[Tensor; 2], alpha: f64) -> PolicyLoss {
+    /// code's mean and log-std regularisation; the Q networks are constants here (from their first
+    /// layers' `pre` at the batch's `[s, a]`), so the gradient reaches the policy only.
+    fn policy_loss(
+        &self,
+        b: &Batch,
+        noise: &Noise,
+        a_data: &Tensor,
+        pre: &[Tensor; 2],
+        alpha: f64,
+    ) -> PolicyLoss {
         let (a, logp, mean, log_std) = self.actor.sample_fused(&b.s, &noise.pi);
         let a = self.critic_action(&a);
-        let q = |i: usize| self.q[i].of_share(&xs[i].detach(), &a, true);
+        let q = |i: usize| {
+            let moved = self.q[i].first_layer_moved(&pre[i], a_data, &a);
+            self.q[i].after_first(&moved, true)
+        };
         let min_q = q(0).minimum(&q(1));
         let logp = logp.unsqueeze(1);
         let reg = (mean.pow_tensor_scalar(2).mean(Kind::Float)
@@ -1503,16 +1520,15 @@ impl Sac {
                 }
             }
         }
-        // Q(s, a) and Q(s, a~pi), their shared state products, and J_Q's backward.
+        // Q(s, a) (its first layer at [s, a]) and Q(s, a~pi) (that plus the action columns' product
+        // with a~pi - a), and J_Q's backward.
         for _ in 0..2 {
-            mm(b, obs, first, Operands::Forward);
-            for _path in 0..2 {
-                mm(b, act, first, Operands::Forward);
-                trunk_forward(&mut mm, 1);
-            }
+            mm(b, obs + act, first, Operands::Forward);
+            trunk_forward(&mut mm, 1);
+            mm(b, act, first, Operands::Forward);
+            trunk_forward(&mut mm, 1);
             // J_Q: every weight's gradient, the inputs' gradients above the first layer.
-            mm(first, b, obs, Operands::WeightGrad);
-            mm(first, b, act, Operands::WeightGrad);
+            mm(first, b, obs + act, Operands::WeightGrad);
             for &(i, o) in &pairs {
                 mm(o, b, i, Operands::WeightGrad);
             }
