@@ -192,7 +192,10 @@ fn training_over_mavlink_refuses_an_instance_outside_its_pool() {
         .unwrap();
     assert!(!o.status.success());
     let err = String::from_utf8_lossy(&o.stderr);
-    assert!(err.contains("--instance 90") && err.contains("train"), "{err}");
+    assert!(
+        err.contains("--instance 90") && err.contains("train"),
+        "{err}"
+    );
 }
 
 /// Training through the lockstep vehicle over MAVLink sees exactly the episodes training in process

@@ -127,8 +127,17 @@ pub(crate) fn train(args: TrainArgs) -> Result<()> {
     };
     let exe = std::env::current_exe().context("locating the gustpilot binary")?;
     let mut keep: Vec<gustpilot::util::process::KillOnDrop> = Vec::new();
+    // The lockstep vehicle's ports, checked before anything starts.
+    let ports = match args.over_mavlink {
+        true => Some(
+            gustpilot_bridge::ports::InstancePool::Train
+                .ports(args.instance)
+                .with_context(|| format!("--instance {}", args.instance))?,
+        ),
+        false => None,
+    };
     let mut factory = || -> Result<Box<dyn gustpilot::env::Backend>, TrainError> {
-        if args.over_mavlink {
+        if let Some(ports) = ports {
             // The vehicle's settings, kept in the run folder beside config.json.
             let io = |what: String| move |error| TrainError::Io { what, error };
             std::fs::create_dir_all(&out).map_err(io(format!("creating {}", out.display())))?;
@@ -138,9 +147,6 @@ pub(crate) fn train(args: TrainArgs) -> Result<()> {
                 toml::to_string(&scenario.sim).map_err(TrainError::SimConfig)?,
             )
             .map_err(io(format!("writing {}", cfg_path.display())))?;
-            let ports = gustpilot_bridge::ports::InstancePool::Train
-                .ports(args.instance)
-                .with_context(|| format!("--instance {}", args.instance))?;
             let (child, backend) = gustpilot::env::spawn_lockstep(
                 &exe,
                 &cfg_path,

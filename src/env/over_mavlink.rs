@@ -84,7 +84,8 @@ impl Backend for OverMavlink {
         // the mode it is in are acknowledged and change nothing, so this runs every time, and the
         // second reset starts a re-armed vehicle with the rotors at hover.
         self.client.arm(self.timeout)?;
-        self.client.set_px4_mode(FlightMode::Offboard, self.timeout)?;
+        self.client
+            .set_px4_mode(FlightMode::Offboard, self.timeout)?;
         self.client
             .reset_simulation([p[0], p[1], p[2]], p[3], p[4], self.timeout)?;
         // The reset's effect shows in the next ODOMETRY: ask for it without stepping.

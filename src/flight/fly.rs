@@ -383,10 +383,11 @@ pub fn run(
             obs = current(&mut c, opts, &hold, obs.euler[2], hover, scenario, t)?;
         }
     }
-    c.set_px4_mode(gustpilot_bridge::mode::FlightMode::Offboard, t).map_err(|e| FlyError::Refused {
-        what: "OFFBOARD",
-        detail: e.to_string(),
-    })?;
+    c.set_px4_mode(gustpilot_bridge::mode::FlightMode::Offboard, t)
+        .map_err(|e| FlyError::Refused {
+            what: "OFFBOARD",
+            detail: e.to_string(),
+        })?;
     report(&FlyEvent::Offboard {
         controller: policy.name(),
         targets: targets.len(),
@@ -462,10 +463,11 @@ pub fn run(
     let Live { client: mut c, .. } = env.into_backend();
     let mut landed = false;
     if opts.land || mission_lands {
-        c.set_px4_mode(gustpilot_bridge::mode::FlightMode::Land, t).map_err(|e| FlyError::Refused {
-            what: "AUTO.LAND",
-            detail: e.to_string(),
-        })?;
+        c.set_px4_mode(gustpilot_bridge::mode::FlightMode::Land, t)
+            .map_err(|e| FlyError::Refused {
+                what: "AUTO.LAND",
+                detail: e.to_string(),
+            })?;
         report(&FlyEvent::Landing);
         let deadline = Instant::now() + Duration::from_secs(if opts.lockstep { 30 } else { 90 });
         while Instant::now() < deadline {

@@ -1632,10 +1632,15 @@ impl Sac {
         metadata: std::collections::BTreeMap<String, String>,
     ) -> Result<crate::policy::net::PolicyNet, crate::policy::net::PolicyFileError> {
         let vars = self.pi_vs.variables();
-        let linear = |name: &str| -> Result<crate::policy::net::Linear, crate::policy::net::PolicyFileError> {
+        let linear = |name: &str| -> Result<
+            crate::policy::net::Linear,
+            crate::policy::net::PolicyFileError,
+        > {
             let get = |suffix: &str| {
                 vars.get(&format!("{name}.{suffix}")).ok_or_else(|| {
-                    crate::policy::net::PolicyFileError::Format(format!("no variable {name}.{suffix}"))
+                    crate::policy::net::PolicyFileError::Format(format!(
+                        "no variable {name}.{suffix}"
+                    ))
                 })
             };
             let w = get("weight")?;
@@ -1750,12 +1755,18 @@ impl Sac {
                 Kind::Float => {
                     let v = Vec::<f32>::try_from(t.flatten(0, -1))
                         .map_err(|e| mismatch(format!("{name}: {e}")))?;
-                    (safetensors::Dtype::F32, v.iter().flat_map(|x| x.to_le_bytes()).collect())
+                    (
+                        safetensors::Dtype::F32,
+                        v.iter().flat_map(|x| x.to_le_bytes()).collect(),
+                    )
                 }
                 Kind::Int64 => {
                     let v = Vec::<i64>::try_from(t.flatten(0, -1))
                         .map_err(|e| mismatch(format!("{name}: {e}")))?;
-                    (safetensors::Dtype::I64, v.iter().flat_map(|x| x.to_le_bytes()).collect())
+                    (
+                        safetensors::Dtype::I64,
+                        v.iter().flat_map(|x| x.to_le_bytes()).collect(),
+                    )
                 }
                 k => return Err(mismatch(format!("{name}: tensors of {k:?} are not saved"))),
             };
@@ -1770,8 +1781,7 @@ impl Sac {
                     .map_err(|e| mismatch(format!("{name}: {e}")))
             })
             .collect::<Result<Vec<_>, _>>()?;
-        let bytes =
-            safetensors::serialize(views, None).map_err(|e| mismatch(e.to_string()))?;
+        let bytes = safetensors::serialize(views, None).map_err(|e| mismatch(e.to_string()))?;
         crate::util::fs::write_atomic(path, &bytes).map_err(CheckpointError::from)
     }
 
