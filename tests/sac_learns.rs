@@ -84,7 +84,9 @@ fn sac_learns_a_double_integrator_that_a_random_policy_cannot() {
     let mut rb = Replay::new(cfg.replay_capacity, 2, 1);
     let mut s = start(&mut rng);
     let mut t = 0;
-    let total = 6000u64;
+    // 10,000 steps: every seed of torch and of the policy noise tried (0-5) passes; at 6,000, about
+    // half fell short of 0.8, whichever form of the update (the run is chaotic in the rounding).
+    let total = 10000u64;
     for k in 0..total {
         let a = if k < cfg.initial_random_steps {
             rng.next() * 2.0 - 1.0
