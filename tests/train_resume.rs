@@ -12,7 +12,7 @@ use gustpilot::policy::{
     ControllerChoice, LbAgent, Learned, LearningBased, ModelFree, Policy, TauStart,
 };
 use gustpilot::scenario::Scenario;
-use gustpilot::train::{TrainConfig, TrainError, TrainOptions, export, train};
+use gustpilot::train::{Teacher, TrainConfig, TrainError, TrainOptions, WarmStart, export, train};
 
 fn opts(controller: ControllerChoice, out: &Path, resume: bool, stop: Option<u64>) -> TrainOptions {
     opts_taus(controller, out, resume, stop, TauStart::Nominal)
@@ -40,6 +40,8 @@ fn opts_taus(
             eval_seed: 7,
             log_every: 50,
             lb_taus,
+            curriculum: Default::default(),
+            warm_start: Default::default(),
             sac: SacConfig {
                 hidden: vec![16, 16],
                 batch: 32,
@@ -427,4 +429,53 @@ fn a_model_free_v2_run_trains_and_exports_within_its_action_limits() {
     // Export of a folder that is not a run names what is missing.
     let e = export(dir.path(), false, &dest).unwrap_err();
     assert!(format!("{e:#}").contains("checkpoint.json"), "{e:#}");
+}
+
+/// A warm start by the scripted schedule: the teacher flies the first steps, the actor is cloned
+/// from it and the critics fitted, then SAC goes on; the run resumes bit for bit across the warm
+/// start's end; MF refuses a teacher.
+#[test]
+fn a_warm_start_clones_the_script_then_trains_and_resumes_bit_for_bit() {
+    let dir = tempfile::tempdir().unwrap();
+    let with_ws = |out: &Path, stop: Option<u64>, resume: bool| {
+        let mut o = opts(ControllerChoice::Lb, out, resume, stop);
+        o.cfg.warm_start = WarmStart {
+            teacher: Teacher::LbScript,
+            steps: 300,
+            noise: 0.0,
+            clone_updates: 200,
+            critic_updates: 40,
+        };
+        o
+    };
+    let (a, b) = (dir.path().join("a"), dir.path().join("b"));
+    let full = run(&with_ws(&a, None, false));
+    assert!(full.finished, "{full:?}");
+    // No SAC update while the teacher flies: the critic-only updates, then one per later step.
+    assert_eq!(full.updates, 40 + (full.steps - 300), "{full:?}");
+    let report: serde_json::Value =
+        serde_json::from_str(&read(&a.join("warm_start.json"))).unwrap();
+    assert_eq!(report["step"], 300);
+    assert_eq!(report["transitions"], 300);
+    let (first, last) = (
+        report["clone_loss_first"].as_f64().unwrap(),
+        report["clone_loss_last"].as_f64().unwrap(),
+    );
+    assert!(last < 0.5 * first, "cloning did not fit: {first} -> {last}");
+
+    // Stopped before the warm start's end and resumed: the same run.
+    run(&with_ws(&b, Some(150), false));
+    let second = run(&with_ws(&b, None, true));
+    assert_eq!((second.steps, second.updates), (full.steps, full.updates));
+    for f in ["episodes.csv", "losses.csv", "eval.csv", "warm_start.json"] {
+        assert_eq!(read(&a.join(f)), read(&b.join(f)), "{f} differs");
+    }
+
+    let mut mf = with_ws(&dir.path().join("mf"), None, false);
+    mf.controller = ControllerChoice::Mf;
+    let scenario = Scenario::paper_literal();
+    let mut factory =
+        || -> Result<Box<dyn Backend>, TrainError> { Ok(Box::new(InProcess::new(&scenario)?)) };
+    let e = train(&mf, &mut factory).unwrap_err();
+    assert!(format!("{e:#}").contains("LB controller only"), "{e:#}");
 }

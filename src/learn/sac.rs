@@ -1492,10 +1492,47 @@ impl Sac {
         out
     }
 
+    /// One update of the critics alone on `b`: the Q networks and V (or, in v2, the Q networks and
+    /// the temperature) take their Adam step and the targets their Polyak step; the policy stays as
+    /// it is (policy evaluation of the actor of the moment; a warm start fits the critics to the
+    /// policy it has cloned). Returns the losses before the step.
+    pub fn update_critics(&mut self, b: &Batch, rng: &mut ChaCha8Rng) -> Losses {
+        let batch = b.s.size()[0] as usize;
+        let noise = Noise::draw(rng, batch, self.actor.act_dim(), self.cfg.variant);
+        let g = self.graph(b, &noise, UpdateForm::Fused);
+        let out = Self::values(&g);
+        let mut grads = self.gradients_of(&g, UpdateForm::Fused);
+        drop(g);
+        for t in &mut grads[0] {
+            *t = Tensor::new();
+        }
+        self.step(&grads);
+        out
+    }
+
+    /// One step of behaviour cloning: the policy's deterministic action `tanh(mean)` regressed onto
+    /// `teacher` (actions in their own units, as the replay holds them) on the standardised states
+    /// `s`, by the mean squared error on the [-1, 1] box, with the policy's own Adam. The log-std head
+    /// is left as it is (SAC's entropy term owns it). Returns the loss before the step.
+    pub fn clone_step(&mut self, s: &Tensor, teacher: &Tensor) -> f64 {
+        let want = self.actor.unscale_action(teacher).clamp(-1.0, 1.0);
+        let (mean, _) = self.actor.dist(s);
+        let loss = (mean.tanh() - want).pow_tensor_scalar(2).mean(Kind::Float);
+        let params = self.opt_pi.tensors();
+        let grads = Tensor::run_backward(&[&loss], &params, false, false);
+        let value = loss.double_value(&[]);
+        drop(loss);
+        self.opt_pi.step_with(&grads);
+        value
+    }
+
     /// Every optimiser's Adam step along `grads` ([`Sac::gradients_of`]), then the Polyak update of
-    /// the targets.
+    /// the targets. An optimiser whose gradients are all undefined does not step (its step count
+    /// stays).
     fn step(&mut self, grads: &[Vec<Tensor>]) {
-        self.opt_pi.step_with(&grads[0]);
+        if grads[0].iter().any(Tensor::defined) {
+            self.opt_pi.step_with(&grads[0]);
+        }
         self.opt_q[0].step_with(&grads[1]);
         self.opt_q[1].step_with(&grads[2]);
         let tau = self.cfg.tau;
@@ -2199,6 +2236,64 @@ mod tests {
     #[cfg(all(target_os = "linux", target_env = "gnu"))]
     fn glibc_takes_the_allocator_settings() {
         assert!(keep_freed_memory(), "mallopt refused a threshold");
+    }
+
+    /// Every network variable of the agent, by `net/name`, copied.
+    fn variables_of(sac: &Sac) -> Vec<(String, Tensor)> {
+        let mut out = Vec::new();
+        for (net, vs) in sac.stores() {
+            let mut vars: Vec<_> = vs.variables().into_iter().collect();
+            vars.sort_by(|a, b| a.0.cmp(&b.0));
+            for (name, t) in vars {
+                out.push((format!("{net}/{name}"), t.detach().copy()));
+            }
+        }
+        out
+    }
+
+    #[test]
+    fn cloning_fits_the_teachers_actions_and_critic_updates_leave_the_policy() {
+        for variant in [Variant::Original, Variant::V2] {
+            let mut sac = agent(variant, 11);
+            let b = fixed_batch(5, 2);
+            // The teacher: each action at its limit, the sign of one state element (as the script
+            // is at the limit until it reaches its poles), in the agent's units [-1, 1] x [-2, 2].
+            let sign = b.s.narrow(1, 0, 2).sign();
+            let teacher = &sign * Tensor::from_slice(&[1.0f32, 2.0]).view([1, 2]);
+            let first = sac.clone_step(&b.s, &teacher);
+            let mut last = first;
+            for _ in 0..400 {
+                last = sac.clone_step(&b.s, &teacher);
+            }
+            assert!(last < 0.1 * first, "{variant:?}: {first} -> {last}");
+            let got = sac.actor.deterministic(&b.s);
+            let agree = got
+                .sign()
+                .eq_tensor(&sign)
+                .to_kind(Kind::Float)
+                .mean(Kind::Float);
+            assert!(agree.double_value(&[]) > 0.95, "{variant:?}");
+
+            // Critic-only updates: every policy variable stays, the critics move.
+            let before = variables_of(&sac);
+            let mut rng = ChaCha8Rng::seed_from_u64(3);
+            for _ in 0..3 {
+                sac.update_critics(&b, &mut rng);
+            }
+            let after = variables_of(&sac);
+            for ((name, x), (_, y)) in before.iter().zip(&after) {
+                let same = x.equal(y);
+                if name.starts_with("pi/") {
+                    assert!(same, "{variant:?}: {name} moved");
+                } else if !name.contains("target") {
+                    assert!(!same, "{variant:?}: {name} did not move");
+                }
+            }
+            assert_eq!(
+                sac.opt_pi.t, 401,
+                "{variant:?}: only the cloning stepped the policy"
+            );
+        }
     }
 
     #[test]

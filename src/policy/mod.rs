@@ -209,11 +209,18 @@ impl Policy for ScriptedTaus {
 
     fn act(&mut self, obs: &VehicleObs, target: [f64; 3], dt_s: f64) -> LowLevel {
         // The increments an LB action would carry, applied before the PID step as LbAgent does.
-        let now = self.pid.taus();
-        let inc: [f64; 9] = std::array::from_fn(|i| self.target[i] - now[i]);
+        let inc = script_increments(&self.target, &self.pid.taus());
         self.pid.apply_increments(&inc);
         pid_command(&mut self.pid, obs, target, dt_s, &self.limits)
     }
+}
+
+/// The scripted schedule's step: at taus `now`, the LB action that moves each tau towards `target`
+/// (both sorted descending per axis, as [`PolePlacementPid::taus`] gives them) at the action's limit,
+/// `MAX_INCREMENT` per step, and stops on it. The one home of the script's rule: `lb-script` flies it
+/// and a training run's warm start (`[warm_start] teacher = "lb-script"`) imitates it.
+pub fn script_increments(target: &[f64; 9], now: &[f64; 9]) -> [f64; 9] {
+    std::array::from_fn(|i| (target[i] - now[i]).clamp(-MAX_INCREMENT, MAX_INCREMENT))
 }
 
 /// The part of a learned controller around its network: it builds the observation, keeps the
@@ -250,6 +257,11 @@ pub trait Agent: Send {
     /// On values the agent cannot take (a tau out of range).
     fn restore_carried(&mut self, _values: &[f64; 9]) -> Result<(), PolicyError> {
         Ok(())
+    }
+    /// The LB controller's taus now (`[roll.., pitch.., thrust..]`, s); `None` for an agent without
+    /// poles.
+    fn current_taus(&self) -> Option<[f64; 9]> {
+        None
     }
 }
 
@@ -408,6 +420,10 @@ impl Agent for LbAgent {
 
     fn carried(&self) -> Option<[f64; 9]> {
         (self.start != TauStart::Nominal).then(|| self.pid.taus())
+    }
+
+    fn current_taus(&self) -> Option<[f64; 9]> {
+        Some(self.pid.taus())
     }
 
     fn restore_carried(&mut self, taus: &[f64; 9]) -> Result<(), PolicyError> {

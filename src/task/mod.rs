@@ -20,7 +20,8 @@
 //!   `[0.25, 20]` m. Failure is checked first (a success inside the failure band is a failure).
 //!   Termination ([`Outcome::Success`], [`Outcome::Failure`]) is kept apart from truncation at the
 //!   step limit ([`Outcome::Truncated`], the caller's), which is not a terminal state.
-//! - **Curriculum** ([`d_reached`]): 3 m, 2 m from 25 % of the training steps, 1 m from 50 %.
+//! - **Curriculum** ([`Curriculum`]): by default 3 m, 2 m from 25 % of the training steps, 1 m from
+//!   50 %; a run's config may name other stages.
 //! - **Targets** ([`sample_target`], [`episode_set`]): x and y each in `[-hi, -lo) U (lo, hi]`, z in
 //!   `[z_lo, z_hi]`; training `lo = 5, hi = 20`, evaluation (areas never seen in training)
 //!   `lo = 20, hi = 50`, z in `[2, 20]` m. The evaluation set is fixed by a seed alone, identical for
@@ -608,17 +609,96 @@ pub fn reward(
     }
 }
 
-/// The curriculum's reach radius, m, at training step `step` of `total_steps`: 3 m, then 2 m from
-/// 25 % of the steps, then 1 m from 50 % (the paper: 250k and 500k of 1M). Exact integer
-/// thresholds (`4 step >= total` and `2 step >= total`); `total_steps = 0` gives 1 m.
-pub fn d_reached(step: u64, total_steps: u64) -> f64 {
-    let (s, t) = (u128::from(step), u128::from(total_steps));
-    if 2 * s >= t {
-        1.0
-    } else if 4 * s >= t {
-        2.0
-    } else {
-        3.0
+/// One stage of the reach-radius curriculum: from `from` (a fraction of the run's steps, in
+/// `[0, 1)`) on, an episode succeeds within `d_reached_m` metres.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CurriculumStage {
+    /// Where the stage starts, as a fraction of the run's steps.
+    pub from: f64,
+    /// The reach radius of the stage, m.
+    pub d_reached_m: f64,
+}
+
+/// The reach-radius curriculum of a training run: stages in order, the first from step 0. The
+/// default is the paper's: 3 m, then 2 m from 25 % of the steps, then 1 m from 50 % (250k and 500k
+/// of 1M).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(transparent)]
+pub struct Curriculum(pub Vec<CurriculumStage>);
+
+impl Default for Curriculum {
+    fn default() -> Self {
+        Self::stages(&[(0.0, 3.0), (0.25, 2.0), (0.5, 1.0)])
+    }
+}
+
+impl Curriculum {
+    /// A curriculum from `(from, d_reached_m)` pairs.
+    pub fn stages(stages: &[(f64, f64)]) -> Self {
+        Self(
+            stages
+                .iter()
+                .map(|&(from, d_reached_m)| CurriculumStage { from, d_reached_m })
+                .collect(),
+        )
+    }
+
+    /// One radius for the whole run.
+    pub fn constant(d_reached_m: f64) -> Self {
+        Self::stages(&[(0.0, d_reached_m)])
+    }
+
+    /// The reach radius, m, at training step `step` of `total_steps`: the last stage with
+    /// `step >= from * total_steps` (exact for fractions such as 0.25 and 0.5; `total_steps = 0`
+    /// gives the last stage).
+    pub fn d_reached(&self, step: u64, total_steps: u64) -> f64 {
+        // u64 -> f64 rounds only above 2^53 steps, far beyond any run.
+        #[allow(clippy::cast_precision_loss)]
+        let (s, t) = (step as f64, total_steps as f64);
+        self.0
+            .iter()
+            .rev()
+            .find(|st| s >= st.from * t)
+            .or_else(|| self.0.first())
+            .map_or(1.0, |st| st.d_reached_m)
+    }
+
+    /// Checks the stages: at least one, the first from 0, `from` strictly increasing in `[0, 1)`,
+    /// every radius finite and > 0.
+    ///
+    /// # Errors
+    /// [`TaskError::InvalidField`] naming the offending value.
+    pub fn validate(&self) -> Result<(), TaskError> {
+        let Some(first) = self.0.first() else {
+            return Err(invalid("curriculum", 0.0, "needs at least one stage"));
+        };
+        if first.from != 0.0 {
+            return Err(invalid(
+                "curriculum.from",
+                first.from,
+                "the first stage starts at 0",
+            ));
+        }
+        let mut prev = -1.0;
+        for st in &self.0 {
+            if !(st.from >= 0.0 && st.from < 1.0 && st.from > prev) {
+                return Err(invalid(
+                    "curriculum.from",
+                    st.from,
+                    "in [0, 1), strictly increasing",
+                ));
+            }
+            if !(st.d_reached_m.is_finite() && st.d_reached_m > 0.0) {
+                return Err(invalid(
+                    "curriculum.d_reached_m",
+                    st.d_reached_m,
+                    "finite, > 0",
+                ));
+            }
+            prev = st.from;
+        }
+        Ok(())
     }
 }
 
@@ -986,14 +1066,53 @@ mod tests {
 
     #[test]
     fn curriculum_schedule() {
+        let c = Curriculum::default();
         let t = 1_000_000;
-        assert_eq!(d_reached(0, t), 3.0);
-        assert_eq!(d_reached(249_999, t), 3.0);
-        assert_eq!(d_reached(250_000, t), 2.0);
-        assert_eq!(d_reached(499_999, t), 2.0);
-        assert_eq!(d_reached(500_000, t), 1.0);
-        assert_eq!(d_reached(999_999, t), 1.0);
-        assert_eq!(d_reached(u64::MAX, u64::MAX), 1.0); // no overflow
+        assert_eq!(c.d_reached(0, t), 3.0);
+        assert_eq!(c.d_reached(249_999, t), 3.0);
+        assert_eq!(c.d_reached(250_000, t), 2.0);
+        assert_eq!(c.d_reached(499_999, t), 2.0);
+        assert_eq!(c.d_reached(500_000, t), 1.0);
+        assert_eq!(c.d_reached(999_999, t), 1.0);
+        assert_eq!(c.d_reached(u64::MAX, u64::MAX), 1.0);
+        assert_eq!(c.d_reached(0, 0), 1.0);
+        // The same thresholds as the integer rule 4 s >= t, 2 s >= t, for odd totals too.
+        for t in [1u64, 3, 7, 999_999, 1_000_001] {
+            for s in [0, t / 4, t / 4 + 1, t / 2, t / 2 + 1, t - 1] {
+                let want = if 2 * s >= t {
+                    1.0
+                } else if 4 * s >= t {
+                    2.0
+                } else {
+                    3.0
+                };
+                assert_eq!(c.d_reached(s, t), want, "step {s} of {t}");
+            }
+        }
+        let one = Curriculum::constant(1.5);
+        assert_eq!(one.d_reached(0, t), 1.5);
+        assert_eq!(one.d_reached(t, t), 1.5);
+        let two = Curriculum::stages(&[(0.0, 2.0), (0.3, 1.0)]);
+        assert_eq!(two.d_reached(299_999, t), 2.0);
+        assert_eq!(two.d_reached(300_000, t), 1.0);
+    }
+
+    #[test]
+    fn curriculum_validation_names_the_bad_stage() {
+        assert!(Curriculum::default().validate().is_ok());
+        for bad in [
+            Curriculum(vec![]),
+            Curriculum::stages(&[(0.1, 3.0)]),
+            Curriculum::stages(&[(0.0, 3.0), (0.0, 2.0)]),
+            Curriculum::stages(&[(0.0, 3.0), (0.6, 2.0), (0.5, 1.0)]),
+            Curriculum::stages(&[(0.0, 3.0), (1.0, 2.0)]),
+            Curriculum::stages(&[(0.0, 0.0)]),
+            Curriculum::stages(&[(0.0, f64::NAN)]),
+            Curriculum::stages(&[(0.0, 3.0), (f64::NAN, 2.0)]),
+        ] {
+            let err = bad.validate().expect_err(&format!("{bad:?}"));
+            assert!(err.to_string().contains("curriculum"), "{err}");
+        }
     }
 
     #[test]

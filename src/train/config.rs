@@ -5,9 +5,11 @@ use std::path::{Path, PathBuf};
 use super::error::{TrainError, io};
 use serde::{Deserialize, Serialize};
 
+use super::warm_start::WarmStart;
 use crate::learn::sac::SacConfig;
 use crate::policy::{ControllerChoice, TauStart};
 use crate::scenario::Scenario;
+use crate::task::Curriculum;
 
 /// Settings of a training run (the paper's protocol as defaults; TOML-ready).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -35,6 +37,10 @@ pub struct TrainConfig {
     /// Where the LB controller's taus start each episode: `nominal` (every episode, the default)
     /// or `carry` (from where the previous episode left them). LB only.
     pub lb_taus: TauStart,
+    /// The reach-radius curriculum (default: the paper's 3 m, 2 m from 25 %, 1 m from 50 %).
+    pub curriculum: Curriculum,
+    /// A warm start by a teacher (default: none, the paper's protocol).
+    pub warm_start: WarmStart,
     /// SAC.
     pub sac: SacConfig,
 }
@@ -52,6 +58,8 @@ impl Default for TrainConfig {
             eval_seed: 7,
             log_every: 1000,
             lb_taus: TauStart::Nominal,
+            curriculum: Curriculum::default(),
+            warm_start: WarmStart::default(),
             sac: SacConfig::default(),
         }
     }
@@ -94,6 +102,12 @@ impl TrainConfig {
         if self.eval_every > 0 && self.eval_episodes == 0 {
             return bad("eval_episodes must be > 0 when eval_every > 0");
         }
+        self.curriculum
+            .validate()
+            .map_err(|e| TrainError::Config(e.to_string()))?;
+        self.warm_start
+            .validate(self.sac.batch, self.steps)
+            .map_err(TrainError::Config)?;
         self.sac.validate().map_err(TrainError::Config)
     }
 }

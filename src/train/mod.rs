@@ -3,8 +3,8 @@
 //! The loop reads like the paper's protocol: an episode starts at the mission origin (3 m up) with a
 //! target drawn from the training area and its own gust seed, runs until success, failure or 300
 //! steps, and every environment step stores one transition and makes one SAC update (after the
-//! initial random exploration). The reach radius follows the curriculum 3 -> 2 -> 1 m at 25 % and
-//! 50 % of the run. Observation statistics are running (Welford) over every state seen; the replay
+//! initial random exploration). The reach radius follows the config's curriculum (by default
+//! 3 -> 2 -> 1 m at 25 % and 50 % of the run). Observation statistics are running (Welford) over every state seen; the replay
 //! stores raw states and each batch is standardised with the statistics of the moment, so the
 //! exported policy carries exactly the statistics its last updates saw.
 //!
@@ -28,11 +28,13 @@ mod error;
 mod logs;
 mod periodic;
 mod run_dir;
+mod warm_start;
 
 pub use config::{TrainConfig, TrainOptions};
 pub use error::TrainError;
 pub use logs::{EpisodeRow, EvalRow, LossSums, moving_mean, plot_run};
 pub use run_dir::TrainState;
+pub use warm_start::{Teacher, WarmStart};
 
 use std::path::Path;
 use std::time::{Duration, Instant};
@@ -167,6 +169,10 @@ pub fn train(opts: &TrainOptions, make_backend: &mut BackendFactory<'_>) -> Resu
     let pointer_path = out.join("checkpoint.json");
     let task_cfg = &opts.scenario.task;
     let mut agent = make_agent(opts.controller, &opts.scenario, opts.cfg.lb_taus)?;
+    if opts.cfg.warm_start.active() && opts.controller != ControllerChoice::Lb {
+        refuse!("warm_start.teacher = \"lb-script\" is for the LB controller only");
+    }
+    let teacher = warm_start::teacher_target(&opts.scenario)?;
     let (low, high) = agent.action_bounds();
     let obs_dim = 6 * agent.obs_dim();
     let (mut st, mut sac, mut replay) = if opts.resume && pointer_path.exists() {
@@ -187,7 +193,7 @@ pub fn train(opts: &TrainOptions, make_backend: &mut BackendFactory<'_>) -> Resu
     let mut env = Env::new(
         make_backend()?,
         Rules {
-            d_reached: task::d_reached(st.step, cfg.steps),
+            d_reached: cfg.curriculum.d_reached(st.step, cfg.steps),
             max_steps: task_cfg.train_max_steps,
             reward: task_cfg.reward,
         },
@@ -208,7 +214,7 @@ pub fn train(opts: &TrainOptions, make_backend: &mut BackendFactory<'_>) -> Resu
         // One episode: a target from the training area, its own gusts, the curriculum's radius.
         let target = sample_target(&mut st.env_rng, &task_cfg.training_area);
         let gust_seed = st.env_rng.next_u64();
-        let d_reached = task::d_reached(st.step, cfg.steps);
+        let d_reached = cfg.curriculum.d_reached(st.step, cfg.steps);
         env.set_rules(Rules {
             d_reached,
             ..*env.rules()
@@ -226,7 +232,11 @@ pub fn train(opts: &TrainOptions, make_backend: &mut BackendFactory<'_>) -> Resu
                 &mut buf,
                 (&low, &high),
                 (&obs, target, task_cfg.agent_dt_s),
+                &teacher,
             )?;
+            if cfg.warm_start.active() && st.step == cfg.warm_start.steps {
+                warm_start::pretrain(out, &mut st, &mut sac, &replay, &std, &mut batch, &mut logs)?;
+            }
             if let Some(l) = update(&mut st, &mut sac, &replay, &std, &mut batch, &mut timing) {
                 logs.record_update(&mut st, &l)?;
             }
@@ -300,8 +310,9 @@ struct Timing {
     update_s: f64,
 }
 
-/// One environment step: the statistics take in the state; the action is uniform in the bounds
-/// during the initial exploration, else SAC's sample on the standardised state; the Env steps and
+/// One environment step: the statistics take in the state; the action is the teacher's during a
+/// warm start, uniform in the bounds during the initial exploration, else SAC's sample on the
+/// standardised state; the Env steps and
 /// scores it; the transition goes into the replay (terminal only on success or failure, never on
 /// truncation). Returns the step and the statistics of this step (the update's batch uses them).
 #[allow(clippy::too_many_arguments)]
@@ -314,11 +325,18 @@ fn rollout_step(
     buf: &mut StepBuffers,
     (low, high): (&[f32], &[f32]),
     (obs, target, dt): (&VehicleObs, [f64; 3], f64),
+    teacher: &[f64; 9],
 ) -> Result<(Step, Standardizer)> {
     st.norm.update(&buf.s);
     // The statistics of this step, for the action and for the update's batch.
     let std = Standardizer::from_norm(&st.norm);
-    if st.step < st.cfg.sac.initial_random_steps {
+    let ws = st.cfg.warm_start;
+    if let Some(now) = agent
+        .current_taus()
+        .filter(|_| ws.active() && st.step < ws.steps)
+    {
+        warm_start::teacher_action(&ws, teacher, &now, &mut st.learn_rng, &mut buf.action);
+    } else if st.step < st.cfg.sac.initial_random_steps {
         for (a, (&lo, &hi)) in buf.action.iter_mut().zip(low.iter().zip(high)) {
             let u = (st.learn_rng.next_u64() >> 11) as f64 / (1u64 << 53) as f64;
             *a = f64::from(lo) + u * f64::from(hi - lo);
@@ -357,7 +375,13 @@ fn update(
     timing: &mut Timing,
 ) -> Option<Losses> {
     let c = &st.cfg.sac;
-    if !(st.step > c.initial_random_steps && replay.len() >= c.batch) {
+    let ws = &st.cfg.warm_start;
+    let learning_starts = if ws.active() {
+        c.initial_random_steps.max(ws.steps)
+    } else {
+        c.initial_random_steps
+    };
+    if !(st.step > learning_starts && replay.len() >= c.batch) {
         return None;
     }
     let idx = replay.sample_indices(c.batch, c.cer, |n| uniform_index(&mut st.learn_rng, n));
