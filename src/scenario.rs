@@ -479,20 +479,21 @@ mod tests {
     }
 
     #[test]
-    fn the_lee_gust_training_area_file_changes_only_the_evaluation_episodes() {
-        let s = Scenario::load(concat!(
-            env!("CARGO_MANIFEST_DIR"),
-            "/config/scenario.lee-gust-training-area.toml"
-        ))
-        .unwrap();
-        let lee = Scenario::lee_gust();
-        assert_eq!(s.task.evaluation_area, lee.task.training_area);
-        assert_eq!(s.task.eval_max_steps, lee.task.train_max_steps);
-        assert_eq!(s.task.eval_d_reached_m, 3.0);
-        let mut same = s.clone();
-        same.name = lee.name.clone();
-        same.task = lee.task;
-        assert_eq!(same, lee);
+    fn the_lee_gust_training_area_files_change_only_the_evaluation_episodes() {
+        for (file, radius) in [
+            ("/config/scenario.lee-gust-training-area.toml", 3.0),
+            ("/config/scenario.lee-gust-training-area-1m.toml", 1.0),
+        ] {
+            let s = Scenario::load(&format!("{}{file}", env!("CARGO_MANIFEST_DIR"))).unwrap();
+            let lee = Scenario::lee_gust();
+            assert_eq!(s.task.evaluation_area, lee.task.training_area, "{file}");
+            assert_eq!(s.task.eval_max_steps, lee.task.train_max_steps, "{file}");
+            assert_eq!(s.task.eval_d_reached_m, radius, "{file}");
+            let mut same = s.clone();
+            same.name = lee.name.clone();
+            same.task = lee.task;
+            assert_eq!(same, lee, "{file}");
+        }
     }
 
     #[test]
