@@ -256,11 +256,14 @@ def _toml_value(v):
         return json.dumps(v)
     if isinstance(v, list):
         return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    if isinstance(v, dict):
+        return "{ " + ", ".join(f"{k} = {_toml_value(x)}" for k, x in v.items()) + " }"
     raise TypeError(v)
 
 
 def to_toml(d):
-    """A TOML text of a table of scalars, lists and sub-tables (enough for train settings)."""
+    """A TOML text of a table of scalars, lists (of scalars or of tables, such as the curriculum's
+    stages, written inline) and sub-tables (enough for train settings)."""
     lines, tables = [], []
     for k, v in d.items():
         if isinstance(v, dict):

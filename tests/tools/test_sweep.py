@@ -302,3 +302,17 @@ def test_the_example_specs_load(tmp_path):
                            text=True, cwd=tmp_path)
         assert r.returncode == 0, r.stderr
         assert len(r.stdout.splitlines()) == 2 + trials, r.stdout
+
+
+def test_train_settings_with_stage_lists_and_tables_round_trip_through_the_trial_config():
+    sys.path.insert(0, str(REPO / "tools"))
+    import gustpilot_sweep
+    import tomllib
+
+    d = {
+        "eval_every": 0,
+        "curriculum": [{"from": 0.0, "d_reached_m": 2.0}, {"from": 0.5, "d_reached_m": 1.0}],
+        "warm_start": {"teacher": "lb-script", "steps": 500},
+        "sac": {"alpha": 1.0, "hidden": [16, 16]},
+    }
+    assert tomllib.loads(gustpilot_sweep.to_toml(d)) == d
