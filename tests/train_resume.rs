@@ -462,6 +462,8 @@ fn a_warm_start_clones_the_script_then_trains_and_resumes_bit_for_bit() {
         report["clone_loss_last"].as_f64().unwrap(),
     );
     assert!(last < 0.5 * first, "cloning did not fit: {first} -> {last}");
+    let cloned = PolicyNet::load(&a.join("cloned.safetensors")).unwrap();
+    assert_eq!((cloned.obs_dim(), cloned.act_dim()), (276, 9));
 
     // Stopped before the warm start's end and resumed: the same run.
     run(&with_ws(&b, Some(150), false));
@@ -470,6 +472,8 @@ fn a_warm_start_clones_the_script_then_trains_and_resumes_bit_for_bit() {
     for f in ["episodes.csv", "losses.csv", "eval.csv", "warm_start.json"] {
         assert_eq!(read(&a.join(f)), read(&b.join(f)), "{f} differs");
     }
+    let bytes = |p: &Path| std::fs::read(p.join("cloned.safetensors")).unwrap();
+    assert_eq!(bytes(&a), bytes(&b), "the clones differ");
 
     let mut mf = with_ws(&dir.path().join("mf"), None, false);
     mf.controller = ControllerChoice::Mf;

@@ -1,7 +1,8 @@
 //! A warm start: the run's first environment steps are flown by a teacher (the scripted tau
 //! schedule, `lb-script`), their transitions stored in the replay as any others; at the last of them
 //! the actor is regressed onto the teacher's actions (behaviour cloning) and the critics are fitted
-//! to the cloned actor (critic-only SAC updates); then SAC goes on as usual from there.
+//! to the cloned actor (critic-only SAC updates); then SAC goes on as usual from there. The clone is
+//! kept as `cloned.safetensors` in the run folder, to be flown and evaluated as any policy.
 //!
 //! The question it answers (issue 24): given a policy that already beats the nominal PID, does SAC
 //! keep and improve it, or destroy it? A run without `[warm_start]` (teacher `none`, the default) is
@@ -130,7 +131,7 @@ struct Report {
 
 /// At the teacher's last step: behaviour cloning of the actor on the replay (the teacher's
 /// transitions), then critic-only updates, their losses logged as any update's. Writes
-/// `warm_start.json`.
+/// `warm_start.json` and the cloned policy, `cloned.safetensors`.
 pub(super) fn pretrain(
     out: &std::path::Path,
     st: &mut TrainState,
@@ -165,6 +166,15 @@ pub(super) fn pretrain(
         st.updates += 1;
         logs.record_update(st, &l)?;
     }
+    // The clone as it is before SAC touches it, beside the run's own policy files.
+    let path = out.join("cloned.safetensors");
+    super::export_policy(sac, st.controller, &st.norm, &super::run_metadata(st))?
+        .save(&path)
+        .map_err(|error| super::TrainError::PolicyFile {
+            what: "writing",
+            path,
+            error,
+        })?;
     let report = Report {
         step: st.step,
         transitions: replay.len(),
