@@ -445,6 +445,7 @@ fn a_warm_start_clones_the_script_then_trains_and_resumes_bit_for_bit() {
             noise: 0.0,
             clone_updates: 200,
             critic_updates: 40,
+            reset_optimizer: true,
         };
         o
     };

@@ -502,6 +502,13 @@ impl Adam {
         }
     }
 
+    /// Back to a fresh optimiser: moments zero, step count 0 (the parameters stay).
+    pub fn reset(&mut self) {
+        self.t = 0;
+        let _ = self.m.zero_();
+        let _ = self.v.zero_();
+    }
+
     /// One step along `grads`, one per parameter in name order (an undefined one: that parameter
     /// and its moments stay).
     pub fn step_with(&mut self, grads: &[Tensor]) {
@@ -1526,6 +1533,15 @@ impl Sac {
         value
     }
 
+    /// Gives the policy a fresh Adam (moments zero, step count 0), keeping its parameters. After
+    /// behaviour cloning the moments are those of the cloning loss, whose gradients near its minimum
+    /// are tiny: SAC's policy gradients, divided by the square root of that second moment, which
+    /// forgets at 0.999 per step, would move the policy by many learning rates per step for
+    /// hundreds of steps.
+    pub fn reset_policy_optimizer(&mut self) {
+        self.opt_pi.reset();
+    }
+
     /// Every optimiser's Adam step along `grads` ([`Sac::gradients_of`]), then the Polyak update of
     /// the targets. An optimiser whose gradients are all undefined does not step (its step count
     /// stays).
@@ -2292,6 +2308,14 @@ mod tests {
             assert_eq!(
                 sac.opt_pi.t, 401,
                 "{variant:?}: only the cloning stepped the policy"
+            );
+            sac.reset_policy_optimizer();
+            assert_eq!(sac.opt_pi.t, 0);
+            assert_eq!(sac.opt_pi.m.abs().sum(Kind::Float).double_value(&[]), 0.0);
+            assert_eq!(sac.opt_pi.v.abs().sum(Kind::Float).double_value(&[]), 0.0);
+            assert!(
+                variables_of(&sac)[0].1.equal(&after[0].1),
+                "the parameters stay"
             );
         }
     }

@@ -46,6 +46,10 @@ pub struct WarmStart {
     pub clone_updates: u64,
     /// Critic-only SAC updates after the cloning, the actor fixed.
     pub critic_updates: u64,
+    /// Give the policy a fresh Adam after the cloning (`Sac::reset_policy_optimizer`), so SAC's
+    /// first policy steps are of the learning rate's size. With false, SAC inherits the cloning's
+    /// moments.
+    pub reset_optimizer: bool,
 }
 
 impl Default for WarmStart {
@@ -56,6 +60,7 @@ impl Default for WarmStart {
             noise: 0.3,
             clone_updates: 5_000,
             critic_updates: 5_000,
+            reset_optimizer: true,
         }
     }
 }
@@ -159,6 +164,9 @@ pub(super) fn pretrain(
         last,
         "warm start: the actor cloned from the teacher"
     );
+    if ws.reset_optimizer {
+        sac.reset_policy_optimizer();
+    }
     for _ in 0..ws.critic_updates {
         let idx = replay.sample_indices(n, st.cfg.sac.cer, |k| uniform_index(&mut st.learn_rng, k));
         replay.batch_into(&idx, std, batch);
