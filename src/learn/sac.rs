@@ -1533,11 +1533,9 @@ impl Sac {
         value
     }
 
-    /// Gives the policy a fresh Adam (moments zero, step count 0), keeping its parameters. After
-    /// behaviour cloning the moments are those of the cloning loss, whose gradients near its minimum
-    /// are tiny: SAC's policy gradients, divided by the square root of that second moment, which
-    /// forgets at 0.999 per step, would move the policy by many learning rates per step for
-    /// hundreds of steps.
+    /// Gives the policy a fresh Adam (moments zero, step count 0), keeping its parameters: after
+    /// behaviour cloning the moments are the cloning loss's, and SAC's policy steps then start
+    /// from those of its own gradients instead.
     pub fn reset_policy_optimizer(&mut self) {
         self.opt_pi.reset();
     }

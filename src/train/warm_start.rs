@@ -47,7 +47,7 @@ pub struct WarmStart {
     /// Critic-only SAC updates after the cloning, the actor fixed.
     pub critic_updates: u64,
     /// Give the policy a fresh Adam after the cloning (`Sac::reset_policy_optimizer`), so SAC's
-    /// first policy steps are of the learning rate's size. With false, SAC inherits the cloning's
+    /// policy steps start from its own gradients' moments. With false, SAC inherits the cloning's
     /// moments.
     pub reset_optimizer: bool,
 }
