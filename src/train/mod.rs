@@ -172,7 +172,6 @@ pub fn train(opts: &TrainOptions, make_backend: &mut BackendFactory<'_>) -> Resu
     if opts.cfg.warm_start.active() && opts.controller != ControllerChoice::Lb {
         refuse!("warm_start.teacher = \"lb-script\" is for the LB controller only");
     }
-    let teacher = warm_start::teacher_target(&opts.scenario)?;
     let (low, high) = agent.action_bounds();
     let obs_dim = 6 * agent.obs_dim();
     let (mut st, mut sac, mut replay) = if opts.resume && pointer_path.exists() {
@@ -188,6 +187,12 @@ pub fn train(opts: &TrainOptions, make_backend: &mut BackendFactory<'_>) -> Resu
     if let Some(taus) = &st.carried {
         agent.restore_carried(taus).map_err(TrainError::Carried)?;
     }
+    // The warm start's target poles, for a run that has one (its own settings, as resumed).
+    let teacher = if cfg.warm_start.active() {
+        Some(warm_start::teacher_target(&opts.scenario)?)
+    } else {
+        None
+    };
     run_dir::write_config(opts, &cfg)?;
     let mut logs = Logs::open(out)?;
     let mut env = Env::new(
@@ -232,7 +237,7 @@ pub fn train(opts: &TrainOptions, make_backend: &mut BackendFactory<'_>) -> Resu
                 &mut buf,
                 (&low, &high),
                 (&obs, target, task_cfg.agent_dt_s),
-                &teacher,
+                teacher.as_ref(),
             )?;
             if cfg.warm_start.active() && st.step == cfg.warm_start.steps {
                 warm_start::pretrain(out, &mut st, &mut sac, &replay, &std, &mut batch, &mut logs)?;
@@ -325,17 +330,17 @@ fn rollout_step(
     buf: &mut StepBuffers,
     (low, high): (&[f32], &[f32]),
     (obs, target, dt): (&VehicleObs, [f64; 3], f64),
-    teacher: &[f64; 9],
+    teacher: Option<&[f64; 9]>,
 ) -> Result<(Step, Standardizer)> {
     st.norm.update(&buf.s);
     // The statistics of this step, for the action and for the update's batch.
     let std = Standardizer::from_norm(&st.norm);
     let ws = st.cfg.warm_start;
-    if let Some(now) = agent
-        .current_taus()
-        .filter(|_| ws.active() && st.step < ws.steps)
-    {
-        warm_start::teacher_action(&ws, teacher, &now, &mut st.learn_rng, &mut buf.action);
+    let teaching = teacher
+        .filter(|_| st.step < ws.steps)
+        .and_then(|t| Some((t, agent.current_taus()?)));
+    if let Some((target, now)) = teaching {
+        warm_start::teacher_action(&ws, target, &now, &mut st.learn_rng, &mut buf.action);
     } else if st.step < st.cfg.sac.initial_random_steps {
         for (a, (&lo, &hi)) in buf.action.iter_mut().zip(low.iter().zip(high)) {
             let u = (st.learn_rng.next_u64() >> 11) as f64 / (1u64 << 53) as f64;
