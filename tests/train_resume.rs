@@ -42,6 +42,7 @@ fn opts_taus(
             lb_taus,
             curriculum: Default::default(),
             warm_start: Default::default(),
+            decision_steps: 1,
             sac: SacConfig {
                 hidden: vec![16, 16],
                 batch: 32,
@@ -483,4 +484,59 @@ fn a_warm_start_clones_the_script_then_trains_and_resumes_bit_for_bit() {
         || -> Result<Box<dyn Backend>, TrainError> { Ok(Box::new(InProcess::new(&scenario)?)) };
     let e = train(&mf, &mut factory).unwrap_err();
     assert!(format!("{e:#}").contains("LB controller only"), "{e:#}");
+}
+
+/// The decisions of a run deciding every `k` steps: the step count at the end of each, from
+/// its episode lengths (every episode starts with a decision).
+fn decision_ends(run: &Path, k: u64) -> Vec<u64> {
+    let mut ends = Vec::new();
+    let mut at = 0;
+    for line in read(&run.join("episodes.csv")).lines().skip(1) {
+        let steps: u64 = line.split(',').nth(2).unwrap().parse().unwrap();
+        let mut left = steps;
+        while left > 0 {
+            let n = left.min(k);
+            at += n;
+            left -= n;
+            ends.push(at);
+        }
+    }
+    ends
+}
+
+#[test]
+fn a_run_deciding_every_k_steps_updates_once_per_decision_and_resumes_bit_for_bit() {
+    let dir = tempfile::tempdir().unwrap();
+    let k = 5;
+    let every_k = |out: &Path, stop: Option<u64>, resume: bool| {
+        let mut o = opts(ControllerChoice::Lb, out, resume, stop);
+        o.cfg.decision_steps = k as u32;
+        o
+    };
+    let (a, b) = (dir.path().join("a"), dir.path().join("b"));
+    let full = run(&every_k(&a, None, false));
+    assert!(full.finished, "{full:?}");
+    let ends = decision_ends(&a, k);
+    assert_eq!(ends.last().copied(), Some(full.steps));
+    // One update per decision once the exploration is over (100 steps) and the replay holds a
+    // batch (32 transitions: one per decision).
+    let updates = ends
+        .iter()
+        .enumerate()
+        .filter(|&(i, &end)| end > 100 && i + 1 >= 32)
+        .count() as u64;
+    assert_eq!(full.updates, updates, "{full:?}");
+    assert!(full.updates < full.steps / 4, "{full:?}");
+    // The policy file says how often it decides; a controller built from it holds that long.
+    let net = PolicyNet::load(&a.join("policy.safetensors")).unwrap();
+    assert_eq!(net.metadata["decision_steps"], "5");
+    let lb = LearningBased::new(net, &Scenario::paper_literal().limits).unwrap();
+    assert_eq!(lb.decision_hold().every(), 5);
+
+    run(&every_k(&b, Some(350), false));
+    let second = run(&every_k(&b, None, true));
+    assert_eq!((second.steps, second.updates), (full.steps, full.updates));
+    for f in ["episodes.csv", "losses.csv", "eval.csv"] {
+        assert_eq!(read(&a.join(f)), read(&b.join(f)), "{f} differs");
+    }
 }

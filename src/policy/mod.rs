@@ -29,6 +29,9 @@ pub enum PolicyError {
         /// The settings there are.
         expected: String,
     },
+    /// The policy file's decision interval is not a whole number of steps from 1 up.
+    #[error("the policy file's {key} is `{0}`; expected a whole number of steps, 1 or more", key = DecisionHold::METADATA_KEY)]
+    DecisionSteps(String),
     /// A policy file for the other controller.
     #[error("the policy file is for the {file} controller, not {expected}")]
     WrongKind {
@@ -528,6 +531,70 @@ pub struct Learned<A: Agent> {
     agent: A,
     state: Vec<f64>,
     started: bool,
+    hold: DecisionHold,
+    action: Vec<f64>,
+}
+
+/// How often a learned controller's network decides: on an episode's first step and every
+/// `every` steps after it; in between, the agent applies the last decision's action again (an LB
+/// increment held for k steps moves a tau by up to k x 0.01). `every = 1`, the paper's setting
+/// and every policy file's before the option, decides at every step. The one home of the rule:
+/// flight ([`Learned`]) and training both ask [`DecisionHold::due`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct DecisionHold {
+    every: u32,
+    since: u32,
+}
+
+impl DecisionHold {
+    /// The policy-file metadata key that records the interval.
+    pub const METADATA_KEY: &'static str = "decision_steps";
+
+    /// Deciding every `every` steps (at least 1).
+    pub fn new(every: u32) -> Self {
+        let every = every.max(1);
+        Self {
+            every,
+            since: every,
+        }
+    }
+
+    /// What a policy file's metadata says (every step when it says nothing).
+    ///
+    /// # Errors
+    /// On a value that is not a whole number from 1 up.
+    pub fn from_metadata(
+        meta: &std::collections::BTreeMap<String, String>,
+    ) -> Result<Self, PolicyError> {
+        match meta.get(Self::METADATA_KEY) {
+            None => Ok(Self::new(1)),
+            Some(v) => match v.parse::<u32>() {
+                Ok(n) if n >= 1 => Ok(Self::new(n)),
+                _ => Err(PolicyError::DecisionSteps(v.clone())),
+            },
+        }
+    }
+
+    /// The interval, in steps.
+    pub fn every(&self) -> u32 {
+        self.every
+    }
+
+    /// Starts an episode: its first step decides.
+    pub fn reset(&mut self) {
+        self.since = self.every;
+    }
+
+    /// Whether this step decides (then the count starts again); call once per step.
+    pub fn due(&mut self) -> bool {
+        if self.since >= self.every {
+            self.since = 1;
+            true
+        } else {
+            self.since += 1;
+            false
+        }
+    }
 }
 
 /// The learning-based controller: the policy outputs 9 tau increments per step; the PID flies.
@@ -572,17 +639,25 @@ impl<A: Agent> Learned<A> {
             agent.obs_dim(),
             agent.action_bounds().0.len(),
         )?;
+        let hold = DecisionHold::from_metadata(&net.metadata)?;
         Ok(Self {
             state: vec![0.0; 6 * agent.obs_dim()],
+            action: vec![0.0; net.act_dim()],
             net,
             agent,
             started: false,
+            hold,
         })
     }
 
     /// The agent (for logs: the LB taus).
     pub fn agent(&self) -> &A {
         &self.agent
+    }
+
+    /// How often the network decides (from the policy file).
+    pub fn decision_hold(&self) -> DecisionHold {
+        self.hold
     }
 }
 
@@ -619,6 +694,7 @@ impl<A: Agent> Policy for Learned<A> {
 
     fn reset(&mut self, first: &VehicleObs, target: [f64; 3]) {
         self.agent.reset(first, target);
+        self.hold.reset();
         self.started = true;
     }
 
@@ -637,9 +713,11 @@ impl<A: Agent> Policy for Learned<A> {
         } else {
             self.agent.observe(obs, target);
         }
-        self.agent.state().write_state(&mut self.state);
-        let a = self.net.act(&self.state);
-        self.agent.apply(&a, obs, target, dt_s)
+        if self.hold.due() {
+            self.agent.state().write_state(&mut self.state);
+            self.action = self.net.act(&self.state);
+        }
+        self.agent.apply(&self.action, obs, target, dt_s)
     }
 }
 
@@ -705,6 +783,93 @@ mod tests {
             agent.apply(&[inc; 9], &hover(), target, 0.05);
         }
         agent.taus()
+    }
+
+    #[test]
+    fn a_decision_hold_decides_on_the_first_step_and_every_k_after_it() {
+        let pattern = |mut h: DecisionHold, n: usize| (0..n).map(|_| h.due()).collect::<Vec<_>>();
+        let (t, f) = (true, false);
+        assert_eq!(pattern(DecisionHold::new(3), 7), [t, f, f, t, f, f, t]);
+        assert_eq!(pattern(DecisionHold::new(1), 3), [t, t, t]);
+        // A new episode decides at once, wherever the count was.
+        let mut h = DecisionHold::new(4);
+        h.due();
+        h.due();
+        h.reset();
+        assert!(h.due());
+        let meta = |v: Option<&str>| {
+            v.map(|v| (DecisionHold::METADATA_KEY.to_owned(), v.to_owned()))
+                .into_iter()
+                .collect::<std::collections::BTreeMap<_, _>>()
+        };
+        assert_eq!(DecisionHold::from_metadata(&meta(None)).unwrap().every(), 1);
+        assert_eq!(
+            DecisionHold::from_metadata(&meta(Some("10")))
+                .unwrap()
+                .every(),
+            10
+        );
+        for bad in ["0", "-2", "x", "1.5"] {
+            let e = DecisionHold::from_metadata(&meta(Some(bad))).unwrap_err();
+            assert!(e.to_string().contains("decision_steps"), "{e}");
+        }
+    }
+
+    /// The increments an LB policy applies over `steps` steps of a moving vehicle, its file
+    /// saying `decision_steps` = `k`.
+    fn increments_flown(k: u32, steps: usize) -> Vec<[f64; 9]> {
+        let m = MAX_INCREMENT as f32;
+        let mut net = PolicyNet::random(
+            ControllerChoice::Lb,
+            6 * LB_OBS,
+            9,
+            &[32, 32],
+            5,
+            vec![-m; 9],
+            vec![m; 9],
+        );
+        net.metadata
+            .insert(DecisionHold::METADATA_KEY.into(), k.to_string());
+        let mut lb = LearningBased::new(net, &ControlLimits::default()).unwrap();
+        assert_eq!(lb.decision_hold().every(), k);
+        let target = [10.0, 5.0, 8.0];
+        let at = |i: usize| VehicleObs {
+            pos: [0.1 * i as f64, -0.05 * i as f64, 3.0 + 0.2 * i as f64],
+            vel: [0.3, -0.2 * i as f64, 0.1],
+            ..Default::default()
+        };
+        lb.reset(&at(0), target);
+        let mut before = lb.taus();
+        (0..steps)
+            .map(|i| {
+                lb.act(&at(i), target, 0.05);
+                let now = lb.taus();
+                let inc = std::array::from_fn(|j| now[j] - before[j]);
+                before = now;
+                inc
+            })
+            .collect()
+    }
+
+    #[test]
+    fn a_learned_controller_holds_its_action_between_decisions() {
+        let held = increments_flown(4, 12);
+        for (i, inc) in held.iter().enumerate() {
+            assert!(
+                inc.iter().all(|x| x.abs() <= MAX_INCREMENT + 1e-12),
+                "{inc:?}"
+            );
+            if i % 4 != 0 {
+                assert_eq!(inc, &held[i - 1], "step {i} is not a decision");
+            }
+        }
+        // The decisions see different states and decide differently.
+        assert_ne!(held[0], held[4]);
+        assert_ne!(held[4], held[8]);
+        // Deciding at every step, the same network changes its increments at every step.
+        let every = increments_flown(1, 12);
+        assert_eq!(every[0], held[0], "the first decision is the same");
+        assert!(every.windows(2).all(|w| w[0] != w[1]), "{every:?}");
     }
 
     #[test]

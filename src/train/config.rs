@@ -41,6 +41,11 @@ pub struct TrainConfig {
     pub curriculum: Curriculum,
     /// A warm start by a teacher (default: none, the paper's protocol).
     pub warm_start: WarmStart,
+    /// Environment steps per SAC decision (default 1, the paper's: the policy acts at every step).
+    /// With k > 1 the action is held for k steps ([`crate::policy::DecisionHold`]), a transition
+    /// spans them (reward sum_j gamma^j r_j, discount gamma^k) and one update follows each
+    /// decision. Recorded in the policy file, so evaluation and flight hold it the same way.
+    pub decision_steps: u32,
     /// SAC.
     pub sac: SacConfig,
 }
@@ -60,6 +65,7 @@ impl Default for TrainConfig {
             lb_taus: TauStart::Nominal,
             curriculum: Curriculum::default(),
             warm_start: WarmStart::default(),
+            decision_steps: 1,
             sac: SacConfig::default(),
         }
     }
@@ -102,6 +108,9 @@ impl TrainConfig {
         if self.eval_every > 0 && self.eval_episodes == 0 {
             return bad("eval_episodes must be > 0 when eval_every > 0");
         }
+        if !(1..=1000).contains(&self.decision_steps) {
+            return bad("decision_steps must lie in 1..=1000");
+        }
         self.curriculum
             .validate()
             .map_err(|e| TrainError::Config(e.to_string()))?;
@@ -109,6 +118,17 @@ impl TrainConfig {
             .validate(self.sac.batch, self.steps)
             .map_err(TrainError::Config)?;
         self.sac.validate().map_err(TrainError::Config)
+    }
+}
+
+impl TrainConfig {
+    /// The SAC settings the updates run with: with `decision_steps` = k, a transition spans k
+    /// steps, so its bootstrap is discounted by gamma^k (the same return as the per-step MDP's).
+    pub fn sac_per_decision(&self) -> SacConfig {
+        SacConfig {
+            gamma: self.sac.gamma.powi(self.decision_steps as i32),
+            ..self.sac.clone()
+        }
     }
 }
 

@@ -47,7 +47,7 @@ use serde::Serialize;
 use crate::env::{Backend, Env, Rules, Step};
 use crate::learn::sac::{Batch, Losses, Replay, Sac, Standardizer, uniform_index};
 use crate::policy::net::PolicyNet;
-use crate::policy::{Agent, ControllerChoice, LbAgent, MfAgent, TauStart};
+use crate::policy::{Agent, ControllerChoice, DecisionHold, LbAgent, MfAgent, TauStart};
 use crate::scenario::Scenario;
 use crate::task::{self, RunningNorm, VehicleObs, sample_target};
 use logs::{Csv, EPISODES_HEADER, EVAL_HEADER, Recent, read_episodes, run_caption};
@@ -126,6 +126,10 @@ fn run_metadata(st: &TrainState) -> Vec<(&'static str, String)> {
     if st.controller == ControllerChoice::Lb {
         meta.push((TauStart::METADATA_KEY, st.cfg.lb_taus.name().to_owned()));
     }
+    meta.push((
+        DecisionHold::METADATA_KEY,
+        st.cfg.decision_steps.to_string(),
+    ));
     meta
 }
 
@@ -228,7 +232,7 @@ pub fn train(opts: &TrainOptions, make_backend: &mut BackendFactory<'_>) -> Resu
         agent.reset(&obs, target);
         agent.state().write_state(&mut buf.s);
         while !env.episode().outcome.is_done() {
-            let (step, std) = rollout_step(
+            let Decision { step, steps, std } = rollout_step(
                 &mut env,
                 agent.as_mut(),
                 &mut st,
@@ -239,7 +243,9 @@ pub fn train(opts: &TrainOptions, make_backend: &mut BackendFactory<'_>) -> Resu
                 (&obs, target, task_cfg.agent_dt_s),
                 teacher.as_ref(),
             )?;
-            if cfg.warm_start.active() && st.step == cfg.warm_start.steps {
+            // The teacher's last step is inside the decision just flown.
+            let ws_steps = cfg.warm_start.steps;
+            if cfg.warm_start.active() && st.step >= ws_steps && st.step - steps < ws_steps {
                 warm_start::pretrain(out, &mut st, &mut sac, &replay, &std, &mut batch, &mut logs)?;
             }
             if let Some(l) = update(&mut st, &mut sac, &replay, &std, &mut batch, &mut timing) {
@@ -315,11 +321,13 @@ struct Timing {
     update_s: f64,
 }
 
-/// One environment step: the statistics take in the state; the action is the teacher's during a
+/// One decision: the statistics take in the state; the action is the teacher's during a
 /// warm start, uniform in the bounds during the initial exploration, else SAC's sample on the
-/// standardised state; the Env steps and
-/// scores it; the transition goes into the replay (terminal only on success or failure, never on
-/// truncation). Returns the step and the statistics of this step (the update's batch uses them).
+/// standardised state; the agent applies it for `decision_steps` environment steps (fewer when the
+/// episode ends first: [`DecisionHold`]), which the Env steps and scores; the transition goes into
+/// the replay with the discounted sum of their rewards (terminal only on success or failure, never
+/// on truncation). Returns the last step, the number of steps flown and the statistics of the
+/// decision (the update's batch uses them).
 #[allow(clippy::too_many_arguments)]
 fn rollout_step(
     env: &mut Env<Box<dyn Backend>>,
@@ -331,7 +339,7 @@ fn rollout_step(
     (low, high): (&[f32], &[f32]),
     (obs, target, dt): (&VehicleObs, [f64; 3], f64),
     teacher: Option<&[f64; 9]>,
-) -> Result<(Step, Standardizer)> {
+) -> Result<Decision> {
     st.norm.update(&buf.s);
     // The statistics of this step, for the action and for the update's batch.
     let std = Standardizer::from_norm(&st.norm);
@@ -354,19 +362,44 @@ fn rollout_step(
             *x = f64::from(*y);
         }
     }
-    let cmd = agent.apply(&buf.action, obs, target, dt);
-    let step = env.step(&cmd)?;
-    st.step += 1;
-    agent.observe(&step.obs, target);
+    let gamma = st.cfg.sac.gamma;
+    // This step decides; the hold says when the next one does.
+    let mut hold = DecisionHold::new(st.cfg.decision_steps);
+    hold.due();
+    let mut obs = *obs;
+    let (mut reward, mut discount, mut steps) = (0.0, 1.0, 0);
+    let step = loop {
+        let cmd = agent.apply(&buf.action, &obs, target, dt);
+        let step = env.step(&cmd)?;
+        st.step += 1;
+        steps += 1;
+        agent.observe(&step.obs, target);
+        reward += discount * step.reward;
+        discount *= gamma;
+        if step.outcome.is_done() || hold.due() {
+            break step;
+        }
+        obs = step.obs;
+    };
     agent.state().write_state(&mut buf.s2);
     replay.push(
         &to_f32(&buf.s),
         &to_f32(&buf.action),
-        step.reward as f32,
+        reward as f32,
         &to_f32(&buf.s2),
         step.outcome.is_terminal(),
     );
-    Ok((step, std))
+    Ok(Decision { step, steps, std })
+}
+
+/// What one decision of the loop flew.
+struct Decision {
+    /// The last environment step.
+    step: Step,
+    /// Environment steps flown (at most `decision_steps`).
+    steps: u64,
+    /// The observation statistics of the decision.
+    std: Standardizer,
 }
 
 /// One SAC update on a batch from the replay (with CER, gathered into `batch`, reused), once the
@@ -535,7 +568,7 @@ pub fn export(run: &Path, best: bool, dest: &Path) -> Result<PolicyNet> {
         };
         let agent = make_agent(st.controller, &scenario, st.cfg.lb_taus)?;
         let (low, high) = agent.action_bounds();
-        let mut sac = Sac::new(6 * agent.obs_dim(), &low, &high, st.cfg.sac.clone())?;
+        let mut sac = Sac::new(6 * agent.obs_dim(), &low, &high, st.cfg.sac_per_decision())?;
         sac.load(&dir.join("agent.safetensors"))?;
         export_policy(&sac, st.controller, &st.norm, &run_metadata(&st))?
     };
@@ -558,6 +591,7 @@ mod tests {
     use super::logs::truncate_csv;
     use super::run_dir::legacy_settings;
     use super::*;
+    use crate::learn::sac::SacConfig;
 
     #[test]
     fn runs_saved_before_unit_actions_resume_without_them() {
@@ -575,6 +609,32 @@ mod tests {
     fn the_example_file_is_the_defaults() {
         let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("config/train.example.toml");
         assert_eq!(TrainConfig::load(&path).unwrap(), TrainConfig::default());
+    }
+
+    #[test]
+    fn a_decision_of_k_steps_discounts_its_bootstrap_by_gamma_to_the_k() {
+        let mut cfg = TrainConfig::default();
+        assert_eq!(
+            cfg.sac_per_decision(),
+            cfg.sac,
+            "k = 1 is the per-step problem"
+        );
+        cfg.decision_steps = 10;
+        let per = cfg.sac_per_decision();
+        assert!(
+            (per.gamma - 0.99f64.powi(10)).abs() < 1e-15,
+            "{}",
+            per.gamma
+        );
+        assert_eq!(
+            SacConfig {
+                gamma: cfg.sac.gamma,
+                ..per
+            },
+            cfg.sac
+        );
+        cfg.decision_steps = 0;
+        assert!(cfg.validate().is_err());
     }
 
     #[test]

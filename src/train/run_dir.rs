@@ -125,7 +125,7 @@ pub(super) fn resume(
     }
     st.norm.validate(obs_dim)?;
     tch::set_num_threads(st.cfg.threads as i32);
-    let mut sac = Sac::new(obs_dim, low, high, st.cfg.sac.clone())?;
+    let mut sac = Sac::new(obs_dim, low, high, st.cfg.sac_per_decision())?;
     sac.load(&dir.join("agent.safetensors"))?;
     let mut replay = Replay::new(st.cfg.sac.replay_capacity, obs_dim, act_dim);
     let replay_file = dir.join("replay.bin");
@@ -186,7 +186,7 @@ pub(super) fn start(
             .lock()
             .unwrap_or_else(std::sync::PoisonError::into_inner);
         tch::manual_seed(cfg.seed as i64);
-        Sac::new(obs_dim, low, high, cfg.sac.clone())?
+        Sac::new(obs_dim, low, high, cfg.sac_per_decision())?
     };
     let replay = Replay::new(cfg.sac.replay_capacity, obs_dim, act_dim);
     let mut env_rng = ChaCha8Rng::seed_from_u64(cfg.seed);
