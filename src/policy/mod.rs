@@ -707,11 +707,27 @@ impl<A: Agent> Policy for Learned<A> {
     }
 
     fn act(&mut self, obs: &VehicleObs, target: [f64; 3], dt_s: f64) -> LowLevel {
+        self.act_viewing(obs, target, target, dt_s)
+    }
+}
+
+impl<A: Agent> Learned<A> {
+    /// [`Policy::act`] with the network's observation built for the target `view` while the
+    /// controller flies to `target` (a diagnostic: `examples/near_view.rs` shows the network a
+    /// far target as if it were nearer; `act` is `act_viewing(obs, target, target, dt_s)`). Start
+    /// the episode with `reset(first, view)`.
+    pub fn act_viewing(
+        &mut self,
+        obs: &VehicleObs,
+        target: [f64; 3],
+        view: [f64; 3],
+        dt_s: f64,
+    ) -> LowLevel {
         if self.started {
             // The first observation is already the whole history.
             self.started = false;
         } else {
-            self.agent.observe(obs, target);
+            self.agent.observe(obs, view);
         }
         if self.hold.due() {
             self.agent.state().write_state(&mut self.state);
