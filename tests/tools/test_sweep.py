@@ -298,7 +298,7 @@ def test_a_missing_binary_is_refused(tmp_path):
 
 def test_the_shipped_specs_load(tmp_path):
     for name, trials in (("sweep.example.toml", 8), ("sweep.paper.toml", 12), ("sweep.lee-gust-lb.toml", 3),
-                         ("sweep.paper-literal-lb.toml", 3), ("sweep.lee-gust-mf.toml", 3)):
+                         ("sweep.paper-literal-lb.toml", 3), ("sweep.lee-gust-mf.toml", 3), ("sweep.lee-gust-lb-far.toml", 3)):
         r = subprocess.run([sys.executable, str(SWEEP), "status", str(REPO / "config" / name)], capture_output=True,
                            text=True, cwd=tmp_path)
         assert r.returncode == 0, r.stderr
