@@ -497,6 +497,24 @@ mod tests {
     }
 
     #[test]
+    fn the_train_far_file_trains_where_table_1_evaluates_and_changes_nothing_else() {
+        let s = Scenario::load(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/config/scenario.lee-gust-train-far.toml"
+        ))
+        .unwrap();
+        let lee = Scenario::lee_gust();
+        assert_eq!(s.task.training_area, lee.task.evaluation_area);
+        assert_eq!(s.task.train_max_steps, lee.task.eval_max_steps);
+        assert_ne!(s.task.training_area, lee.task.training_area);
+        let mut same = s.clone();
+        same.name = lee.name.clone();
+        same.task.training_area = lee.task.training_area;
+        same.task.train_max_steps = lee.task.train_max_steps;
+        assert_eq!(same, lee);
+    }
+
+    #[test]
     fn the_calm_twin_has_no_wind_and_the_same_rest() {
         let lee = Scenario::lee_gust();
         let calm = lee.calm_twin();
