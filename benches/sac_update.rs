@@ -14,10 +14,9 @@ use std::hint::black_box;
 use std::time::Duration;
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use gustpilot::learn::sac::{
-    Batch, MatMul, Noise, Operands, Replay, Sac, SacConfig, Standardizer, UpdateForm, Variant,
-    uniform_index,
-};
+use gustpilot::agent::matmul::{MatMul, Operands};
+use gustpilot::agent::random::uniform_index;
+use gustpilot::agent::{Batch, Noise, Replay, Sac, SacConfig, Standardizer, UpdateForm, Variant};
 use rand_chacha::ChaCha8Rng;
 use rand_core::SeedableRng;
 use tch::{Device, Kind, Tensor};

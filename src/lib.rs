@@ -18,24 +18,27 @@
 //!     termination vs truncation) on two backends, in process or over MAVLink in lockstep;
 //!   - [`policy`]: the controllers (the fixed-pole PID, scripted taus, the learned LB and MF agents)
 //!     and the policy file with its pure-Rust forward pass ([`policy::net`]);
-//!   - [`learn`]: SAC on tch (`learn::sac`, feature `train`) and the pendulum it is tested on;
+//!   - [`agent`]: the learning agent, SAC on tch (feature `train`) in its parts (networks, Adam,
+//!     replay, standardiser, `agent::sac`), and the pendulum it is tested on;
 //!   - [`eval`]: the paper's evaluation protocol, its metrics and tables, the pole search;
-//!   - [`flight`]: the controller process (`fly`, a mission of targets through the [`env::Env`]), the
-//!     two-process demo, the open-loop `simulate`;
+//!   - [`flight`]: the controller process (`fly`, a mission of targets through the [`env::Env`]) and
+//!     the two-process demo;
+//!   - [`simulate`]: the open-loop physics without a controller (`gustpilot simulate`);
 //!   - `train` (feature `train`): the SAC training loop, its run folder, logs and periodic
 //!     evaluation.
 //!
 //! The `gustpilot` binary (`src/main.rs`, `src/cli/`) parses the command line and prints; the library
 //! returns typed errors.
 
+pub mod agent;
 pub mod control;
 pub mod env;
 pub mod eval;
 pub mod flight;
-pub mod learn;
 pub mod plot;
 pub mod policy;
 pub mod scenario;
+pub mod simulate;
 pub mod task;
 #[cfg(feature = "train")]
 pub mod train;

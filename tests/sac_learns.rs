@@ -2,7 +2,7 @@
 //! double integrator to the origin and stop there. A random policy almost never manages it.
 #![cfg(feature = "train")]
 
-use gustpilot::learn::sac::{Replay, Sac, SacConfig, Standardizer};
+use gustpilot::agent::{Replay, Sac, SacConfig, Standardizer};
 use rand_chacha::ChaCha8Rng;
 use rand_core::SeedableRng;
 use tch::Tensor;

@@ -1,12 +1,12 @@
 //! A regression test of the SAC code on a standard benchmark: Gymnasium's Pendulum-v1
-//! (`gustpilot::learn::pendulum`). Stable-Baselines3's SAC reaches a mean return of about -150 to -200 by
+//! (`gustpilot::agent::pendulum`). Stable-Baselines3's SAC reaches a mean return of about -150 to -200 by
 //! 20,000 steps; here the paper's SAC (original variant, V network, fixed alpha, CER) with smaller
 //! networks must reach -200 or better within 15,000 steps, where the untrained policy scores below
 //! -1,000. Seeded; torch on one thread.
 #![cfg(feature = "train")]
 
-use gustpilot::learn::pendulum::{MAX_TORQUE, Pendulum};
-use gustpilot::learn::sac::{Replay, Sac, SacConfig, Standardizer};
+use gustpilot::agent::pendulum::{MAX_TORQUE, Pendulum};
+use gustpilot::agent::{Replay, Sac, SacConfig, Standardizer};
 use rand_chacha::ChaCha8Rng;
 use rand_core::{Rng, SeedableRng};
 use tch::Tensor;

@@ -5,8 +5,8 @@
 
 use std::path::Path;
 
+use gustpilot::agent::SacConfig;
 use gustpilot::env::{Backend, InProcess};
-use gustpilot::learn::sac::SacConfig;
 use gustpilot::policy::net::PolicyNet;
 use gustpilot::policy::{
     ControllerChoice, LbAgent, Learned, LearningBased, ModelFree, Policy, TauStart,
@@ -412,7 +412,7 @@ fn a_model_free_v2_run_trains_and_exports_within_its_action_limits() {
     o.cfg.steps = 300;
     o.cfg.eval_every = 0;
     // SAC v2 through the whole loop (checkpoint, export) too.
-    o.cfg.sac.variant = gustpilot::learn::sac::Variant::V2;
+    o.cfg.sac.variant = gustpilot::agent::Variant::V2;
     let s = run(&o);
     assert!(s.finished);
     let losses = read(&out.join("losses.csv"));

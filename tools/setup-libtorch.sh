@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Builds the small CPU-only libtorch that the `tch` crate links against, in <repo>/third_party/libtorch
-# (git-ignored), following docs in shared/design/libtorch.md:
+# (git-ignored):
 #   - the C++ pieces come from the PyPI torch wheel (libtorch's usual download host is not reachable here;
 #     never enable torch-sys's `download-libtorch` feature);
 #   - libtorch_cpu.so needs libcudart.so.13 and libcupti.so.13 beside it (found through its $ORIGIN RPATH),

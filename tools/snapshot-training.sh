@@ -1,8 +1,9 @@
 #!/usr/bin/env bash
 # Copies a training run's small files into results/training/<run name> for the repository: the CSV
-# logs, the training curve, the settings, the latest and best policies, and the newest checkpoint
-# without its (large) replay file. `gustpilot train --resume --out <copy>` continues from such a copy
-# with an empty replay buffer (docs/training.md).
+# logs, the training curve, the settings, the latest and best policies, and checkpoint.json (the step
+# of the newest checkpoint). Checkpoints and replays stay out of the repository: to continue a
+# committed run, make its checkpoint again by re-running its command (docs/training.md, "Continuing a
+# committed run").
 #
 #   tools/snapshot-training.sh runs/train-lb-s0 [results/training]
 set -euo pipefail
@@ -14,11 +15,10 @@ dest="$dest_parent/$name"
 ckpt=$(python3 -c 'import json,sys; print(json.load(open(sys.argv[1]))["dir"])' "$run/checkpoint.json")
 tmp="$dest.tmp"
 rm -rf "$tmp"
-mkdir -p "$tmp/$ckpt"
+mkdir -p "$tmp"
 for f in config.json sim.toml episodes.csv losses.csv eval.csv training_curve.svg policy.safetensors best.safetensors checkpoint.json; do
     [[ -f "$run/$f" ]] && cp "$run/$f" "$tmp/"
 done
-cp "$run/$ckpt/agent.safetensors" "$run/$ckpt/state.json" "$tmp/$ckpt/"
 rm -rf "$dest"
 mv "$tmp" "$dest"
-echo "snapshot-training: $run -> $dest ($(du -sh "$dest" | cut -f1), checkpoint $ckpt without replay)"
+echo "snapshot-training: $run -> $dest ($(du -sh "$dest" | cut -f1); its checkpoint $ckpt stays in $run)"

@@ -179,7 +179,7 @@ pub(crate) fn run(opts: EvalOptions) -> Result<()> {
         "seed": scenario.eval_seed,
         "over_mavlink": opts.over_mavlink,
         "summaries": summaries,
-        "paper": opts.controllers.iter().filter_map(|c| eval::paper_row(c.name())).collect::<Vec<_>>(),
+        "paper": opts.controllers.iter().filter_map(|&c| eval::paper_row(c)).collect::<Vec<_>>(),
     });
     gustpilot::util::fs::write_atomic(
         &opts.out.join("summary.json"),

@@ -3,7 +3,7 @@
 use std::path::PathBuf;
 
 use anyhow::{Context, Result, bail};
-use gustpilot::flight::simulate::{self, SimulateOptions};
+use gustpilot::simulate::{self, SimulateOptions};
 use gustpilot_sim::{FieldSource, InitialState, RandomGustConfig, SimConfig};
 
 use super::parse_vec3;

@@ -30,7 +30,7 @@ pub(crate) struct TrainArgs {
     /// SAC variant: original (the paper's, with V and a fixed alpha) or v2 (no V, automatic alpha).
     #[cfg(feature = "train")]
     #[arg(long, value_enum)]
-    variant: Option<gustpilot::learn::sac::Variant>,
+    variant: Option<gustpilot::agent::Variant>,
     /// LB: where the taus start each episode: nominal (every episode) or carry (where the previous
     /// episode left them).
     #[arg(long, value_enum)]

@@ -2,8 +2,8 @@
 //! acceleration to the low-level command (roll, pitch, collective thrust) that the RotorS attitude
 //! controller takes.
 //!
-//! Spec: `shared/design/learning.md`, "Guidance model and the fixed-pole PID" and "Learning-based (LB)
-//! controller". The choices made here:
+//! Spec: the paper's "Guidance model and the fixed-pole PID" and "Learning-based (LB) controller", as
+//! `docs/scenario.md` resolves them. The choices made here:
 //! - **Guidance model**: a double integrator per world axis, `zeta' = v, v' = u`, with the augmented
 //!   state `X = [z, e, v]`, `e = zeta - zeta_ref` and `z` the integral of `e`; the PID is the state
 //!   feedback `u = -ki z - kp e - kd v`, closed-loop polynomial `l^3 + kd l^2 + kp l + ki`.

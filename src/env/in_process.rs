@@ -114,9 +114,6 @@ impl Backend for InProcess {
     }
 
     fn step(&mut self, cmd: &LowLevel) -> Result<VehicleObs, EnvError> {
-        if !cmd.as_array().iter().all(|v| v.is_finite()) {
-            return Err(EnvError::NonFinite(*cmd));
-        }
         self.send_setpoint(cmd);
         for _ in 0..self.ticks {
             self.out.clear();

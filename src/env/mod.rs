@@ -4,8 +4,10 @@
 //! 100 Hz ticks run, and the observation comes back out of an ODOMETRY message.
 //! - [`InProcess`] holds the [`Autopilot`] (and its simulator) in this process and hands it the
 //!   messages as values: fast, for training and evaluation.
-//! - [`OverMavlink`] sends the same messages over UDP to a `gustpilot sim --lockstep` (or in real
-//!   time to any PX4-like vehicle) through the bridge's [`Client`].
+//! - [`OverMavlink`] sends the same messages over UDP to a `gustpilot sim --lockstep` through the
+//!   bridge's [`Client`], and resets it between episodes.
+//! - [`Live`] flies a vehicle that is already flying (ours or a PX4, in lockstep or in real time)
+//!   through the same client, without resets: `gustpilot fly`'s backend.
 //!
 //! Hence one seed gives the same episode on both, bit for bit (a test holds it): the only lossy steps,
 //! f32 fields on the wire, are taken by both.
@@ -14,9 +16,11 @@
 //! termination vs truncation, the [`Outcome`]).
 
 mod in_process;
+mod live;
 mod over_mavlink;
 
 pub use in_process::InProcess;
+pub use live::{Live, command_and_observe};
 pub use over_mavlink::{OverMavlink, spawn_lockstep};
 
 use gustpilot_bridge::client::ClientError;
@@ -60,7 +64,8 @@ pub trait Backend {
     /// Starts an episode: the vehicle at `start` (mission frame ENU, m), level, facing east, still,
     /// with gust seed `gust_seed`. Returns the first observation.
     fn reset(&mut self, start: [f64; 3], gust_seed: u64) -> Result<VehicleObs, EnvError>;
-    /// Applies one command for one agent period; returns the next observation.
+    /// Applies one command for one agent period; returns the next observation. The command is
+    /// finite ([`Env::step`] refuses any other).
     fn step(&mut self, cmd: &LowLevel) -> Result<VehicleObs, EnvError>;
     /// The wind at the vehicle (ENU, m/s), if the backend can see it (for plots).
     fn wind(&self) -> Option<[f64; 3]> {
@@ -218,8 +223,12 @@ impl<B: Backend> Env<B> {
     /// Applies `cmd` for one agent period, scores the step and says whether the episode ended.
     ///
     /// # Errors
-    /// The backend's.
+    /// [`EnvError::NonFinite`] for a command with a NaN or an infinity (nothing is sent); the
+    /// backend's.
     pub fn step(&mut self, cmd: &LowLevel) -> Result<Step, EnvError> {
+        if !cmd.as_array().iter().all(|v| v.is_finite()) {
+            return Err(EnvError::NonFinite(*cmd));
+        }
         let obs = self.backend.step(cmd)?;
         let ep = &mut self.episode;
         ep.steps += 1;

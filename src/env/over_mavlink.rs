@@ -106,9 +106,6 @@ impl Backend for OverMavlink {
     }
 
     fn step(&mut self, cmd: &LowLevel) -> Result<VehicleObs, EnvError> {
-        if !cmd.as_array().iter().all(|v| v.is_finite()) {
-            return Err(EnvError::NonFinite(*cmd));
-        }
         let (q, t) = setpoint(cmd, self.yaw, self.hover, &self.limits);
         let o = self.client.lockstep_step(&q, t, self.timeout)?;
         let obs = observe(&o);

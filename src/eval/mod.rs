@@ -9,7 +9,7 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use serde::{Deserialize, Serialize};
 
 use crate::env::{Backend, Env, EnvError, Rules};
-use crate::policy::Policy;
+use crate::policy::{ControllerChoice, Policy};
 use crate::scenario::Scenario;
 use crate::task::{EpisodeSpec, Outcome, episode_set};
 
@@ -221,11 +221,11 @@ pub fn summarize(controller: &str, results: &[EpisodeResult]) -> Summary {
     }
 }
 
-/// The paper's Table 1.
-pub fn paper_row(controller: &str) -> Option<Summary> {
+/// The paper's Table 1 row of `controller` (the PID, LB and MF have one).
+pub fn paper_row(controller: ControllerChoice) -> Option<Summary> {
     let row = |mean_steps, mean_total_reward, mean_reward_per_step, success_rate_pct, positive| {
         Some(Summary {
-            controller: controller.to_owned(),
+            controller: controller.name().to_owned(),
             episodes: 500,
             mean_steps,
             mean_total_reward,
@@ -235,10 +235,10 @@ pub fn paper_row(controller: &str) -> Option<Summary> {
         })
     };
     match controller {
-        "pid" => row(488.0, 710.797, 1.454, 50.6, 61.197),
-        "mf" => row(357.0, 2238.970, 6.256, 74.2, 86.056),
-        "lb" => row(281.0, 4034.434, 14.346, 91.6, 89.2),
-        _ => None,
+        ControllerChoice::Pid => row(488.0, 710.797, 1.454, 50.6, 61.197),
+        ControllerChoice::Mf => row(357.0, 2238.970, 6.256, 74.2, 86.056),
+        ControllerChoice::Lb => row(281.0, 4034.434, 14.346, 91.6, 89.2),
+        ControllerChoice::PidBest | ControllerChoice::LbScript => None,
     }
 }
 
@@ -331,7 +331,12 @@ pub fn table(rows: &[Summary]) -> String {
             )
         };
         s.push_str(&line("gustpilot", r));
-        if let Some(p) = paper_row(&r.controller) {
+        if let Some(p) = r
+            .controller
+            .parse::<ControllerChoice>()
+            .ok()
+            .and_then(paper_row)
+        {
             s.push_str(&line("paper", &p));
         }
     }

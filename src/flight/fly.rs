@@ -14,8 +14,8 @@ use serde::{Deserialize, Serialize};
 use gustpilot_sim::frames::{enu_to_ned, ned_to_enu};
 use nalgebra::Vector3;
 
-use crate::control::{ControlLimits, LowLevel};
-use crate::env::{Backend, Env, EnvError, Rules, observe, setpoint};
+use crate::control::LowLevel;
+use crate::env::{Backend, Env, EnvError, Live, Rules, command_and_observe};
 use crate::policy::Policy;
 use crate::scenario::Scenario;
 use crate::task::{Outcome, VehicleObs};
@@ -401,21 +401,12 @@ pub fn run(
         max_steps: opts.max_steps,
         reward: scenario.task.reward,
     };
-    let live = Live {
-        client: c,
-        lockstep: opts.lockstep,
-        hover,
-        limits: limits.clone(),
-        yaw: obs.euler[2],
-        period,
-        next: Instant::now(),
-        timeout: t,
-    };
+    let live = Live::new(c, opts.lockstep, hover, limits, obs.euler[2], period, t);
     let mut env = Env::new(live, rules);
     for (k, target) in targets.iter().enumerate() {
         policy.reset(&obs, *target);
         env.begin(obs, *target);
-        env.backend_mut().next = Instant::now();
+        env.backend_mut().restart_clock();
         while env.episode().outcome == Outcome::Running {
             let cmd = policy.act(&obs, *target, dt);
             let step = env.step(&cmd).map_err(env_error)?;
@@ -460,7 +451,7 @@ pub fn run(
             break;
         }
     }
-    let Live { client: mut c, .. } = env.into_backend();
+    let mut c = env.into_backend().into_client();
     let mut landed = false;
     if opts.land || mission_lands {
         c.set_px4_mode(gustpilot_bridge::mode::FlightMode::Land, t)
@@ -496,59 +487,6 @@ pub fn run(
     })
 }
 
-/// A live vehicle (ours or a PX4) as the [`Env`]'s backend: a step is one setpoint, paced at the agent
-/// rate in real time (in lockstep the setpoint is the clock).
-struct Live {
-    client: Client,
-    lockstep: bool,
-    hover: f64,
-    limits: ControlLimits,
-    yaw: f64,
-    period: Duration,
-    /// When the next real-time step is due.
-    next: Instant,
-    timeout: Duration,
-}
-
-impl Backend for Live {
-    fn reset(&mut self, _start: [f64; 3], _gust_seed: u64) -> Result<VehicleObs, EnvError> {
-        Err(EnvError::Unsupported("reset a live vehicle"))
-    }
-
-    fn step(&mut self, cmd: &LowLevel) -> Result<VehicleObs, EnvError> {
-        if !self.lockstep {
-            self.next += self.period;
-            while Instant::now() < self.next {
-                let _ = self
-                    .client
-                    .recv(self.next.saturating_duration_since(Instant::now()));
-            }
-        }
-        let obs = current_raw(
-            &mut self.client,
-            self.lockstep,
-            cmd,
-            self.yaw,
-            self.hover,
-            &self.limits,
-            self.timeout,
-        )?;
-        self.yaw = obs.euler[2];
-        Ok(obs)
-    }
-
-    fn wind(&self) -> Option<[f64; 3]> {
-        self.client.telemetry.wind.as_ref().map(|w| {
-            let ned = Vector3::new(
-                f64::from(w.wind_x),
-                f64::from(w.wind_y),
-                f64::from(w.wind_z),
-            );
-            ned_to_enu(&ned).into()
-        })
-    }
-}
-
 fn env_error(e: EnvError) -> FlyError {
     match e {
         EnvError::Link(c) => link(c),
@@ -567,43 +505,5 @@ fn current(
     scenario: &Scenario,
     t: Duration,
 ) -> Result<VehicleObs, FlyError> {
-    current_raw(c, opts.lockstep, cmd, yaw, hover, &scenario.limits, t).map_err(env_error)
-}
-
-fn current_raw(
-    c: &mut Client,
-    lockstep: bool,
-    cmd: &LowLevel,
-    yaw: f64,
-    hover: f64,
-    limits: &ControlLimits,
-    t: Duration,
-) -> Result<VehicleObs, EnvError> {
-    let (q, thrust) = setpoint(cmd, yaw, hover, limits);
-    if lockstep {
-        let o = c.lockstep_step(&q, thrust, t)?;
-        return Ok(observe(&o));
-    }
-    c.set_attitude(&q, thrust)?;
-    // Real time: the newest ODOMETRY (30 Hz on the offboard link); the link counts as lost when none
-    // has arrived for 2 s.
-    // Take in everything that has arrived, so the state is the newest, not the oldest queued.
-    while c.recv(Duration::from_micros(200))?.is_some() {}
-    let deadline = Instant::now() + Duration::from_secs(2);
-    loop {
-        let fresh = c
-            .telemetry
-            .odometry_at
-            .is_some_and(|at| at.elapsed() < Duration::from_secs(2));
-        if fresh && let Some(o) = &c.telemetry.odometry {
-            return Ok(observe(o));
-        }
-        if Instant::now() > deadline {
-            return Err(EnvError::Link(ClientError::Timeout {
-                what: "fresh ODOMETRY".to_owned(),
-                timeout_s: 2.0,
-            }));
-        }
-        let _ = c.recv(Duration::from_millis(20))?;
-    }
+    command_and_observe(c, opts.lockstep, cmd, yaw, hover, &scenario.limits, t).map_err(env_error)
 }

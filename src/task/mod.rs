@@ -1,8 +1,8 @@
 //! The paper's waypoint-rallying task: what the controllers observe, the stacked state, the
 //! observation normaliser, the reward and its outcome, the curriculum, and the target sets.
 //!
-//! Spec: `shared/design/learning.md` ("LB controller", "MF controller", "Both", "Training protocol",
-//! "Evaluation protocol"). The choices made here:
+//! Spec: the paper's LB and MF controllers and its training and evaluation protocols, as
+//! `docs/scenario.md` resolves them. The choices made here:
 //! - **Mission frame**: world ENU axes, origin at the mission origin on the ground, so an episode
 //!   starts at `(0, 0, 3)` and `pos[2]` is the altitude.
 //! - **Observations**: MF has the paper's 19 fields ([`mf_observation`]); LB has 46, not the paper's
@@ -15,8 +15,8 @@
 //!   sqrt(var + 1e-8)` clipped to `[-10, 10]`, frozen for evaluation and saved with the policy
 //!   ([`RunningNorm`]).
 //! - **Reward** ([`reward`]): progress `p = d_{t-1} - d_t` (the paper's `d_rate` sign slip resolved
-//!   as learning.md says): `-20` if `p <= 0`, `20 exp(-((d_t / (1 + p)) / 20)^2)` if `p > 0`,
-//!   `+1000` and success if `d_t <= d_reached`, `-550` and failure if the altitude leaves
+//!   in favour of progress towards the target, `docs/scenario.md`): `-20` if `p <= 0`,
+//!   `20 exp(-((d_t / (1 + p)) / 20)^2)` if `p > 0`, `+1000` and success if `d_t <= d_reached`, `-550` and failure if the altitude leaves
 //!   `[0.25, 20]` m. Failure is checked first (a success inside the failure band is a failure).
 //!   Termination ([`Outcome::Success`], [`Outcome::Failure`]) is kept apart from truncation at the
 //!   step limit ([`Outcome::Truncated`], the caller's), which is not a terminal state.
@@ -578,7 +578,7 @@ fn invalid(field: &'static str, value: f64, why: &'static str) -> TaskError {
     TaskError::InvalidField { field, value, why }
 }
 
-/// The reward of one step and what it did to the episode (learning.md's four cases, in priority):
+/// The reward of one step and what it did to the episode (four cases, in priority, `docs/scenario.md`):
 /// 1. altitude (m, mission frame) outside `[min_altitude_m, max_altitude_m]` (or NaN):
 ///    `failure` (-550), [`Outcome::Failure`];
 /// 2. else `d <= d_reached` (m): `success` (+1000), [`Outcome::Success`];

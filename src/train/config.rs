@@ -6,7 +6,7 @@ use super::error::{TrainError, io};
 use serde::{Deserialize, Serialize};
 
 use super::warm_start::WarmStart;
-use crate::learn::sac::SacConfig;
+use crate::agent::SacConfig;
 use crate::policy::{ControllerChoice, TauStart};
 use crate::scenario::Scenario;
 use crate::task::Curriculum;

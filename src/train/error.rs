@@ -64,7 +64,7 @@ pub enum TrainError {
     Export(crate::policy::net::PolicyFileError),
     /// A checkpoint's networks or replay.
     #[error(transparent)]
-    Checkpoint(#[from] crate::learn::sac::CheckpointError),
+    Checkpoint(#[from] crate::agent::CheckpointError),
     /// libtorch.
     #[error(transparent)]
     Torch(#[from] tch::TchError),

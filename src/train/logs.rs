@@ -11,7 +11,7 @@ use super::error::{TrainError, io};
 use serde::{Deserialize, Serialize};
 
 use super::TrainState;
-use crate::learn::sac::Losses;
+use crate::agent::Losses;
 use crate::task::Outcome;
 use crate::util::fs::write_atomic;
 

@@ -44,8 +44,9 @@ use indicatif::{ProgressBar, ProgressStyle};
 use rand_core::Rng;
 use serde::Serialize;
 
+use crate::agent::random::uniform_index;
+use crate::agent::{Batch, Losses, Replay, Sac, Standardizer};
 use crate::env::{Backend, Env, Rules, Step};
-use crate::learn::sac::{Batch, Losses, Replay, Sac, Standardizer, uniform_index};
 use crate::policy::net::PolicyNet;
 use crate::policy::{Agent, ControllerChoice, DecisionHold, LbAgent, MfAgent, TauStart};
 use crate::scenario::Scenario;
@@ -591,7 +592,7 @@ mod tests {
     use super::logs::truncate_csv;
     use super::run_dir::legacy_settings;
     use super::*;
-    use crate::learn::sac::SacConfig;
+    use crate::agent::SacConfig;
 
     #[test]
     fn runs_saved_before_unit_actions_resume_without_them() {

@@ -12,7 +12,7 @@ use serde::{Deserialize, Serialize};
 use super::TrainOptions;
 use super::config::TrainConfig;
 use super::logs::{LossSums, truncate_csv};
-use crate::learn::sac::{Replay, Sac};
+use crate::agent::{Replay, Sac};
 use crate::policy::ControllerChoice;
 use crate::task::RunningNorm;
 use crate::util::fs::write_atomic;

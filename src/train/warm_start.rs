@@ -12,8 +12,9 @@ use serde::{Deserialize, Serialize};
 
 use super::Logs;
 use super::error::Result;
+use crate::agent::random::{standard_normal, uniform_index};
+use crate::agent::{Batch, Replay, Sac, Standardizer};
 use crate::control::{MAX_INCREMENT, PolePlacementPid};
-use crate::learn::sac::{Batch, Replay, Sac, Standardizer, standard_normal, uniform_index};
 use crate::policy::script_increments;
 use crate::scenario::Scenario;
 use crate::train::TrainState;
