@@ -138,6 +138,45 @@ pub fn flight_svg(
     Ok(())
 }
 
+/// Colour steps of the wind background in [`trajectories_over_wind_svg`].
+const WIND_LEVELS: f64 = 24.0;
+
+/// The runs of equal values in `v`: (start, length, value).
+fn runs(v: &[u32]) -> Vec<(usize, usize, u32)> {
+    let mut out: Vec<(usize, usize, u32)> = Vec::new();
+    for (i, &x) in v.iter().enumerate() {
+        match out.last_mut() {
+            Some((_, len, last)) if *last == x => *len += 1,
+            _ => out.push((i, 1, x)),
+        }
+    }
+    out
+}
+
+/// At most two points per horizontal pixel of a series over `0..n` drawn `width` pixels wide: in each
+/// bucket of consecutive points, the lowest and the highest, in their order (the drawn envelope is
+/// the full series').
+fn thin(points: &[(f64, f64)], width: usize) -> Vec<(f64, f64)> {
+    let per = points.len().div_ceil(width.max(1)).max(1);
+    if per <= 2 {
+        return points.to_vec();
+    }
+    let mut out = Vec::with_capacity(2 * width);
+    for bucket in points.chunks(per) {
+        let lo = bucket.iter().min_by(|a, b| a.1.total_cmp(&b.1));
+        let hi = bucket.iter().max_by(|a, b| a.1.total_cmp(&b.1));
+        if let (Some(&lo), Some(&hi)) = (lo, hi) {
+            if lo.0 <= hi.0 {
+                out.extend([lo, hi]);
+            } else {
+                out.extend([hi, lo]);
+            }
+        }
+    }
+    out.dedup();
+    out
+}
+
 /// One trajectory to plot: positions (mission frame ENU, m), its target, whether it reached it.
 pub type TrajectoryPlot = (Vec<[f64; 3]>, [f64; 3], bool);
 
@@ -161,25 +200,30 @@ pub fn trajectories_over_wind_svg(
         .build_cartesian_2d(x0..x1, z0..z1)
         .map_err(err)?;
     if let Some(f) = field {
-        // Colour: u from -1 (blue) to 5 m/s (red).
+        // Colour: u from -1 (blue) to 5 m/s (red), in WIND_LEVELS steps (0.25 m/s); a column's
+        // cells of one colour are drawn as one rectangle.
         let (nx, nz) = (120, 44);
+        let dx = (x1 - x0) / nx as f64;
+        let dz = (z1 - z0) / nz as f64;
+        let level = |x: f64, z: f64| {
+            let p = nalgebra::Vector3::new(origin_enu[0] + x + 0.5, origin_enu[1], z + 0.25);
+            let u = f.velocity_at(&p).map_or(0.0, |v| v.x);
+            (((u + 1.0) / 6.0).clamp(0.0, 1.0) * WIND_LEVELS).round() as u32
+        };
         let mut cells = Vec::new();
         for i in 0..nx {
-            for k in 0..nz {
-                let x = x0 + (x1 - x0) * i as f64 / nx as f64;
-                let z = z0 + (z1 - z0) * k as f64 / nz as f64;
-                let p = nalgebra::Vector3::new(origin_enu[0] + x + 0.5, origin_enu[1], z + 0.25);
-                let u = f.velocity_at(&p).map_or(0.0, |v| v.x);
-                let t = ((u + 1.0) / 6.0).clamp(0.0, 1.0);
+            let x = x0 + (x1 - x0) * i as f64 / nx as f64;
+            let levels: Vec<u32> = (0..nz).map(|k| level(x, z0 + dz * k as f64)).collect();
+            for (start, len, l) in runs(&levels) {
+                let t = f64::from(l) / WIND_LEVELS;
                 let c = RGBColor(
                     (80.0 + 175.0 * t) as u8,
                     (200.0 - 60.0 * t) as u8,
                     (255.0 - 175.0 * t) as u8,
                 );
-                let dx = (x1 - x0) / nx as f64;
-                let dz = (z1 - z0) / nz as f64;
+                let z = z0 + dz * start as f64;
                 cells.push(Rectangle::new(
-                    [(x, z), (x + dx, z + dz)],
+                    [(x, z), (x + dx, z + dz * len as f64)],
                     c.mix(0.5).filled(),
                 ));
             }
@@ -296,11 +340,16 @@ pub fn training_curve_svg(
         .y_desc("mean reward (window 100)")
         .draw()
         .map_err(err)?;
+    let series = |v: &[f64]| -> Vec<(f64, f64)> {
+        let pts: Vec<(f64, f64)> = v
+            .iter()
+            .enumerate()
+            .map(|(i, v)| (i as f64 + 1.0, *v))
+            .collect();
+        thin(&pts, 1000)
+    };
     chart
-        .draw_series(LineSeries::new(
-            mr.iter().enumerate().map(|(i, v)| (i as f64 + 1.0, *v)),
-            BLUE.stroke_width(2),
-        ))
+        .draw_series(LineSeries::new(series(mr), BLUE.stroke_width(2)))
         .map_err(err)?;
     let mut chart = ChartBuilder::on(&panels[1])
         .margin(8)
@@ -315,10 +364,7 @@ pub fn training_curve_svg(
         .draw()
         .map_err(err)?;
     chart
-        .draw_series(LineSeries::new(
-            ms.iter().enumerate().map(|(i, v)| (i as f64 + 1.0, *v)),
-            RED.stroke_width(2),
-        ))
+        .draw_series(LineSeries::new(series(ms), RED.stroke_width(2)))
         .map_err(err)?
         .label("training episodes (window 100; reach radius 3 -> 2 -> 1 m)")
         .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], RED));
@@ -340,4 +386,37 @@ pub fn training_curve_svg(
         .map_err(err)?;
     root.present().map_err(err)?;
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn runs_cover_the_values_in_order() {
+        let v = [3, 3, 1, 1, 1, 3, 2];
+        let r = runs(&v);
+        assert_eq!(r, vec![(0, 2, 3), (2, 3, 1), (5, 1, 3), (6, 1, 2)]);
+        let back: Vec<u32> = r
+            .iter()
+            .flat_map(|&(_, len, x)| std::iter::repeat_n(x, len))
+            .collect();
+        assert_eq!(back, v);
+        assert!(runs(&[]).is_empty());
+    }
+
+    #[test]
+    fn thinning_keeps_each_buckets_extremes_and_short_series_whole() {
+        let short: Vec<(f64, f64)> = (0..10).map(|i| (f64::from(i), f64::from(i % 3))).collect();
+        assert_eq!(thin(&short, 1000), short);
+        let long: Vec<(f64, f64)> = (0..10_000)
+            .map(|i| (f64::from(i), (f64::from(i) * 0.37).sin() * f64::from(i)))
+            .collect();
+        let t = thin(&long, 100);
+        assert!(t.len() <= 200, "{} points", t.len());
+        assert!(t.windows(2).all(|w| w[0].0 < w[1].0), "in order");
+        let max = |p: &[(f64, f64)]| p.iter().map(|q| q.1).fold(f64::MIN, f64::max);
+        let min = |p: &[(f64, f64)]| p.iter().map(|q| q.1).fold(f64::MAX, f64::min);
+        assert_eq!((max(&t), min(&t)), (max(&long), min(&long)));
+    }
 }
