@@ -19,6 +19,7 @@ fn main() -> ExitCode {
         cli::Cmd::Train(args) => cli::train::train(args),
         cli::Cmd::Export(args) => cli::train::export(args),
         cli::Cmd::PoleSearch(args) => cli::pole_search::pole_search(args),
+        cli::Cmd::Headroom(args) => cli::headroom::headroom(args),
         cli::Cmd::Fly(args) => cli::fly::fly(args),
     };
     match result {

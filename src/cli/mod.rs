@@ -6,6 +6,7 @@ use clap::{Parser, Subcommand};
 pub(crate) mod demo;
 pub(crate) mod eval;
 pub(crate) mod fly;
+pub(crate) mod headroom;
 pub(crate) mod pole_search;
 pub(crate) mod sim;
 pub(crate) mod simulate;
@@ -52,6 +53,10 @@ pub(crate) enum Cmd {
     /// The best constant poles of a scenario (grid search on its search episodes, never Table 1's):
     /// what `pid-best` and `lb-script` fly once written into the scenario's `[baselines] best_taus`.
     PoleSearch(pole_search::PoleSearchArgs),
+    /// How much any pole schedule, and any controller within the limits, can gain over the best
+    /// constant poles (on the search episodes): the best single set, greedy covers, the clairvoyant
+    /// choice, and the PID told the true wind force, in the scenario's and in a wider thrust box.
+    Headroom(headroom::HeadroomArgs),
     /// Write the policy file `fly` and `eval` load from a training run (its last checkpoint, or with
     /// --best its best periodic evaluation).
     Export(train::ExportArgs),

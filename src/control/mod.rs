@@ -381,6 +381,21 @@ impl PolePlacementPid {
         dt_s: f64,
         limits: &ControlLimits,
     ) -> (LowLevel, [f64; 3]) {
+        self.step_with_feedforward(e, v, yaw_rad, dt_s, limits, None)
+    }
+
+    /// [`PolePlacementPid::step`] with `feedforward` (world ENU, m/s^2) added to the PID's
+    /// acceleration before the limits (a known disturbance cancelled within them, `gustpilot
+    /// headroom`); `None` is [`PolePlacementPid::step`].
+    pub fn step_with_feedforward(
+        &mut self,
+        e: [f64; 3],
+        v: [f64; 3],
+        yaw_rad: f64,
+        dt_s: f64,
+        limits: &ControlLimits,
+        feedforward: Option<[f64; 3]>,
+    ) -> (LowLevel, [f64; 3]) {
         let dt_ok = dt_s.is_finite() && dt_s > 0.0;
         let axis_of_world = [PITCH, ROLL, THRUST];
         let mut u = [0.0; 3];
@@ -393,6 +408,11 @@ impl PolePlacementPid {
             }
             let g = self.axis_gains(axis_of_world[w]);
             u[w] = -g.ki * self.integral[w] - g.kp * e[w] - g.kd * v[w];
+        }
+        if let Some(ff) = feedforward {
+            for (u, f) in u.iter_mut().zip(ff) {
+                *u += f;
+            }
         }
         let cmd = accel_to_low_level(u, yaw_rad, limits);
         if limits.anti_windup {

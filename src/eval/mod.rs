@@ -1,5 +1,6 @@
 //! The evaluation protocol (the paper's Table 1): every controller on the same fixed set of episodes.
 
+pub mod headroom;
 pub mod pole_search;
 pub mod run;
 
