@@ -13,7 +13,7 @@ use mavlink::MavHeader;
 use mavlink::dialects::common::*;
 use nalgebra::UnitQuaternion;
 
-use crate::codec::{self, Incoming};
+use crate::link::codec::{self, Incoming};
 use crate::mode::FlightMode;
 
 /// Client errors.

@@ -40,19 +40,19 @@ pub use gustpilot_sim::frames;
 
 pub mod autopilot;
 pub mod client;
-pub mod codec;
 pub mod commander;
-pub mod faults;
 pub mod geo;
+pub mod link;
+pub mod mc_att_control;
+pub mod mc_pos_control;
 pub mod mission;
 pub mod mode;
 pub mod navigator;
 pub mod params;
-pub mod ports;
-pub mod position;
-pub mod signing;
 pub mod telemetry;
 pub mod vehicle;
+
+pub use link::{codec, faults, ports, setpoint, signing};
 
 /// Errors of the bridge.
 #[derive(Debug, thiserror::Error)]

@@ -212,7 +212,7 @@ impl Signing {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::codec;
+    use crate::link::codec;
     use mavlink::MavHeader;
     use mavlink::Message;
     use mavlink::dialects::common::*;

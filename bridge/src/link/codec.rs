@@ -1,6 +1,7 @@
 //! The MAVLink codec: frames in and out of UDP datagrams, and the one place where simulator values
 //! (ENU world, FLU body, SI units) become MAVLink fields (NED world, FRD body, MAVLink's scaled units)
-//! and back.
+//! and back: [`NedState`] for what the vehicle sends, [`LocalFrame`] for positions, and the setpoints
+//! ([`super::setpoint`], re-exported here) for what it receives.
 
 use gustpilot_sim::VehicleState;
 use gustpilot_sim::frames::{
@@ -10,6 +11,10 @@ use mavlink::dialects::common::*;
 use mavlink::{MAVLinkV2MessageRaw, MavHeader, MavlinkVersion, Message};
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 
+pub use super::setpoint::{
+    AttitudeSetpoint, ManualInput, decode_attitude_target, decode_manual_control,
+    decode_rc_override, manual_attitude_setpoint, yaw_ned_to_enu,
+};
 use crate::geo::GeoOrigin;
 
 const STX_V1: u8 = 0xFE;
@@ -270,76 +275,6 @@ pub fn statustext_chunks(severity: MavSeverity, text: &str, id: u16) -> Vec<MavM
     chunks
 }
 
-/// Stick positions from MANUAL_CONTROL or RC_CHANNELS_OVERRIDE, PX4's convention: pitch +1 forward,
-/// roll +1 right, yaw +1 clockwise (right), throttle 0..1 (0.5: centre, hold altitude in POSCTL).
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct ManualInput {
-    /// Forward (+) / back, -1..1.
-    pub pitch: f64,
-    /// Right (+) / left, -1..1.
-    pub roll: f64,
-    /// 0..1.
-    pub throttle: f64,
-    /// Clockwise (+) / counter-clockwise, -1..1.
-    pub yaw: f64,
-}
-
-/// MANUAL_CONTROL: x forward, y right, z throttle 0..1000, r yaw, each of -1000..1000 (INT16_MAX:
-/// invalid). None when an axis is out of range or invalid.
-pub fn decode_manual_control(m: &MANUAL_CONTROL_DATA) -> Option<ManualInput> {
-    let axis = |v: i16, lo: f64| {
-        let f = f64::from(v) / 1000.0;
-        (v != i16::MAX && (lo..=1.0).contains(&f)).then_some(f)
-    };
-    Some(ManualInput {
-        pitch: axis(m.x, -1.0)?,
-        roll: axis(m.y, -1.0)?,
-        throttle: axis(m.z, 0.0)?,
-        yaw: axis(m.r, -1.0)?,
-    })
-}
-
-/// RC_CHANNELS_OVERRIDE with PX4's default channel map (1 roll, 2 pitch, 3 throttle, 4 yaw), PWM
-/// 1000..2000 us (0 or 65535 on any of the four: no override). None when not all four are set.
-pub fn decode_rc_override(m: &RC_CHANNELS_OVERRIDE_DATA) -> Option<ManualInput> {
-    let ch = |v: u16| (1000..=2000).contains(&v).then_some(f64::from(v));
-    Some(ManualInput {
-        roll: (ch(m.chan1_raw)? - 1500.0) / 500.0,
-        pitch: (ch(m.chan2_raw)? - 1500.0) / 500.0,
-        throttle: (ch(m.chan3_raw)? - 1000.0) / 1000.0,
-        yaw: (ch(m.chan4_raw)? - 1500.0) / 500.0,
-    })
-}
-
-/// A NED heading (clockwise from north, rad) as the simulator's ENU yaw (counter-clockwise from
-/// east): pi/2 - psi, not wrapped. The one place MAVLink's yaw parameters (DO_REPOSITION,
-/// SET_POSITION_TARGET_LOCAL_NED, the reset command) become ENU.
-pub fn yaw_ned_to_enu(yaw_ned: f64) -> f64 {
-    std::f64::consts::FRAC_PI_2 - yaw_ned
-}
-
-/// MANUAL / STABILIZED: sticks as an attitude setpoint. Roll and pitch (FRD, up to `max_tilt_rad`)
-/// about the current NED heading `yaw_ned`, the throttle as the thrust fraction, the yaw stick as a
-/// yaw rate (FRD, up to `max_yaw_rate`); converted to ENU/FLU here.
-pub fn manual_attitude_setpoint(
-    m: &ManualInput,
-    yaw_ned: f64,
-    max_tilt_rad: f64,
-    max_yaw_rate: f64,
-    deadband: f64,
-) -> AttitudeSetpoint {
-    let dz = |v: f64| if v.abs() < deadband { 0.0 } else { v };
-    let roll = dz(m.roll) * max_tilt_rad;
-    let pitch = -dz(m.pitch) * max_tilt_rad; // forward stick: nose down
-    let q_ned_frd = UnitQuaternion::from_euler_angles(roll, pitch, yaw_ned);
-    let rate_frd = Vector3::new(0.0, 0.0, dz(m.yaw) * max_yaw_rate);
-    AttitudeSetpoint {
-        attitude_enu_flu: Some(attitude_ned_frd_to_enu_flu(&q_ned_frd)),
-        thrust: Some(m.throttle.clamp(0.0, 1.0)),
-        yaw_rate_flu: Some(gustpilot_sim::frames::frd_to_flu(&rate_frd).z),
-    }
-}
-
 /// Where the local NED frame sits in the simulator's ENU world, and its geodetic origin.
 #[derive(Debug, Clone, Copy)]
 pub struct LocalFrame {
@@ -358,6 +293,18 @@ impl LocalFrame {
     /// Local NED position to sim ENU, m.
     pub fn position_enu(&self, p_ned: &Vector3<f64>) -> Vector3<f64> {
         enu_to_ned(p_ned) + self.origin_enu
+    }
+
+    /// The sim ENU x, y of a latitude and longitude (deg), on the local origin's tangent plane.
+    pub fn enu_xy_of_global(&self, lat_deg: f64, lon_deg: f64) -> [f64; 2] {
+        let ned = self.geo.to_local_ned(lat_deg, lon_deg, self.geo.alt_m);
+        let enu = self.position_enu(&Vector3::new(ned[0], ned[1], 0.0));
+        [enu.x, enu.y]
+    }
+
+    /// The sim ENU z of an altitude AMSL, m.
+    pub fn enu_z_of_amsl(&self, alt_amsl_m: f64) -> f64 {
+        self.origin_enu.z + alt_amsl_m - self.geo.alt_m
     }
 
     /// Latitude, longitude (deg) and altitude AMSL (m) of a sim ENU position.
@@ -603,73 +550,6 @@ impl NedState {
             vert_accuracy: 0.0,
         })
     }
-}
-
-/// An offboard attitude setpoint, decoded from SET_ATTITUDE_TARGET into the simulator's frames.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct AttitudeSetpoint {
-    /// Desired attitude FLU -> ENU, unless the attitude is ignored (type_mask 128).
-    pub attitude_enu_flu: Option<UnitQuaternion<f64>>,
-    /// Collective thrust as a fraction of the maximum, [0, 1], unless ignored (type_mask 64).
-    pub thrust: Option<f64>,
-    /// Feed-forward yaw rate about FLU z (counter-clockwise from above), rad/s, unless ignored (type_mask 4).
-    pub yaw_rate_flu: Option<f64>,
-}
-
-/// type_mask bits of SET_ATTITUDE_TARGET.
-const IGNORE_YAW_RATE: u8 = 4;
-const USE_THRUST_BODY: u8 = 32;
-const IGNORE_THRUST: u8 = 64;
-const IGNORE_ATTITUDE: u8 = 128;
-
-/// Decodes SET_ATTITUDE_TARGET. Returns None when a used field is not finite, the thrust lies outside
-/// [0, 1] or the quaternion is far from unit norm (the setpoint is then dropped, and does not count as
-/// proof of life).
-pub fn decode_attitude_target(m: &SET_ATTITUDE_TARGET_DATA) -> Option<AttitudeSetpoint> {
-    let mask = m.type_mask.bits();
-    let attitude_enu_flu = if mask & IGNORE_ATTITUDE != 0 {
-        None
-    } else {
-        let [w, x, y, z] = m.q.map(f64::from);
-        let q = Quaternion::new(w, x, y, z);
-        let n = q.norm();
-        if !(0.5..=1.5).contains(&n) {
-            return None;
-        }
-        Some(attitude_ned_frd_to_enu_flu(&UnitQuaternion::new_normalize(
-            q,
-        )))
-    };
-    let thrust = if mask & IGNORE_THRUST != 0 {
-        None
-    } else {
-        let t = if mask & USE_THRUST_BODY != 0 {
-            // thrust_body is FRD: upward thrust is negative z.
-            -f64::from(m.thrust_body[2])
-        } else {
-            f64::from(m.thrust)
-        };
-        // Out of [0, 1] is a malformed setpoint: drop it (PX4 would clamp; a controller sending 5.0
-        // has a bug worth noticing, and the vehicle keeps the last good setpoint meanwhile).
-        if !(-1e-3..=1.0 + 1e-3).contains(&t) {
-            return None;
-        }
-        Some(t.clamp(0.0, 1.0))
-    };
-    let yaw_rate_flu = if mask & IGNORE_YAW_RATE != 0 {
-        None
-    } else {
-        let r = f64::from(m.body_yaw_rate);
-        if !r.is_finite() {
-            return None;
-        }
-        Some(-r)
-    };
-    Some(AttitudeSetpoint {
-        attitude_enu_flu,
-        thrust,
-        yaw_rate_flu,
-    })
 }
 
 /// Encodes an attitude setpoint (simulator frames) as SET_ATTITUDE_TARGET, as a client sends it:

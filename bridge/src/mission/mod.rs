@@ -14,18 +14,26 @@
 //! DO_CHANGE_SPEED, in the frames GLOBAL, GLOBAL_INT, GLOBAL_RELATIVE_ALT, GLOBAL_RELATIVE_ALT_INT
 //! and MISSION. Legacy MISSION_REQUEST is answered with MISSION_ITEM_INT (as the spec asks) and
 //! legacy MISSION_ITEM is accepted, its latitude and longitude converted to degrees * 1e7.
+//!
+//! This module is the protocol's state machine; what an item is (which ones are stored, the legacy
+//! conversion, and where an item flies to: [`item_local_position`]) is in `items`.
 
 // The protocol has to handle deprecated messages (MISSION_ITEM, MISSION_REQUEST,
 // MISSION_SET_CURRENT) and frames (GLOBAL_INT, GLOBAL_RELATIVE_ALT_INT) that clients still send.
 #![allow(deprecated)]
 
 use mavlink::dialects::common::{
-    MISSION_ACK_DATA, MISSION_COUNT_DATA, MISSION_CURRENT_DATA, MISSION_ITEM_DATA,
-    MISSION_ITEM_INT_DATA, MISSION_ITEM_REACHED_DATA, MISSION_REQUEST_INT_DATA, MavCmd, MavFrame,
-    MavMessage, MavMissionResult, MavMissionType, MavSeverity, MissionState,
+    MISSION_ACK_DATA, MISSION_COUNT_DATA, MISSION_CURRENT_DATA, MISSION_ITEM_INT_DATA,
+    MISSION_ITEM_REACHED_DATA, MISSION_REQUEST_INT_DATA, MavMessage, MavMissionResult,
+    MavMissionType, MavSeverity, MissionState,
 };
 
 use crate::params::{VEHICLE_SYSTEM_ID, addressed_to, statustext};
+
+mod items;
+
+pub use items::item_local_position;
+use items::{check_item, from_legacy};
 
 /// Seconds without an answer before an upload request is sent again.
 pub const REQUEST_TIMEOUT_S: f64 = 0.25;
@@ -108,109 +116,6 @@ fn ack(system: u8, component: u8, result: MavMissionResult, ty: MavMissionType) 
         mission_type: ty,
         opaque_id: 0,
     })
-}
-
-fn is_supported_command(cmd: MavCmd) -> bool {
-    matches!(
-        cmd,
-        MavCmd::MAV_CMD_NAV_WAYPOINT
-            | MavCmd::MAV_CMD_NAV_TAKEOFF
-            | MavCmd::MAV_CMD_NAV_LAND
-            | MavCmd::MAV_CMD_NAV_RETURN_TO_LAUNCH
-            | MavCmd::MAV_CMD_NAV_LOITER_UNLIM
-            | MavCmd::MAV_CMD_DO_CHANGE_SPEED
-    )
-}
-
-/// Commands whose x, y, z are a position.
-fn has_position(cmd: MavCmd) -> bool {
-    matches!(
-        cmd,
-        MavCmd::MAV_CMD_NAV_WAYPOINT
-            | MavCmd::MAV_CMD_NAV_TAKEOFF
-            | MavCmd::MAV_CMD_NAV_LAND
-            | MavCmd::MAV_CMD_NAV_LOITER_UNLIM
-    )
-}
-
-fn is_global(frame: MavFrame) -> bool {
-    matches!(
-        frame,
-        MavFrame::MAV_FRAME_GLOBAL
-            | MavFrame::MAV_FRAME_GLOBAL_INT
-            | MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT
-            | MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
-    )
-}
-
-fn is_supported_frame(frame: MavFrame) -> bool {
-    is_global(frame) || frame == MavFrame::MAV_FRAME_MISSION
-}
-
-/// Why an item cannot be stored, as the MISSION_ACK result; `None` when it can.
-fn check_item(item: &MISSION_ITEM_INT_DATA) -> Option<MavMissionResult> {
-    if !is_supported_command(item.command) {
-        return Some(MavMissionResult::MAV_MISSION_UNSUPPORTED);
-    }
-    if !is_supported_frame(item.frame) {
-        return Some(MavMissionResult::MAV_MISSION_UNSUPPORTED_FRAME);
-    }
-    if has_position(item.command) && is_global(item.frame) {
-        if item.x.unsigned_abs() > 900_000_000 {
-            return Some(MavMissionResult::MAV_MISSION_INVALID_PARAM5_X);
-        }
-        if item.y.unsigned_abs() > 1_800_000_000 {
-            return Some(MavMissionResult::MAV_MISSION_INVALID_PARAM6_Y);
-        }
-        if !item.z.is_finite() {
-            return Some(MavMissionResult::MAV_MISSION_INVALID_PARAM7);
-        }
-    }
-    None
-}
-
-/// A legacy MISSION_ITEM as MISSION_ITEM_INT: latitude and longitude (global frames) to degrees *
-/// 1e7, other x and y rounded. The second value is the MISSION_ACK result for coordinates that
-/// do not convert (non-finite or out of range) in an item that needs them.
-fn from_legacy(d: &MISSION_ITEM_DATA) -> (MISSION_ITEM_INT_DATA, Option<MavMissionResult>) {
-    let scale = if is_global(d.frame) { 1e7 } else { 1.0 };
-    let convert = |v: f32, limit: f64| -> Option<i32> {
-        let s = (f64::from(v) * scale).round();
-        (s.is_finite() && s.abs() <= limit).then_some(s as i32)
-    };
-    let lim = |deg: f64| {
-        if is_global(d.frame) {
-            deg * 1e7
-        } else {
-            f64::from(i32::MAX)
-        }
-    };
-    let x = convert(d.x, lim(90.0));
-    let y = convert(d.y, lim(180.0));
-    let needs = has_position(d.command);
-    let err = match (x, y) {
-        (None, _) if needs => Some(MavMissionResult::MAV_MISSION_INVALID_PARAM5_X),
-        (_, None) if needs => Some(MavMissionResult::MAV_MISSION_INVALID_PARAM6_Y),
-        _ => None,
-    };
-    let item = MISSION_ITEM_INT_DATA {
-        param1: d.param1,
-        param2: d.param2,
-        param3: d.param3,
-        param4: d.param4,
-        x: x.unwrap_or(0),
-        y: y.unwrap_or(0),
-        z: d.z,
-        seq: d.seq,
-        command: d.command,
-        target_system: d.target_system,
-        target_component: d.target_component,
-        frame: d.frame,
-        current: d.current,
-        autocontinue: d.autocontinue,
-        mission_type: d.mission_type,
-    };
-    (item, err)
 }
 
 impl MissionManager {
@@ -638,8 +543,8 @@ fn reply(msg: MavMessage) -> MissionOutcome {
 mod tests {
     use super::*;
     use mavlink::dialects::common::{
-        MISSION_CLEAR_ALL_DATA, MISSION_REQUEST_DATA, MISSION_REQUEST_LIST_DATA,
-        MISSION_SET_CURRENT_DATA,
+        MISSION_CLEAR_ALL_DATA, MISSION_ITEM_DATA, MISSION_REQUEST_DATA, MISSION_REQUEST_LIST_DATA,
+        MISSION_SET_CURRENT_DATA, MavCmd, MavFrame,
     };
 
     const GCS: (u8, u8) = (255, 190);

@@ -16,11 +16,12 @@ use tokio::net::UdpSocket;
 use tokio::time::MissedTickBehavior;
 
 use crate::BridgeError;
-use crate::autopilot::{Autopilot, Dest, LinkId, Out};
-use crate::codec::{self, Incoming, ParseStats};
-use crate::faults::{Direction, FaultState, LinkFaults};
-use crate::ports::{InstancePorts, PortError};
-use crate::signing::{Signing, Verdict};
+use crate::autopilot::Autopilot;
+use crate::link::codec::{self, Incoming, ParseStats};
+use crate::link::faults::{Direction, FaultState, LinkFaults};
+use crate::link::ports::{InstancePorts, PortError};
+use crate::link::signing::{Signing, Verdict};
+use crate::link::{Dest, LinkId, Out};
 use mavlink::Message;
 use mavlink::dialects::common::MavMessage;
 
@@ -34,13 +35,13 @@ pub struct LinkConfig {
 }
 
 impl LinkConfig {
-    /// PX4 SITL's GCS link for `instance` ([`crate::ports`]): local 18570+N, remote 14550+N on `ip`.
+    /// PX4 SITL's GCS link for `instance` ([`crate::link::ports`]): local 18570+N, remote 14550+N on `ip`.
     pub fn px4_gcs(ip: std::net::IpAddr, instance: u16) -> Result<Self, PortError> {
         let (local, remote) = InstancePorts::for_instance(instance)?.gcs(ip, ip);
         Ok(Self { local, remote })
     }
 
-    /// PX4 SITL's offboard/API link for `instance` ([`crate::ports`]): local 14580+N, remote
+    /// PX4 SITL's offboard/API link for `instance` ([`crate::link::ports`]): local 14580+N, remote
     /// 14540+N on `ip`.
     pub fn px4_offboard(ip: std::net::IpAddr, instance: u16) -> Result<Self, PortError> {
         let (local, remote) = InstancePorts::for_instance(instance)?.offboard(ip, ip);
@@ -79,7 +80,7 @@ pub struct VehicleConfig {
     /// Refuse frames not signed with the key (except RADIO_STATUS, ADSB_VEHICLE, COLLISION, and
     /// SETUP_SIGNING on the GCS link).
     pub require_signing: bool,
-    /// Simulated link faults (off by default): see [`crate::faults`].
+    /// Simulated link faults (off by default): see [`crate::link::faults`].
     pub faults: LinkFaults,
 }
 

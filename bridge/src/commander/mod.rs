@@ -1,7 +1,8 @@
 //! The commander, as PX4 splits it: the vehicle's state machine. Arming and its checks, disarming,
 //! mode changes (DO_SET_MODE and what each mode needs), the offboard-loss and manual-loss
-//! failsafes, and the land detector's auto-disarm. It holds the inputs these decisions rest on (the
-//! offboard setpoint stream and the manual input, with the time each arrived).
+//! failsafes, the flight envelope, and the land detector's auto-disarm ([`land_detector`]). It holds
+//! the inputs these decisions rest on: when the last offboard setpoint arrived (the setpoints
+//! themselves are stored by the modules that fly them) and the manual input, with the time it came.
 //!
 //! No vehicle, no clock and no sockets: the caller ([`crate::autopilot::Autopilot`]) tells it the
 //! sim time and whether the vehicle is on the ground, and carries out what it decides (the
@@ -10,9 +11,10 @@
 
 use mavlink::dialects::common::{MavModeFlag, MavResult, MavSeverity};
 
-use crate::codec::{AttitudeSetpoint, ManualInput};
+use crate::link::setpoint::ManualInput;
 use crate::mode::FlightMode;
-use crate::navigator::PositionSetpoint;
+
+mod land_detector;
 
 /// Manual input older than this is lost (PX4's COM_RC_LOSS_T default), s.
 pub const MANUAL_LOSS_S: f64 = 0.5;
@@ -21,6 +23,21 @@ pub const MANUAL_LOSS_S: f64 = 0.5;
 pub const PREFLIGHT_DISARM_S: f64 = 10.0;
 /// ARM_DISARM's param2 that forces arming or disarming (PX4's magic number).
 pub const FORCE_MAGIC: f32 = 21196.0;
+/// The flight envelope's radius about the local origin, m: an armed vehicle farther out is
+/// terminated, and a reset or reposition target must lie closer.
+pub const ENVELOPE_RADIUS_M: f64 = 5000.0;
+
+/// Why an armed vehicle at `distance_m` from the local origin, with its body z axis at `tilt_cos`
+/// (the cosine of the tilt), is outside the flight envelope, if it is: then the motors stop.
+pub fn envelope_exceeded(tilt_cos: f64, distance_m: f64) -> Option<&'static str> {
+    if distance_m > ENVELOPE_RADIUS_M {
+        Some("more than 5 km from home")
+    } else if tilt_cos < 0.0 {
+        Some("attitude beyond 90 deg")
+    } else {
+        None
+    }
+}
 
 /// A refused command: the COMMAND_ACK result and the STATUSTEXT that explains it (if any).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -104,12 +121,7 @@ pub struct Commander {
     armed: bool,
     failsafe: bool,
     crashed: bool,
-    /// The last SET_ATTITUDE_TARGET.
-    setpoint: Option<AttitudeSetpoint>,
-    /// The last SET_POSITION_TARGET_LOCAL_NED, resolved (ENU); flown instead of `setpoint` when it
-    /// is the newer one.
-    position_setpoint: Option<PositionSetpoint>,
-    /// When the last offboard setpoint (either kind) arrived, sim time.
+    /// When the last offboard setpoint (attitude or position) arrived, sim time.
     last_setpoint_s: Option<f64>,
     /// The last manual input (MANUAL_CONTROL or RC_CHANNELS_OVERRIDE) and when it came (sim time).
     manual: Option<(ManualInput, f64)>,
@@ -134,8 +146,6 @@ impl Commander {
             armed: false,
             failsafe: false,
             crashed: false,
-            setpoint: None,
-            position_setpoint: None,
             last_setpoint_s: None,
             manual: None,
             was_airborne: false,
@@ -180,32 +190,15 @@ impl Commander {
         self.crashed = true;
     }
 
-    /// A SET_ATTITUDE_TARGET arrived at `now_s`: the newest setpoint, and proof of life.
-    pub fn attitude_setpoint(&mut self, sp: AttitudeSetpoint, now_s: f64) {
-        self.setpoint = Some(sp);
-        self.position_setpoint = None;
-        self.last_setpoint_s = Some(now_s);
-    }
-
-    /// A SET_POSITION_TARGET_LOCAL_NED arrived at `now_s`: the newest setpoint, and proof of life.
-    pub fn position_setpoint(&mut self, sp: PositionSetpoint, now_s: f64) {
-        self.position_setpoint = Some(sp);
+    /// A valid offboard setpoint (SET_ATTITUDE_TARGET or SET_POSITION_TARGET_LOCAL_NED) arrived at
+    /// `now_s`: proof of life of the offboard stream.
+    pub fn offboard_setpoint(&mut self, now_s: f64) {
         self.last_setpoint_s = Some(now_s);
     }
 
     /// Manual input arrived at `now_s`.
     pub fn manual_input(&mut self, m: ManualInput, now_s: f64) {
         self.manual = Some((m, now_s));
-    }
-
-    /// The last attitude setpoint.
-    pub fn attitude_target(&self) -> Option<AttitudeSetpoint> {
-        self.setpoint
-    }
-
-    /// The position setpoint, while it is the newest setpoint.
-    pub fn position_target(&self) -> Option<PositionSetpoint> {
-        self.position_setpoint
     }
 
     /// An offboard setpoint arrived within `loss_s` (COM_OF_LOSS_T) of `now_s`.
@@ -381,31 +374,6 @@ impl Commander {
         Some(fs)
     }
 
-    /// The land detector, once per controller tick after the simulator stepped: whether the armed
-    /// vehicle disarms now. After a flight (not in OFFBOARD, whose controller decides), when it has
-    /// been on the ground for COM_DISARM_LAND; armed on the ground and never airborne, after
-    /// [`PREFLIGHT_DISARM_S`] in Hold, Position, Altitude or Land. (The caller disarms.)
-    pub fn land_detector(&mut self, now_s: f64, on_ground: bool, limits: &Limits) -> bool {
-        if !on_ground {
-            self.was_airborne = true;
-            self.landed_since_s = None;
-            return false;
-        }
-        if !self.armed {
-            return false;
-        }
-        let since = *self.landed_since_s.get_or_insert(now_s);
-        let landed_for = now_s - since;
-        let after_flight = self.was_airborne && self.mode != FlightMode::Offboard;
-        let preflight_idle = !self.was_airborne
-            && matches!(
-                self.mode,
-                FlightMode::Hold | FlightMode::Position | FlightMode::Altitude | FlightMode::Land
-            )
-            && now_s - self.armed_since_s > PREFLIGHT_DISARM_S;
-        (after_flight && landed_for >= limits.disarm_land_s) || preflight_idle
-    }
-
     /// A simulation reset: crash and failsafe flags cleared, the land detector restarted (arming,
     /// mode and the offboard stream timer are kept).
     pub fn reset(&mut self, on_ground: bool) {
@@ -455,14 +423,6 @@ mod tests {
     };
     /// DO_SET_MODE's param1 with the custom-mode bit.
     const CUSTOM: f32 = 1.0;
-
-    fn sp() -> AttitudeSetpoint {
-        AttitudeSetpoint {
-            attitude_enu_flu: None,
-            thrust: Some(0.42),
-            yaw_rate_flu: None,
-        }
-    }
 
     fn sticks() -> ManualInput {
         ManualInput {
@@ -529,7 +489,7 @@ mod tests {
     #[test]
     fn arming_in_offboard_needs_a_live_setpoint_stream() {
         let mut c = Commander::new();
-        c.attitude_setpoint(sp(), 0.0);
+        c.offboard_setpoint(0.0);
         switch(&mut c, FlightMode::Offboard, 0.5);
         // The stream stopped at 0: 1.5 s later it is stale (COM_OF_LOSS_T 1 s).
         let r = arm(&mut c, 1.5, true).expect_err("no setpoints");
@@ -538,7 +498,7 @@ mod tests {
             r.text.map(|(_, t)| t),
             Some("Arming denied: no offboard setpoints")
         );
-        c.attitude_setpoint(sp(), 1.6);
+        c.offboard_setpoint(1.6);
         assert_eq!(arm(&mut c, 1.7, true), Ok(ArmChange::Armed));
     }
 
@@ -596,7 +556,7 @@ mod tests {
         assert_eq!(r.result, MAV_RESULT_TEMPORARILY_REJECTED);
         assert_eq!(c.mode(), FlightMode::Hold);
         // A setpoint at 2.0: accepted at 3.0 (1 s old), rejected at 3.1.
-        c.attitude_setpoint(sp(), 2.0);
+        c.offboard_setpoint(2.0);
         assert_eq!(
             c.set_mode_command(mode_cmd(FlightMode::Offboard), 3.0, &L),
             Ok(ModeChange::Switch(FlightMode::Offboard))
@@ -711,7 +671,7 @@ mod tests {
     #[test]
     fn a_commanded_mode_change_clears_the_failsafe() {
         let mut c = Commander::new();
-        c.attitude_setpoint(sp(), 0.0);
+        c.offboard_setpoint(0.0);
         switch(&mut c, FlightMode::Offboard, 0.0);
         arm(&mut c, 0.0, true).expect("arms");
         let fs = c.check_failsafes(2.0, &L).expect("stream lost");
@@ -724,19 +684,10 @@ mod tests {
     /// Arms in OFFBOARD with a stream that stops at `last`.
     fn flying_offboard(last: f64) -> Commander {
         let mut c = Commander::new();
-        c.attitude_setpoint(sp(), 0.0);
+        c.offboard_setpoint(0.0);
         switch(&mut c, FlightMode::Offboard, 0.0);
         arm(&mut c, 0.0, true).expect("arms");
-        c.position_setpoint(
-            PositionSetpoint {
-                xy: Some([0.0, 0.0]),
-                velocity_xy: None,
-                here: nalgebra::Vector3::zeros(),
-                vertical: crate::position::Vertical::Altitude(3.0),
-                yaw: None,
-            },
-            last,
-        );
+        c.offboard_setpoint(last);
         c
     }
 
@@ -794,7 +745,7 @@ mod tests {
     fn offboard_loss_needs_armed_and_offboard() {
         // Disarmed in OFFBOARD: no failsafe.
         let mut c = Commander::new();
-        c.attitude_setpoint(sp(), 0.0);
+        c.offboard_setpoint(0.0);
         switch(&mut c, FlightMode::Offboard, 0.0);
         assert_eq!(c.check_failsafes(10.0, &L), None);
         // Armed in Hold with a dead stream: none either.

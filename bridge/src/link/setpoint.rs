@@ -1,0 +1,299 @@
+//! The setpoints as the modules above the link see them: each setpoint message (SET_ATTITUDE_TARGET,
+//! SET_POSITION_TARGET_LOCAL_NED, MANUAL_CONTROL, RC_CHANNELS_OVERRIDE, DO_REPOSITION) decoded into a
+//! typed value in the simulator's frames (ENU world, FLU body, SI units). No other module reads a
+//! setpoint's MAVLink fields.
+
+use gustpilot_sim::frames::attitude_ned_frd_to_enu_flu;
+use mavlink::dialects::common::*;
+use nalgebra::{Quaternion, UnitQuaternion, Vector3};
+
+use super::codec::LocalFrame;
+use crate::mc_pos_control::{Vertical, wrap_pi};
+
+/// Stick deflections below this fraction count as centred.
+pub const STICK_DEADBAND: f64 = 0.05;
+/// The yaw rate of a full yaw stick, rad/s (PX4's MPC_MAN_Y_MAX, 150 deg/s, is more than RotorS's
+/// yaw loop follows).
+pub const MAN_YAW_RATE_MAX: f64 = 1.0;
+
+/// Stick positions from MANUAL_CONTROL or RC_CHANNELS_OVERRIDE, PX4's convention: pitch +1 forward,
+/// roll +1 right, yaw +1 clockwise (right), throttle 0..1 (0.5: centre, hold altitude in POSCTL).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ManualInput {
+    /// Forward (+) / back, -1..1.
+    pub pitch: f64,
+    /// Right (+) / left, -1..1.
+    pub roll: f64,
+    /// 0..1.
+    pub throttle: f64,
+    /// Clockwise (+) / counter-clockwise, -1..1.
+    pub yaw: f64,
+}
+
+/// MANUAL_CONTROL: x forward, y right, z throttle 0..1000, r yaw, each of -1000..1000 (INT16_MAX:
+/// invalid). None when an axis is out of range or invalid.
+pub fn decode_manual_control(m: &MANUAL_CONTROL_DATA) -> Option<ManualInput> {
+    let axis = |v: i16, lo: f64| {
+        let f = f64::from(v) / 1000.0;
+        (v != i16::MAX && (lo..=1.0).contains(&f)).then_some(f)
+    };
+    Some(ManualInput {
+        pitch: axis(m.x, -1.0)?,
+        roll: axis(m.y, -1.0)?,
+        throttle: axis(m.z, 0.0)?,
+        yaw: axis(m.r, -1.0)?,
+    })
+}
+
+/// RC_CHANNELS_OVERRIDE with PX4's default channel map (1 roll, 2 pitch, 3 throttle, 4 yaw), PWM
+/// 1000..2000 us (0 or 65535 on any of the four: no override). None when not all four are set.
+pub fn decode_rc_override(m: &RC_CHANNELS_OVERRIDE_DATA) -> Option<ManualInput> {
+    let ch = |v: u16| (1000..=2000).contains(&v).then_some(f64::from(v));
+    Some(ManualInput {
+        roll: (ch(m.chan1_raw)? - 1500.0) / 500.0,
+        pitch: (ch(m.chan2_raw)? - 1500.0) / 500.0,
+        throttle: (ch(m.chan3_raw)? - 1000.0) / 1000.0,
+        yaw: (ch(m.chan4_raw)? - 1500.0) / 500.0,
+    })
+}
+
+/// A NED heading (clockwise from north, rad) as the simulator's ENU yaw (counter-clockwise from
+/// east): pi/2 - psi, not wrapped. The one place MAVLink's yaw parameters (DO_REPOSITION,
+/// SET_POSITION_TARGET_LOCAL_NED, the reset command) become ENU.
+pub fn yaw_ned_to_enu(yaw_ned: f64) -> f64 {
+    std::f64::consts::FRAC_PI_2 - yaw_ned
+}
+
+/// MANUAL / STABILIZED: sticks as an attitude setpoint. Roll and pitch (FRD, up to `max_tilt_rad`)
+/// about the current NED heading `yaw_ned`, the throttle as the thrust fraction, the yaw stick as a
+/// yaw rate (FRD, up to `max_yaw_rate`); converted to ENU/FLU here.
+pub fn manual_attitude_setpoint(
+    m: &ManualInput,
+    yaw_ned: f64,
+    max_tilt_rad: f64,
+    max_yaw_rate: f64,
+    deadband: f64,
+) -> AttitudeSetpoint {
+    let dz = |v: f64| if v.abs() < deadband { 0.0 } else { v };
+    let roll = dz(m.roll) * max_tilt_rad;
+    let pitch = -dz(m.pitch) * max_tilt_rad; // forward stick: nose down
+    let q_ned_frd = UnitQuaternion::from_euler_angles(roll, pitch, yaw_ned);
+    let rate_frd = Vector3::new(0.0, 0.0, dz(m.yaw) * max_yaw_rate);
+    AttitudeSetpoint {
+        attitude_enu_flu: Some(attitude_ned_frd_to_enu_flu(&q_ned_frd)),
+        thrust: Some(m.throttle.clamp(0.0, 1.0)),
+        yaw_rate_flu: Some(gustpilot_sim::frames::frd_to_flu(&rate_frd).z),
+    }
+}
+
+/// An offboard attitude setpoint, decoded from SET_ATTITUDE_TARGET into the simulator's frames.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct AttitudeSetpoint {
+    /// Desired attitude FLU -> ENU, unless the attitude is ignored (type_mask 128).
+    pub attitude_enu_flu: Option<UnitQuaternion<f64>>,
+    /// Collective thrust as a fraction of the maximum, [0, 1], unless ignored (type_mask 64).
+    pub thrust: Option<f64>,
+    /// Feed-forward yaw rate about FLU z (counter-clockwise from above), rad/s, unless ignored (type_mask 4).
+    pub yaw_rate_flu: Option<f64>,
+}
+
+/// type_mask bits of SET_ATTITUDE_TARGET.
+const IGNORE_YAW_RATE: u8 = 4;
+const USE_THRUST_BODY: u8 = 32;
+const IGNORE_THRUST: u8 = 64;
+const IGNORE_ATTITUDE: u8 = 128;
+
+/// Decodes SET_ATTITUDE_TARGET. Returns None when a used field is not finite, the thrust lies outside
+/// [0, 1] or the quaternion is far from unit norm (the setpoint is then dropped, and does not count as
+/// proof of life).
+pub fn decode_attitude_target(m: &SET_ATTITUDE_TARGET_DATA) -> Option<AttitudeSetpoint> {
+    let mask = m.type_mask.bits();
+    let attitude_enu_flu = if mask & IGNORE_ATTITUDE != 0 {
+        None
+    } else {
+        let [w, x, y, z] = m.q.map(f64::from);
+        let q = Quaternion::new(w, x, y, z);
+        let n = q.norm();
+        if !(0.5..=1.5).contains(&n) {
+            return None;
+        }
+        Some(attitude_ned_frd_to_enu_flu(&UnitQuaternion::new_normalize(
+            q,
+        )))
+    };
+    let thrust = if mask & IGNORE_THRUST != 0 {
+        None
+    } else {
+        let t = if mask & USE_THRUST_BODY != 0 {
+            // thrust_body is FRD: upward thrust is negative z.
+            -f64::from(m.thrust_body[2])
+        } else {
+            f64::from(m.thrust)
+        };
+        // Out of [0, 1] is a malformed setpoint: drop it (PX4 would clamp; a controller sending 5.0
+        // has a bug worth noticing, and the vehicle keeps the last good setpoint meanwhile).
+        if !(-1e-3..=1.0 + 1e-3).contains(&t) {
+            return None;
+        }
+        Some(t.clamp(0.0, 1.0))
+    };
+    let yaw_rate_flu = if mask & IGNORE_YAW_RATE != 0 {
+        None
+    } else {
+        let r = f64::from(m.body_yaw_rate);
+        if !r.is_finite() {
+            return None;
+        }
+        Some(-r)
+    };
+    Some(AttitudeSetpoint {
+        attitude_enu_flu,
+        thrust,
+        yaw_rate_flu,
+    })
+}
+
+/// A position / velocity offboard setpoint in the simulator's frame.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PositionSetpoint {
+    /// Horizontal position (ENU), or None to fly `velocity_xy`.
+    pub xy: Option<[f64; 2]>,
+    /// Horizontal velocity (ENU), when no position is given (None with no position: hold where the
+    /// setpoint arrived).
+    pub velocity_xy: Option<[f64; 2]>,
+    /// Where the vehicle was when the setpoint arrived (for axes the setpoint leaves free).
+    pub here: Vector3<f64>,
+    /// Vertical behaviour.
+    pub vertical: Vertical,
+    /// Heading (ENU), or None to keep it.
+    pub yaw: Option<f64>,
+}
+
+/// SET_POSITION_TARGET_LOCAL_NED (MAV_FRAME_LOCAL_NED) as a setpoint, if its used fields are
+/// finite: x/y/z position (type_mask bits 0-2 clear), else vx/vy/vz (bits 3-5), yaw (bit 10).
+/// Accelerations, forces and the yaw rate are ignored. `here`: where the vehicle is (ENU).
+pub fn decode_position_target(
+    d: &SET_POSITION_TARGET_LOCAL_NED_DATA,
+    frame: &LocalFrame,
+    here: Vector3<f64>,
+) -> Option<PositionSetpoint> {
+    if d.coordinate_frame != MavFrame::MAV_FRAME_LOCAL_NED {
+        return None;
+    }
+    let m = d.type_mask.bits();
+    let used = |bit: u16| m & bit == 0;
+    let fin = |v: f32| v.is_finite().then_some(f64::from(v));
+    let xy = if used(1) && used(2) {
+        let ned = Vector3::new(fin(d.x)?, fin(d.y)?, 0.0);
+        let enu = frame.position_enu(&ned);
+        Some([enu.x, enu.y])
+    } else {
+        None
+    };
+    let velocity_xy = if xy.is_none() && used(8) && used(16) {
+        let v = gustpilot_sim::frames::ned_to_enu(&Vector3::new(fin(d.vx)?, fin(d.vy)?, 0.0));
+        Some([v.x, v.y])
+    } else {
+        None
+    };
+    let vertical = if used(4) {
+        let z = frame.position_enu(&Vector3::new(0.0, 0.0, fin(d.z)?)).z;
+        Vertical::Altitude(z)
+    } else if used(32) {
+        Vertical::Speed(-fin(d.vz)?)
+    } else {
+        Vertical::Altitude(here.z)
+    };
+    if xy.is_none() && velocity_xy.is_none() && !used(4) && !used(32) {
+        return None; // neither position nor velocity
+    }
+    let yaw = if used(1024) {
+        Some(wrap_pi(yaw_ned_to_enu(fin(d.yaw)?)))
+    } else {
+        None
+    };
+    Some(PositionSetpoint {
+        xy,
+        velocity_xy,
+        here,
+        vertical,
+        yaw,
+    })
+}
+
+/// The altitude of a DO_REPOSITION.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum RepositionAltitude {
+    /// An altitude AMSL, as the simulator's ENU z, m.
+    Enu(f64),
+    /// Metres above home (COMMAND_INT in a GLOBAL_RELATIVE_ALT frame): the navigator adds home.
+    AboveHome(f64),
+}
+
+/// DO_REPOSITION decoded: where to hold and how.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Reposition {
+    /// The horizontal point (ENU), or None to keep the current one.
+    pub xy: Option<[f64; 2]>,
+    /// The altitude, or None to keep the current one.
+    pub altitude: Option<RepositionAltitude>,
+    /// The ground speed (param1 when positive), m/s.
+    pub speed: Option<f64>,
+    /// The heading (ENU, wrapped; param4), or None to keep it.
+    pub yaw: Option<f64>,
+}
+
+/// DO_REPOSITION: (lat, lon, alt AMSL) in param5..7, or COMMAND_INT's x, y (degrees * 1e7) and
+/// frame in `int_xy` (a GLOBAL_RELATIVE_ALT frame makes param7 relative to home); NaN keeps the
+/// current coordinate (so does x = y = 0 in a COMMAND_INT); param1 the ground speed, param4 the yaw
+/// (NaN: unchanged). None for infinite or out-of-range coordinates (refused, DENIED).
+pub fn decode_reposition(
+    p: &[f32; 7],
+    int_xy: Option<(i32, i32, MavFrame)>,
+    frame: &LocalFrame,
+) -> Option<Reposition> {
+    let (lat, lon) = match int_xy {
+        Some((x, y, _)) if x != 0 || y != 0 => (f64::from(x) * 1e-7, f64::from(y) * 1e-7),
+        Some(_) => (f64::NAN, f64::NAN),
+        None => (f64::from(p[4]), f64::from(p[5])),
+    };
+    if lat.is_infinite() || lon.is_infinite() || p[6].is_infinite() || p[3].is_infinite() {
+        return None;
+    }
+    if lat.is_finite() != lon.is_finite() || lat.abs() > 90.0 || lon.abs() > 180.0 {
+        return None;
+    }
+    let xy = lat.is_finite().then(|| frame.enu_xy_of_global(lat, lon));
+    let relative = matches!(
+        int_xy,
+        Some((
+            _,
+            _,
+            MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT | MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
+        ))
+    );
+    let altitude = p[6].is_finite().then(|| {
+        if relative {
+            RepositionAltitude::AboveHome(f64::from(p[6]))
+        } else {
+            RepositionAltitude::Enu(frame.enu_z_of_amsl(f64::from(p[6])))
+        }
+    });
+    let speed = (p[0].is_finite() && p[0] > 0.0).then(|| f64::from(p[0]));
+    let yaw = p[3]
+        .is_finite()
+        .then(|| wrap_pi(yaw_ned_to_enu(f64::from(p[3]))));
+    Some(Reposition {
+        xy,
+        altitude,
+        speed,
+        yaw,
+    })
+}
+
+/// NAV_TAKEOFF's param7, the altitude AMSL, as the simulator's ENU z (None: NaN, the default).
+pub fn decode_takeoff_altitude(param7: f32, frame: &LocalFrame) -> Option<f64> {
+    param7
+        .is_finite()
+        .then(|| frame.enu_z_of_amsl(f64::from(param7)))
+}

@@ -1,0 +1,63 @@
+//! POSCTL / ALTCTL: the sticks as velocity targets.
+
+use super::{NavContext, Navigator};
+use crate::link::setpoint::{MAN_YAW_RATE_MAX, ManualInput, STICK_DEADBAND};
+use crate::mc_pos_control::{Target, Vertical, wrap_pi};
+
+impl Navigator {
+    /// POSCTL / ALTCTL: sticks fly velocities (forward/right up to the cruise speed, climb and
+    /// descent up to 3 / 1.5 m/s, yaw rate); centred sticks (or no input) hold position, captured
+    /// where they were released.
+    pub(super) fn manual_position_target(
+        &mut self,
+        ctx: &NavContext<'_>,
+        manual: Option<ManualInput>,
+    ) -> Target {
+        let Some(m) = manual else {
+            self.sticks_centred = true;
+            return self.hold_target(ctx.params);
+        };
+        let s = ctx.state;
+        let dz = |v: f64| if v.abs() < STICK_DEADBAND { 0.0 } else { v };
+        let (fwd, right, up, yaw) = (
+            dz(m.pitch),
+            dz(m.roll),
+            dz(2.0 * m.throttle - 1.0),
+            dz(m.yaw),
+        );
+        let centred = fwd == 0.0 && right == 0.0 && up == 0.0 && yaw == 0.0;
+        if centred {
+            if !self.sticks_centred {
+                self.capture_hold(s);
+            }
+            self.sticks_centred = true;
+            return self.hold_target(ctx.params);
+        }
+        self.sticks_centred = false;
+        let heading = s.euler_rpy()[2];
+        let v = self.cruise_speed(ctx.params);
+        // Body forward / right in ENU about the heading (ENU yaw from east, counter-clockwise).
+        let (sh, ch) = heading.sin_cos();
+        let vel = [v * (fwd * ch + right * sh), v * (fwd * sh - right * ch)];
+        self.hold_yaw = wrap_pi(self.hold_yaw - yaw * MAN_YAW_RATE_MAX * ctx.dt);
+        self.hold_enu.x = s.position_enu.x;
+        self.hold_enu.y = s.position_enu.y;
+        if up != 0.0 {
+            self.hold_enu.z = s.position_enu.z;
+        }
+        let vertical = if up == 0.0 {
+            Vertical::Altitude(self.hold_enu.z)
+        } else if up > 0.0 {
+            Vertical::Speed(up * 3.0)
+        } else {
+            Vertical::Speed(up * 1.5)
+        };
+        Target {
+            xy: [s.position_enu.x, s.position_enu.y],
+            vertical,
+            yaw_rad: Some(self.hold_yaw),
+            max_speed_xy: v,
+            xy_velocity: (fwd != 0.0 || right != 0.0).then_some(vel),
+        }
+    }
+}
