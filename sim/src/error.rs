@@ -1,6 +1,6 @@
 //! Typed errors of the simulator crate.
 
-use crate::wind::field::WindFieldError;
+use std::path::PathBuf;
 
 /// A configuration value is unusable.
 #[derive(Debug, thiserror::Error)]
@@ -28,6 +28,62 @@ impl ConfigError {
             reason: reason.into(),
         }
     }
+}
+
+/// Why a wind field file could not be read. Every variant except [`WindFieldError::Io`] names
+/// the offending key (without its trailing `:`).
+#[derive(Debug, thiserror::Error)]
+pub enum WindFieldError {
+    /// The file could not be read (missing, unreadable or not UTF-8).
+    #[error("cannot read wind field file {path}: {source}")]
+    Io {
+        /// The file that was asked for.
+        path: PathBuf,
+        /// The underlying error.
+        #[source]
+        source: std::io::Error,
+    },
+    /// A required key does not occur in the file.
+    #[error("wind field: missing key `{key}`")]
+    MissingKey {
+        /// The missing key.
+        key: &'static str,
+    },
+    /// A value is not a number, or is infinite or NaN.
+    #[error("wind field: key `{key}`: value #{index} `{token}` is not a finite number")]
+    BadNumber {
+        /// The key whose value is bad.
+        key: String,
+        /// Position of the value among the key's values, counted from 0.
+        index: usize,
+        /// The offending token.
+        token: String,
+    },
+    /// A key has the wrong number of values.
+    #[error("wind field: key `{key}`: expected {expected} values, found {found}")]
+    WrongLength {
+        /// The key.
+        key: String,
+        /// How many values the key must have.
+        expected: usize,
+        /// How many it has.
+        found: usize,
+    },
+    /// A key occurs more than once.
+    #[error("wind field: key `{key}` occurs more than once")]
+    DuplicateKey {
+        /// The repeated key.
+        key: String,
+    },
+    /// A value is well-formed but not acceptable (for example `n_x < 2`, `res_x <= 0`,
+    /// non-increasing `vertical_spacing_factors`, `top_z <= bottom_z`).
+    #[error("wind field: key `{key}`: {reason}")]
+    Invalid {
+        /// The key.
+        key: String,
+        /// What is wrong with it.
+        reason: String,
+    },
 }
 
 /// A stepping call was refused; the simulation state is unchanged.

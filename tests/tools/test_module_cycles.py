@@ -1,4 +1,5 @@
-"""tools/module-cycles.py: the root crate's module graph has no cycles, and the tool finds one."""
+"""tools/module-cycles.py: no crate of the workspace (the root crate, the bridge, the simulator) has a
+module cycle, and the tool finds one (through folder modules and the crate root's re-exports)."""
 
 import pathlib
 import subprocess
@@ -16,6 +17,34 @@ def test_the_crate_has_no_module_cycles():
     r = run(ROOT / "src")
     assert r.returncode == 0, r.stdout + r.stderr
     assert "cycles: none" in r.stdout
+
+
+def test_the_bridge_and_sim_crates_have_no_module_cycles():
+    for src in ("bridge/src", "sim/src"):
+        r = run(ROOT / src)
+        assert r.returncode == 0, src + "\n" + r.stdout + r.stderr
+        assert "cycles: none" in r.stdout, src
+
+
+def test_every_crate_is_checked_by_default():
+    r = subprocess.run([sys.executable, str(SCRIPT)], capture_output=True, text=True)
+    assert r.returncode == 0, r.stdout + r.stderr
+    for src in ("src", "bridge/src", "sim/src"):
+        assert f"== {src}" in r.stdout
+    assert r.stdout.count("cycles: none") == 3
+
+
+def test_a_cycle_through_a_nested_module_and_a_re_export_is_found(tmp_path):
+    # `crate::codec` is `link::codec` re-exported by lib.rs; link/codec.rs counts as `link`.
+    (tmp_path / "lib.rs").write_text("pub mod link;\npub mod app;\npub use link::{codec, ports};\n")
+    (tmp_path / "link").mkdir()
+    (tmp_path / "link" / "mod.rs").write_text("pub mod codec;\n")
+    (tmp_path / "link" / "codec.rs").write_text("use crate::app::Thing;\n")
+    (tmp_path / "app.rs").write_text("use crate::codec::parse;\n")
+    r = run(tmp_path)
+    assert r.returncode == 1, r.stdout
+    assert "codec" not in r.stdout.split("cycles:", 1)[-1], r.stdout
+    assert "link" in r.stdout.split("cycles:", 1)[-1] and "app" in r.stdout.split("cycles:", 1)[-1]
 
 
 def test_a_cycle_through_a_folder_module_is_found(tmp_path):
