@@ -7,7 +7,8 @@
 //! `INT32` is decoded the same way. The table also carries the simulation's wind and gust settings
 //! (`SIM_*`), which [`Params::apply_wind`] writes back into a [`WindConfig`] for the next episode.
 //!
-//! [`Params::handle`] is pure: it takes one received message and returns the replies to send
+//! The table itself (names, defaults, ranges, descriptions) is [`vehicle_params`], in `table`; this
+//! module is the store and the protocol. [`Params::handle`] is pure: it takes one received message and returns the replies to send
 //! (on the link it came from; PX4 also broadcasts a changed value on every link) and the name of
 //! the parameter a PARAM_SET changed, if any.
 
@@ -16,6 +17,10 @@ use mavlink::dialects::common::{
     MavMessage, MavParamType, MavSeverity, PARAM_SET_DATA, PARAM_VALUE_DATA, STATUSTEXT_DATA,
 };
 use mavlink::types::CharArray;
+
+mod table;
+
+pub use table::vehicle_params;
 
 /// The vehicle's default MAVLink system id (PX4 SITL instance 0; instance N is N + 1).
 pub const VEHICLE_SYSTEM_ID: u8 = 1;
@@ -215,232 +220,6 @@ const RANGE_PAIRS: [(&str, &str); 4] = [
     ("SIM_GUST_GAP_MIN", "SIM_GUST_GAP_MAX"),
     ("SIM_GUST_T0_MIN", "SIM_GUST_T0_MAX"),
 ];
-
-fn f(name: &'static str, value: f32, min: f32, max: f32, description: &'static str) -> ParamDef {
-    ParamDef {
-        name,
-        value: ParamValue::F32(value),
-        min,
-        max,
-        description,
-    }
-}
-
-fn i(name: &'static str, value: i32, min: i32, max: i32, description: &'static str) -> ParamDef {
-    ParamDef {
-        name,
-        value: ParamValue::I32(value),
-        min: min as f32,
-        max: max as f32,
-        description,
-    }
-}
-
-/// A float parameter from a configuration value, its range widened to include the value (so that
-/// any valid simulator configuration fits) and a non-finite value replaced by `fallback`.
-fn f_cfg(
-    name: &'static str,
-    value: f64,
-    fallback: f32,
-    min: f32,
-    max: f32,
-    description: &'static str,
-) -> ParamDef {
-    let v = value as f32;
-    let v = if v.is_finite() { v } else { fallback };
-    f(name, v, min.min(v), max.max(v), description)
-}
-
-/// The vehicle's parameter table, sorted by name: PX4 parameters a client reads or a controller
-/// needs (hover thrust, offboard loss handling, mission and landing settings, identity) and the
-/// simulation's wind and gust settings taken from `wind` (the random-gust ranges from
-/// [`RandomGustConfig::default`] when `wind.random_gusts` is `None`).
-pub fn vehicle_params(hover_thrust: f32, wind: &WindConfig) -> Vec<ParamDef> {
-    let gusts = wind.random_gusts.clone().unwrap_or_default();
-    let hover = if hover_thrust.is_finite() {
-        hover_thrust
-    } else {
-        0.5
-    };
-    let mut defs = vec![
-        f(
-            "MPC_THR_HOVER",
-            hover,
-            0.1f32.min(hover),
-            0.8f32.max(hover),
-            "Hover thrust, fraction of the maximum collective thrust",
-        ),
-        f(
-            "COM_OF_LOSS_T",
-            1.0,
-            0.0,
-            60.0,
-            "Offboard setpoint loss timeout, s",
-        ),
-        i(
-            "COM_OBL_RC_ACT",
-            0,
-            0,
-            7,
-            "Offboard loss action: 0 position, 1 altitude, 2 manual, 3 return, 4 land, \
-             5 hold, 6 terminate, 7 disarm",
-        ),
-        f(
-            "MIS_TAKEOFF_ALT",
-            2.5,
-            0.0,
-            100.0,
-            "Takeoff altitude above home, m",
-        ),
-        f(
-            "MPC_LAND_SPEED",
-            0.7,
-            0.1,
-            5.0,
-            "Landing descent speed, m/s",
-        ),
-        f(
-            "MPC_XY_VEL_MAX",
-            5.0,
-            0.0,
-            20.0,
-            "Maximum horizontal speed, m/s",
-        ),
-        f("MPC_Z_VEL_MAX_UP", 3.0, 0.5, 8.0, "Maximum climb rate, m/s"),
-        f(
-            "NAV_ACC_RAD",
-            2.0,
-            0.05,
-            200.0,
-            "Waypoint acceptance radius, m",
-        ),
-        f(
-            "RTL_RETURN_ALT",
-            10.0,
-            0.0,
-            150.0,
-            "Return altitude above home, m",
-        ),
-        f(
-            "COM_DISARM_LAND",
-            2.0,
-            -1.0,
-            20.0,
-            "Disarm delay after landing, s (-1: never)",
-        ),
-        i("MAV_SYS_ID", 1, 1, 250, "MAVLink system id"),
-        i(
-            "MAV_TYPE",
-            13,
-            0,
-            50,
-            "MAVLink vehicle type (13: hexarotor)",
-        ),
-        i(
-            "SYS_AUTOSTART",
-            6001,
-            0,
-            9_999_999,
-            "Airframe (6001: generic hexarotor x)",
-        ),
-        i(
-            "SIM_WIND_FIELD",
-            i32::from(wind.field.is_some()),
-            0,
-            1,
-            "Sim: custom static wind field on (hemicyl unless a file is configured)",
-        ),
-        f_cfg(
-            "SIM_WIND_SPD",
-            wind.wind_speed_mean_m_s,
-            0.0,
-            0.0,
-            50.0,
-            "Sim: mean wind speed, m/s",
-        ),
-        f_cfg(
-            "SIM_WIND_FORCE",
-            wind.wind_force_mean_n,
-            0.0,
-            -50.0,
-            50.0,
-            "Sim: constant wind force, N",
-        ),
-        i(
-            "SIM_GUST_ENABLE",
-            i32::from(wind.random_gusts.is_some()),
-            0,
-            1,
-            "Sim: random gusts on",
-        ),
-        f_cfg(
-            "SIM_GUST_F_MIN",
-            gusts.force_n[0],
-            1.0,
-            0.0,
-            50.0,
-            "Sim: gust force, lower bound, N",
-        ),
-        f_cfg(
-            "SIM_GUST_F_MAX",
-            gusts.force_n[1],
-            4.0,
-            0.0,
-            50.0,
-            "Sim: gust force, upper bound, N",
-        ),
-        f_cfg(
-            "SIM_GUST_D_MIN",
-            gusts.duration_s[0],
-            0.5,
-            0.01,
-            60.0,
-            "Sim: gust duration, lower bound, s",
-        ),
-        f_cfg(
-            "SIM_GUST_D_MAX",
-            gusts.duration_s[1],
-            3.0,
-            0.01,
-            60.0,
-            "Sim: gust duration, upper bound, s",
-        ),
-        f_cfg(
-            "SIM_GUST_GAP_MIN",
-            gusts.gap_s[0],
-            2.0,
-            0.0,
-            600.0,
-            "Sim: calm between gusts, lower bound, s",
-        ),
-        f_cfg(
-            "SIM_GUST_GAP_MAX",
-            gusts.gap_s[1],
-            10.0,
-            0.0,
-            600.0,
-            "Sim: calm between gusts, upper bound, s",
-        ),
-        f_cfg(
-            "SIM_GUST_T0_MIN",
-            gusts.first_start_s[0],
-            1.0,
-            0.0,
-            600.0,
-            "Sim: first gust start after reset, lower bound, s",
-        ),
-        f_cfg(
-            "SIM_GUST_T0_MAX",
-            gusts.first_start_s[1],
-            10.0,
-            0.0,
-            600.0,
-            "Sim: first gust start after reset, upper bound, s",
-        ),
-    ];
-    defs.sort_by(|a, b| a.name.cmp(b.name));
-    defs
-}
 
 /// What [`Params::handle`] did with a message.
 #[derive(Debug, Clone, Default, PartialEq)]
@@ -770,6 +549,7 @@ fn in_range(value: ParamValue, min: f32, max: f32) -> bool {
 
 #[cfg(test)]
 mod tests {
+    use super::table::f;
     use super::*;
     use gustpilot_sim::GustShape;
     use mavlink::dialects::common::{PARAM_REQUEST_LIST_DATA, PARAM_REQUEST_READ_DATA};

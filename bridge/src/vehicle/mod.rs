@@ -9,9 +9,9 @@ use std::future::Future;
 use std::io::Write;
 use std::net::SocketAddr;
 use std::path::PathBuf;
-use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+use std::time::{Duration, Instant};
 
-use mavlink::MavHeader;
+use mavlink::dialects::common::MavMessage;
 use tokio::net::UdpSocket;
 use tokio::time::MissedTickBehavior;
 
@@ -22,8 +22,11 @@ use crate::link::faults::{Direction, FaultState, LinkFaults};
 use crate::link::ports::{InstancePorts, PortError};
 use crate::link::signing::{Signing, Verdict};
 use crate::link::{Dest, LinkId, Out};
-use mavlink::Message;
-use mavlink::dialects::common::MavMessage;
+
+mod shell;
+
+pub use shell::MAX_DATAGRAM;
+use shell::{Delayed, Recipients, Shell, TlogWriter};
 
 /// One link: where it listens and where it sends first.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -154,458 +157,340 @@ pub struct RunSummary {
     pub fault_lost: u64,
 }
 
-/// A datagram held back by the simulated link faults.
-struct Delayed<T> {
-    due: Instant,
-    seq: u64,
-    link: usize,
-    meta: T,
-    data: Vec<u8>,
-}
-
-impl<T> PartialEq for Delayed<T> {
-    fn eq(&self, other: &Self) -> bool {
-        (self.due, self.seq) == (other.due, other.seq)
-    }
-}
-impl<T> Eq for Delayed<T> {}
-impl<T> PartialOrd for Delayed<T> {
-    fn partial_cmp(&self, other: &Self) -> Option<std::cmp::Ordering> {
-        Some(self.cmp(other))
-    }
-}
-impl<T> Ord for Delayed<T> {
-    fn cmp(&self, other: &Self) -> std::cmp::Ordering {
-        // Earliest first in a max-heap.
-        (other.due, other.seq).cmp(&(self.due, self.seq))
-    }
-}
-
-struct TlogWriter {
-    out: std::io::BufWriter<std::fs::File>,
-    last_flush: Instant,
-}
-
-impl TlogWriter {
-    fn open(path: &PathBuf) -> Result<Self, BridgeError> {
-        let f = std::fs::File::create(path).map_err(|e| BridgeError::Io {
-            context: format!("creating the telemetry log {}", path.display()),
-            source: e,
-        })?;
-        Ok(Self {
-            out: std::io::BufWriter::new(f),
-            last_flush: Instant::now(),
-        })
-    }
-
-    /// One record: 8-byte big-endian microseconds since the UNIX epoch, then the frame.
-    fn write(&mut self, frame: &[u8]) {
-        let us = SystemTime::now()
-            .duration_since(UNIX_EPOCH)
-            .map_or(0, |d| d.as_micros() as u64);
-        let ok = self
-            .out
-            .write_all(&us.to_be_bytes())
-            .and_then(|_| self.out.write_all(frame));
-        if ok.is_err() {
-            tracing::warn!("telemetry log write failed");
-        }
-        if self.last_flush.elapsed() > Duration::from_secs(1) {
-            let _ = self.out.flush();
-            self.last_flush = Instant::now();
-        }
-    }
-}
-
-/// The largest datagram the vehicle sends: frames bound for the same peers are packed into datagrams
-/// of at most this many bytes (a loopback or Ethernet MTU holds it), as MAVLink over UDP allows.
-pub const MAX_DATAGRAM: usize = 1400;
-
-/// Who a queued datagram goes to on its link.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-enum Recipients {
-    /// The link's remote address and every live peer.
-    Link,
-    /// One peer (the sender of the message being answered).
-    One(SocketAddr),
-}
-
-struct Shell {
-    links: Links,
-    peers: [HashMap<SocketAddr, Instant>; 2],
-    tlog: Option<TlogWriter>,
-    peer_timeout: Duration,
-    buf: Vec<u8>,
-    /// Frames queued per link, all for the same recipients, sent as one datagram by [`Shell::send_queued`].
-    queued: [(Recipients, Vec<u8>); 2],
-    signing: Signing,
-    faults: FaultState,
-    /// Whether outgoing datagrams meet the faults (real time only).
-    fault_out: bool,
-    outbox: BinaryHeap<Delayed<Recipients>>,
-    fault_seq: u64,
-}
-
-impl Shell {
-    fn targets(&self, link: usize) -> Vec<SocketAddr> {
-        let mut t = vec![self.links.remotes[link]];
-        for (addr, seen) in &self.peers[link] {
-            if seen.elapsed() <= self.peer_timeout && !t.contains(addr) {
-                t.push(*addr);
-            }
-        }
-        t
-    }
-
-    async fn send_bytes(&mut self, link: usize, to: Recipients, bytes: &[u8]) {
-        let targets = match to {
-            Recipients::Link => self.targets(link),
-            Recipients::One(addr) => vec![addr],
-        };
-        for addr in targets {
-            // Nobody listening (ICMP port unreachable) is normal before a client starts.
-            let _ = self.links.sockets[link].send_to(bytes, addr).await;
-        }
-    }
-
-    /// Sends what is queued on `link` (through the simulated faults, if any).
-    async fn send_link(&mut self, link: usize) {
-        if self.queued[link].1.is_empty() {
-            return;
-        }
-        let (to, bytes) = std::mem::replace(&mut self.queued[link], (Recipients::Link, Vec::new()));
-        if self.fault_out {
-            let now = Instant::now();
-            for d in self.faults.fate(link, Direction::Out) {
-                self.fault_seq += 1;
-                self.outbox.push(Delayed {
-                    due: now + Duration::from_secs_f64(d),
-                    seq: self.fault_seq,
-                    link,
-                    meta: to,
-                    data: bytes.clone(),
-                });
-            }
-        } else {
-            self.send_bytes(link, to, &bytes).await;
-        }
-        let mut bytes = bytes;
-        bytes.clear();
-        self.queued[link].1 = bytes;
-    }
-
-    /// Sends everything queued.
-    async fn send_queued(&mut self) {
-        self.send_link(0).await;
-        self.send_link(1).await;
-    }
-
-    /// Queues one encoded frame for `to` on `link`; a datagram goes out when the recipients change or
-    /// the frame would not fit.
-    async fn queue(&mut self, link: usize, to: Recipients, frame: &[u8]) {
-        let (q_to, q) = &self.queued[link];
-        if !q.is_empty() && (*q_to != to || q.len() + frame.len() > MAX_DATAGRAM) {
-            self.send_link(link).await;
-        }
-        self.queued[link].0 = to;
-        self.queued[link].1.extend_from_slice(frame);
-    }
-
-    /// Encodes and sends `out` (packed into as few datagrams as possible); `reply_to` is the sender
-    /// of the datagram being answered, if any, for [`Dest::Reply`].
-    async fn flush(
-        &mut self,
-        ap: &mut Autopilot,
-        out: &mut Vec<Out>,
-        reply_to: Option<SocketAddr>,
-    ) {
-        for o in out.drain(..) {
-            self.buf.clear();
-            codec::encode(ap.next_header(), &o.msg, &mut self.buf);
-            if self.signing.active() {
-                let extra = MavMessage::extra_crc(o.msg.message_id());
-                self.signing.sign(&mut self.buf, extra);
-            }
-            let bytes = std::mem::take(&mut self.buf);
-            if let Some(t) = &mut self.tlog {
-                t.write(&bytes);
-            }
-            match o.to {
-                Dest::All => {
-                    self.queue(0, Recipients::Link, &bytes).await;
-                    self.queue(1, Recipients::Link, &bytes).await;
-                }
-                Dest::Link(l) => self.queue(l as usize, Recipients::Link, &bytes).await,
-                Dest::Reply(l) => {
-                    let to = reply_to.map_or(Recipients::Link, Recipients::One);
-                    self.queue(l as usize, to, &bytes).await;
-                }
-            }
-            self.buf = bytes;
-        }
-        self.send_queued().await;
-    }
-
-    async fn send_unsupported_ack(
-        &mut self,
-        ap: &mut Autopilot,
-        link: usize,
-        cmd: u16,
-        to: MavHeader,
-        reply_to: SocketAddr,
-    ) {
-        let mut bytes = Vec::new();
-        codec::encode_unsupported_ack(ap.next_header(), cmd, &to, &mut bytes);
-        if self.signing.active() {
-            self.signing.sign(&mut bytes, MavMessage::extra_crc(77));
-        }
-        if let Some(t) = &mut self.tlog {
-            t.write(&bytes);
-        }
-        self.send_bytes(link, Recipients::One(reply_to), &bytes)
-            .await;
-    }
-}
-
 /// Runs the vehicle until `shutdown` completes or the configured sim duration has passed.
+///
+/// One `select!` over the event sources, each handled by one [`VehicleLoop`] method: a datagram on
+/// either link, a datagram the simulated faults held back (in or out), the 1 Hz heartbeat, and the
+/// real-time pacer.
 pub async fn run(
     links: Links,
-    mut ap: Autopilot,
+    ap: Autopilot,
     config: VehicleConfig,
     shutdown: impl Future,
 ) -> Result<RunSummary, BridgeError> {
-    let tlog = config.tlog.as_ref().map(TlogWriter::open).transpose()?;
-    let mut shell = Shell {
-        links,
-        peers: [HashMap::new(), HashMap::new()],
-        tlog,
-        peer_timeout: Duration::from_secs_f64(config.peer_timeout_s),
-        buf: Vec::with_capacity(300),
-        queued: [
-            (Recipients::Link, Vec::new()),
-            (Recipients::Link, Vec::new()),
-        ],
-        signing: Signing::new(config.signing_key, config.require_signing),
-        faults: FaultState::new(config.faults),
-        fault_out: false,
-        outbox: BinaryHeap::new(),
-        fault_seq: 0,
-    };
-    let mut summary = RunSummary::default();
-    let mut out: Vec<Out> = Vec::new();
-    let mut incoming: Vec<Incoming> = Vec::new();
-    let mut spans: Vec<std::ops::Range<usize>> = Vec::new();
+    let mut v = VehicleLoop::new(links, ap, &config)?;
     let mut heartbeat = tokio::time::interval(Duration::from_secs(1));
     heartbeat.set_missed_tick_behavior(MissedTickBehavior::Delay);
     let mut pacer = tokio::time::interval(Duration::from_millis(1));
     pacer.set_missed_tick_behavior(MissedTickBehavior::Skip);
-    let (realtime, speedup, lockstep_ticks) = match config.clock {
-        Clock::RealTime { speedup } => (true, speedup.max(1e-3), 0),
-        Clock::Lockstep { agent_period_s } => (
-            false,
-            1.0,
-            (agent_period_s / ap.tick_s()).round().max(1.0) as u32,
-        ),
-    };
-    let faults_on = !config.faults.is_off();
-    shell.fault_out = faults_on && realtime;
-    let agent_period_s = f64::from(lockstep_ticks) * ap.tick_s();
-    // Real time: datagrams in, held back by the faults.
-    let mut inbox: BinaryHeap<Delayed<SocketAddr>> = BinaryHeap::new();
-    // Lockstep: setpoints held back by the faults, released at a step: (step, seq, link, frame).
-    let mut held: Vec<(u64, u64, LinkId, Incoming)> = Vec::new();
     let far = Instant::now() + Duration::from_secs(86_400 * 365);
-    let start = Instant::now();
-    let t0 = ap.time_s();
-    let mut pending_setpoints: Vec<Instant> = Vec::new();
     let mut buf_gcs = vec![0u8; 65_536];
     let mut buf_off = vec![0u8; 65_536];
     tokio::pin!(shutdown);
-    // The vehicle speaks first.
-    out.push(Out {
-        to: Dest::All,
-        msg: ap.heartbeat(),
-    });
-    shell.flush(&mut ap, &mut out, None).await;
-    loop {
-        if config.duration_s.is_some_and(|d| ap.time_s() - t0 >= d) {
-            break;
-        }
-        let next_in = inbox.peek().map(|d| d.due);
-        let next_out = shell.outbox.peek().map(|d| d.due);
-        let (link, n, from, fresh) = tokio::select! {
+    v.say_hello().await;
+    while !v.duration_over(config.duration_s) {
+        let next_in = v.inbox.peek().map(|d| d.due);
+        let next_out = v.shell.outbox.peek().map(|d| d.due);
+        tokio::select! {
             _ = &mut shutdown => break,
-            r = shell.links.sockets[0].recv_from(&mut buf_gcs) => match r {
-                Ok((n, from)) => (0usize, n, from, true),
-                Err(_) => continue, // e.g. ICMP port unreachable reported on Linux
-            },
-            r = shell.links.sockets[1].recv_from(&mut buf_off) => match r {
-                Ok((n, from)) => (1usize, n, from, true),
-                Err(_) => continue,
-            },
+            r = v.shell.links.sockets[0].recv_from(&mut buf_gcs) => v.on_recv(0, r, &buf_gcs).await,
+            r = v.shell.links.sockets[1].recv_from(&mut buf_off) => v.on_recv(1, r, &buf_off).await,
             _ = tokio::time::sleep_until(next_in.unwrap_or(far).into()), if next_in.is_some() => {
-                let Some(d) = inbox.pop() else { continue };
-                let buf = if d.link == 0 { &mut buf_gcs } else { &mut buf_off };
-                buf[..d.data.len()].copy_from_slice(&d.data);
-                (d.link, d.data.len(), d.meta, false)
+                v.on_held_in().await
             }
             _ = tokio::time::sleep_until(next_out.unwrap_or(far).into()), if next_out.is_some() => {
-                let now = Instant::now();
-                while shell.outbox.peek().is_some_and(|d| d.due <= now) {
-                    if let Some(d) = shell.outbox.pop() {
-                        shell.send_bytes(d.link, d.meta, &d.data).await;
-                    }
-                }
-                continue;
+                v.on_held_out().await
             }
-            _ = heartbeat.tick() => {
-                out.push(Out { to: Dest::All, msg: ap.heartbeat() });
-                ap.poll(&mut out);
-                shell.flush(&mut ap, &mut out, None).await;
-                continue;
-            }
-            _ = pacer.tick(), if realtime => {
-                let target = t0 + start.elapsed().as_secs_f64() * speedup;
-                let mut ticks = 0;
-                while ap.time_s() + 0.5 * ap.tick_s() < target && ticks < 2000 {
-                    ap.tick(&mut out);
-                    ap.telemetry(&mut out);
-                    ticks += 1;
-                    let now = Instant::now();
-                    for t in pending_setpoints.drain(..) {
-                        if summary.setpoint_delays_s.len() < 100_000 {
-                            summary.setpoint_delays_s.push((now - t).as_secs_f64());
-                        }
-                    }
-                }
-                // One flush per wake-up: a tick's streams leave packed in one datagram per link.
-                shell.flush(&mut ap, &mut out, None).await;
-                continue;
-            }
+            _ = heartbeat.tick() => v.on_heartbeat().await,
+            _ = pacer.tick(), if v.realtime => v.on_pacer().await,
+        }
+    }
+    v.finish()
+}
+
+/// The state of a running vehicle: the autopilot, the sockets' side ([`Shell`]), the clock, the
+/// datagrams and setpoints the simulated faults hold back, and the summary.
+struct VehicleLoop {
+    ap: Autopilot,
+    shell: Shell,
+    summary: RunSummary,
+    out: Vec<Out>,
+    incoming: Vec<Incoming>,
+    spans: Vec<std::ops::Range<usize>>,
+    /// Real time (with `speedup`), or lockstep (`lockstep_ticks` per setpoint).
+    realtime: bool,
+    speedup: f64,
+    lockstep_ticks: u32,
+    faults_on: bool,
+    agent_period_s: f64,
+    /// Real time: datagrams in, held back by the faults.
+    inbox: BinaryHeap<Delayed<SocketAddr>>,
+    /// Lockstep: setpoints held back by the faults, released at a step: (step, seq, link, frame).
+    held: Vec<(u64, u64, LinkId, Incoming)>,
+    start: Instant,
+    t0: f64,
+    /// Arrival times of real-time setpoints not yet applied by a tick.
+    pending_setpoints: Vec<Instant>,
+}
+
+impl VehicleLoop {
+    fn new(links: Links, ap: Autopilot, config: &VehicleConfig) -> Result<Self, BridgeError> {
+        let tlog = config.tlog.as_ref().map(TlogWriter::open).transpose()?;
+        let (realtime, speedup, lockstep_ticks) = match config.clock {
+            Clock::RealTime { speedup } => (true, speedup.max(1e-3), 0),
+            Clock::Lockstep { agent_period_s } => (
+                false,
+                1.0,
+                (agent_period_s / ap.tick_s()).round().max(1.0) as u32,
+            ),
         };
-        if fresh && faults_on && realtime {
+        let faults_on = !config.faults.is_off();
+        let shell = Shell {
+            links,
+            peers: [HashMap::new(), HashMap::new()],
+            tlog,
+            peer_timeout: Duration::from_secs_f64(config.peer_timeout_s),
+            buf: Vec::with_capacity(300),
+            queued: [
+                (Recipients::Link, Vec::new()),
+                (Recipients::Link, Vec::new()),
+            ],
+            signing: Signing::new(config.signing_key, config.require_signing),
+            faults: FaultState::new(config.faults),
+            fault_out: faults_on && realtime,
+            outbox: BinaryHeap::new(),
+            fault_seq: 0,
+        };
+        let agent_period_s = f64::from(lockstep_ticks) * ap.tick_s();
+        let t0 = ap.time_s();
+        Ok(Self {
+            ap,
+            shell,
+            summary: RunSummary::default(),
+            out: Vec::new(),
+            incoming: Vec::new(),
+            spans: Vec::new(),
+            realtime,
+            speedup,
+            lockstep_ticks,
+            faults_on,
+            agent_period_s,
+            inbox: BinaryHeap::new(),
+            held: Vec::new(),
+            start: Instant::now(),
+            t0,
+            pending_setpoints: Vec::new(),
+        })
+    }
+
+    /// The vehicle speaks first: a heartbeat on every link.
+    async fn say_hello(&mut self) {
+        self.out.push(Out {
+            to: Dest::All,
+            msg: self.ap.heartbeat(),
+        });
+        self.shell.flush(&mut self.ap, &mut self.out, None).await;
+    }
+
+    /// Whether the configured sim duration has passed.
+    fn duration_over(&self, duration_s: Option<f64>) -> bool {
+        duration_s.is_some_and(|d| self.ap.time_s() - self.t0 >= d)
+    }
+
+    /// A datagram arrived on `link` (an error, e.g. ICMP port unreachable reported on Linux, is
+    /// skipped): through the simulated faults (real time), or handled at once.
+    async fn on_recv(&mut self, link: usize, r: std::io::Result<(usize, SocketAddr)>, buf: &[u8]) {
+        let Ok((n, from)) = r else { return };
+        let data = &buf[..n];
+        if self.faults_on && self.realtime {
             // The simulated link: lost, or held back (and maybe duplicated) for a while.
             let now = Instant::now();
-            let data = if link == 0 {
-                &buf_gcs[..n]
-            } else {
-                &buf_off[..n]
-            };
-            for d in shell.faults.fate(link, Direction::In) {
-                shell.fault_seq += 1;
-                inbox.push(Delayed {
+            for d in self.shell.faults.fate(link, Direction::In) {
+                self.shell.fault_seq += 1;
+                self.inbox.push(Delayed {
                     due: now + Duration::from_secs_f64(d),
-                    seq: shell.fault_seq,
+                    seq: self.shell.fault_seq,
                     link,
                     meta: from,
                     data: data.to_vec(),
                 });
             }
-            continue;
+            return;
         }
-        summary.datagrams += 1;
+        self.on_datagram(link, from, data).await;
+    }
+
+    /// A datagram the faults held back is due: handled now.
+    async fn on_held_in(&mut self) {
+        if let Some(d) = self.inbox.pop() {
+            self.on_datagram(d.link, d.meta, &d.data).await;
+        }
+    }
+
+    /// Datagrams the faults held back on the way out are due: sent now.
+    async fn on_held_out(&mut self) {
+        let now = Instant::now();
+        while self.shell.outbox.peek().is_some_and(|d| d.due <= now) {
+            if let Some(d) = self.shell.outbox.pop() {
+                self.shell.send_bytes(d.link, d.meta, &d.data).await;
+            }
+        }
+    }
+
+    /// 1 Hz wall time: HEARTBEAT on every link, and the time-driven microservices.
+    async fn on_heartbeat(&mut self) {
+        self.out.push(Out {
+            to: Dest::All,
+            msg: self.ap.heartbeat(),
+        });
+        self.ap.poll(&mut self.out);
+        self.shell.flush(&mut self.ap, &mut self.out, None).await;
+    }
+
+    /// Real time: the autopilot ticks (and its telemetry) until sim time catches up with wall time
+    /// x speed-up; one flush per wake-up, so a tick's streams leave packed in one datagram per link.
+    async fn on_pacer(&mut self) {
+        let target = self.t0 + self.start.elapsed().as_secs_f64() * self.speedup;
+        let mut ticks = 0;
+        while self.ap.time_s() + 0.5 * self.ap.tick_s() < target && ticks < 2000 {
+            self.ap.tick(&mut self.out);
+            self.ap.telemetry(&mut self.out);
+            ticks += 1;
+            let now = Instant::now();
+            for t in self.pending_setpoints.drain(..) {
+                if self.summary.setpoint_delays_s.len() < 100_000 {
+                    self.summary.setpoint_delays_s.push((now - t).as_secs_f64());
+                }
+            }
+        }
+        self.shell.flush(&mut self.ap, &mut self.out, None).await;
+    }
+
+    /// A datagram from `from` on `link`: its frames parsed, checked (signing), logged and handled;
+    /// the answers sent.
+    async fn on_datagram(&mut self, link: usize, from: SocketAddr, data: &[u8]) {
+        self.summary.datagrams += 1;
         let link_id = if link == 0 {
             LinkId::Gcs
         } else {
             LinkId::Offboard
         };
-        let data = if link == 0 {
-            &buf_gcs[..n]
-        } else {
-            &buf_off[..n]
-        };
-        spans.clear();
-        let stats = codec::parse_datagram_spans(data, &mut incoming, Some(&mut spans));
-        // Signing: what is refused is counted and never acted on, logged or answered.
-        let mut accepted = Vec::with_capacity(incoming.len());
-        for (inc, span) in incoming.drain(..).zip(spans.iter()) {
-            let frame = &data[span.clone()];
-            let msgid = codec::frame_message_id(frame);
-            let setup = matches!(&inc, Incoming::Message(_, MavMessage::SETUP_SIGNING(_)));
-            let verdict = if setup && link == 0 && !shell.signing.active() {
-                Verdict::Unsigned // the GCS link is the trusted one for a first key
-            } else {
-                shell.signing.verify(frame, msgid)
-            };
-            if verdict == Verdict::Rejected {
-                continue;
-            }
-            if let Incoming::Message(_, MavMessage::SETUP_SIGNING(d)) = &inc {
-                if link == 0 && d.target_system == ap.system_id() {
-                    shell.signing.set_key(d.secret_key, d.initial_timestamp);
-                    tracing::info!(active = shell.signing.active(), "SETUP_SIGNING");
-                }
-                continue;
-            }
-            accepted.push((inc, span.clone()));
-        }
+        let accepted = self.accepted_frames(link, data);
         // Only a sender of valid (and, if required, signed) MAVLink becomes a peer: junk must not
         // buy telemetry.
         if !accepted.is_empty() {
-            shell.peers[link].insert(from, Instant::now());
+            self.shell.peers[link].insert(from, Instant::now());
         }
-        summary.frames.ok += stats.ok;
-        summary.frames.bad_crc += stats.bad_crc;
-        summary.frames.undecodable += stats.undecodable;
-        summary.frames.junk_bytes += stats.junk_bytes;
-        if let Some(t) = &mut shell.tlog {
+        if let Some(t) = &mut self.shell.tlog {
             // Complete frames with good checksums only, each a record of its own.
             for (_, r) in &accepted {
                 t.write(&data[r.clone()]);
             }
         }
         for (inc, _) in accepted {
-            if faults_on && !realtime && ap.accepts_setpoint(&inc) {
-                // Lockstep: the setpoint meets the faults in agent steps; the step happens anyway.
-                let step = summary.lockstep_steps;
-                for d in shell.faults.fate(link, Direction::In) {
-                    shell.fault_seq += 1;
-                    let later = (d / agent_period_s).round() as u64;
-                    held.push((step + later, shell.fault_seq, link_id, inc.clone()));
-                }
-                held.sort_by_key(|h| (h.0, h.1));
-                let due = held.iter().take_while(|h| h.0 <= step).count();
-                for (_, _, l, sp) in held.drain(..due) {
-                    ap.handle(l, sp, &mut out);
-                }
-                for _ in 0..lockstep_ticks {
-                    ap.tick(&mut out);
-                }
-                summary.lockstep_steps += 1;
-                ap.lockstep_telemetry(link_id, &mut out);
+            if self.faults_on && !self.realtime && self.ap.accepts_setpoint(&inc) {
+                self.lockstep_faulty_setpoint(link, link_id, inc);
                 continue;
             }
-            let handled = ap.handle(link_id, inc, &mut out);
-            if let Some((cmd, to)) = handled.unsupported_command {
-                shell.flush(&mut ap, &mut out, Some(from)).await;
-                shell
-                    .send_unsupported_ack(&mut ap, link, cmd, to, from)
-                    .await;
+            self.on_frame(link, link_id, from, inc).await;
+        }
+        self.shell
+            .flush(&mut self.ap, &mut self.out, Some(from))
+            .await;
+    }
+
+    /// The frames of `data` that pass the signing check (with their byte ranges); SETUP_SIGNING is
+    /// taken here. What is refused is counted and never acted on, logged or answered.
+    fn accepted_frames(
+        &mut self,
+        link: usize,
+        data: &[u8],
+    ) -> Vec<(Incoming, std::ops::Range<usize>)> {
+        self.spans.clear();
+        let stats = codec::parse_datagram_spans(data, &mut self.incoming, Some(&mut self.spans));
+        let mut accepted = Vec::with_capacity(self.incoming.len());
+        for (inc, span) in self.incoming.drain(..).zip(self.spans.iter()) {
+            let frame = &data[span.clone()];
+            let msgid = codec::frame_message_id(frame);
+            let setup = matches!(&inc, Incoming::Message(_, MavMessage::SETUP_SIGNING(_)));
+            let verdict = if setup && link == 0 && !self.shell.signing.active() {
+                Verdict::Unsigned // the GCS link is the trusted one for a first key
+            } else {
+                self.shell.signing.verify(frame, msgid)
+            };
+            if verdict == Verdict::Rejected {
+                continue;
             }
-            if handled.setpoint {
-                if realtime {
-                    pending_setpoints.push(Instant::now());
-                } else {
-                    for _ in 0..lockstep_ticks {
-                        ap.tick(&mut out);
-                    }
-                    summary.lockstep_steps += 1;
-                    ap.lockstep_telemetry(link_id, &mut out);
+            if let Incoming::Message(_, MavMessage::SETUP_SIGNING(d)) = &inc {
+                if link == 0 && d.target_system == self.ap.system_id() {
+                    self.shell
+                        .signing
+                        .set_key(d.secret_key, d.initial_timestamp);
+                    tracing::info!(active = self.shell.signing.active(), "SETUP_SIGNING");
                 }
+                continue;
+            }
+            accepted.push((inc, span.clone()));
+        }
+        let f = &mut self.summary.frames;
+        f.ok += stats.ok;
+        f.bad_crc += stats.bad_crc;
+        f.undecodable += stats.undecodable;
+        f.junk_bytes += stats.junk_bytes;
+        accepted
+    }
+
+    /// Lockstep with faults: the setpoint meets the faults in agent steps (lost, or held for a few
+    /// steps); the step happens anyway, with the setpoints due at it.
+    fn lockstep_faulty_setpoint(&mut self, link: usize, link_id: LinkId, inc: Incoming) {
+        let step = self.summary.lockstep_steps;
+        for d in self.shell.faults.fate(link, Direction::In) {
+            self.shell.fault_seq += 1;
+            let later = (d / self.agent_period_s).round() as u64;
+            self.held
+                .push((step + later, self.shell.fault_seq, link_id, inc.clone()));
+        }
+        self.held.sort_by_key(|h| (h.0, h.1));
+        let due = self.held.iter().take_while(|h| h.0 <= step).count();
+        for (_, _, l, sp) in self.held.drain(..due) {
+            self.ap.handle(l, sp, &mut self.out);
+        }
+        self.lockstep_step(link_id);
+    }
+
+    /// One frame for the autopilot: an unknown command is NAKed at once; a setpoint is timed (real
+    /// time) or steps the clock (lockstep).
+    async fn on_frame(&mut self, link: usize, link_id: LinkId, from: SocketAddr, inc: Incoming) {
+        let handled = self.ap.handle(link_id, inc, &mut self.out);
+        if let Some((cmd, to)) = handled.unsupported_command {
+            self.shell
+                .flush(&mut self.ap, &mut self.out, Some(from))
+                .await;
+            self.shell
+                .send_unsupported_ack(&mut self.ap, link, cmd, to, from)
+                .await;
+        }
+        if handled.setpoint {
+            if self.realtime {
+                self.pending_setpoints.push(Instant::now());
+            } else {
+                self.lockstep_step(link_id);
             }
         }
-        shell.flush(&mut ap, &mut out, Some(from)).await;
     }
-    if let Some(t) = &mut shell.tlog {
-        t.out.flush().map_err(|e| BridgeError::Io {
-            context: "flushing the telemetry log".into(),
-            source: e,
-        })?;
+
+    /// Lockstep: one agent period of ticks, then the telemetry ending in ODOMETRY on `link_id`.
+    fn lockstep_step(&mut self, link_id: LinkId) {
+        for _ in 0..self.lockstep_ticks {
+            self.ap.tick(&mut self.out);
+        }
+        self.summary.lockstep_steps += 1;
+        self.ap.lockstep_telemetry(link_id, &mut self.out);
     }
-    summary.sim_time_s = ap.time_s();
-    summary.signing_rejected = shell.signing.rejected;
-    summary.fault_lost = shell.faults.lost;
-    Ok(summary)
+
+    /// The end of the run: the log flushed, the summary.
+    fn finish(mut self) -> Result<RunSummary, BridgeError> {
+        if let Some(t) = &mut self.shell.tlog {
+            t.out.flush().map_err(|e| BridgeError::Io {
+                context: "flushing the telemetry log".into(),
+                source: e,
+            })?;
+        }
+        self.summary.sim_time_s = self.ap.time_s();
+        self.summary.signing_rejected = self.shell.signing.rejected;
+        self.summary.fault_lost = self.shell.faults.lost;
+        Ok(self.summary)
+    }
 }
 
 /// A vehicle running on a thread of its own (a current-thread runtime), for tests, benchmarks and
