@@ -170,6 +170,147 @@ mod tests {
     use gustpilot_sim::{Command, InitialState, Sim, SimConfig, SimModel};
     use std::sync::Arc;
 
+    const MASS: f64 = 1.5;
+    const G: f64 = 9.81;
+    const MAX_THRUST: f64 = 40.0;
+
+    fn controller() -> PositionController {
+        PositionController::new(Gains::default(), MASS, G, MAX_THRUST)
+    }
+
+    /// A vehicle at `p` (ENU) moving at `v`, level, heading `yaw` (ENU).
+    fn at(p: [f64; 3], v: [f64; 3], yaw: f64) -> VehicleState {
+        VehicleState {
+            time_s: 0.0,
+            position_enu: Vector3::from(p),
+            velocity_enu: Vector3::from(v),
+            attitude: nalgebra::UnitQuaternion::from_euler_angles(0.0, 0.0, yaw),
+            omega_flu: Vector3::zeros(),
+            rotor_speed_rad_s: [0.0; 8],
+            rotor_command_rad_s: [0.0; 8],
+            n_rotors: 6,
+            wind_velocity_enu: Vector3::zeros(),
+            wind_force_enu: Vector3::zeros(),
+            on_ground: false,
+            crashed: false,
+        }
+    }
+
+    fn hold(xy: [f64; 2], z: f64) -> Target {
+        Target {
+            xy,
+            vertical: Vertical::Altitude(z),
+            yaw_rad: None,
+            max_speed_xy: 5.0,
+            xy_velocity: None,
+        }
+    }
+
+    #[test]
+    fn at_the_target_at_rest_it_hovers_level() {
+        let mut pc = controller();
+        let c = pc.update(
+            &at([1.0, 2.0, 3.0], [0.0; 3], 0.3),
+            &hold([1.0, 2.0], 3.0),
+            0.01,
+        );
+        assert!((c.thrust_n - MASS * G).abs() < 1e-9, "{c:?}");
+        assert!(
+            c.roll_rad.abs() < 1e-12 && c.pitch_rad.abs() < 1e-12,
+            "{c:?}"
+        );
+        assert_eq!(c.yaw_rate_rad_s, 0.0);
+    }
+
+    #[test]
+    fn a_target_ahead_pitches_forward_and_one_to_the_left_rolls_towards_it() {
+        let mut pc = controller();
+        // Heading east (ENU yaw 0): east is ahead, north is to the left.
+        let ahead = pc.update(&at([0.0; 3], [0.0; 3], 0.0), &hold([3.0, 0.0], 0.0), 0.01);
+        assert!(
+            ahead.pitch_rad > 0.05 && ahead.roll_rad.abs() < 1e-9,
+            "{ahead:?}"
+        );
+        pc.reset();
+        let left = pc.update(&at([0.0; 3], [0.0; 3], 0.0), &hold([0.0, 3.0], 0.0), 0.01);
+        assert!(
+            left.roll_rad < -0.05 && left.pitch_rad.abs() < 1e-9,
+            "{left:?}"
+        );
+    }
+
+    #[test]
+    fn the_speed_and_tilt_limits_hold_far_from_the_target() {
+        let s = at([0.0; 3], [0.0; 3], 0.0);
+        let near = controller().update(&s, &hold([1000.0, 0.0], 0.0), 0.01);
+        let far = controller().update(&s, &hold([2000.0, 0.0], 0.0), 0.01);
+        // Both ask for the speed limit: the same command.
+        assert!(
+            (near.pitch_rad - far.pitch_rad).abs() < 1e-9,
+            "{near:?} {far:?}"
+        );
+        assert!(
+            (near.thrust_n - far.thrust_n).abs() < 1e-9,
+            "{near:?} {far:?}"
+        );
+        assert!(
+            far.pitch_rad <= Gains::default().max_tilt_rad + 1e-9,
+            "{far:?}"
+        );
+    }
+
+    #[test]
+    fn a_climb_speed_asks_for_more_than_hover_thrust_and_the_thrust_is_capped() {
+        let s = at([0.0; 3], [0.0; 3], 0.0);
+        let climb = Target {
+            vertical: Vertical::Speed(3.0),
+            ..hold([0.0, 0.0], 0.0)
+        };
+        let c = controller().update(&s, &climb, 0.01);
+        assert!(c.thrust_n > MASS * G, "{c:?}");
+        let mut heavy = PositionController::new(Gains::default(), 10.0, G, MAX_THRUST);
+        let c = heavy.update(&s, &climb, 0.01);
+        assert!((c.thrust_n - 0.9 * MAX_THRUST).abs() < 1e-9, "{c:?}");
+    }
+
+    #[test]
+    fn the_integrator_runs_in_the_air_only_and_reset_forgets_it() {
+        let t = hold([0.0, 0.0], 1.0);
+        let mut ground = at([0.0; 3], [0.0; 3], 0.0);
+        ground.on_ground = true;
+        let mut pc = controller();
+        let first = pc.update(&ground, &t, 0.01);
+        for _ in 0..100 {
+            pc.update(&ground, &t, 0.01);
+        }
+        assert_eq!(
+            pc.update(&ground, &t, 0.01),
+            first,
+            "no windup on the ground"
+        );
+        let air = at([0.0; 3], [0.0; 3], 0.0);
+        let fresh = controller().update(&air, &t, 0.01);
+        for _ in 0..100 {
+            pc.update(&air, &t, 0.01);
+        }
+        assert!(pc.update(&air, &t, 0.01).thrust_n > fresh.thrust_n);
+        pc.reset();
+        assert_eq!(pc.update(&air, &t, 0.01), fresh);
+    }
+
+    #[test]
+    fn the_heading_is_flown_by_a_limited_yaw_rate() {
+        let s = at([0.0; 3], [0.0; 3], 0.0);
+        let t = Target {
+            yaw_rad: Some(1.0),
+            ..hold([0.0, 0.0], 0.0)
+        };
+        let c = controller().update(&s, &t, 0.01);
+        assert!((c.yaw_rate_rad_s - 0.15).abs() < 1e-12, "{c:?}");
+        assert!((wrap_pi(3.0 * std::f64::consts::PI) - std::f64::consts::PI).abs() < 1e-12);
+        assert!((wrap_pi(-0.5) + 0.5).abs() < 1e-12);
+    }
+
     #[test]
     fn flies_to_a_point_and_holds_it() {
         let cfg = SimConfig::default();

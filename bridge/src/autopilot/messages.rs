@@ -45,25 +45,13 @@ impl Autopilot {
             MavMessage::SET_ATTITUDE_TARGET(d) => return self.on_attitude_target(d),
             MavMessage::SET_POSITION_TARGET_LOCAL_NED(d) => return self.on_position_target(d),
             MavMessage::SET_MODE(d) => self.on_set_mode(link, &header, d, out),
-            MavMessage::MANUAL_CONTROL(d) => {
-                if d.target == self.sysid || d.target == 0 {
-                    self.on_manual_input(setpoint::decode_manual_control(d));
-                }
-            }
-            MavMessage::RC_CHANNELS_OVERRIDE(d) => {
-                if self.addressed(d.target_system, d.target_component) {
-                    self.on_manual_input(setpoint::decode_rc_override(d));
-                }
-            }
+            MavMessage::MANUAL_CONTROL(d) => self.on_manual_control(d),
+            MavMessage::RC_CHANNELS_OVERRIDE(d) => self.on_rc_override(d),
             MavMessage::COMMAND_LONG(c) => self.on_command_long(link, &header, c, out),
             MavMessage::COMMAND_INT(c) => self.on_command_int(link, &header, c, out),
             MavMessage::PING(p) => self.on_ping(link, &header, p, out),
             MavMessage::TIMESYNC(t) => self.on_timesync(link, &header, t, out),
-            MavMessage::FILE_TRANSFER_PROTOCOL(f) => {
-                if self.addressed(f.target_system, f.target_component) {
-                    out.push(reply(link, ftp_nak(f, &header)));
-                }
-            }
+            MavMessage::FILE_TRANSFER_PROTOCOL(f) => self.on_ftp(link, &header, f, out),
             MavMessage::PARAM_REQUEST_LIST(_)
             | MavMessage::PARAM_REQUEST_READ(_)
             | MavMessage::PARAM_SET(_) => self.on_param(link, &msg, out),
@@ -111,7 +99,34 @@ impl Autopilot {
         true
     }
 
-    /// MANUAL_CONTROL or RC_CHANNELS_OVERRIDE, decoded (None: refused): the commander's manual input.
+    /// MANUAL_CONTROL (target 0: any vehicle): the commander's manual input.
+    fn on_manual_control(&mut self, d: &MANUAL_CONTROL_DATA) {
+        if d.target == self.sysid || d.target == 0 {
+            self.on_manual_input(setpoint::decode_manual_control(d));
+        }
+    }
+
+    /// RC_CHANNELS_OVERRIDE: the commander's manual input.
+    fn on_rc_override(&mut self, d: &RC_CHANNELS_OVERRIDE_DATA) {
+        if self.addressed(d.target_system, d.target_component) {
+            self.on_manual_input(setpoint::decode_rc_override(d));
+        }
+    }
+
+    /// MAVFTP addressed to this vehicle: a NAK.
+    fn on_ftp(
+        &mut self,
+        link: LinkId,
+        header: &MavHeader,
+        f: &FILE_TRANSFER_PROTOCOL_DATA,
+        out: &mut Vec<Out>,
+    ) {
+        if self.addressed(f.target_system, f.target_component) {
+            out.push(reply(link, ftp_nak(f, header)));
+        }
+    }
+
+    /// Manual input, decoded (None: refused), arrived now.
     fn on_manual_input(&mut self, m: Option<ManualInput>) {
         if let Some(m) = m {
             let now = self.time_s();

@@ -452,6 +452,23 @@ mod tests {
     }
 
     #[test]
+    fn the_flight_envelope_ends_at_5_km_and_at_90_degrees_of_tilt() {
+        assert_eq!(envelope_exceeded(1.0, ENVELOPE_RADIUS_M), None);
+        assert_eq!(
+            envelope_exceeded(1.0, ENVELOPE_RADIUS_M + 0.1),
+            Some("more than 5 km from home")
+        );
+        assert_eq!(
+            envelope_exceeded(-0.1, 10.0),
+            Some("attitude beyond 90 deg")
+        );
+        assert_eq!(
+            envelope_exceeded(-0.1, ENVELOPE_RADIUS_M + 1.0),
+            Some("more than 5 km from home")
+        );
+    }
+
+    #[test]
     fn starts_disarmed_in_hold() {
         let c = Commander::new();
         assert_eq!(c.mode(), FlightMode::Hold);

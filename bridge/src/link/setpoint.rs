@@ -297,3 +297,135 @@ pub fn decode_takeoff_altitude(param7: f32, frame: &LocalFrame) -> Option<f64> {
         .is_finite()
         .then(|| frame.enu_z_of_amsl(f64::from(param7)))
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::geo::GeoOrigin;
+
+    fn frame() -> LocalFrame {
+        LocalFrame {
+            origin_enu: Vector3::new(260.0, 0.0, 0.0),
+            geo: GeoOrigin::default(),
+        }
+    }
+
+    fn position_target(
+        type_mask: u16,
+        xyz: [f32; 3],
+        v: [f32; 3],
+        yaw: f32,
+    ) -> SET_POSITION_TARGET_LOCAL_NED_DATA {
+        SET_POSITION_TARGET_LOCAL_NED_DATA {
+            time_boot_ms: 0,
+            x: xyz[0],
+            y: xyz[1],
+            z: xyz[2],
+            vx: v[0],
+            vy: v[1],
+            vz: v[2],
+            afx: 0.0,
+            afy: 0.0,
+            afz: 0.0,
+            yaw,
+            yaw_rate: 0.0,
+            type_mask: PositionTargetTypemask::from_bits_truncate(type_mask),
+            target_system: 1,
+            target_component: 1,
+            coordinate_frame: MavFrame::MAV_FRAME_LOCAL_NED,
+        }
+    }
+
+    #[test]
+    fn a_local_ned_position_target_becomes_an_enu_setpoint() {
+        let here = Vector3::new(261.0, 1.0, 2.0);
+        // Position and yaw used (velocities, accelerations, yaw rate ignored).
+        let d = position_target(0b0000_1001_1111_1000, [10.0, 5.0, -3.0], [0.0; 3], 0.0);
+        let sp = decode_position_target(&d, &frame(), here).expect("valid");
+        assert_eq!(sp.xy, Some([265.0, 10.0]), "north is +y, east is +x");
+        assert_eq!(sp.vertical, Vertical::Altitude(3.0));
+        let yaw = sp.yaw.expect("a yaw");
+        assert!(
+            (yaw - std::f64::consts::FRAC_PI_2).abs() < 1e-12,
+            "NED 0 (north) is ENU pi/2"
+        );
+        // Velocities only: north 1 m/s is ENU +y; down 0.5 m/s is a descent.
+        let d = position_target(0b0000_1101_1100_0111, [0.0; 3], [1.0, 0.0, 0.5], 0.0);
+        let sp = decode_position_target(&d, &frame(), here).expect("valid");
+        assert_eq!((sp.xy, sp.here), (None, here));
+        let v = sp.velocity_xy.expect("a velocity");
+        assert!(v[0].abs() < 1e-12 && (v[1] - 1.0).abs() < 1e-12, "{v:?}");
+        assert_eq!(sp.vertical, Vertical::Speed(-0.5));
+        // A used NaN, another frame, or nothing used: no setpoint.
+        let nan = position_target(0b0000_1101_1111_1000, [f32::NAN, 0.0, 0.0], [0.0; 3], 0.0);
+        assert_eq!(decode_position_target(&nan, &frame(), here), None);
+        let mut body = position_target(0b0000_1101_1111_1000, [1.0; 3], [0.0; 3], 0.0);
+        body.coordinate_frame = MavFrame::MAV_FRAME_BODY_NED;
+        assert_eq!(decode_position_target(&body, &frame(), here), None);
+        let none = position_target(0b0000_1111_1111_1111, [1.0; 3], [1.0; 3], 0.0);
+        assert_eq!(decode_position_target(&none, &frame(), here), None);
+    }
+
+    #[test]
+    fn reposition_decodes_global_coordinates_and_refuses_bad_ones() {
+        let geo = GeoOrigin::default();
+        let (lat, lon, _) = geo.to_global([20.0, 0.0, 0.0]);
+        let p = [
+            3.0,
+            0.0,
+            0.0,
+            0.0,
+            lat as f32,
+            lon as f32,
+            (geo.alt_m + 10.0) as f32,
+        ];
+        let r = decode_reposition(&p, None, &frame()).expect("valid");
+        let [x, y] = r.xy.expect("a point");
+        // f32 degrees: about a metre.
+        assert!((x - 260.0).abs() < 2.0 && (y - 20.0).abs() < 2.0, "{x} {y}");
+        assert!(matches!(r.altitude, Some(RepositionAltitude::Enu(z)) if (z - 10.0).abs() < 1e-3));
+        assert_eq!(r.speed, Some(3.0));
+        assert!((r.yaw.expect("a yaw") - std::f64::consts::FRAC_PI_2).abs() < 1e-12);
+        // COMMAND_INT: degrees * 1e7, a relative altitude, x = y = 0 keeps the point.
+        let int = Some((
+            (lat * 1e7).round() as i32,
+            (lon * 1e7).round() as i32,
+            MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+        ));
+        let r = decode_reposition(
+            &[f32::NAN, 0.0, 0.0, f32::NAN, 0.0, 0.0, 4.0],
+            int,
+            &frame(),
+        )
+        .expect("valid");
+        let [x, y] = r.xy.expect("a point");
+        assert!(
+            (x - 260.0).abs() < 0.02 && (y - 20.0).abs() < 0.02,
+            "{x} {y}"
+        );
+        assert_eq!(r.altitude, Some(RepositionAltitude::AboveHome(4.0)));
+        assert_eq!((r.speed, r.yaw), (None, None));
+        let keep = Some((0, 0, MavFrame::MAV_FRAME_GLOBAL_INT));
+        let r = decode_reposition(&[f32::NAN; 7], keep, &frame()).expect("valid");
+        assert_eq!((r.xy, r.altitude), (None, None));
+        // Refused: infinite, half a coordinate, out of range.
+        let nan = f32::NAN;
+        for bad in [
+            [nan, 0.0, 0.0, f32::INFINITY, nan, nan, nan],
+            [nan, 0.0, 0.0, nan, 47.0, nan, nan],
+            [nan, 0.0, 0.0, nan, 91.0, 8.0, nan],
+            [nan, 0.0, 0.0, nan, 47.0, 181.0, nan],
+            [nan, 0.0, 0.0, nan, nan, nan, f32::NEG_INFINITY],
+        ] {
+            assert_eq!(decode_reposition(&bad, None, &frame()), None, "{bad:?}");
+        }
+    }
+
+    #[test]
+    fn takeoff_altitude_is_amsl() {
+        let amsl = GeoOrigin::default().alt_m as f32 + 6.0;
+        let z = decode_takeoff_altitude(amsl, &frame()).expect("an altitude");
+        assert!((z - 6.0).abs() < 1e-4, "{z}");
+        assert_eq!(decode_takeoff_altitude(f32::NAN, &frame()), None);
+    }
+}

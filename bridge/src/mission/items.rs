@@ -157,3 +157,94 @@ pub fn item_local_position(
     };
     Vector3::new(xy[0], xy[1], z)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::geo::GeoOrigin;
+    use mavlink::dialects::common::MavMissionType;
+
+    fn frame() -> LocalFrame {
+        LocalFrame {
+            origin_enu: Vector3::new(260.0, 0.0, 0.0),
+            geo: GeoOrigin::default(),
+        }
+    }
+
+    fn item(command: MavCmd, frame: MavFrame, x: i32, y: i32, z: f32) -> MISSION_ITEM_INT_DATA {
+        MISSION_ITEM_INT_DATA {
+            param1: 0.0,
+            param2: 0.0,
+            param3: 0.0,
+            param4: f32::NAN,
+            x,
+            y,
+            z,
+            seq: 0,
+            command,
+            target_system: 1,
+            target_component: 1,
+            frame,
+            current: 1,
+            autocontinue: 1,
+            mission_type: MavMissionType::MAV_MISSION_TYPE_MISSION,
+        }
+    }
+
+    fn lat_lon_1e7(north_m: f64, east_m: f64) -> (i32, i32) {
+        let (lat, lon, _) = GeoOrigin::default().to_global([north_m, east_m, 0.0]);
+        ((lat * 1e7).round() as i32, (lon * 1e7).round() as i32)
+    }
+
+    const HOME: Vector3<f64> = Vector3::new(265.0, 5.0, 1.0);
+    const FROM: Vector3<f64> = Vector3::new(270.0, -3.0, 7.0);
+
+    #[test]
+    fn a_global_item_flies_to_its_latitude_longitude_and_altitude() {
+        let (x, y) = lat_lon_1e7(30.0, -10.0);
+        let wp = MavCmd::MAV_CMD_NAV_WAYPOINT;
+        let amsl = GeoOrigin::default().alt_m as f32 + 12.0;
+        let p = item_local_position(
+            &item(wp, MavFrame::MAV_FRAME_GLOBAL_INT, x, y, amsl),
+            &frame(),
+            HOME,
+            FROM,
+        );
+        // North 30 m is ENU +y; east -10 m is ENU -x from the origin at x = 260.
+        assert!(
+            (p.x - 250.0).abs() < 0.02 && (p.y - 30.0).abs() < 0.02,
+            "{p:?}"
+        );
+        assert!((p.z - 12.0).abs() < 1e-4, "AMSL: {p:?}");
+        let rel = MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT;
+        let p = item_local_position(&item(wp, rel, x, y, 12.0), &frame(), HOME, FROM);
+        assert_eq!(p.z, HOME.z + 12.0, "relative: above home");
+    }
+
+    #[test]
+    fn what_an_item_leaves_out_is_where_it_starts_from() {
+        let rel = MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT_INT;
+        // x = y = 0: no position, fly up (or down) over `from`.
+        let takeoff = item(MavCmd::MAV_CMD_NAV_TAKEOFF, rel, 0, 0, 4.0);
+        assert_eq!(
+            item_local_position(&takeoff, &frame(), HOME, FROM),
+            Vector3::new(FROM.x, FROM.y, HOME.z + 4.0)
+        );
+        // A land item keeps the altitude (the navigator descends at the land speed).
+        let (x, y) = lat_lon_1e7(0.0, 0.0);
+        let land = item(MavCmd::MAV_CMD_NAV_LAND, rel, x, y, 0.0);
+        let p = item_local_position(&land, &frame(), HOME, FROM);
+        assert_eq!(p.z, FROM.z);
+        // The MISSION frame and a NaN altitude have no position of their own.
+        let m = item(
+            MavCmd::MAV_CMD_NAV_WAYPOINT,
+            MavFrame::MAV_FRAME_MISSION,
+            5,
+            5,
+            9.0,
+        );
+        assert_eq!(item_local_position(&m, &frame(), HOME, FROM), FROM);
+        let nan = item(MavCmd::MAV_CMD_NAV_WAYPOINT, rel, 0, 0, f32::NAN);
+        assert_eq!(item_local_position(&nan, &frame(), HOME, FROM), FROM);
+    }
+}

@@ -334,3 +334,6 @@ impl Navigator {
         }
     }
 }
+
+#[cfg(test)]
+mod tests;
