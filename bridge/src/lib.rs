@@ -2,28 +2,42 @@
 //! controller uses to fly it (or a real PX4) through messages.
 //!
 //! # Layout
+//! Modules with one job each, as PX4 splits its own (commander, navigator, mc_pos_control), composed
+//! by a thin autopilot; no two import each other (`tools/module-cycles.py`).
 //! ```text
 //!  UDP (GCS link 18570 -> 14550, offboard link 14580 -> 14540)
 //!    |  datagrams
-//!  vehicle::run ---- the clock: real time x speed-up (a 1 ms pacer ticks the autopilot whenever sim
+//!  vehicle::run ---- one select! over named handlers (vehicle::VehicleLoop): a datagram on either
+//!    |               link, datagrams the link faults held back, the 1 Hz heartbeat, the pacer;
+//!    |               the clock: real time x speed-up (a 1 ms pacer ticks the autopilot whenever sim
 //!    |               time lags wall time) or lockstep (one agent period per offboard setpoint);
-//!    |               peers per link; heartbeat at 1 Hz wall time; the .tlog writer; frames packed
-//!    |               per link and tick; signing::Signing (MAVLink 2 signatures);
-//!    |               faults::FaultState (simulated loss, latency, duplication, reordering)
-//!    |  codec::parse_datagram -> Incoming (typed message, or an unknown command id to NAK)
-//!  autopilot::Autopilot::handle ---- routes messages and commands: params::Params,
-//!    |                               mission::MissionManager, MAVFTP NAK, PING, TIMESYNC, and
-//!    |    commander::Commander ---- arming and its checks, mode changes, failsafes, land detector
-//!    |    navigator::Navigator ---- Hold/Takeoff/Land/RTL/Mission/reposition targets, home
-//!  autopilot::Autopilot::tick ---- per 0.01 s: the commander's failsafes, the mode's command
-//!    |                             (offboard setpoint, or the navigator's target flown by
-//!    |                             position::PositionController), one Sim tick, crash and envelope
-//!    |                             checks, the commander's land detector
-//!  telemetry::Telemetry ---- the streams due on each link, built by codec::NedState:
-//!                            the one place ENU/FLU becomes NED/FRD (via gustpilot_sim::frames)
+//!    |               vehicle/shell: peers per link, frames packed per link and tick, the .tlog
+//!  link ---- the link layer: LinkId, Dest, Out;
+//!    |       link::codec::parse_datagram -> Incoming (typed message, or an unknown command id to NAK);
+//!    |       link::setpoint: every setpoint message -> a typed ENU/FLU setpoint;
+//!    |       link::signing (MAVLink 2 signatures), link::faults (simulated loss, latency,
+//!    |       duplication, reordering), link::ports (the PX4 instance -> port scheme)
+//!  autopilot::Autopilot::handle ---- routes each decoded message to the module that owns it
+//!    |    (autopilot/messages, autopilot/commands): params::Params, mission::MissionManager,
+//!    |    MAVFTP NAK, PING, TIMESYNC, and
+//!    |    commander::Commander ---- arming and its checks, mode changes, failsafes, the flight
+//!    |                              envelope, the land detector (proof of life of the offboard
+//!    |                              stream, the manual input)
+//!    |    navigator::Navigator ---- Hold/Takeoff/Land/RTL/Mission/reposition targets, home, the
+//!    |                              offboard position setpoint
+//!    |    mc_att_control ---------- the offboard attitude setpoint; attitude setpoints -> commands
+//!  autopilot::Autopilot::tick ---- per 0.01 s (autopilot/tick): the commander's failsafes, the
+//!    |                             mode's command (the offboard attitude setpoint, the sticks, or
+//!    |                             the navigator's target flown by
+//!    |                             mc_pos_control::PositionController), one Sim tick, crash and
+//!    |                             envelope checks, the commander's land detector
+//!  telemetry::Telemetry ---- the streams due on each link (autopilot/streams), built by
+//!                            link::codec::NedState: the one place ENU/FLU becomes NED/FRD
+//!                            (via gustpilot_sim::frames); STATUSTEXT flood control
 //! ```
-//! [`mode::FlightMode`] is shared by the vehicle and the client; [`ports`] holds the PX4 instance ->
-//! port scheme and the tools' instance pools.
+//! [`mode::FlightMode`] is shared by the vehicle and the client; [`mission::item_local_position`] is
+//! the one rule for where a mission item flies to. The link modules are re-exported at the top
+//! ([`codec`], [`setpoint`], [`signing`], [`faults`], [`ports`]).
 //!
 //! The client side, [`client::Client`], is blocking and standard-MAVLink only: it listens where the
 //! vehicle sends, waits for the heartbeat, reads parameters, arms, switches modes, streams

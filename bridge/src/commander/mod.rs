@@ -1,6 +1,6 @@
 //! The commander, as PX4 splits it: the vehicle's state machine. Arming and its checks, disarming,
 //! mode changes (DO_SET_MODE and what each mode needs), the offboard-loss and manual-loss
-//! failsafes, the flight envelope, and the land detector's auto-disarm ([`land_detector`]). It holds
+//! failsafes, the flight envelope, and the land detector's auto-disarm (`land_detector`). It holds
 //! the inputs these decisions rest on: when the last offboard setpoint arrived (the setpoints
 //! themselves are stored by the modules that fly them) and the manual input, with the time it came.
 //!

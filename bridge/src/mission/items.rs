@@ -118,10 +118,10 @@ pub(super) fn from_legacy(
 
 /// Where a stored mission item flies to (sim ENU, m): the one rule the navigator flies by.
 ///
-/// - Horizontal: in a global frame (GLOBAL, GLOBAL_INT, GLOBAL_RELATIVE_ALT[_INT]) with x or y
+/// - Horizontal: in a global frame (GLOBAL, GLOBAL_INT, GLOBAL_RELATIVE_ALT(_INT)) with x or y
 ///   non-zero, the latitude and longitude (degrees * 1e7) on the local origin's tangent plane
 ///   ([`LocalFrame::enu_xy_of_global`]); otherwise (x = y = 0, or the MISSION frame) `from_enu`'s.
-/// - Vertical: a GLOBAL_RELATIVE_ALT[_INT] item's z is metres above `home_enu`; a GLOBAL[_INT]
+/// - Vertical: a GLOBAL_RELATIVE_ALT(_INT) item's z is metres above `home_enu`; a GLOBAL(_INT)
 ///   item's z is metres AMSL ([`LocalFrame::enu_z_of_amsl`]); a NAV_LAND, a non-finite z or the
 ///   MISSION frame keep `from_enu`'s altitude.
 ///

@@ -1,13 +1,12 @@
 //! The navigator, as PX4 splits it: where the vehicle flies in the modes the autopilot flies itself.
-//! Hold (and DO_REPOSITION, [`reposition`]), AUTO.TAKEOFF, AUTO.LAND, AUTO.RTL and its phases
-//! ([`rtl`]), AUTO.MISSION's item sequencing ([`mission`]), POSCTL / ALTCTL stick targets
-//! ([`manual`]), the offboard position setpoint (which it stores); home, the cruise speed
-//! (DO_CHANGE_SPEED) and DO_PAUSE_CONTINUE's paused mode. It turns each into a
-//! [`Target`](crate::mc_pos_control::Target) for the position controller
-//! ([`crate::mc_pos_control`]), which the autopilot runs.
+//! Hold (and DO_REPOSITION, `reposition`), AUTO.TAKEOFF, AUTO.LAND, AUTO.RTL and its phases
+//! (`rtl`), AUTO.MISSION's item sequencing (`mission`), POSCTL / ALTCTL stick targets
+//! (`manual`), the offboard position setpoint (which it stores); home, the cruise speed
+//! (DO_CHANGE_SPEED) and DO_PAUSE_CONTINUE's paused mode. It turns each into a [`Target`] for the
+//! position controller ([`crate::mc_pos_control`]), which the autopilot runs.
 //!
 //! Which mode is flown is the commander's ([`crate::commander`]); a navigator step that ends a
-//! mode (mission finished, an RTL item) asks the autopilot for the switch ([`NavStep`]). Plain
+//! mode (mission finished, an RTL item) asks the autopilot for the switch (`NavStep`). Plain
 //! values in, targets out: no simulator, no sockets (tested here).
 
 use gustpilot_sim::VehicleState;

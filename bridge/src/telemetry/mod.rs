@@ -1,6 +1,6 @@
 //! Telemetry, as PX4's mavlink module has it: the message streams of each link and their intervals
 //! (SET_MESSAGE_INTERVAL, GET_MESSAGE_INTERVAL), the messages built from one [`Snapshot`] of the
-//! vehicle (through [`codec::NedState`], the one place ENU/FLU becomes NED/FRD), and STATUSTEXT
+//! vehicle (through [`NedState`], the one place ENU/FLU becomes NED/FRD), and STATUSTEXT
 //! (chunking and flood control).
 
 use gustpilot_sim::{AttitudeCommand, VehicleState};

@@ -159,7 +159,7 @@ pub struct RunSummary {
 
 /// Runs the vehicle until `shutdown` completes or the configured sim duration has passed.
 ///
-/// One `select!` over the event sources, each handled by one [`VehicleLoop`] method: a datagram on
+/// One `select!` over the event sources, each handled by one `VehicleLoop` method: a datagram on
 /// either link, a datagram the simulated faults held back (in or out), the 1 Hz heartbeat, and the
 /// real-time pacer.
 pub async fn run(
