@@ -307,6 +307,30 @@ impl LocalFrame {
         self.origin_enu.z + alt_amsl_m - self.geo.alt_m
     }
 
+    /// The local frame as a client sees it through HOME_POSITION, and home in it: the local origin at
+    /// ENU (0, 0, 0), its geodetic coordinates recovered from home's (latitude, longitude,
+    /// altitude) and home's local position (x, y, z NED). With [`crate::mission::item_local_position`]
+    /// a client converts the mission items it downloaded the way the vehicle flies them.
+    pub fn from_home_position(h: &HOME_POSITION_DATA) -> (Self, Vector3<f64>) {
+        let home_geo = GeoOrigin {
+            lat_deg: f64::from(h.latitude) * 1e-7,
+            lon_deg: f64::from(h.longitude) * 1e-7,
+            alt_m: f64::from(h.altitude) * 1e-3,
+        };
+        let home_ned = Vector3::new(f64::from(h.x), f64::from(h.y), f64::from(h.z));
+        let (lat_deg, lon_deg, alt_m) = home_geo.to_global([-home_ned.x, -home_ned.y, -home_ned.z]);
+        let frame = Self {
+            origin_enu: Vector3::zeros(),
+            geo: GeoOrigin {
+                lat_deg,
+                lon_deg,
+                alt_m,
+            },
+        };
+        let home_enu = frame.position_enu(&home_ned);
+        (frame, home_enu)
+    }
+
     /// Latitude, longitude (deg) and altitude AMSL (m) of a sim ENU position.
     pub fn global(&self, p_enu: &Vector3<f64>) -> (f64, f64, f64) {
         let n = self.position_ned(p_enu);
@@ -625,6 +649,39 @@ mod tests {
             wind_force_enu: Vector3::zeros(),
             on_ground: false,
             crashed: false,
+        }
+    }
+
+    #[test]
+    fn home_position_gives_back_the_local_frame() {
+        let f = frame();
+        for home_enu in [f.origin_enu, f.origin_enu + Vector3::new(30.0, -40.0, 2.0)] {
+            let (lat, lon, alt) = f.global(&home_enu);
+            let ned = f.position_ned(&home_enu);
+            let h = HOME_POSITION_DATA {
+                latitude: (lat * 1e7).round() as i32,
+                longitude: (lon * 1e7).round() as i32,
+                altitude: (alt * 1e3).round() as i32,
+                x: ned.x as f32,
+                y: ned.y as f32,
+                z: ned.z as f32,
+                q: [1.0, 0.0, 0.0, 0.0],
+                approach_x: 0.0,
+                approach_y: 0.0,
+                approach_z: 0.0,
+                time_usec: 0,
+            };
+            let (seen, home) = LocalFrame::from_home_position(&h);
+            assert!((home - (home_enu - f.origin_enu)).norm() < 1e-5, "{home:?}");
+            // A point 100 m away lands where the vehicle puts it, within a few centimetres (1e-7
+            // degrees of HOME_POSITION).
+            let (plat, plon, palt) = f.global(&(f.origin_enu + Vector3::new(100.0, 50.0, 10.0)));
+            let xy = seen.enu_xy_of_global(plat, plon);
+            assert!(
+                (xy[0] - 100.0).abs() < 0.05 && (xy[1] - 50.0).abs() < 0.05,
+                "{xy:?}"
+            );
+            assert!((seen.enu_z_of_amsl(palt) - 10.0).abs() < 0.01);
         }
     }
 
