@@ -7,12 +7,11 @@ use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
 use gustpilot_bridge::client::{Client, ClientError};
-use gustpilot_bridge::geo::GeoOrigin;
+use gustpilot_bridge::codec::LocalFrame;
+use gustpilot_bridge::mission::item_local_position;
 use mavlink::dialects::common::*;
 use serde::{Deserialize, Serialize};
 
-use gustpilot_sim::frames::{enu_to_ned, ned_to_enu};
-use nalgebra::Vector3;
 
 use crate::control::LowLevel;
 use crate::env::{Backend, Env, EnvError, Live, Rules, command_and_observe};
@@ -134,9 +133,9 @@ pub struct FlySummary {
     pub trajectory: Vec<([f64; 3], Option<[f64; 3]>)>,
 }
 
-/// Targets of the vehicle's mission (takeoff and waypoints) in its local ENU frame, and whether it
-/// ends with a landing.
-#[allow(deprecated)] // the _INT frames are what clients send
+/// Targets of the vehicle's mission (takeoff and waypoints) in its local ENU frame (the one the
+/// vehicle's ODOMETRY uses), and whether it ends with a landing. Each item's position follows the
+/// navigator's rule ([`item_local_position`]), starting from home.
 pub fn mission_targets(
     c: &mut Client,
     timeout: Duration,
@@ -154,37 +153,15 @@ pub fn mission_targets(
             _ => None,
         })
         .map_err(link)?;
-    let geo = GeoOrigin {
-        lat_deg: f64::from(home.latitude) * 1e-7,
-        lon_deg: f64::from(home.longitude) * 1e-7,
-        alt_m: f64::from(home.altitude) * 1e-3,
-    };
-    let home_ned = [f64::from(home.x), f64::from(home.y), f64::from(home.z)];
+    let (frame, home_enu) = LocalFrame::from_home_position(&home);
     let mut targets = Vec::new();
     let mut lands = false;
-    let mut last: [f64; 3] = ned_to_enu(&Vector3::from(home_ned)).into();
+    let mut last = home_enu;
     for it in &items {
-        let alt = f64::from(it.z);
-        let (north, east) = if it.x != 0 || it.y != 0 {
-            let n = geo.to_local_ned(f64::from(it.x) * 1e-7, f64::from(it.y) * 1e-7, geo.alt_m);
-            (home_ned[0] + n[0], home_ned[1] + n[1])
-        } else {
-            let ned = enu_to_ned(&Vector3::from(last));
-            (ned.x, ned.y)
-        };
-        let up = match it.frame {
-            MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT
-            | MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT_INT => -home_ned[2] + alt,
-            _ => -home_ned[2] + alt - geo.alt_m,
-        };
         match it.command {
-            MavCmd::MAV_CMD_NAV_TAKEOFF => {
-                last = [last[0], last[1], up];
-                targets.push(last);
-            }
-            MavCmd::MAV_CMD_NAV_WAYPOINT => {
-                last = ned_to_enu(&Vector3::new(north, east, -up)).into();
-                targets.push(last);
+            MavCmd::MAV_CMD_NAV_TAKEOFF | MavCmd::MAV_CMD_NAV_WAYPOINT => {
+                last = item_local_position(it, &frame, home_enu, last);
+                targets.push(last.into());
             }
             MavCmd::MAV_CMD_NAV_LAND | MavCmd::MAV_CMD_NAV_RETURN_TO_LAUNCH => lands = true,
             _ => {}
