@@ -24,7 +24,7 @@ use crate::control::{ControlLimits, LowLevel, PolePlacementPid};
 use crate::env::{Backend, EnvError, InProcess};
 use crate::eval::pole_search::{self, Stage};
 use crate::eval::{self, EpisodeResult, EvalError, SuccessBin};
-use crate::policy::{FixedPid, Policy};
+use crate::policy::Policy;
 use crate::scenario::Scenario;
 use crate::task::{EpisodeSpec, VehicleObs, distance, episode_set};
 
@@ -74,17 +74,18 @@ impl Backend for ForceProbe {
     }
 }
 
-/// The PID with constant poles and the wind force fed forward: `-F / m` added to its acceleration.
-struct FeedForwardPid {
+/// The PID with constant poles (as `pid` and `pid-best` fly it) and, given the backend's wind force,
+/// that force fed forward: `-F / m` added to its acceleration.
+struct HeadroomPid {
     taus: [f64; 9],
     pid: PolePlacementPid,
     limits: ControlLimits,
-    force: ForceCell,
+    force: Option<ForceCell>,
 }
 
-impl Policy for FeedForwardPid {
+impl Policy for HeadroomPid {
     fn name(&self) -> &str {
-        "pid-feedforward"
+        "headroom"
     }
 
     fn reset(&mut self, _first: &VehicleObs, _target: [f64; 3]) {
@@ -94,16 +95,18 @@ impl Policy for FeedForwardPid {
     }
 
     fn act(&mut self, obs: &VehicleObs, target: [f64; 3], dt_s: f64) -> LowLevel {
-        let f = self.force.lock().map(|f| *f).unwrap_or([0.0; 3]);
         let m = self.limits.mass_kg;
+        let ff = self.force.as_ref().map(|cell| {
+            let f = cell.lock().map(|f| *f).unwrap_or([0.0; 3]);
+            [-f[0] / m, -f[1] / m, -f[2] / m]
+        });
         let e = [
             obs.pos[0] - target[0],
             obs.pos[1] - target[1],
             obs.pos[2] - target[2],
         ];
-        let ff = [-f[0] / m, -f[1] / m, -f[2] / m];
         self.pid
-            .step_with_feedforward(e, obs.vel, obs.euler[2], dt_s, &self.limits, Some(ff))
+            .step_with_feedforward(e, obs.vel, obs.euler[2], dt_s, &self.limits, ff)
             .0
     }
 }
@@ -268,24 +271,8 @@ pub fn headroom(
     let best_taus = scenario.baselines.best_taus;
     let sets = grid(&best_taus, extra);
     let total = sets.len() + 6;
-    let fly = |taus: [f64; 9], limits: &ControlLimits| {
-        let mut s = scenario.clone();
-        s.limits = limits.clone();
-        eval::run_parallel(
-            &specs,
-            &s,
-            threads,
-            |_| false,
-            || {
-                Ok((
-                    InProcess::new(&s)?,
-                    FixedPid::with_taus("headroom", &taus, limits)?,
-                ))
-            },
-            || {},
-        )
-    };
-    let fly_feedforward = |taus: [f64; 9], limits: &ControlLimits| {
+    // Every configuration flies the same PID; `feedforward` adds the wind force's cancellation.
+    let fly = |taus: [f64; 9], limits: &ControlLimits, feedforward: bool| {
         let mut s = scenario.clone();
         s.limits = limits.clone();
         eval::run_parallel(
@@ -299,12 +286,12 @@ pub fn headroom(
                     inner: InProcess::new(&s)?,
                     force: force.clone(),
                 };
-                let policy = FeedForwardPid {
+                let policy = HeadroomPid {
                     taus,
                     pid: PolePlacementPid::with_taus(&taus)
                         .map_err(|e| EvalError::Policy(e.into()))?,
                     limits: limits.clone(),
-                    force,
+                    force: feedforward.then_some(force),
                 };
                 Ok((backend, policy))
             },
@@ -314,7 +301,7 @@ pub fn headroom(
     let limits = &scenario.limits;
     let mut wins: Vec<Vec<bool>> = Vec::with_capacity(sets.len());
     for (k, taus) in sets.iter().enumerate() {
-        let r = fly(*taus, limits)?;
+        let r = fly(*taus, limits, false)?;
         wins.push(r.iter().map(EpisodeResult::success).collect());
         progress(k + 1, total);
     }
@@ -374,11 +361,7 @@ pub fn headroom(
             success_pct: pct(count(&wins[i]), n),
         });
         for (l, ff) in [(limits, true), (&wide_limits, false), (&wide_limits, true)] {
-            let r = if ff {
-                fly_feedforward(sets[i], l)?
-            } else {
-                fly(sets[i], l)?
-            };
+            let r = fly(sets[i], l, ff)?;
             ceiling.push(CeilingRow {
                 controller: name.to_owned(),
                 feedforward: ff,
@@ -550,6 +533,53 @@ mod tests {
         let up = c.step_with_feedforward(e, v, 0.3, 0.05, &limits, Some([0.0, 0.0, 1.0]));
         assert!((up.1[2] - plain.1[2] - 1.0).abs() < 1e-12);
         assert!(up.0.thrust_n > plain.0.thrust_n);
+    }
+
+    #[test]
+    fn without_feedforward_it_flies_as_pid_best() {
+        let s = Scenario::default();
+        let specs = episode_set(s.baselines.search_seed, 3, &s.task.evaluation_area);
+        let taus = s.baselines.best_taus;
+        let fixed = eval::run_parallel(
+            &specs,
+            &s,
+            1,
+            |_| false,
+            || {
+                Ok((
+                    InProcess::new(&s)?,
+                    crate::policy::FixedPid::with_taus("pid-best", &taus, &s.limits)?,
+                ))
+            },
+            || {},
+        )
+        .unwrap();
+        let ours = eval::run_parallel(
+            &specs,
+            &s,
+            1,
+            |_| false,
+            || {
+                let force: ForceCell = Arc::new(Mutex::new([0.0; 3]));
+                let backend = ForceProbe {
+                    inner: InProcess::new(&s)?,
+                    force,
+                };
+                let policy = HeadroomPid {
+                    taus,
+                    pid: PolePlacementPid::with_taus(&taus).unwrap(),
+                    limits: s.limits.clone(),
+                    force: None,
+                };
+                Ok((backend, policy))
+            },
+            || {},
+        )
+        .unwrap();
+        for (a, b) in fixed.iter().zip(&ours) {
+            assert_eq!((a.steps, a.outcome), (b.steps, b.outcome));
+            assert_eq!(a.total_reward.to_bits(), b.total_reward.to_bits());
+        }
     }
 
     #[test]

@@ -12,7 +12,6 @@ use gustpilot_bridge::mission::item_local_position;
 use mavlink::dialects::common::*;
 use serde::{Deserialize, Serialize};
 
-
 use crate::control::LowLevel;
 use crate::env::{Backend, Env, EnvError, Live, Rules, command_and_observe};
 use crate::policy::Policy;
