@@ -1062,3 +1062,96 @@ fn after_a_mission_landing_the_vehicle_is_on_the_ground_and_a_plain_disarm_is_ac
     );
     assert!(!ap.armed());
 }
+
+/// The mission states MISSION_CURRENT carried in `out`, in order, without repeats.
+fn mission_states(out: &[Out]) -> Vec<MissionState> {
+    let mut states: Vec<MissionState> = Vec::new();
+    for o in out {
+        if let MavMessage::MISSION_CURRENT(c) = &o.msg
+            && states.last() != Some(&c.mission_state)
+        {
+            states.push(c.mission_state);
+        }
+    }
+    states
+}
+
+#[test]
+fn mission_current_reports_active_then_complete_as_px4() {
+    // MAVSDK's `is_mission_finished` waits for COMPLETE: a mission ending in NAV_LAND is ACTIVE
+    // while flown and COMPLETE once the land item touched down and disarmed.
+    let mut ap = airborne_with_a_mission_ending_in_land();
+    let mut out = Vec::new();
+    let (r, o) = command(
+        &mut ap,
+        MavCmd::MAV_CMD_DO_SET_MODE,
+        [1.0, 4.0, 4.0, 0.0, 0.0, 0.0, 0.0],
+    );
+    assert_eq!(r, MavResult::MAV_RESULT_ACCEPTED);
+    out.extend(o);
+    for _ in 0..60 {
+        out.extend(run(&mut ap, 1.0));
+        if !ap.armed() {
+            break;
+        }
+    }
+    out.extend(run(&mut ap, 1.0));
+    let states = mission_states(&out);
+    assert_eq!(
+        states.first(),
+        Some(&MissionState::MISSION_STATE_ACTIVE),
+        "{states:?}"
+    );
+    assert_eq!(
+        states.last(),
+        Some(&MissionState::MISSION_STATE_COMPLETE),
+        "{states:?}"
+    );
+    assert_eq!(
+        ap.navigator().mission_state(),
+        MissionState::MISSION_STATE_COMPLETE
+    );
+}
+
+#[test]
+fn a_mission_left_part_way_is_paused_and_a_new_upload_is_not_started() {
+    let mut ap = new_ap();
+    let arm = [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0];
+    command(&mut ap, MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, arm);
+    command(&mut ap, MavCmd::MAV_CMD_NAV_TAKEOFF, [0.0; 7]);
+    run(&mut ap, 8.0);
+    let items = [
+        mission_item(&ap, 0, MavCmd::MAV_CMD_NAV_WAYPOINT, [40.0, 0.0, -3.0]),
+        mission_item(&ap, 1, MavCmd::MAV_CMD_NAV_WAYPOINT, [0.0, 0.0, -3.0]),
+    ];
+    upload_mission(&mut ap, &items);
+    assert_eq!(
+        ap.navigator().mission_state(),
+        MissionState::MISSION_STATE_NOT_STARTED
+    );
+    command(
+        &mut ap,
+        MavCmd::MAV_CMD_DO_SET_MODE,
+        [1.0, 4.0, 4.0, 0.0, 0.0, 0.0, 0.0],
+    );
+    let mut out = run(&mut ap, 2.0);
+    // AUTO.LOITER (Hold) part-way: paused, reported at once.
+    command(
+        &mut ap,
+        MavCmd::MAV_CMD_DO_SET_MODE,
+        [1.0, 4.0, 3.0, 0.0, 0.0, 0.0, 0.0],
+    );
+    out.extend(run(&mut ap, 1.0));
+    assert_eq!(
+        mission_states(&out),
+        vec![
+            MissionState::MISSION_STATE_ACTIVE,
+            MissionState::MISSION_STATE_PAUSED
+        ]
+    );
+    upload_mission(&mut ap, &items);
+    assert_eq!(
+        ap.navigator().mission_state(),
+        MissionState::MISSION_STATE_NOT_STARTED
+    );
+}

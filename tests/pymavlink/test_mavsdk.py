@@ -129,3 +129,36 @@ def test_mavsdk_position_and_velocity_offboard_then_goto(vehicle):
         until(lambda: not telemetry.armed(), 60, "disarmed after landing")
     finally:
         sdk.destroy()
+
+
+def test_mavsdk_mission_runs_to_is_mission_finished(vehicle):
+    """PX4's mission loop as MAVSDK users write it: upload, arm, start, poll is_mission_finished()
+    (which needs MISSION_CURRENT's mission_state to reach COMPLETE, as PX4 reports it)."""
+    from mavsdk.plugins.mission import Mission, MissionItem, MissionPlan
+
+    sdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
+    try:
+        assert sdk.add_any_connection("udpin://0.0.0.0:%d" % vehicle.offboard_port) == ConnectionResult.SUCCESS
+        system = sdk.first_autopilot(10.0)
+        assert system is not None, "MAVSDK found no autopilot"
+        telemetry, action, mission = Telemetry(system), Action(system), Mission(system)
+        until(lambda: telemetry.health().is_global_position_ok and telemetry.health().is_home_position_ok, 20, "health")
+        home = telemetry.home()
+        north = 1.0 / 111_320.0  # degrees of latitude per metre
+        items = [
+            MissionItem(latitude_deg=home.latitude_deg + 4.0 * north, longitude_deg=home.longitude_deg,
+                        relative_altitude_m=4.0, is_fly_through=True, acceptance_radius_m=1.0),
+            MissionItem(latitude_deg=home.latitude_deg, longitude_deg=home.longitude_deg,
+                        relative_altitude_m=4.0, is_fly_through=True, acceptance_radius_m=1.0),
+        ]
+        mission.upload_mission(MissionPlan(items))
+        assert not mission.is_mission_finished(), "finished before it started"
+        action.arm()
+        until(telemetry.armed, 5, "armed")
+        mission.start_mission()
+        until(lambda: telemetry.flight_mode() == FlightMode.MISSION, 5, "flight mode MISSION")
+        until(mission.is_mission_finished, 90, "is_mission_finished() after the last item")
+        action.land()
+        until(lambda: not telemetry.armed(), 60, "disarmed after landing")
+    finally:
+        sdk.destroy()

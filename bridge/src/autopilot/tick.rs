@@ -8,7 +8,7 @@ use nalgebra::Vector3;
 
 use super::Autopilot;
 use crate::commander::envelope_exceeded;
-use crate::link::Out;
+use crate::link::{Dest, Out};
 use crate::mc_att_control;
 use crate::mc_pos_control::Target;
 use crate::mode::FlightMode;
@@ -54,6 +54,23 @@ impl Autopilot {
         }
         self.check_envelope(&s, out);
         self.run_land_detector(&s, out);
+        self.report_mission_execution(out);
+    }
+
+    /// The mission's execution state (the navigator's) and mode into MISSION_CURRENT: sent to every
+    /// link when either changes, as PX4 does, besides the 1 Hz stream.
+    fn report_mission_execution(&mut self, out: &mut Vec<Out>) {
+        let now = (
+            self.navigator.mission_state(),
+            self.commander.mode() == FlightMode::Mission,
+        );
+        if self.mission.execution() != now {
+            self.mission.set_execution(now.0, now.1);
+            out.push(Out {
+                to: Dest::All,
+                msg: self.mission.mission_current_msg(),
+            });
+        }
     }
 
     /// The acceleration estimate and the battery drain of the tick that just ran.
@@ -95,6 +112,7 @@ impl Autopilot {
         if mode == FlightMode::Mission && self.navigator.mission_landed() {
             // A mission that landed is over: the next MISSION_START flies it from the top.
             self.mission.set_current(0);
+            self.navigator.complete_mission();
         }
         if mode == FlightMode::Mission || mode == FlightMode::Rtl {
             self.set_mode(FlightMode::Hold, out);

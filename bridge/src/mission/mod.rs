@@ -174,6 +174,11 @@ impl MissionManager {
         self.mission_mode = if in_mission_mode { 1 } else { 2 };
     }
 
+    /// What [`MissionManager::set_execution`] set last: the state and whether in mission mode.
+    pub fn execution(&self) -> (MissionState, bool) {
+        (self.state, self.mission_mode == 1)
+    }
+
     /// MISSION_CURRENT: the current sequence number, `total` the number of items (`u16::MAX` when
     /// there is no mission, as the spec asks), the mission state and mode (see
     /// [`MissionManager::set_execution`]); the mission, fence and rally ids 0 (not supported).

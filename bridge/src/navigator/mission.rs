@@ -36,9 +36,23 @@ impl MissionProgress {
 }
 
 impl Navigator {
-    /// The mission was uploaded or cleared: no progress.
+    /// The mission was uploaded or cleared: no progress, not started.
     pub(crate) fn forget_progress(&mut self) {
         self.progress = None;
+        self.execution = MissionState::MISSION_STATE_NOT_STARTED;
+    }
+
+    /// Where the mission's execution stands, as PX4 reports it in MISSION_CURRENT: NOT_STARTED
+    /// after an upload, ACTIVE while AUTO.MISSION flies it, PAUSED when another mode took over
+    /// part-way, COMPLETE once its last item is done (past the last item, its RTL item, or its land
+    /// item touched down and disarmed). An empty mission is reported as NO_MISSION whatever this says.
+    pub fn mission_state(&self) -> MissionState {
+        self.execution
+    }
+
+    /// The mission's land item touched down and the land detector disarmed: the mission is over.
+    pub(crate) fn complete_mission(&mut self) {
+        self.execution = MissionState::MISSION_STATE_COMPLETE;
     }
 
     /// The mission's current item changed to `seq` (MISSION_SET_CURRENT, DO_SET_MISSION_CURRENT).
@@ -54,6 +68,7 @@ impl Navigator {
     /// resets the position controller.)
     pub(crate) fn restart_mission(&mut self, mission: &MissionManager) {
         self.progress = Some(MissionProgress::start(mission.current()));
+        self.execution = MissionState::MISSION_STATE_ACTIVE;
     }
 
     /// Whether the mission's land item touched down (the land detector then ends the mission).
@@ -82,6 +97,7 @@ impl Navigator {
             let Some(item) = items.get(progress.seq as usize) else {
                 // Past the last item: hold there.
                 self.progress = None;
+                self.execution = MissionState::MISSION_STATE_COMPLETE;
                 texts.say(
                     MavSeverity::MAV_SEVERITY_INFO,
                     "Mission finished, holding",
@@ -120,6 +136,7 @@ impl Navigator {
                 MavCmd::MAV_CMD_NAV_RETURN_TO_LAUNCH => {
                     mission.set_current(progress.seq);
                     self.progress = None;
+                    self.execution = MissionState::MISSION_STATE_COMPLETE;
                     return Err(FlightMode::Rtl);
                 }
                 MavCmd::MAV_CMD_NAV_LOITER_UNLIM => false,

@@ -71,6 +71,8 @@ pub struct Navigator {
     /// The last SET_POSITION_TARGET_LOCAL_NED, while it is the newest offboard setpoint (OFFBOARD
     /// flies it instead of the attitude setpoint).
     offboard: Option<PositionSetpoint>,
+    /// Where the mission's execution stands (MISSION_CURRENT's `mission_state`, as PX4 reports it).
+    execution: MissionState,
 }
 
 impl Navigator {
@@ -87,6 +89,7 @@ impl Navigator {
             paused_from: None,
             sticks_centred: true,
             offboard: None,
+            execution: MissionState::MISSION_STATE_NOT_STARTED,
         }
     }
 
@@ -122,9 +125,13 @@ impl Navigator {
         }
         if new == FlightMode::Mission && self.progress.is_none() {
             self.progress = Some(MissionProgress::start(mission.current()));
+            self.execution = MissionState::MISSION_STATE_ACTIVE;
         }
         if new != FlightMode::Mission {
             self.progress = None;
+            if self.execution == MissionState::MISSION_STATE_ACTIVE {
+                self.execution = MissionState::MISSION_STATE_PAUSED;
+            }
         }
     }
 
@@ -147,6 +154,7 @@ impl Navigator {
         self.progress = None;
         if mode == FlightMode::Mission {
             self.progress = Some(MissionProgress::start(mission.current()));
+            self.execution = MissionState::MISSION_STATE_ACTIVE;
         }
     }
 
