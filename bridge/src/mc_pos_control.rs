@@ -14,6 +14,21 @@ pub enum Vertical {
     Speed(f64),
 }
 
+/// The largest yaw-rate command, rad/s (PX4's MC_YAWRATE_MAX default, 200 deg/s).
+pub const YAW_RATE_MAX: f64 = 3.49;
+
+/// The heading part of a [`Target`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Yaw {
+    /// No yaw rate: the heading stays as it drifts.
+    Keep,
+    /// Fly to this heading, rad (ENU), by a gentle P on the heading error.
+    Heading(f64),
+    /// Turn at this rate, rad/s (ENU, counter-clockwise positive; a deflected yaw stick, as PX4
+    /// flies it in POSCTL / ALTCTL).
+    Rate(f64),
+}
+
 /// What the controller flies to.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Target {
@@ -21,8 +36,8 @@ pub struct Target {
     pub xy: [f64; 2],
     /// Vertical behaviour.
     pub vertical: Vertical,
-    /// Heading, rad (ENU), or None to keep the current one.
-    pub yaw_rad: Option<f64>,
+    /// What the heading does.
+    pub yaw: Yaw,
     /// Horizontal speed limit, m/s.
     pub max_speed_xy: f64,
     /// Fly this horizontal velocity (ENU, m/s, limited to `max_speed_xy`) instead of holding `xy`.
@@ -46,6 +61,8 @@ pub struct Gains {
     pub max_down: f64,
     /// Heading P, 1/s (RotorS's yaw-rate loop has a 4 s time constant: keep this gentle).
     pub yaw_p: f64,
+    /// Yaw-rate lead of [`Yaw::Rate`]: the command is `r + yaw_rate_p (r - omega_z)`.
+    pub yaw_rate_p: f64,
 }
 
 impl Default for Gains {
@@ -58,6 +75,7 @@ impl Default for Gains {
             max_up: 3.0,
             max_down: 1.5,
             yaw_p: 0.15,
+            yaw_rate_p: 3.0,
         }
     }
 }
@@ -142,14 +160,19 @@ impl PositionController {
         let b = -sy * z.x + cy * z.y; // to the left
         let pitch = a.clamp(-1.0, 1.0).asin();
         let roll = (-b).atan2(z.z);
-        let yaw_rate = match t.yaw_rad {
-            Some(y) => g.yaw_p * wrap_pi(y - yaw),
-            None => 0.0,
+        let yaw_rate = match t.yaw {
+            Yaw::Heading(y) => (g.yaw_p * wrap_pi(y - yaw)).clamp(-1.0, 1.0),
+            // RotorS's yaw-rate loop lags and settles short of its command: lead it by the rate
+            // error (the body z rate of the level vehicle), so the vehicle turns at the rate asked.
+            Yaw::Rate(r) => {
+                (r + g.yaw_rate_p * (r - s.omega_flu.z)).clamp(-YAW_RATE_MAX, YAW_RATE_MAX)
+            }
+            Yaw::Keep => 0.0,
         };
         AttitudeCommand {
             roll_rad: roll,
             pitch_rad: pitch,
-            yaw_rate_rad_s: yaw_rate.clamp(-1.0, 1.0),
+            yaw_rate_rad_s: yaw_rate,
             thrust_n: thrust,
         }
     }
@@ -200,7 +223,7 @@ mod tests {
         Target {
             xy,
             vertical: Vertical::Altitude(z),
-            yaw_rad: None,
+            yaw: Yaw::Keep,
             max_speed_xy: 5.0,
             xy_velocity: None,
         }
@@ -302,7 +325,7 @@ mod tests {
     fn the_heading_is_flown_by_a_limited_yaw_rate() {
         let s = at([0.0; 3], [0.0; 3], 0.0);
         let t = Target {
-            yaw_rad: Some(1.0),
+            yaw: Yaw::Heading(1.0),
             ..hold([0.0, 0.0], 0.0)
         };
         let c = controller().update(&s, &t, 0.01);
@@ -326,7 +349,7 @@ mod tests {
         let target = Target {
             xy: [10.0, -5.0],
             vertical: Vertical::Altitude(8.0),
-            yaw_rad: Some(1.0),
+            yaw: Yaw::Heading(1.0),
             max_speed_xy: 5.0,
             xy_velocity: None,
         };

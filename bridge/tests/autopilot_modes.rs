@@ -1155,3 +1155,46 @@ fn a_mission_left_part_way_is_paused_and_a_new_upload_is_not_started() {
         MissionState::MISSION_STATE_NOT_STARTED
     );
 }
+
+/// The heading change (rad, unwrapped) over `seconds` of full right yaw stick in `mode` (POSCTL 3,
+/// ALTCTL 2), the other sticks centred.
+fn yaw_turn(posix_mode: f32, seconds: f64) -> f64 {
+    let mut ap = new_ap();
+    takeoff_to_hold(&mut ap);
+    command(
+        &mut ap,
+        MavCmd::MAV_CMD_DO_SET_MODE,
+        [1.0, posix_mode, 0.0, 0.0, 0.0, 0.0, 0.0],
+    );
+    let mut last = ap.state().euler_rpy()[2];
+    let mut turned = 0.0;
+    for _ in 0..(seconds / 0.1).round() as usize {
+        manual_control(&mut ap, 0, 0, 500, 1000);
+        run(&mut ap, 0.1);
+        let now = ap.state().euler_rpy()[2];
+        let mut d = now - last;
+        if d > std::f64::consts::PI {
+            d -= 2.0 * std::f64::consts::PI;
+        } else if d < -std::f64::consts::PI {
+            d += 2.0 * std::f64::consts::PI;
+        }
+        turned += d;
+        last = now;
+    }
+    turned
+}
+
+#[test]
+fn full_yaw_stick_turns_at_man_yaw_rate_max_in_posctl_and_altctl() {
+    // PX4: full yaw stick is MPC_MAN_Y_MAX; ours is 1 rad/s (docs/vehicle.md). Right stick turns
+    // clockwise seen from above: the ENU heading decreases. After a 3 s spin-up (RotorS's yaw loop is slow), 2 s at the rate.
+    for mode in [3.0, 2.0] {
+        let spin_up = yaw_turn(mode, 3.0);
+        let total = yaw_turn(mode, 5.0);
+        let rate = (total - spin_up) / 2.0;
+        assert!(
+            (rate + 1.0).abs() < 0.15,
+            "mode {mode}: {rate:.3} rad/s over 2 s (want -1 rad/s)"
+        );
+    }
+}

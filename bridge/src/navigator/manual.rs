@@ -2,12 +2,13 @@
 
 use super::{NavContext, Navigator};
 use crate::link::setpoint::{MAN_YAW_RATE_MAX, ManualInput, STICK_DEADBAND};
-use crate::mc_pos_control::{Target, Vertical, wrap_pi};
+use crate::mc_pos_control::{Target, Vertical, Yaw};
 
 impl Navigator {
     /// POSCTL / ALTCTL: sticks fly velocities (forward/right up to the cruise speed, climb and
-    /// descent up to 3 / 1.5 m/s, yaw rate); centred sticks (or no input) hold position, captured
-    /// where they were released.
+    /// descent up to 3 / 1.5 m/s, a yaw rate up to [`MAN_YAW_RATE_MAX`] at full deflection, flown as
+    /// a rate as PX4 does); centred sticks (or no input) hold position, and a released yaw stick holds
+    /// the heading, captured where they were released.
     pub(super) fn manual_position_target(
         &mut self,
         ctx: &NavContext<'_>,
@@ -39,7 +40,12 @@ impl Navigator {
         // Body forward / right in ENU about the heading (ENU yaw from east, counter-clockwise).
         let (sh, ch) = heading.sin_cos();
         let vel = [v * (fwd * ch + right * sh), v * (fwd * sh - right * ch)];
-        self.hold_yaw = wrap_pi(self.hold_yaw - yaw * MAN_YAW_RATE_MAX * ctx.dt);
+        let yaw_target = if yaw == 0.0 {
+            Yaw::Heading(self.hold_yaw)
+        } else {
+            self.hold_yaw = heading;
+            Yaw::Rate(-yaw * MAN_YAW_RATE_MAX)
+        };
         self.hold_enu.x = s.position_enu.x;
         self.hold_enu.y = s.position_enu.y;
         if up != 0.0 {
@@ -55,7 +61,7 @@ impl Navigator {
         Target {
             xy: [s.position_enu.x, s.position_enu.y],
             vertical,
-            yaw_rad: Some(self.hold_yaw),
+            yaw: yaw_target,
             max_speed_xy: v,
             xy_velocity: (fwd != 0.0 || right != 0.0).then_some(vel),
         }

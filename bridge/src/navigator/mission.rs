@@ -7,7 +7,7 @@ use nalgebra::Vector3;
 
 use super::{NavContext, Navigator};
 use crate::link::{Dest, Out};
-use crate::mc_pos_control::{Target, Vertical};
+use crate::mc_pos_control::{Target, Vertical, Yaw};
 use crate::mission::{MissionManager, item_local_position};
 use crate::mode::FlightMode;
 use crate::telemetry::StatusTexts;
@@ -121,7 +121,7 @@ impl Navigator {
                 return Ok(Some(Target {
                     xy: [target.x, target.y],
                     vertical: Vertical::Speed(-land_speed),
-                    yaw_rad: None,
+                    yaw: Yaw::Keep,
                     max_speed_xy: vmax,
                     xy_velocity: None,
                 }));
@@ -160,7 +160,7 @@ impl Navigator {
                 return Ok(Some(Target {
                     xy: [target.x, target.y],
                     vertical,
-                    yaw_rad: None,
+                    yaw: Yaw::Keep,
                     max_speed_xy: vmax,
                     xy_velocity: None,
                 }));

@@ -16,7 +16,7 @@ use nalgebra::Vector3;
 use crate::link::Out;
 use crate::link::codec::LocalFrame;
 use crate::link::setpoint::{ManualInput, PositionSetpoint};
-use crate::mc_pos_control::{Target, Vertical};
+use crate::mc_pos_control::{Target, Vertical, Yaw};
 use crate::mission::MissionManager;
 use crate::mode::FlightMode;
 use crate::params::Params;
@@ -234,7 +234,7 @@ impl Navigator {
         Target {
             xy: [self.hold_enu.x, self.hold_enu.y],
             vertical: Vertical::Altitude(self.hold_enu.z),
-            yaw_rad: Some(self.hold_yaw),
+            yaw: Yaw::Heading(self.hold_yaw),
             max_speed_xy: self.cruise_speed(params),
             xy_velocity: None,
         }
@@ -256,7 +256,7 @@ impl Navigator {
         self.offboard.map(|sp| Target {
             xy: sp.xy.unwrap_or([sp.here.x, sp.here.y]),
             vertical: sp.vertical,
-            yaw_rad: sp.yaw,
+            yaw: sp.yaw.map_or(Yaw::Keep, Yaw::Heading),
             max_speed_xy: params.f64_or("MPC_XY_VEL_MAX", 5.0),
             xy_velocity: sp.velocity_xy,
         })

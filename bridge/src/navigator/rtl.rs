@@ -1,7 +1,7 @@
 //! AUTO.RTL: climb to RTL_RETURN_ALT above home (or stay higher), return over home, land there.
 
 use super::{NavContext, Navigator};
-use crate::mc_pos_control::{Target, Vertical};
+use crate::mc_pos_control::{Target, Vertical, Yaw};
 
 /// RTL phases.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -42,7 +42,7 @@ impl Navigator {
                 Target {
                     xy: home_xy,
                     vertical: Vertical::Altitude(self.hold_enu.z),
-                    yaw_rad: Some(self.hold_yaw),
+                    yaw: Yaw::Heading(self.hold_yaw),
                     max_speed_xy: vmax,
                     xy_velocity: None,
                 }
@@ -50,7 +50,7 @@ impl Navigator {
             RtlPhase::Land => Target {
                 xy: home_xy,
                 vertical: Vertical::Speed(-land_speed),
-                yaw_rad: Some(self.hold_yaw),
+                yaw: Yaw::Heading(self.hold_yaw),
                 max_speed_xy: vmax,
                 xy_velocity: None,
             },

@@ -165,7 +165,10 @@ fn hold_captures_the_position_and_heading_at_the_cruise_speed() {
     .0);
     assert_eq!(t.xy, [265.0, 3.0]);
     assert_eq!(t.vertical, Vertical::Altitude(4.0));
-    assert!((t.yaw_rad.expect("a heading") - 0.7).abs() < 1e-12);
+    let Yaw::Heading(h) = t.yaw else {
+        panic!("a heading: {:?}", t.yaw)
+    };
+    assert!((h - 0.7).abs() < 1e-12);
     assert_eq!(t.max_speed_xy, 5.0, "MPC_XY_VEL_MAX");
     assert_eq!(n.home_enu(), Vector3::from(ORIGIN));
 }
@@ -391,8 +394,8 @@ fn reposition_holds_at_the_point_and_takes_its_speed() {
     n.hold_at(target, yaw);
     let h = n.hold_target(&params());
     assert_eq!(
-        (h.xy, h.vertical, h.yaw_rad),
-        ([280.0, -4.0], Vertical::Altitude(8.0), Some(0.5))
+        (h.xy, h.vertical, h.yaw),
+        ([280.0, -4.0], Vertical::Altitude(8.0), Yaw::Heading(0.5))
     );
 }
 
