@@ -5,7 +5,7 @@ use crate::link::setpoint::{MAN_YAW_RATE_MAX, ManualInput, STICK_DEADBAND};
 use crate::mc_pos_control::{Target, Vertical, Yaw};
 
 impl Navigator {
-    /// POSCTL / ALTCTL: sticks fly velocities (forward/right up to the cruise speed, climb and
+    /// POSCTL / ALTCTL: sticks fly velocities (forward/right up to MPC_VEL_MANUAL, climb and
     /// descent up to 3 / 1.5 m/s, a yaw rate up to [`MAN_YAW_RATE_MAX`] at full deflection, flown as
     /// a rate as PX4 does); centred sticks (or no input) hold position, and a released yaw stick holds
     /// the heading, captured where they were released.
@@ -36,7 +36,7 @@ impl Navigator {
         }
         self.sticks_centred = false;
         let heading = s.euler_rpy()[2];
-        let v = self.cruise_speed(ctx.params);
+        let v = self.manual_speed(ctx.params);
         // Body forward / right in ENU about the heading (ENU yaw from east, counter-clockwise).
         let (sh, ch) = heading.sin_cos();
         let vel = [v * (fwd * ch + right * sh), v * (fwd * sh - right * ch)];

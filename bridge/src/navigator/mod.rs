@@ -135,12 +135,14 @@ impl Navigator {
         }
     }
 
-    /// Armed: home is here if on the ground; hold here.
+    /// Armed: home is here if on the ground; hold here; the cruise speed of a DO_CHANGE_SPEED
+    /// before is forgotten (PX4 starts every flight at its default speed).
     pub(crate) fn on_arm(&mut self, s: &VehicleState) {
         if s.on_ground {
             self.home_enu = s.position_enu;
         }
         self.capture_hold(s);
+        self.cruise_speed = None;
     }
 
     /// A simulation reset: hold where the vehicle now is; a mission restarts at its current item.
@@ -219,6 +221,13 @@ impl Navigator {
     pub(crate) fn cruise_speed(&self, params: &Params) -> f64 {
         let max = params.f64_or("MPC_XY_VEL_MAX", 5.0);
         self.cruise_speed.map_or(max, |v| v.min(max))
+    }
+
+    /// The horizontal speed of full stick in POSCTL: MPC_VEL_MANUAL, at most MPC_XY_VEL_MAX (as PX4,
+    /// whatever DO_CHANGE_SPEED set for the automatic modes).
+    pub(crate) fn manual_speed(&self, params: &Params) -> f64 {
+        let max = params.f64_or("MPC_XY_VEL_MAX", 5.0);
+        params.f64_or("MPC_VEL_MANUAL", 10.0).min(max)
     }
 
     /// Holds at `target` (ENU), with `yaw` if given (DO_REPOSITION, after the switch to Hold).

@@ -538,3 +538,20 @@ fn position_mode_sticks_fly_velocities_and_centred_sticks_hold_where_released() 
         ([270.0, 1.0], Vertical::Altitude(6.0), None)
     );
 }
+
+#[test]
+fn do_change_speed_is_forgotten_at_the_next_arming_and_never_caps_the_sticks() {
+    let p = params();
+    let mut n = navigator_in(
+        FlightMode::Hold,
+        &at(ORIGIN, [0.0; 3], 0.0),
+        &MissionManager::new(),
+    );
+    assert_eq!(n.change_speed(1.0, 1.5), MavResult::MAV_RESULT_ACCEPTED);
+    assert_eq!(n.cruise_speed(&p), 1.5);
+    // POSCTL's full stick: MPC_VEL_MANUAL (10) capped by MPC_XY_VEL_MAX (5), not the mission speed.
+    assert_eq!(n.manual_speed(&p), 5.0);
+    // Landed, disarmed, armed again: the default speed.
+    n.on_arm(&on_ground(ORIGIN));
+    assert_eq!(n.cruise_speed(&p), 5.0);
+}

@@ -95,6 +95,13 @@ pub fn vehicle_params(hover_thrust: f32, wind: &WindConfig) -> Vec<ParamDef> {
             "Landing descent speed, m/s",
         ),
         f(
+            "MPC_VEL_MANUAL",
+            10.0,
+            0.5,
+            20.0,
+            "Maximum horizontal speed in POSCTL, m/s (at most MPC_XY_VEL_MAX)",
+        ),
+        f(
             "MPC_XY_VEL_MAX",
             5.0,
             0.0,
