@@ -223,6 +223,27 @@ impl Navigator {
         self.cruise_speed.map_or(max, |v| v.min(max))
     }
 
+    /// The descent speed of a landing (LAND, RTL's descent, a mission's land item) at the vehicle's
+    /// height over home, as PX4's: MPC_Z_V_AUTO_DN above MPC_LAND_ALT1, MPC_LAND_SPEED below
+    /// MPC_LAND_ALT2, linear in between.
+    pub(crate) fn land_speed(&self, ctx: &NavContext<'_>) -> f64 {
+        let p = ctx.params;
+        let slow = p.f64_or("MPC_LAND_SPEED", 0.7);
+        let fast = p.f64_or("MPC_Z_V_AUTO_DN", 1.5).max(slow);
+        let (alt1, alt2) = (
+            p.f64_or("MPC_LAND_ALT1", 10.0),
+            p.f64_or("MPC_LAND_ALT2", 5.0),
+        );
+        let h = ctx.state.position_enu.z - self.home_enu.z;
+        if h <= alt2 || alt1 <= alt2 {
+            slow
+        } else if h >= alt1 {
+            fast
+        } else {
+            slow + (fast - slow) * (h - alt2) / (alt1 - alt2)
+        }
+    }
+
     /// The horizontal speed of full stick in POSCTL: MPC_VEL_MANUAL, at most MPC_XY_VEL_MAX (as PX4,
     /// whatever DO_CHANGE_SPEED set for the automatic modes).
     pub(crate) fn manual_speed(&self, params: &Params) -> f64 {
@@ -283,7 +304,7 @@ impl Navigator {
         out: &mut Vec<Out>,
     ) -> NavStep {
         let vmax = self.cruise_speed(ctx.params);
-        let land_speed = ctx.params.f64_or("MPC_LAND_SPEED", 0.7);
+        let land_speed = self.land_speed(ctx);
         match mode {
             FlightMode::Position | FlightMode::Altitude => {
                 NavStep::Fly(self.manual_position_target(ctx, manual))

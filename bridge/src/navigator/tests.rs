@@ -231,7 +231,8 @@ fn a_takeoff_altitude_below_the_minimum_is_raised_to_it_with_a_warning() {
 #[test]
 fn land_descends_at_mpc_land_speed_over_the_hold_point() {
     let mut m = MissionManager::new();
-    let s = at([270.0, 5.0, 6.0], [0.0; 3], 0.0);
+    // Below MPC_LAND_ALT2 (5 m over home): MPC_LAND_SPEED.
+    let s = at([270.0, 5.0, 4.0], [0.0; 3], 0.0);
     let mut n = navigator_in(FlightMode::Land, &s, &m);
     let t = fly(step(&mut n, FlightMode::Land, &s, None, &mut m).0);
     assert_eq!(t.xy, [270.0, 5.0]);
@@ -259,11 +260,11 @@ fn rtl_climbs_returns_over_home_and_lands() {
         n.landed_state(FlightMode::Rtl, false),
         MavLandedState::MAV_LANDED_STATE_IN_AIR
     );
-    // Over home: land.
+    // Over home: land (at 10 m over home, MPC_LAND_ALT1: MPC_Z_V_AUTO_DN, as PX4).
     let over = at([260.2, 0.0, 10.0], [0.0; 3], 0.0);
     fly(step(&mut n, FlightMode::Rtl, &over, None, &mut m).0);
     let t = fly(step(&mut n, FlightMode::Rtl, &over, None, &mut m).0);
-    assert_eq!((t.xy, t.vertical), ([260.0, 0.0], LAND));
+    assert_eq!((t.xy, t.vertical), ([260.0, 0.0], Vertical::Speed(-1.5)));
     assert_eq!(
         n.landed_state(FlightMode::Rtl, false),
         MavLandedState::MAV_LANDED_STATE_LANDING
@@ -318,7 +319,7 @@ fn a_mission_rtl_item_switches_to_rtl_and_a_land_item_lands_where_it_is() {
         0,
         0.0,
     )]);
-    let s = at([270.0, 0.0, 5.0], [0.0; 3], 0.0);
+    let s = at([270.0, 0.0, 4.0], [0.0; 3], 0.0);
     let mut n = navigator_in(FlightMode::Mission, &s, &m);
     assert_eq!(
         step(&mut n, FlightMode::Mission, &s, None, &mut m).0,
@@ -554,4 +555,34 @@ fn do_change_speed_is_forgotten_at_the_next_arming_and_never_caps_the_sticks() {
     // Landed, disarmed, armed again: the default speed.
     n.on_arm(&on_ground(ORIGIN));
     assert_eq!(n.cruise_speed(&p), 5.0);
+}
+
+#[test]
+fn a_landing_descends_faster_above_mpc_land_alt1_and_alt2_as_px4() {
+    let mut m = MissionManager::new();
+    let speed_at = |h: f64, m: &mut MissionManager| {
+        let s = at([270.0, 5.0, h], [0.0; 3], 0.0);
+        let mut n = navigator_in(FlightMode::Land, &s, m);
+        match fly(step(&mut n, FlightMode::Land, &s, None, m).0).vertical {
+            Vertical::Speed(v) => -v,
+            other => panic!("a descent: {other:?}"),
+        }
+    };
+    let slow = f64::from(0.7f32);
+    assert_eq!(
+        speed_at(30.0, &mut m),
+        1.5,
+        "MPC_Z_V_AUTO_DN above MPC_LAND_ALT1"
+    );
+    assert_eq!(speed_at(10.0, &mut m), 1.5);
+    assert!(
+        (speed_at(7.5, &mut m) - (slow + 1.5) / 2.0).abs() < 1e-9,
+        "halfway"
+    );
+    assert_eq!(
+        speed_at(5.0, &mut m),
+        slow,
+        "MPC_LAND_SPEED below MPC_LAND_ALT2"
+    );
+    assert_eq!(speed_at(1.0, &mut m), slow);
 }

@@ -95,6 +95,27 @@ pub fn vehicle_params(hover_thrust: f32, wind: &WindConfig) -> Vec<ParamDef> {
             "Landing descent speed, m/s",
         ),
         f(
+            "MPC_LAND_ALT1",
+            10.0,
+            0.0,
+            122.0,
+            "Landing: above this height over home descend at MPC_Z_V_AUTO_DN, m",
+        ),
+        f(
+            "MPC_LAND_ALT2",
+            5.0,
+            0.0,
+            122.0,
+            "Landing: below this height over home descend at MPC_LAND_SPEED, m",
+        ),
+        f(
+            "MPC_Z_V_AUTO_DN",
+            1.5,
+            0.5,
+            4.0,
+            "Automatic descent speed, m/s",
+        ),
+        f(
             "MPC_VEL_MANUAL",
             10.0,
             0.5,
