@@ -958,6 +958,8 @@ fn the_set_mode_message_and_base_mode_only_do_set_mode_change_modes_as_px4() {
 #[test]
 fn manual_control_flies_posctl_and_stabilized_and_its_loss_holds() {
     let mut ap = new_ap();
+    // NAV_RCL_ACT 1: the RC-loss failsafe holds (PX4's default, 2, returns: the next test).
+    ap.set_param("NAV_RCL_ACT", ParamValue::I32(1)).unwrap();
     takeoff_to_hold(&mut ap);
     let posctl = [1.0, 3.0, 0.0, 0.0, 0.0, 0.0, 0.0];
     command(&mut ap, MavCmd::MAV_CMD_DO_SET_MODE, posctl);
@@ -1197,4 +1199,41 @@ fn full_yaw_stick_turns_at_man_yaw_rate_max_in_posctl_and_altctl() {
             "mode {mode}: {rate:.3} rad/s over 2 s (want -1 rad/s)"
         );
     }
+}
+
+#[test]
+fn losing_the_sticks_in_posctl_runs_nav_rcl_act_and_posctl_without_sticks_holds() {
+    let mut ap = new_ap();
+    takeoff_to_hold(&mut ap);
+    let posctl = [1.0, 3.0, 0.0, 0.0, 0.0, 0.0, 0.0];
+    // POSCTL with no manual input ever: it holds, no failsafe.
+    command(&mut ap, MavCmd::MAV_CMD_DO_SET_MODE, posctl);
+    let out = run(&mut ap, 2.0);
+    assert_eq!(ap.mode(), FlightMode::Position, "{:?}", texts(&out));
+    // Sticks, then none: NAV_RCL_ACT's default (2) returns, as PX4.
+    for _ in 0..10 {
+        manual_control(&mut ap, 0, 0, 500, 0);
+        run(&mut ap, 0.1);
+    }
+    let out = run(&mut ap, 1.0);
+    assert!(
+        texts(&out)
+            .iter()
+            .any(|t| t.contains("manual control lost, returning")),
+        "{:?}",
+        texts(&out)
+    );
+    assert_eq!(ap.mode(), FlightMode::Rtl);
+    // ALTCTL with NAV_RCL_ACT 3: land.
+    let mut ap = new_ap();
+    ap.set_param("NAV_RCL_ACT", ParamValue::I32(3)).unwrap();
+    takeoff_to_hold(&mut ap);
+    command(
+        &mut ap,
+        MavCmd::MAV_CMD_DO_SET_MODE,
+        [1.0, 2.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+    );
+    manual_control(&mut ap, 0, 0, 500, 0);
+    run(&mut ap, 1.0);
+    assert_eq!(ap.mode(), FlightMode::Land);
 }

@@ -264,6 +264,7 @@ impl Autopilot {
         Limits {
             offboard_loss_s: self.params.f64_or("COM_OF_LOSS_T", 1.0),
             offboard_loss_action: self.params.get_i32("COM_OBL_RC_ACT").unwrap_or(0),
+            rc_loss_action: self.params.get_i32("NAV_RCL_ACT").unwrap_or(2),
             disarm_land_s: self.params.f64_or("COM_DISARM_LAND", 2.0),
         }
     }

@@ -170,7 +170,6 @@ impl Autopilot {
             state: s,
             params: &self.params,
             frame: &self.frame,
-            dt: self.tick_s(),
         };
         let manual = self.commander.live_manual(self.time_s());
         let step = self

@@ -102,6 +102,8 @@ pub struct Limits {
     pub offboard_loss_action: i32,
     /// COM_DISARM_LAND: auto-disarm this long after touchdown, s.
     pub disarm_land_s: f64,
+    /// NAV_RCL_ACT: what the manual-control-loss failsafe does (0/1 Hold, 2 RTL, 3 Land, 5/6 disarm).
+    pub rc_loss_action: i32,
 }
 
 impl Default for Limits {
@@ -110,6 +112,7 @@ impl Default for Limits {
             offboard_loss_s: 1.0,
             offboard_loss_action: 0,
             disarm_land_s: 2.0,
+            rc_loss_action: 2,
         }
     }
 }
@@ -350,9 +353,11 @@ impl Commander {
     }
 
     /// The failsafe checks of an armed vehicle, once per controller tick: in OFFBOARD, a setpoint
-    /// stream older than COM_OF_LOSS_T triggers COM_OBL_RC_ACT; in MANUAL and STABILIZED, manual
-    /// input older than COM_RC_LOSS_T holds position. Sets the failsafe flag when one fires; the
-    /// caller switches modes (and disarms) as the returned [`Failsafe`] says.
+    /// stream older than COM_OF_LOSS_T triggers COM_OBL_RC_ACT; in the modes flown by the sticks
+    /// (MANUAL, STABILIZED, POSCTL, ALTCTL), manual input that came and is now older than
+    /// COM_RC_LOSS_T triggers NAV_RCL_ACT, as PX4's RC-loss failsafe (POSCTL and ALTCTL without any
+    /// input ever hold). Sets the failsafe flag when one fires; the caller switches modes (and
+    /// disarms) as the returned [`Failsafe`] says.
     pub fn check_failsafes(&mut self, now_s: f64, limits: &Limits) -> Option<Failsafe> {
         if !self.armed {
             return None;
@@ -362,11 +367,12 @@ impl Commander {
                 offboard_loss_failsafe(limits.offboard_loss_action)
             }
             FlightMode::Manual | FlightMode::Stabilized if self.live_manual(now_s).is_none() => {
-                Failsafe {
-                    mode: FlightMode::Hold,
-                    disarm: false,
-                    text: "Failsafe activated: manual control lost, holding position",
-                }
+                rc_loss_failsafe(limits.rc_loss_action)
+            }
+            FlightMode::Position | FlightMode::Altitude
+                if self.manual.is_some() && self.live_manual(now_s).is_none() =>
+            {
+                rc_loss_failsafe(limits.rc_loss_action)
             }
             _ => return None,
         };
@@ -382,6 +388,34 @@ impl Commander {
         self.was_airborne = !on_ground;
         self.landed_since_s = None;
     }
+}
+
+/// NAV_RCL_ACT: 2 RTL, 3 Land, 5 / 6 disarm (in Hold; PX4's terminate and lockdown), anything else
+/// Hold.
+pub fn rc_loss_failsafe(action: i32) -> Failsafe {
+    let (mode, disarm, text) = match action {
+        2 => (
+            FlightMode::Rtl,
+            false,
+            "Failsafe activated: manual control lost, returning",
+        ),
+        3 => (
+            FlightMode::Land,
+            false,
+            "Failsafe activated: manual control lost, landing",
+        ),
+        5 | 6 => (
+            FlightMode::Hold,
+            true,
+            "Failsafe activated: manual control lost, disarming",
+        ),
+        _ => (
+            FlightMode::Hold,
+            false,
+            "Failsafe activated: manual control lost, holding position",
+        ),
+    };
+    Failsafe { mode, disarm, text }
 }
 
 /// COM_OBL_RC_ACT: 3 RTL, 4 Land, 6 / 7 disarm (in Hold), anything else Hold.
@@ -420,6 +454,7 @@ mod tests {
         offboard_loss_s: 1.0,
         offboard_loss_action: 0,
         disarm_land_s: 2.0,
+        rc_loss_action: 1,
     };
     /// DO_SET_MODE's param1 with the custom-mode bit.
     const CUSTOM: f32 = 1.0;

@@ -47,8 +47,6 @@ pub(crate) struct NavContext<'a> {
     pub state: &'a VehicleState,
     pub params: &'a Params,
     pub frame: &'a LocalFrame,
-    /// The controller period, s.
-    pub dt: f64,
 }
 
 /// The navigator: the hold point, home, the mission progress, the RTL phase, and the offboard

@@ -10,7 +10,6 @@ use crate::link::setpoint::{Reposition, RepositionAltitude};
 use crate::params::vehicle_params;
 
 const ORIGIN: [f64; 3] = [260.0, 0.0, 0.0];
-const DT: f64 = 0.01;
 /// MPC_LAND_SPEED's default (an f32 parameter) as a descent.
 const LAND: Vertical = Vertical::Speed(-(0.7f32 as f64));
 
@@ -73,7 +72,6 @@ fn step(
         state: s,
         params: &p,
         frame: &f,
-        dt: DT,
     };
     let mut texts = StatusTexts::default();
     let mut out = Vec::new();

@@ -80,6 +80,14 @@ pub fn vehicle_params(hover_thrust: f32, wind: &WindConfig) -> Vec<ParamDef> {
             "Offboard loss action: 0 position, 1 altitude, 2 manual, 3 return, 4 land, \
              5 hold, 6 terminate, 7 disarm",
         ),
+        i(
+            "NAV_RCL_ACT",
+            2,
+            0,
+            6,
+            "Manual control (RC) loss action: 0 disabled, 1 hold, 2 return, 3 land, 5 terminate, \
+             6 disarm",
+        ),
         f(
             "MIS_TAKEOFF_ALT",
             2.5,
