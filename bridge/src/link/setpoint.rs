@@ -257,7 +257,13 @@ pub fn decode_reposition(
         Some(_) => (f64::NAN, f64::NAN),
         None => (f64::from(p[4]), f64::from(p[5])),
     };
-    if lat.is_infinite() || lon.is_infinite() || p[6].is_infinite() || p[3].is_infinite() {
+    // param2, MAV_DO_REPOSITION_FLAGS, must be a number (PX4 refuses a malformed bitmask).
+    if !p[1].is_finite()
+        || lat.is_infinite()
+        || lon.is_infinite()
+        || p[6].is_infinite()
+        || p[3].is_infinite()
+    {
         return None;
     }
     if lat.is_finite() != lon.is_finite() || lat.abs() > 90.0 || lon.abs() > 180.0 {
@@ -367,6 +373,19 @@ mod tests {
     }
 
     #[test]
+    fn reposition_refuses_a_non_finite_flags_param() {
+        for bad in [f32::NAN, f32::INFINITY, f32::NEG_INFINITY] {
+            let p = [f32::NAN, bad, 0.0, f32::NAN, f32::NAN, f32::NAN, f32::NAN];
+            assert!(
+                decode_reposition(&p, None, &frame()).is_none(),
+                "param2 {bad}"
+            );
+        }
+        let p = [f32::NAN, 1.0, 0.0, f32::NAN, f32::NAN, f32::NAN, f32::NAN];
+        assert!(decode_reposition(&p, None, &frame()).is_some());
+    }
+
+    #[test]
     fn reposition_decodes_global_coordinates_and_refuses_bad_ones() {
         let geo = GeoOrigin::default();
         let (lat, lon, _) = geo.to_global([20.0, 0.0, 0.0]);
@@ -406,10 +425,11 @@ mod tests {
         assert_eq!(r.altitude, Some(RepositionAltitude::AboveHome(4.0)));
         assert_eq!((r.speed, r.yaw), (None, None));
         let keep = Some((0, 0, MavFrame::MAV_FRAME_GLOBAL_INT));
-        let r = decode_reposition(&[f32::NAN; 7], keep, &frame()).expect("valid");
+        let nan = f32::NAN;
+        let r =
+            decode_reposition(&[nan, 0.0, nan, nan, nan, nan, nan], keep, &frame()).expect("valid");
         assert_eq!((r.xy, r.altitude), (None, None));
         // Refused: infinite, half a coordinate, out of range.
-        let nan = f32::NAN;
         for bad in [
             [nan, 0.0, 0.0, f32::INFINITY, nan, nan, nan],
             [nan, 0.0, 0.0, nan, 47.0, nan, nan],
