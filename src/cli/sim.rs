@@ -57,9 +57,10 @@ pub(crate) struct SimArgs {
     /// Exit after this many seconds of sim time (default: run until interrupted).
     #[arg(long)]
     duration: Option<f64>,
-    /// MAVLink 2 signing key: a file of 32 bytes or 64 hex digits (see docs/vehicle.md).
+    /// MAVLink 2 signing key: 64 hex digits, or a file of 32 bytes or 64 hex digits (see
+    /// docs/vehicle.md).
     #[arg(long)]
-    signing_key: Option<PathBuf>,
+    signing_key: Option<String>,
     /// Refuse unsigned or badly signed frames (counted, never acted on).
     #[arg(long)]
     require_signing: bool,
@@ -121,7 +122,7 @@ pub(crate) fn sim_vehicle(args: SimArgs) -> Result<()> {
     let signing_key = args
         .signing_key
         .as_deref()
-        .map(gustpilot_bridge::signing::read_key)
+        .map(gustpilot_bridge::signing::parse_key)
         .transpose()?;
     let faults = args.faults.faults();
     faults.validate()?;

@@ -46,16 +46,32 @@ pub fn read_key(path: &std::path::Path) -> Result<[u8; 32], SigningError> {
         return Ok(k);
     }
     let text = std::str::from_utf8(&bytes).map_err(|_| SigningError::BadKey(name.clone()))?;
-    let hex = text.trim();
+    key_from_hex(text.trim()).ok_or(SigningError::BadKey(name))
+}
+
+/// A key of 64 hex digits, if `hex` is one.
+fn key_from_hex(hex: &str) -> Option<[u8; 32]> {
     if hex.len() != 64 || !hex.is_ascii() {
-        return Err(SigningError::BadKey(name));
+        return None;
     }
     let mut k = [0u8; 32];
     for (i, b) in k.iter_mut().enumerate() {
-        *b = u8::from_str_radix(&hex[2 * i..2 * i + 2], 16)
-            .map_err(|_| SigningError::BadKey(name.clone()))?;
+        *b = u8::from_str_radix(&hex[2 * i..2 * i + 2], 16).ok()?;
     }
-    Ok(k)
+    Some(k)
+}
+
+/// The signing key named on a command line: 64 hex digits (the key itself), or else the path of a
+/// key file ([`read_key`]); a file of that name wins over the digits.
+///
+/// # Errors
+/// As [`read_key`].
+pub fn parse_key(arg: &str) -> Result<[u8; 32], SigningError> {
+    let path = std::path::Path::new(arg);
+    match key_from_hex(arg.trim()) {
+        Some(k) if !path.exists() => Ok(k),
+        _ => read_key(path),
+    }
 }
 
 /// The signing timestamp for a Unix time in microseconds.
@@ -289,6 +305,17 @@ mod tests {
         let bad = dir.join("bad");
         std::fs::write(&bad, "nope").unwrap();
         assert!(matches!(read_key(&bad), Err(SigningError::BadKey(_))));
+        // On the command line: the hex key itself, or a file's path.
+        assert_eq!(parse_key(&"0b".repeat(32)).unwrap(), [11u8; 32]);
+        assert_eq!(parse_key(&hex.display().to_string()).unwrap(), [10u8; 32]);
+        assert!(matches!(
+            parse_key(&"zz".repeat(32)),
+            Err(SigningError::Read { .. })
+        ));
+        assert!(matches!(
+            parse_key(&bad.display().to_string()),
+            Err(SigningError::BadKey(_))
+        ));
         let _ = std::fs::remove_dir_all(&dir);
     }
 }
