@@ -1237,3 +1237,102 @@ fn losing_the_sticks_in_posctl_runs_nav_rcl_act_and_posctl_without_sticks_holds(
     run(&mut ap, 1.0);
     assert_eq!(ap.mode(), FlightMode::Land);
 }
+
+#[test]
+fn do_set_home_moves_where_rtl_returns() {
+    let mut ap = new_ap();
+    takeoff_to_hold(&mut ap);
+    let nan = f32::NAN;
+    // Malformed: refused, home unchanged.
+    let before = ap.navigator().home_enu();
+    let (r, _) = command(
+        &mut ap,
+        MavCmd::MAV_CMD_DO_SET_HOME,
+        [0.0, 0.0, 0.0, 0.0, nan, nan, nan],
+    );
+    assert_eq!(r, MavResult::MAV_RESULT_DENIED);
+    assert_eq!(ap.navigator().home_enu(), before);
+    // A point 8 m north of the origin, at the origin's altitude.
+    let geo = ap.frame().geo;
+    let (lat, lon, alt) = geo.to_global([8.0, 0.0, 0.0]);
+    let (r, _) = command(
+        &mut ap,
+        MavCmd::MAV_CMD_DO_SET_HOME,
+        [0.0, 0.0, 0.0, 0.0, lat as f32, lon as f32, alt as f32],
+    );
+    assert_eq!(r, MavResult::MAV_RESULT_ACCEPTED);
+    let home = ap.navigator().home_enu();
+    assert!(
+        (home.y - 8.0).abs() < 1.5 && (home.x - 260.0).abs() < 1.5,
+        "{home}"
+    );
+    // RTL returns there.
+    command(&mut ap, MavCmd::MAV_CMD_NAV_RETURN_TO_LAUNCH, [0.0; 7]);
+    run(&mut ap, 30.0);
+    let p = ap.state().position_enu;
+    assert!((p.xy() - home.xy()).norm() < 1.5, "{p} vs {home}");
+    // "Here": the vehicle's position.
+    let (r, _) = command(
+        &mut ap,
+        MavCmd::MAV_CMD_DO_SET_HOME,
+        [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+    );
+    assert_eq!(r, MavResult::MAV_RESULT_ACCEPTED);
+    assert!((ap.navigator().home_enu() - ap.state().position_enu).norm() < 1e-9);
+}
+
+#[test]
+fn do_flighttermination_stops_the_motors_and_the_vehicle_falls() {
+    let mut ap = new_ap();
+    takeoff_to_hold(&mut ap);
+    let (r, _) = command(&mut ap, MavCmd::MAV_CMD_DO_FLIGHTTERMINATION, [0.0; 7]);
+    assert_eq!(r, MavResult::MAV_RESULT_ACCEPTED);
+    assert!(ap.armed(), "param1 0: nothing");
+    let z0 = altitude(&ap);
+    let (r, out) = command(
+        &mut ap,
+        MavCmd::MAV_CMD_DO_FLIGHTTERMINATION,
+        [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+    );
+    assert_eq!(r, MavResult::MAV_RESULT_ACCEPTED);
+    assert!(!ap.armed());
+    assert!(texts(&out).iter().any(|t| t.contains("termination")));
+    run(&mut ap, 0.5);
+    assert!(altitude(&ap) < z0 - 0.3, "falls: {z0} -> {}", altitude(&ap));
+}
+
+#[test]
+fn do_land_start_flies_the_missions_landing_sequence() {
+    let mut ap = new_ap();
+    takeoff_to_hold(&mut ap);
+    // Without a mission: FAILED.
+    let (r, _) = command(&mut ap, MavCmd::MAV_CMD_DO_LAND_START, [0.0; 7]);
+    assert_eq!(r, MavResult::MAV_RESULT_FAILED);
+    let mut marker = mission_item(&ap, 1, MavCmd::MAV_CMD_DO_LAND_START, [0.0, 0.0, 0.0]);
+    marker.frame = MavFrame::MAV_FRAME_MISSION;
+    let items = [
+        mission_item(&ap, 0, MavCmd::MAV_CMD_NAV_WAYPOINT, [30.0, 0.0, -3.0]),
+        marker,
+        mission_item(&ap, 2, MavCmd::MAV_CMD_NAV_LAND, [0.0, 4.0, 0.0]),
+    ];
+    upload_mission(&mut ap, &items);
+    let (r, _) = command(&mut ap, MavCmd::MAV_CMD_DO_LAND_START, [0.0; 7]);
+    assert_eq!(r, MavResult::MAV_RESULT_ACCEPTED);
+    assert_eq!(ap.mode(), FlightMode::Mission);
+    let mut out = Vec::new();
+    for _ in 0..60 {
+        out.extend(run(&mut ap, 1.0));
+        if !ap.armed() {
+            break;
+        }
+    }
+    assert!(!ap.armed(), "landed by the sequence: {:?}", texts(&out));
+    assert_eq!(
+        items_reached(&out, 0),
+        0,
+        "the waypoint before the marker is skipped"
+    );
+    let p = ap.state().position_enu;
+    // The land item: 4 m east of the origin (ENU x).
+    assert!((p.x - 264.0).abs() < 1.0 && p.y.abs() < 1.0, "{p}");
+}

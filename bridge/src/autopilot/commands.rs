@@ -59,6 +59,9 @@ impl Autopilot {
                 out.push(reply(link, autopilot_version()));
                 MAV_RESULT_ACCEPTED
             }
+            MavCmd::MAV_CMD_DO_SET_HOME => self.cmd_set_home(&p),
+            MavCmd::MAV_CMD_DO_FLIGHTTERMINATION => self.cmd_flight_termination(&p, out),
+            MavCmd::MAV_CMD_DO_LAND_START => self.cmd_land_start(out),
             MavCmd::MAV_CMD_USER_1 => self.cmd_reset(&p, out),
             _ => MAV_RESULT_UNSUPPORTED,
         }
@@ -146,6 +149,69 @@ impl Autopilot {
             }
             Err(result) => result,
         }
+    }
+
+    /// DO_SET_HOME: param1 1 here, 0 the point of params 5-7 (COMMAND_INT: x, y); a point outside
+    /// the flight envelope or a malformed command is DENIED.
+    fn cmd_set_home(&mut self, p: &[f32; 7]) -> MavResult {
+        let home = match setpoint::decode_set_home(p, self.int_xy, &self.frame) {
+            Ok(Some(h)) => h,
+            Ok(None) => self.sim.state().position_enu,
+            Err(()) => return MAV_RESULT_DENIED,
+        };
+        if (home - self.frame.origin_enu).norm() >= crate::commander::ENVELOPE_RADIUS_M {
+            return MAV_RESULT_DENIED;
+        }
+        self.navigator.set_home(home);
+        MAV_RESULT_ACCEPTED
+    }
+
+    /// DO_FLIGHTTERMINATION: param1 above 0.5 stops the motors at once (PX4's termination: the
+    /// vehicle falls); otherwise nothing.
+    fn cmd_flight_termination(&mut self, p: &[f32; 7], out: &mut Vec<Out>) -> MavResult {
+        if !p[0].is_finite() {
+            return MAV_RESULT_DENIED;
+        }
+        if p[0] > 0.5 && self.commander.armed() {
+            self.say(
+                MavSeverity::MAV_SEVERITY_EMERGENCY,
+                "Flight termination: motors stopped",
+                out,
+            );
+            self.commander.set_crashed();
+            self.disarm("Disarmed: flight termination", out);
+        }
+        MAV_RESULT_ACCEPTED
+    }
+
+    /// DO_LAND_START: fly the mission from its DO_LAND_START marker (the landing sequence), as PX4;
+    /// FAILED when the mission has none, DENIED on the ground.
+    fn cmd_land_start(&mut self, out: &mut Vec<Out>) -> MavResult {
+        if !self.commander.armed() || self.sim.state().on_ground {
+            return MAV_RESULT_DENIED;
+        }
+        let Some(seq) = self
+            .mission
+            .items()
+            .iter()
+            .position(|it| it.command == MavCmd::MAV_CMD_DO_LAND_START)
+            .and_then(|i| u16::try_from(i).ok())
+        else {
+            return MAV_RESULT_FAILED;
+        };
+        self.mission.set_current(seq);
+        out.push(Out {
+            to: Dest::All,
+            msg: self.mission.mission_current_msg(),
+        });
+        if self.commander.mode() == FlightMode::Mission {
+            self.navigator.restart_mission(&self.mission);
+            self.pos_ctl.reset();
+        } else {
+            self.navigator.forget_progress();
+            self.set_mode(FlightMode::Mission, out);
+        }
+        MAV_RESULT_ACCEPTED
     }
 
     /// DO_PAUSE_CONTINUE: param1 0 pauses (Hold, PX4's AUTO.LOITER), 1 continues the paused mode.

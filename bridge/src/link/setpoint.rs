@@ -230,6 +230,36 @@ pub enum RepositionAltitude {
     AboveHome(f64),
 }
 
+/// DO_SET_HOME decoded (sim ENU): `None` for "here" (param1 1), else the position of params 5-7 (or
+/// COMMAND_INT's x, y: latitude and longitude, and param 7 the altitude AMSL). `Err(())` for a
+/// malformed command: param1 neither 0 nor 1, or a missing or non-finite coordinate.
+#[allow(clippy::result_unit_err)]
+pub fn decode_set_home(
+    p: &[f32; 7],
+    int_xy: Option<(i32, i32, MavFrame)>,
+    frame: &LocalFrame,
+) -> Result<Option<Vector3<f64>>, ()> {
+    if p[0] == 1.0 {
+        return Ok(None);
+    }
+    if p[0] != 0.0 {
+        return Err(());
+    }
+    let (lat, lon) = match int_xy {
+        Some((x, y, _)) => (f64::from(x) * 1e-7, f64::from(y) * 1e-7),
+        None => (f64::from(p[4]), f64::from(p[5])),
+    };
+    let alt = f64::from(p[6]);
+    if !(lat.is_finite() && lon.is_finite() && alt.is_finite())
+        || lat.abs() > 90.0
+        || lon.abs() > 180.0
+    {
+        return Err(());
+    }
+    let [x, y] = frame.enu_xy_of_global(lat, lon);
+    Ok(Some(Vector3::new(x, y, frame.enu_z_of_amsl(alt))))
+}
+
 /// DO_REPOSITION decoded: where to hold and how.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Reposition {
@@ -370,6 +400,40 @@ mod tests {
         assert_eq!(decode_position_target(&body, &frame(), here), None);
         let none = position_target(0b0000_1111_1111_1111, [1.0; 3], [1.0; 3], 0.0);
         assert_eq!(decode_position_target(&none, &frame(), here), None);
+    }
+
+    #[test]
+    fn set_home_is_here_or_a_global_point_and_refuses_bad_ones() {
+        let nan = f32::NAN;
+        assert_eq!(
+            decode_set_home(&[1.0, 0.0, 0.0, 0.0, nan, nan, nan], None, &frame()),
+            Ok(None)
+        );
+        let geo = GeoOrigin::default();
+        let (lat, lon, _) = geo.to_global([10.0, 0.0, 0.0]);
+        let p = [
+            0.0,
+            0.0,
+            0.0,
+            0.0,
+            lat as f32,
+            lon as f32,
+            (geo.alt_m + 2.0) as f32,
+        ];
+        let h = decode_set_home(&p, None, &frame())
+            .unwrap()
+            .expect("a point");
+        assert!((h.x - 260.0).abs() < 2.0 && (h.y - 10.0).abs() < 2.0, "{h}");
+        assert!((h.z - 2.0).abs() < 1e-3, "{h}");
+        for bad in [
+            [2.0, 0.0, 0.0, 0.0, lat as f32, lon as f32, 0.0],
+            [nan, 0.0, 0.0, 0.0, lat as f32, lon as f32, 0.0],
+            [0.0, 0.0, 0.0, 0.0, nan, lon as f32, 0.0],
+            [0.0, 0.0, 0.0, 0.0, lat as f32, lon as f32, f32::INFINITY],
+            [0.0, 0.0, 0.0, 0.0, 91.0, 8.0, 0.0],
+        ] {
+            assert_eq!(decode_set_home(&bad, None, &frame()), Err(()), "{bad:?}");
+        }
     }
 
     #[test]

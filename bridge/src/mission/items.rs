@@ -20,6 +20,7 @@ fn is_supported_command(cmd: MavCmd) -> bool {
             | MavCmd::MAV_CMD_NAV_RETURN_TO_LAUNCH
             | MavCmd::MAV_CMD_NAV_LOITER_UNLIM
             | MavCmd::MAV_CMD_DO_CHANGE_SPEED
+            | MavCmd::MAV_CMD_DO_LAND_START
     )
 }
 

@@ -92,6 +92,11 @@ impl Navigator {
     }
 
     /// Home (ENU): where the vehicle was last armed on the ground.
+    /// DO_SET_HOME: home is now `enu` (where RTL returns, what HOME_POSITION reports).
+    pub(crate) fn set_home(&mut self, enu: Vector3<f64>) {
+        self.home_enu = enu;
+    }
+
     pub fn home_enu(&self) -> Vector3<f64> {
         self.home_enu
     }
