@@ -1336,3 +1336,53 @@ fn do_land_start_flies_the_missions_landing_sequence() {
     // The land item: 4 m east of the origin (ENU x).
     assert!((p.x - 264.0).abs() < 1.0 && p.y.abs() < 1.0, "{p}");
 }
+
+#[test]
+fn rc_channels_and_servo_output_raw_are_streamed_on_the_gcs_link() {
+    let mut ap = new_ap();
+    let pick = |out: &[Out]| {
+        let rc = out.iter().rev().find_map(|o| match &o.msg {
+            MavMessage::RC_CHANNELS(r) => Some(r.clone()),
+            _ => None,
+        });
+        let servo = out.iter().rev().find_map(|o| match &o.msg {
+            MavMessage::SERVO_OUTPUT_RAW(s) => Some(s.clone()),
+            _ => None,
+        });
+        (rc.expect("RC_CHANNELS"), servo.expect("SERVO_OUTPUT_RAW"))
+    };
+    let mut out = Vec::new();
+    run(&mut ap, 1.0);
+    ap.telemetry(&mut out);
+    let (rc, servo) = pick(&out);
+    assert_eq!((rc.chancount, rc.chan1_raw), (0, u16::MAX), "no input yet");
+    assert_eq!(servo.servo1_raw, 900, "disarmed");
+    takeoff_to_hold(&mut ap);
+    // Full forward stick, half throttle: channel 2 at 2000 us, channel 3 at 1500 us.
+    let mut out = Vec::new();
+    for _ in 0..12 {
+        manual_control(&mut ap, 1000, 0, 500, 0);
+        out.extend(run(&mut ap, 0.1));
+        ap.telemetry(&mut out);
+    }
+    let (rc, servo) = pick(&out);
+    assert_eq!(rc.chancount, 4);
+    assert_eq!(
+        (rc.chan1_raw, rc.chan2_raw, rc.chan3_raw, rc.chan4_raw),
+        (1500, 2000, 1500, 1500)
+    );
+    for s in [
+        servo.servo1_raw,
+        servo.servo2_raw,
+        servo.servo3_raw,
+        servo.servo4_raw,
+        servo.servo5_raw,
+        servo.servo6_raw,
+    ] {
+        assert!(
+            (1000..=2000).contains(&s) && s > 1100,
+            "a hovering rotor's PWM: {s}"
+        );
+    }
+    assert_eq!((servo.servo7_raw, servo.servo8_raw), (0, 0), "six rotors");
+}

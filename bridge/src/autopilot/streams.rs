@@ -38,6 +38,8 @@ impl Autopilot {
             max_thrust_n: self.sim_config.airframe.max_thrust_n(),
             battery_used: self.battery_used,
             time_s: self.time_s(),
+            manual: self.commander.live_manual(self.time_s()),
+            max_rotor_rad_s: self.sim_config.airframe.max_rot_velocity_rad_s,
         }
     }
 

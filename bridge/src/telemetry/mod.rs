@@ -9,6 +9,7 @@ use nalgebra::{UnitQuaternion, Vector3};
 
 use crate::link::LinkId;
 use crate::link::codec::{LocalFrame, NedState};
+use crate::link::setpoint::ManualInput;
 use crate::mission::MissionManager;
 use crate::mode::FlightMode;
 
@@ -35,6 +36,8 @@ pub const GCS_STREAMS: &[(u32, f64)] = &[
     (242, 0.5), // HOME_POSITION
     (231, 1.0), // WIND_COV
     (42, 1.0),  // MISSION_CURRENT
+    (65, 5.0),  // RC_CHANNELS
+    (36, 1.0),  // SERVO_OUTPUT_RAW
 ];
 
 /// PX4's onboard-link defaults (Hz), plus what MAVSDK's health checks read.
@@ -108,6 +111,10 @@ pub struct Snapshot<'a> {
     pub battery_used: f64,
     /// Sim time since boot, s.
     pub time_s: f64,
+    /// The live manual input (MANUAL_CONTROL or RC override), if any (RC_CHANNELS).
+    pub manual: Option<ManualInput>,
+    /// The rotors' top speed, rad/s (SERVO_OUTPUT_RAW's full scale).
+    pub max_rotor_rad_s: f64,
 }
 
 /// The streams of both links and what SYSTEM_TIME counts from.
@@ -229,7 +236,9 @@ impl Telemetry {
             31 => n.attitude_quaternion(),
             32 => n.local_position_ned(),
             33 => n.global_position_int(home_alt),
+            36 => servo_output_raw(v),
             42 => v.mission.mission_current_msg(),
+            65 => rc_channels(v),
             74 => n.vfr_hud(v.last_cmd.thrust_n / v.max_thrust_n),
             83 => attitude_target(v),
             105 => n.highres_imu(),
@@ -252,6 +261,76 @@ impl Telemetry {
             _ => return None,
         })
     }
+}
+
+/// RC_CHANNELS: the live manual input as PX4's default channel map (1 roll, 2 pitch, 3 throttle,
+/// 4 yaw; 1000..2000 us), 4 channels; without input no channels (UINT16_MAX) and RSSI 0.
+fn rc_channels(v: &Snapshot<'_>) -> MavMessage {
+    let none = u16::MAX;
+    let pwm = |x: f64| (1500.0 + 500.0 * x.clamp(-1.0, 1.0)).round() as u16;
+    let (ch, count, rssi) = match v.manual {
+        Some(m) => (
+            [
+                pwm(m.roll),
+                pwm(m.pitch),
+                pwm(2.0 * m.throttle - 1.0),
+                pwm(m.yaw),
+            ],
+            4,
+            255,
+        ),
+        None => ([none; 4], 0, 0),
+    };
+    MavMessage::RC_CHANNELS(RC_CHANNELS_DATA {
+        time_boot_ms: (v.time_s * 1000.0) as u32,
+        chan1_raw: ch[0],
+        chan2_raw: ch[1],
+        chan3_raw: ch[2],
+        chan4_raw: ch[3],
+        chan5_raw: none,
+        chan6_raw: none,
+        chan7_raw: none,
+        chan8_raw: none,
+        chan9_raw: none,
+        chan10_raw: none,
+        chan11_raw: none,
+        chan12_raw: none,
+        chan13_raw: none,
+        chan14_raw: none,
+        chan15_raw: none,
+        chan16_raw: none,
+        chan17_raw: none,
+        chan18_raw: none,
+        chancount: count,
+        rssi,
+    })
+}
+
+/// SERVO_OUTPUT_RAW (port 0): each rotor's commanded speed as a PWM, 1000 us stopped to 2000 us at
+/// full speed, 900 us disarmed (PX4's PWM_MAIN_DISARM); unused outputs 0.
+fn servo_output_raw(v: &Snapshot<'_>) -> MavMessage {
+    let mut out = [0u16; 8];
+    for (i, o) in out.iter_mut().enumerate().take(v.state.n_rotors.min(8)) {
+        *o = if v.armed {
+            let frac = v.state.rotor_command_rad_s[i] / v.max_rotor_rad_s.max(1e-9);
+            (1000.0 + 1000.0 * frac.clamp(0.0, 1.0)).round() as u16
+        } else {
+            900
+        };
+    }
+    MavMessage::SERVO_OUTPUT_RAW(SERVO_OUTPUT_RAW_DATA {
+        time_usec: (v.time_s * 1e6) as u32,
+        servo1_raw: out[0],
+        servo2_raw: out[1],
+        servo3_raw: out[2],
+        servo4_raw: out[3],
+        servo5_raw: out[4],
+        servo6_raw: out[5],
+        servo7_raw: out[6],
+        servo8_raw: out[7],
+        port: 0,
+        ..Default::default()
+    })
 }
 
 /// HEARTBEAT as PX4 sends it.
