@@ -36,6 +36,9 @@ def test_set_mode_message_is_acknowledged_and_applied(vehicle):
 
 def test_manual_control_flies_posctl(vehicle):
     conn = vehicle.connect_gcs()
+    # NAV_RCL_ACT 1: when the sticks stop the RC-loss failsafe holds (PX4's default, 2, returns, and
+    # the climb to RTL_RETURN_ALT would show in the altitude read after them).
+    mav.set_param(conn, "NAV_RCL_ACT", 1, mavlink.MAV_PARAM_TYPE_INT32)
     takeoff(conn)
     mav.set_mode(conn, mav.MAIN_POSCTL)
     start = latest(conn, "LOCAL_POSITION_NED")
