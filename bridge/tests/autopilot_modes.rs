@@ -408,13 +408,31 @@ fn items_reached(out: &[Out], seq: u16) -> usize {
         .count()
 }
 
-/// Armed, taken off (8 s), with the mission [waypoint 6 m north at 3 m, NAV_LAND there] uploaded.
-fn airborne_with_a_mission_ending_in_land() -> Autopilot {
+/// Armed and taken off (8 s of AUTO.TAKEOFF).
+fn airborne() -> Autopilot {
     let mut ap = new_ap();
     let arm = [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0];
     command(&mut ap, MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, arm);
     command(&mut ap, MavCmd::MAV_CMD_NAV_TAKEOFF, [0.0; 7]);
     run(&mut ap, 8.0);
+    ap
+}
+
+/// Runs until the vehicle disarms, at most `seconds`; everything sent.
+fn run_until_disarmed(ap: &mut Autopilot, seconds: usize) -> Vec<Out> {
+    let mut out = Vec::new();
+    for _ in 0..seconds {
+        out.extend(run(ap, 1.0));
+        if !ap.armed() {
+            break;
+        }
+    }
+    out
+}
+
+/// Armed, taken off (8 s), with the mission [waypoint 6 m north at 3 m, NAV_LAND there] uploaded.
+fn airborne_with_a_mission_ending_in_land() -> Autopilot {
+    let mut ap = airborne();
     let items = [
         mission_item(&ap, 0, MavCmd::MAV_CMD_NAV_WAYPOINT, [6.0, 0.0, -3.0]),
         mission_item(&ap, 1, MavCmd::MAV_CMD_NAV_LAND, [6.0, 0.0, 0.0]),
@@ -1091,12 +1109,7 @@ fn mission_current_reports_active_then_complete_as_px4() {
     );
     assert_eq!(r, MavResult::MAV_RESULT_ACCEPTED);
     out.extend(o);
-    for _ in 0..60 {
-        out.extend(run(&mut ap, 1.0));
-        if !ap.armed() {
-            break;
-        }
-    }
+    out.extend(run_until_disarmed(&mut ap, 60));
     out.extend(run(&mut ap, 1.0));
     let states = mission_states(&out);
     assert_eq!(
@@ -1117,11 +1130,7 @@ fn mission_current_reports_active_then_complete_as_px4() {
 
 #[test]
 fn a_mission_left_part_way_is_paused_and_a_new_upload_is_not_started() {
-    let mut ap = new_ap();
-    let arm = [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0];
-    command(&mut ap, MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, arm);
-    command(&mut ap, MavCmd::MAV_CMD_NAV_TAKEOFF, [0.0; 7]);
-    run(&mut ap, 8.0);
+    let mut ap = airborne();
     let items = [
         mission_item(&ap, 0, MavCmd::MAV_CMD_NAV_WAYPOINT, [40.0, 0.0, -3.0]),
         mission_item(&ap, 1, MavCmd::MAV_CMD_NAV_WAYPOINT, [0.0, 0.0, -3.0]),
@@ -1319,13 +1328,7 @@ fn do_land_start_flies_the_missions_landing_sequence() {
     let (r, _) = command(&mut ap, MavCmd::MAV_CMD_DO_LAND_START, [0.0; 7]);
     assert_eq!(r, MavResult::MAV_RESULT_ACCEPTED);
     assert_eq!(ap.mode(), FlightMode::Mission);
-    let mut out = Vec::new();
-    for _ in 0..60 {
-        out.extend(run(&mut ap, 1.0));
-        if !ap.armed() {
-            break;
-        }
-    }
+    let out = run_until_disarmed(&mut ap, 60);
     assert!(!ap.armed(), "landed by the sequence: {:?}", texts(&out));
     assert_eq!(
         items_reached(&out, 0),
