@@ -31,12 +31,20 @@ pub(crate) struct SimArgs {
     /// Offboard link: where the vehicle sends first (before --instance is added to the port).
     #[arg(long, default_value = "127.0.0.1:14540")]
     offboard_remote: std::net::SocketAddr,
-    /// Run N times faster than real time (sim time = wall time x N).
-    #[arg(long, default_value_t = 1.0)]
+    /// Run N times faster than real time (sim time = wall time x N): the vehicle's clock, and with it
+    /// every timeout and failsafe delay, which all run on sim time. PX4's name, `--speed-factor`, and
+    /// its environment variable PX4_SIM_SPEED_FACTOR give the same.
+    #[arg(
+        long,
+        visible_alias = "speed-factor",
+        env = "PX4_SIM_SPEED_FACTOR",
+        default_value_t = 1.0
+    )]
     speedup: f64,
     /// Lockstep: advance one agent period of sim time per SET_ATTITUDE_TARGET received, then publish
-    /// the new state (ODOMETRY last, as the end-of-step marker).
-    #[arg(long, conflicts_with = "speedup")]
+    /// the new state (ODOMETRY last, as the end-of-step marker). The speed factor does not apply:
+    /// the setpoints are the clock.
+    #[arg(long)]
     lockstep: bool,
     /// Agent period for --lockstep, seconds (a whole number of 0.01 s controller ticks).
     #[arg(long, default_value_t = 0.05)]
@@ -111,6 +119,13 @@ pub(crate) fn sim_vehicle(args: SimArgs) -> Result<()> {
     };
     let autopilot = Autopilot::new(&ap_config, sim_config).context("building the vehicle")?;
     let clock = if args.lockstep {
+        if args.speedup != 1.0 {
+            tracing::warn!(
+                "--lockstep: the speed factor {} (--speedup, --speed-factor or \
+                 PX4_SIM_SPEED_FACTOR) does not apply, the setpoints are the clock",
+                args.speedup
+            );
+        }
         Clock::Lockstep {
             agent_period_s: args.agent_period,
         }
