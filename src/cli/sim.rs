@@ -32,7 +32,7 @@ pub(crate) struct SimArgs {
     #[arg(long, default_value = "127.0.0.1:14540")]
     offboard_remote: std::net::SocketAddr,
     /// Run N times faster than real time (sim time = wall time x N): the vehicle's clock, and with it
-    /// every timeout and failsafe delay, which all run on sim time. PX4's name, `--speed-factor`, and
+    /// every flight timeout and failsafe delay, which run on sim time. PX4's name, `--speed-factor`, and
     /// its environment variable PX4_SIM_SPEED_FACTOR give the same.
     #[arg(
         long,
