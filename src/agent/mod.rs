@@ -5,7 +5,8 @@
 //! - [`sac`]: the agent and its update, one method per loss, each quoting its equation;
 //! - [`nets`]: the policy ([`nets::Actor`], a tanh-squashed Gaussian) and the value networks;
 //! - [`adam`]: Adam with its state as plain tensors; [`params`]: a network's parameters in one buffer;
-//! - [`replay`]: the replay buffer with Combined Experience Replay, its batches and its file format;
+//! - [`experience`]: the replay buffer with Combined Experience Replay, its batches and its file
+//!   format;
 //! - [`standardize`]: the observation standardisation of a batch;
 //! - [`config`]: the variant and the hyper-parameters; [`random`]: the random draws;
 //! - [`checkpoint`], [`export`]: the agent to a checkpoint file, the policy to a policy file;
@@ -20,6 +21,8 @@ pub mod checkpoint;
 #[cfg(feature = "train")]
 pub mod config;
 #[cfg(feature = "train")]
+pub mod experience;
+#[cfg(feature = "train")]
 pub mod export;
 #[cfg(feature = "train")]
 pub mod matmul;
@@ -32,8 +35,6 @@ pub mod params;
 #[cfg(feature = "train")]
 pub mod random;
 #[cfg(feature = "train")]
-pub mod replay;
-#[cfg(feature = "train")]
 pub mod sac;
 #[cfg(feature = "train")]
 pub mod standardize;
@@ -43,7 +44,7 @@ pub use checkpoint::CheckpointError;
 #[cfg(feature = "train")]
 pub use config::{SacConfig, Variant};
 #[cfg(feature = "train")]
-pub use replay::{Batch, Replay};
+pub use experience::{Batch, Replay};
 #[cfg(feature = "train")]
 pub use sac::{Losses, Noise, Sac, UpdateForm};
 #[cfg(feature = "train")]

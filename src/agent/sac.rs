@@ -18,11 +18,11 @@ use tch::{Device, Kind, Tensor};
 
 use super::adam::Adam;
 use super::config::{SacConfig, Variant};
+use super::experience::Batch;
 use super::memory::keep_freed_memory;
 use super::nets::{Actor, Net};
 use super::params::Params;
 use super::random::normal_tensor;
-use super::replay::Batch;
 
 /// The standard normal draws of one update: for the policy's actions at s, and (v2) at s'.
 pub struct Noise {
@@ -635,7 +635,7 @@ mod tests {
     use std::collections::HashMap;
 
     use super::*;
-    use crate::agent::replay::Replay;
+    use crate::agent::experience::Replay;
     use crate::agent::standardize::Standardizer;
     use rand_core::SeedableRng;
 
