@@ -18,6 +18,8 @@
 //!     termination vs truncation) on two backends, in process or over MAVLink in lockstep;
 //!   - [`policy`]: the controllers (the fixed-pole PID, scripted taus, the learned LB and MF agents)
 //!     and the policy file with its pure-Rust forward pass ([`policy::net`]);
+//!   - [`gym`]: the task as a Gymnasium-style environment (flat observation and action vectors) and
+//!     its native batch of many vehicles on a thread pool: what the Python package wraps;
 //!   - [`agent`]: the learning agent, SAC on tch (feature `train`) in its parts (networks, Adam,
 //!     replay, standardiser, `agent::sac`), and the pendulum it is tested on;
 //!   - [`eval`]: the paper's evaluation protocol, its metrics and tables, the pole search;
@@ -35,6 +37,7 @@ pub mod control;
 pub mod env;
 pub mod eval;
 pub mod flight;
+pub mod gym;
 pub mod plot;
 pub mod policy;
 pub mod scenario;
