@@ -320,3 +320,42 @@ fn learned_controllers_load_a_policy_file_and_fly_within_their_limits() {
         .unwrap();
     assert!(e.to_string().contains("mf"), "{e}");
 }
+
+/// The Gymnasium-style env over MAVLink (a `gustpilot sim --lockstep` it starts itself) gives the same
+/// observations, rewards and outcomes as in process, bit for bit.
+#[test]
+fn the_gym_env_over_mavlink_steps_as_in_process() {
+    use gustpilot::gym::{Area, GymOptions, GymTask, TaskEnv, Vehicle};
+    let sc = Scenario::load("lee-gust").unwrap();
+    let opts = GymOptions {
+        task: GymTask::Mf,
+        area: Area::Train,
+        d_reached_m: None,
+        max_steps: Some(60),
+    };
+    let exe = std::path::PathBuf::from(env!("CARGO_BIN_EXE_gustpilot"));
+    let mut remote = TaskEnv::over_mavlink(&sc, &opts, &Vehicle::Spawn { exe }).unwrap();
+    let mut local = TaskEnv::in_process(&sc, &opts).unwrap();
+    let d = local.obs_dim();
+    let (mut ol, mut or) = (vec![0.0; d], vec![0.0; d]);
+    let hover = sc.mf_limits.hover_thrust_n();
+    for seed in [3, 4] {
+        local.seed(seed);
+        remote.seed(seed);
+        local.reset(None, &mut ol).unwrap();
+        remote.reset(None, &mut or).unwrap();
+        assert_eq!(ol, or);
+        for k in 0..60 {
+            let x = (k % 7) as f64 / 7.0 - 0.5;
+            let a = [0.3 * x, -0.2 * x, hover * (1.0 + 0.4 * x)];
+            let (sl, sr) = (
+                local.step(&a, &mut ol).unwrap(),
+                remote.step(&a, &mut or).unwrap(),
+            );
+            assert_eq!((sl, &ol), (sr, &or), "seed {seed} step {k}");
+            if sl.outcome.is_done() {
+                break;
+            }
+        }
+    }
+}

@@ -20,10 +20,17 @@ mod batch;
 
 pub use batch::{AutoReset, BatchStep, VecTaskEnv};
 
+use std::net::SocketAddr;
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicU16, Ordering};
+use std::time::Duration;
+
+use gustpilot_bridge::faults::LinkFaults;
+use gustpilot_bridge::ports::{InstancePool, PYTHON_INSTANCES};
 use rand_chacha::ChaCha8Rng;
 use rand_core::{Rng, SeedableRng};
 
-use crate::env::{Backend, Env, EnvError, Episode, InProcess, Rules};
+use crate::env::{Backend, Env, EnvError, Episode, InProcess, OverMavlink, Rules, spawn_lockstep};
 use crate::policy::{Agent, ControllerChoice, LbAgent, MfAgent};
 use crate::scenario::Scenario;
 use crate::task::{Outcome, TargetArea, VehicleObs, sample_target};
@@ -237,6 +244,23 @@ impl GymStep {
 /// A vehicle behind the env: in process, or over MAVLink (with the process, if the env started it).
 pub type BoxedBackend = Box<dyn Backend + Send>;
 
+/// Where an over-MAVLink env's vehicle is.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Vehicle {
+    /// Start `EXE sim --lockstep` (the `gustpilot` binary) on the next instance of
+    /// [`InstancePool::Python`], with the scenario's simulator config; the env owns the process.
+    Spawn {
+        /// The `gustpilot` binary.
+        exe: PathBuf,
+    },
+    /// A lockstep vehicle already running that sends its offboard link to this address (the
+    /// `listen` address of `gustpilot fly`, e.g. 127.0.0.1:14540 for instance 0).
+    Connect(SocketAddr),
+}
+
+/// The next instance a spawning env takes (cycling through the pool).
+static NEXT_INSTANCE: AtomicU16 = AtomicU16::new(0);
+
 /// One vehicle on the task (see the module docs).
 pub struct TaskEnv {
     env: Env<BoxedBackend>,
@@ -261,6 +285,46 @@ impl TaskEnv {
     pub fn in_process(scenario: &Scenario, opts: &GymOptions) -> Result<Self, GymError> {
         let backend: BoxedBackend = Box::new(InProcess::new(scenario)?);
         Self::with_backend(scenario, opts, backend, None)
+    }
+
+    /// The task on a lockstep vehicle over MAVLink: the same episodes, bit for bit, as in process.
+    ///
+    /// # Errors
+    /// Invalid options; the process could not start, or the vehicle does not answer within 10 s.
+    pub fn over_mavlink(
+        scenario: &Scenario,
+        opts: &GymOptions,
+        vehicle: &Vehicle,
+    ) -> Result<Self, GymError> {
+        opts.rules(scenario)?;
+        let timeout = Duration::from_secs(10);
+        let (backend, child) = match vehicle {
+            Vehicle::Connect(addr) => (
+                OverMavlink::connect(*addr, &scenario.limits, timeout)?,
+                None,
+            ),
+            Vehicle::Spawn { exe } => {
+                let width = PYTHON_INSTANCES.end - PYTHON_INSTANCES.start;
+                let n =
+                    PYTHON_INSTANCES.start + NEXT_INSTANCE.fetch_add(1, Ordering::Relaxed) % width;
+                let ports = InstancePool::Python
+                    .ports(n)
+                    .map_err(|e| GymError::Invalid(e.to_string()))?;
+                let dir =
+                    std::env::temp_dir().join(format!("gustpilot-gym-{}-{n}", std::process::id()));
+                let cfg = dir.join("sim.toml");
+                let text = toml::to_string(&scenario.sim)
+                    .map_err(|e| GymError::Invalid(format!("encoding the sim config: {e}")))?;
+                std::fs::create_dir_all(&dir)
+                    .and_then(|()| std::fs::write(&cfg, text))
+                    .map_err(EnvError::Spawn)?;
+                let started = spawn_lockstep(exe, &cfg, scenario, ports, &LinkFaults::default());
+                let _ = std::fs::remove_dir_all(&dir);
+                let (child, backend) = started?;
+                (backend, Some(child))
+            }
+        };
+        Self::with_backend(scenario, opts, Box::new(backend), child)
     }
 
     /// The task on `backend` (a lockstep vehicle over MAVLink, for instance); `child` is the vehicle

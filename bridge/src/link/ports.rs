@@ -134,6 +134,8 @@ pub enum InstancePool {
     Eval,
     /// `gustpilot train --over-mavlink`: 150..160 (it was 90, whose ports collided with eval's).
     Train,
+    /// The Python package's `backend="mavlink"` envs that start their own vehicle: 200..210.
+    Python,
 }
 
 /// [`InstancePool::Interactive`]'s instances.
@@ -142,13 +144,16 @@ pub const INTERACTIVE_INSTANCES: Range<u16> = 0..10;
 pub const EVAL_INSTANCES: Range<u16> = 100..110;
 /// [`InstancePool::Train`]'s instances.
 pub const TRAIN_INSTANCES: Range<u16> = 150..160;
+/// [`InstancePool::Python`]'s instances.
+pub const PYTHON_INSTANCES: Range<u16> = 200..210;
 
 impl InstancePool {
     /// Every pool.
-    pub const ALL: [InstancePool; 3] = [
+    pub const ALL: [InstancePool; 4] = [
         InstancePool::Interactive,
         InstancePool::Eval,
         InstancePool::Train,
+        InstancePool::Python,
     ];
 
     /// The pool's instances.
@@ -157,6 +162,7 @@ impl InstancePool {
             InstancePool::Interactive => INTERACTIVE_INSTANCES,
             InstancePool::Eval => EVAL_INSTANCES,
             InstancePool::Train => TRAIN_INSTANCES,
+            InstancePool::Python => PYTHON_INSTANCES,
         }
     }
 
@@ -171,6 +177,7 @@ impl InstancePool {
             InstancePool::Interactive => "interactive",
             InstancePool::Eval => "eval",
             InstancePool::Train => "train",
+            InstancePool::Python => "python",
         }
     }
 
