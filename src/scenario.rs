@@ -25,6 +25,9 @@ pub enum ScenarioError {
         /// What is wrong.
         error: ControlError,
     },
+    /// The task settings.
+    #[error("[task]: {0}")]
+    Task(crate::task::TaskError),
     /// The baseline poles.
     #[error("[baselines] best_taus: {0}")]
     BestTaus(ControlError),
@@ -306,6 +309,7 @@ impl Scenario {
     /// Naming the first bad field.
     pub fn validate(&self) -> Result<(), ScenarioError> {
         self.sim.validate().map_err(ScenarioError::Sim)?;
+        self.task.validate().map_err(ScenarioError::Task)?;
         for (table, limits) in [("limits", &self.limits), ("mf_limits", &self.mf_limits)] {
             limits
                 .validate()
@@ -431,6 +435,9 @@ mod tests {
         assert_eq!(same, paper);
         lee.validate().unwrap();
         paper.validate().unwrap();
+        let bad = "base = \"lee-gust\"\n[task]\nagent_dt_s = -1.0\n";
+        let err = Scenario::from_toml(bad).unwrap_err().to_string();
+        assert!(err.contains("[task]") && err.contains("agent_dt_s"), "{err}");
     }
 
     #[test]

@@ -107,9 +107,11 @@ class WaypointEnv(gym.Env[np.ndarray, np.ndarray]):
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[np.ndarray, dict[str, Any]]:
+        if seed is not None:
+            seed = _seed_value(seed)
         super().reset(seed=seed)
         if seed is not None:
-            self._core.seed(_seed_value(seed))
+            self._core.seed(seed)
             self._seeded = True
         elif not self._seeded:
             self._core.seed(int(self.np_random.integers(0, 2**63)))

@@ -342,6 +342,11 @@ impl VecEnv {
         Ok((r.d_reached, r.max_steps))
     }
 
+    /// Sets every env's reach radius from the next step on (a curriculum's stage), m.
+    fn set_d_reached(&self, d_reached: f64) -> PyResult<()> {
+        lock(&self.inner)?.set_d_reached(d_reached).map_err(to_py)
+    }
+
     /// Reseeds (`seeds[i]` for env i, None keeps its stream) and resets the envs where `mask` is
     /// true (all by default). Returns the batch arrays (see `step`).
     #[pyo3(signature = (seeds=None, mask=None))]
@@ -565,6 +570,13 @@ fn observation_fields(task: &str) -> PyResult<Vec<&'static str>> {
     })
 }
 
+/// The training curriculum's reach radius at `step` of `total_steps` (m): `gustpilot train`'s default
+/// (3 m, 2 m from 25 % of the steps, 1 m from 50 %).
+#[pyfunction]
+fn curriculum_d_reached(step: u64, total_steps: u64) -> f64 {
+    gustpilot::task::Curriculum::default().d_reached(step, total_steps)
+}
+
 /// The task names the env speaks.
 #[pyfunction]
 fn tasks() -> Vec<&'static str> {
@@ -581,6 +593,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(episode_set, m)?)?;
     m.add_function(wrap_pyfunction!(plot_trajectories, m)?)?;
     m.add_function(wrap_pyfunction!(tasks, m)?)?;
+    m.add_function(wrap_pyfunction!(curriculum_d_reached, m)?)?;
     m.add_function(wrap_pyfunction!(observation_fields, m)?)?;
     m.add("ResetNeeded", m.py().get_type::<ResetNeeded>())?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;

@@ -163,6 +163,16 @@ impl VecTaskEnv {
         &self.envs
     }
 
+    /// Changes every env's reach radius from the next step on (a curriculum's stage), m.
+    ///
+    /// # Errors
+    /// As [`TaskEnv::set_d_reached`]; then no env changes.
+    pub fn set_d_reached(&mut self, d: f64) -> Result<(), GymError> {
+        // The envs share their area: the first one's check is every one's.
+        self.envs[0].set_d_reached(d)?;
+        self.envs.iter_mut().try_for_each(|e| e.set_d_reached(d))
+    }
+
     /// Worker threads.
     pub fn threads(&self) -> usize {
         self.pool.current_num_threads()

@@ -159,14 +159,7 @@ impl GymOptions {
     /// limit of 0.
     pub fn rules(&self, scenario: &Scenario) -> Result<Rules, GymError> {
         let d = self.d_reached_m.unwrap_or(scenario.task.eval_d_reached_m);
-        let lo = self.area.targets(scenario).lo;
-        if !(d.is_finite() && d > 0.0 && d < lo * std::f64::consts::SQRT_2) {
-            return Err(GymError::Invalid(format!(
-                "d_reached = {d}: must be finite, > 0 and < sqrt(2) x the {} area's inner bound ({lo} m), \
-                 so that no episode starts inside the radius",
-                self.area.name()
-            )));
-        }
+        check_d_reached(d, &self.area.targets(scenario))?;
         let max_steps = self.max_steps.unwrap_or(self.area.max_steps(scenario));
         if max_steps == 0 {
             return Err(GymError::Invalid(
@@ -178,6 +171,20 @@ impl GymOptions {
             max_steps,
             reward: scenario.task.reward,
         })
+    }
+}
+
+/// A reach radius an episode of `area` can have: finite, positive, and less than `sqrt(2)` times the
+/// area's inner bound, so that no episode starts inside it.
+fn check_d_reached(d: f64, area: &TargetArea) -> Result<(), GymError> {
+    let lo = area.lo;
+    if d.is_finite() && d > 0.0 && d < lo * std::f64::consts::SQRT_2 {
+        Ok(())
+    } else {
+        Err(GymError::Invalid(format!(
+            "d_reached = {d}: must be finite, > 0 and < sqrt(2) x the area's inner bound ({lo} m), \
+             so that no episode starts inside the radius"
+        )))
     }
 }
 
@@ -380,6 +387,20 @@ impl TaskEnv {
     /// The episode rules.
     pub fn rules(&self) -> &Rules {
         self.env.rules()
+    }
+
+    /// Changes the reach radius from the next step on (a training curriculum's stage), m.
+    ///
+    /// # Errors
+    /// [`GymError::Invalid`] as [`GymOptions::rules`] says.
+    pub fn set_d_reached(&mut self, d: f64) -> Result<(), GymError> {
+        check_d_reached(d, &self.targets)?;
+        let rules = Rules {
+            d_reached: d,
+            ..*self.env.rules()
+        };
+        self.env.set_rules(rules);
+        Ok(())
     }
 
     /// Restarts the episode stream from `seed` (the next reset draws its first episode).
