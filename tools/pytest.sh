@@ -1,17 +1,21 @@
 #!/usr/bin/env bash
 # Runs the Python tests against the real binaries: the pymavlink / MAVProxy / MAVSDK clients against the
-# vehicle (tests/pymavlink) and the Python tools (tests/tools: tools/seeds-table.py, and
-# tools/gustpilot-sweep on a local Ray with tiny `gustpilot train` trials):
+# vehicle (tests/pymavlink), the Python tools (tests/tools: tools/seeds-table.py, and
+# tools/gustpilot-sweep on a local Ray with tiny `gustpilot train` trials) and the gustpilot package
+# (tests/python: its Gymnasium envs, evaluate(), the MAVLink backend, Stable-Baselines3):
 #   tools/pytest.sh [pytest args...]
-# 1. tools/setup-python.sh (the .venv, idempotent), 2. tools/setup-libtorch.sh (idempotent) and
+# 1. tools/setup-python.sh (the .venv, idempotent), 2. `pip install .`: the gustpilot package into it
+# (maturin builds the extension), 3. tools/setup-libtorch.sh (idempotent) and
 # cargo build --release --features train --bin gustpilot (the sweep tests train; the same binary runs
-# the vehicle), 3. .venv/bin/python -m pytest tests/pymavlink tests/tools -v "$@".
+# the vehicle), 4. .venv/bin/python -m pytest tests/pymavlink tests/tools tests/python -v "$@".
 # GUSTPILOT_BIN set beforehand names another binary (it must have the train feature) and skips step 2.
 # Exits with pytest's status; "no tests collected" (pytest's 5) is a failure too.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
 tools/setup-python.sh
+echo "pytest.sh: installing the gustpilot package (pip install .)"
+.venv/bin/python -m pip install --quiet --disable-pip-version-check .
 if [[ -z "${GUSTPILOT_BIN:-}" ]]; then
     tools/setup-libtorch.sh
     cargo build --release --features train --bin gustpilot
@@ -19,7 +23,7 @@ fi
 
 export GUSTPILOT_BIN="${GUSTPILOT_BIN:-$PWD/target/release/gustpilot}"
 set +e
-.venv/bin/python -m pytest tests/pymavlink tests/tools -v "$@"
+.venv/bin/python -m pytest tests/pymavlink tests/tools tests/python -v "$@"
 rc=$?
 set -e
 if [[ $rc -eq 5 ]]; then

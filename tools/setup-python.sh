@@ -1,6 +1,8 @@
 #!/usr/bin/env bash
-# Creates the Python environment of tests/pymavlink, tests/tools and tools/gustpilot-sweep (Ray Tune) in
-# <repo>/.venv (git-ignored).
+# Creates the Python environment of tests/pymavlink, tests/tools, tests/python (the gustpilot package's
+# tests: Gymnasium, Stable-Baselines3 on a CPU-only torch) and tools/gustpilot-sweep (Ray Tune) in
+# <repo>/.venv (git-ignored). The gustpilot package itself is installed by tools/pytest.sh
+# (`pip install .`, rebuilt whenever the sources change).
 # Idempotent: a stamp file keyed on this script's own hash skips the work when nothing changed.
 # A lean install: MAVProxy goes in with --no-deps (its full dependency set pulls OpenCV/wxPython/VTK,
 # about 1.3 GB); the few pure-Python modules it imports headless are installed explicitly.
@@ -20,12 +22,18 @@ MAVSDK_VERSION=4.1.0
 # tools/gustpilot-sweep: Ray Tune (a manylinux x86_64 wheel for CPython 3.10-3.13; pulls numpy, pandas,
 # pyarrow, about 600 MB).
 RAY_VERSION=2.61.0
+# The gustpilot package's runtime and test dependencies: Gymnasium, and Stable-Baselines3 with
+# --no-deps (its Requires-Dist: cloudpickle, gymnasium, numpy, torch; torch comes CPU-only from
+# tools/bench/setup-torch-python.sh, as PyPI's default torch pulls several GB of CUDA wheels).
+GYMNASIUM_VERSION=1.4.0
+SB3_VERSION=2.9.2
+CLOUDPICKLE_VERSION=3.1.3
 
 STAMP="$VENV/.gustpilot-setup-stamp"
 HASH=$(sha256sum "$SCRIPT" | cut -d' ' -f1)
 
 if [[ -f "$STAMP" && "$(cat "$STAMP")" == "$HASH" && -x "$VENV/bin/python" ]] &&
-    "$VENV/bin/python" -c 'import pytest, pymavlink, serial, MAVProxy, mavsdk, ray.tune' 2>/dev/null; then
+    "$VENV/bin/python" -c 'import pytest, pymavlink, serial, MAVProxy, mavsdk, ray.tune, gymnasium, stable_baselines3, torch' 2>/dev/null; then
     echo "setup-python: $VENV is up to date (stamp $HASH), nothing to do"
     exit 0
 fi
@@ -57,10 +65,15 @@ echo "setup-python: installing mavsdk==$MAVSDK_VERSION (wheel with its bundled C
 echo "setup-python: installing ray[tune]==$RAY_VERSION (wheels only)"
 "${PIP[@]}" install --quiet --only-binary=:all: "ray[tune]==$RAY_VERSION"
 
+echo "setup-python: installing gymnasium==$GYMNASIUM_VERSION stable-baselines3==$SB3_VERSION (--no-deps) cloudpickle==$CLOUDPICKLE_VERSION"
+"${PIP[@]}" install --quiet --only-binary=:all: "gymnasium==$GYMNASIUM_VERSION"
+"${PIP[@]}" install --quiet --no-deps "stable-baselines3==$SB3_VERSION" "cloudpickle==$CLOUDPICKLE_VERSION"
+tools/bench/setup-torch-python.sh
+
 echo "setup-python: checking imports and 'mavproxy.py --help'"
-"$VENV/bin/python" -c 'import pytest, pymavlink.mavutil, serial, MAVProxy, mavsdk'
+"$VENV/bin/python" -c 'import pytest, pymavlink.mavutil, serial, MAVProxy, mavsdk, gymnasium, stable_baselines3, torch'
 "$VENV/bin/mavproxy.py" --help >/dev/null
 
 echo "$HASH" >"$STAMP"
 echo "setup-python: done:"
-"${PIP[@]}" list 2>/dev/null | grep -iE '^(pytest|pymavlink|pyserial|mavproxy|mavsdk|ray) ' | sed 's/^/  /'
+"${PIP[@]}" list 2>/dev/null | grep -iE '^(pytest|pymavlink|pyserial|mavproxy|mavsdk|ray|gymnasium|stable.baselines3|torch) ' | sed 's/^/  /'

@@ -20,7 +20,9 @@ use gustpilot::scenario::{Preset, Scenario};
 use gustpilot::task::{
     Outcome, TargetArea, episode_set as task_episode_set, lb_field_names, mf_field_names,
 };
-use numpy::{PyArray1, PyArray2, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2, PyUntypedArrayMethods};
+use numpy::{
+    PyArray1, PyArray2, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2, PyUntypedArrayMethods,
+};
 use pyo3::create_exception;
 use pyo3::exceptions::{PyRuntimeError, PyValueError};
 use pyo3::prelude::*;
@@ -132,9 +134,11 @@ impl Env {
                     "sim_bin and address are for backend=\"mavlink\"",
                 ));
             }
-            ("mavlink", _, Some(a)) => Some(Vehicle::Connect(a.parse::<SocketAddr>().map_err(
-                |e| PyValueError::new_err(format!("address `{a}`: {e} (expected IP:PORT)")),
-            )?)),
+            ("mavlink", _, Some(a)) => {
+                Some(Vehicle::Connect(a.parse::<SocketAddr>().map_err(|e| {
+                    PyValueError::new_err(format!("address `{a}`: {e} (expected IP:PORT)"))
+                })?))
+            }
             ("mavlink", Some(exe), None) => Some(Vehicle::Spawn { exe }),
             ("mavlink", None, None) => {
                 return Err(PyValueError::new_err(
@@ -212,7 +216,14 @@ impl Env {
         &self,
         py: Python<'py>,
         action: PyReadonlyArray1<'py, f64>,
-    ) -> PyResult<(Bound<'py, PyArray1<f64>>, f64, bool, bool, &'static str, f64)> {
+    ) -> PyResult<(
+        Bound<'py, PyArray1<f64>>,
+        f64,
+        bool,
+        bool,
+        &'static str,
+        f64,
+    )> {
         let action = action.as_slice().map_err(value_err)?.to_vec();
         let mut obs = vec![0.0; self.obs_dim];
         let s = py.detach(|| lock(&self.inner)?.step(&action, &mut obs).map_err(to_py))?;
@@ -393,9 +404,10 @@ impl VecEnv {
     /// Env `i`'s episode so far (as `Env.episode`).
     fn episode<'py>(&self, py: Python<'py>, i: usize) -> PyResult<Bound<'py, PyDict>> {
         let g = lock(&self.inner)?;
-        let env = g.envs().get(i).ok_or_else(|| {
-            PyValueError::new_err(format!("env {i} of {}", self.num_envs))
-        })?;
+        let env = g
+            .envs()
+            .get(i)
+            .ok_or_else(|| PyValueError::new_err(format!("env {i} of {}", self.num_envs)))?;
         episode_dict(py, env)
     }
 }
@@ -577,6 +589,50 @@ fn curriculum_d_reached(step: u64, total_steps: u64) -> f64 {
     gustpilot::task::Curriculum::default().d_reached(step, total_steps)
 }
 
+/// The batch step rate without Python (env steps/s): `num_envs` vehicles of `task` on the training
+/// area stepped `steps` times by the same batch code the vector env calls, with fixed pseudo-random
+/// actions inside the box, from Rust alone (the benchmark's reference for the Python boundary's cost).
+#[pyfunction]
+#[pyo3(signature = (scenario, task, num_envs, steps, threads=0))]
+fn rust_batch_steps_per_s(
+    py: Python<'_>,
+    scenario: &str,
+    task: &str,
+    num_envs: usize,
+    steps: usize,
+    threads: usize,
+) -> PyResult<f64> {
+    let sc = load_scenario(scenario)?;
+    let opts = options(task, "train", None, None)?;
+    py.detach(|| {
+        let mut v = VecTaskEnv::in_process(&sc, &opts, num_envs, AutoReset::NextStep, threads)?;
+        let (lo, hi) = {
+            let (lo, hi) = v.envs()[0].action_bounds();
+            (lo.to_vec(), hi.to_vec())
+        };
+        let a = lo.len();
+        // 64 action rows from a fixed LCG, cycled (as cheap as the step loop itself allows).
+        let mut x: u64 = 0x9E37_79B9_7F4A_7C15;
+        let table: Vec<f64> = (0..64 * num_envs * a)
+            .map(|i| {
+                x = x
+                    .wrapping_mul(6_364_136_223_846_793_005)
+                    .wrapping_add(1_442_695_040_888_963_407);
+                let u = (x >> 11) as f64 / (1u64 << 53) as f64;
+                lo[i % a] + u * (hi[i % a] - lo[i % a])
+            })
+            .collect();
+        v.reset(Some(&vec![Some(0); num_envs]), None)?;
+        let started = std::time::Instant::now();
+        for k in 0..steps {
+            let row = (k % 64) * num_envs * a;
+            v.step(&table[row..row + num_envs * a])?;
+        }
+        Ok::<f64, GymError>((steps * num_envs) as f64 / started.elapsed().as_secs_f64().max(1e-9))
+    })
+    .map_err(to_py)
+}
+
 /// The task names the env speaks.
 #[pyfunction]
 fn tasks() -> Vec<&'static str> {
@@ -593,6 +649,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(episode_set, m)?)?;
     m.add_function(wrap_pyfunction!(plot_trajectories, m)?)?;
     m.add_function(wrap_pyfunction!(tasks, m)?)?;
+    m.add_function(wrap_pyfunction!(rust_batch_steps_per_s, m)?)?;
     m.add_function(wrap_pyfunction!(curriculum_d_reached, m)?)?;
     m.add_function(wrap_pyfunction!(observation_fields, m)?)?;
     m.add("ResetNeeded", m.py().get_type::<ResetNeeded>())?;
