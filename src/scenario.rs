@@ -437,7 +437,10 @@ mod tests {
         paper.validate().unwrap();
         let bad = "base = \"lee-gust\"\n[task]\nagent_dt_s = -1.0\n";
         let err = Scenario::from_toml(bad).unwrap_err().to_string();
-        assert!(err.contains("[task]") && err.contains("agent_dt_s"), "{err}");
+        assert!(
+            err.contains("[task]") && err.contains("agent_dt_s"),
+            "{err}"
+        );
     }
 
     #[test]

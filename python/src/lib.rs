@@ -100,6 +100,9 @@ fn episode_dict<'py>(py: Python<'py>, env: &TaskEnv) -> PyResult<Bound<'py, PyDi
     Ok(d)
 }
 
+/// A step's (observation, reward, terminated, truncated, outcome, distance).
+type StepTuple<'py> = (Bound<'py, PyArray1<f64>>, f64, bool, bool, &'static str, f64);
+
 /// One vehicle on the waypoint task (`gustpilot.WaypointEnv` wraps it).
 #[pyclass(module = "gustpilot._core")]
 struct Env {
@@ -216,14 +219,7 @@ impl Env {
         &self,
         py: Python<'py>,
         action: PyReadonlyArray1<'py, f64>,
-    ) -> PyResult<(
-        Bound<'py, PyArray1<f64>>,
-        f64,
-        bool,
-        bool,
-        &'static str,
-        f64,
-    )> {
+    ) -> PyResult<StepTuple<'py>> {
         let action = action.as_slice().map_err(value_err)?.to_vec();
         let mut obs = vec![0.0; self.obs_dim];
         let s = py.detach(|| lock(&self.inner)?.step(&action, &mut obs).map_err(to_py))?;
@@ -486,7 +482,7 @@ impl Policy {
         for (row, o) in x.chunks(d).zip(out.chunks_mut(a)) {
             self.net.act_into(row, &mut scratch, o);
         }
-        Ok(PyArray1::from_vec(py, out).reshape([n, a])?)
+        PyArray1::from_vec(py, out).reshape([n, a])
     }
 }
 
