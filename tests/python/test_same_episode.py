@@ -93,3 +93,41 @@ def test_a_policy_file_refuses_the_wrong_observation_and_a_broken_file(tmp_path)
         gustpilot.load_policy(broken)
     with pytest.raises(ValueError, match="lb task"):
         gustpilot.evaluate(gustpilot.load_policy(LB), task="mf", episodes=1)
+
+
+def free_udp_ports(n: int) -> list[int]:
+    import socket
+
+    socks = [socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(n)]
+    for s in socks:
+        s.bind(("127.0.0.1", 0))
+    ports = [s.getsockname()[1] for s in socks]
+    for s in socks:
+        s.close()
+    return ports
+
+
+def test_the_mavlink_backend_connects_to_a_running_vehicle():
+    gcs_local, gcs_remote, off_local, off_remote = free_udp_ports(4)
+    vehicle = subprocess.Popen(
+        [gustpilot_bin(), "sim", "--lockstep", "--log", "warn", "--bind", "127.0.0.1",
+         "--gcs-local", str(gcs_local), "--gcs-remote", f"127.0.0.1:{gcs_remote}",
+         "--offboard-local", str(off_local), "--offboard-remote", f"127.0.0.1:{off_remote}"],
+        stdout=subprocess.DEVNULL,
+    )  # fmt: skip
+    try:
+        env = WaypointEnv(task="lb", max_steps=40, backend="mavlink", address=f"127.0.0.1:{off_remote}")
+        local = WaypointEnv(task="lb", max_steps=40)
+        obs, _ = env.reset(seed=1)
+        # The start is the same everywhere: (0, 0, 3) m, level, still, facing east.
+        np.testing.assert_array_equal(obs, local.reset(seed=1)[0])
+        done, steps = False, 0
+        while not done:
+            obs, _r, terminated, truncated, _ = env.step(np.zeros(9))
+            steps += 1
+            done = terminated or truncated
+        assert steps == env.episode()["steps"] <= 40
+        assert env.episode()["wind"] is None  # the backend does not see the vehicle's wind
+    finally:
+        vehicle.kill()
+        vehicle.wait()
