@@ -2,6 +2,8 @@
 
 use std::path::PathBuf;
 
+use crate::faults::FaultConfigError;
+
 /// A configuration value is unusable.
 #[derive(Debug, thiserror::Error)]
 pub enum ConfigError {
@@ -19,6 +21,9 @@ pub enum ConfigError {
     /// The wind field file named by the config could not be loaded.
     #[error(transparent)]
     WindField(#[from] WindFieldError),
+    /// The motor fault schedule (`faults`) is unusable.
+    #[error("invalid config: {0}")]
+    Fault(#[from] FaultConfigError),
 }
 
 impl ConfigError {
@@ -121,4 +126,15 @@ pub enum SimError {
         /// Which field.
         field: &'static str,
     },
+    /// A motor index names no rotor of the airframe.
+    #[error("motor index {rotor} (from 0): the airframe has {rotors} rotors")]
+    Motor {
+        /// The index asked for, from 0.
+        rotor: usize,
+        /// Rotors on the airframe.
+        rotors: usize,
+    },
+    /// A motor efficiency is outside [0, 1] or not finite.
+    #[error("motor efficiency {0} is not a thrust fraction in [0, 1]")]
+    Efficiency(f64),
 }

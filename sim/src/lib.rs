@@ -17,7 +17,8 @@
 //!   then physics_dt_s steps (0.005 s by default, 2 per tick); each step:
 //!       wind: velocity at the body origin (field or constant, plus turbulence) for the rotor drag;
 //!       forces (constant + gusts)
-//!       motors: first-order lag towards the command (tau up 0.0125 s / down 0.025 s), exact in time
+//!       motors: first-order lag towards the command (tau up 0.0125 s / down 0.025 s), exact in time;
+//!       a motor of efficiency e < 1 (a fault, [`faults`]) lags towards sqrt(e) x its command
 //!       forces and torques: thrust k_T w^2 at each rotor, rotor drag -|w| c_D v_perp against (rotor-point
 //!       velocity - wind), rolling moment, yaw torque -dir c_M T, wind forces, gravity
 //!       rigid body: classical RK4 on position, velocity, quaternion (renormalised) and body rates
@@ -60,7 +61,9 @@
 //!   `min_x` (or below `min_y`) are outside; RotorS's unsigned index arithmetic reads out of bounds there.
 //! - **Gravity and mass**: the RotorS world's g = 9.8 and the Firefly's total 1.545 kg are the defaults;
 //!   the paper's 1.544 kg and 9.81 belong to its control equations (the task side), not to the plant.
-//! - **Options RotorS lacks**, all off by default: linear body drag, gust shapes, up to 8 rotors.
+//! - **Options RotorS lacks**, all off by default: linear body drag, gust shapes, up to 8 rotors,
+//!   motor faults ([`faults`]: a per-motor efficiency, set at run time or scheduled per episode with
+//!   the episode seed; the low-level controller allocates as RotorS does, without reallocating).
 //!
 //! # Reproducibility
 //! Bitwise: the same binary, config, seed and command sequence give the same trajectory (tested). The
@@ -70,6 +73,7 @@
 pub mod airframe;
 pub mod controller;
 pub mod error;
+pub mod faults;
 pub mod frames;
 pub mod sim;
 pub mod wind;
@@ -77,6 +81,7 @@ pub mod wind;
 pub use airframe::{Airframe, MAX_ROTORS, Rotor, Spin};
 pub use controller::{AttitudeCommand, AttitudeController, ControllerConfig};
 pub use error::{ConfigError, SimError};
+pub use faults::{FaultConfig, FaultConfigError, ScheduledFault};
 pub use sim::{
     Command, GroundConfig, InitialState, RotorStart, Sim, SimConfig, SimModel, StepReport,
     Touchdown, VehicleState,

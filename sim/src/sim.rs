@@ -8,6 +8,7 @@ use serde::{Deserialize, Serialize};
 use crate::airframe::{Airframe, MAX_ROTORS, finite, positive};
 use crate::controller::{AttitudeCommand, AttitudeController, ControllerConfig};
 use crate::error::{ConfigError, SimError};
+use crate::faults::{FaultConfig, ScheduledFault, valid_efficiency};
 use crate::wind::dryden::DrydenState;
 use crate::wind::field::WindField;
 use crate::wind::{GustState, WindConfig, WindModel};
@@ -54,6 +55,9 @@ pub struct SimConfig {
     pub ground: GroundConfig,
     /// The wind.
     pub wind: WindConfig,
+    /// A motor fault scheduled in every episode; the default: none.
+    #[serde(skip_serializing_if = "FaultConfig::is_none")]
+    pub faults: FaultConfig,
 }
 
 impl Default for SimConfig {
@@ -65,6 +69,7 @@ impl Default for SimConfig {
             controller: ControllerConfig::default(),
             ground: GroundConfig::default(),
             wind: WindConfig::default(),
+            faults: FaultConfig::default(),
         }
     }
 }
@@ -87,6 +92,7 @@ impl SimConfig {
         finite("ground.contact_height_m", self.ground.contact_height_m)?;
         positive("ground.crash_speed_m_s", self.ground.crash_speed_m_s)?;
         positive("ground.crash_tilt_deg", self.ground.crash_tilt_deg)?;
+        self.faults.validate(self.airframe.rotors.len())?;
         self.wind.validate()
     }
 
@@ -317,7 +323,8 @@ pub struct VehicleState {
     pub omega_flu: Vector3<f64>,
     /// Rotor speeds, rad/s (first `n_rotors` entries).
     pub rotor_speed_rad_s: [f64; MAX_ROTORS],
-    /// Rotor speed commands now applied, rad/s (after the max-speed clamp).
+    /// Rotor speed commands now applied, rad/s (after the max-speed clamp): the controller's (or the
+    /// caller's) commands; a motor with an efficiency below 1 (a fault) lags towards less.
     pub rotor_command_rad_s: [f64; MAX_ROTORS],
     /// Number of rotors.
     pub n_rotors: usize,
@@ -372,6 +379,13 @@ pub struct Sim {
     turbulence: Option<DrydenState>,
     steps: u64,
     seed: u64,
+    /// Each motor's efficiency (thrust fraction, 1 nominal) and the factor on its rotor speed
+    /// command, sqrt(efficiency).
+    efficiency: [f64; MAX_ROTORS],
+    speed_factor: [f64; MAX_ROTORS],
+    /// The episode's scheduled fault, and whether it has set in.
+    fault: Option<ScheduledFault>,
+    fault_applied: bool,
 }
 
 impl Sim {
@@ -398,12 +412,17 @@ impl Sim {
             turbulence: None,
             steps: 0,
             seed,
+            efficiency: [1.0; MAX_ROTORS],
+            speed_factor: [1.0; MAX_ROTORS],
+            fault: None,
+            fault_applied: false,
         };
         sim.reset(initial, seed)?;
         Ok(sim)
     }
 
-    /// Restarts the episode at `initial` with time 0 and a new gust seed.
+    /// Restarts the episode at `initial` with time 0 and a new gust seed. Every motor is nominal
+    /// again, and the episode's scheduled fault (`faults`) is drawn with `seed`.
     pub fn reset(&mut self, initial: &InitialState, seed: u64) -> Result<(), SimError> {
         let bad = |field| SimError::NonFiniteInitialState { field };
         if !initial.position_enu.iter().all(|v| v.is_finite()) {
@@ -447,8 +466,36 @@ impl Sim {
         self.seed = seed;
         self.gusts = m.wind.gust_state(seed, 0.0);
         self.turbulence = m.wind.turbulence_state(seed, m.dt);
+        self.efficiency = [1.0; MAX_ROTORS];
+        self.speed_factor = [1.0; MAX_ROTORS];
+        self.fault = cfg.faults.schedule(seed);
+        self.fault_applied = false;
         self.refresh_wind();
         Ok(())
+    }
+
+    /// Each motor's efficiency: the fraction of its nominal thrust it delivers (1 nominal, 0 off).
+    pub fn motor_efficiency(&self) -> &[f64] {
+        &self.efficiency[..self.model.n]
+    }
+
+    /// Sets motor `rotor`'s (counted from 0) efficiency, a thrust fraction in [0, 1] (1 restores
+    /// it): from the next physics step its rotor lags towards sqrt(efficiency) x its command. The
+    /// low-level controller is not told. A bad index or value is refused and nothing changes.
+    pub fn set_motor_efficiency(&mut self, rotor: usize, efficiency: f64) -> Result<(), SimError> {
+        let rotors = self.model.n;
+        if rotor >= rotors {
+            return Err(SimError::Motor { rotor, rotors });
+        }
+        let e = valid_efficiency(efficiency).map_err(SimError::Efficiency)?;
+        self.efficiency[rotor] = e;
+        self.speed_factor[rotor] = e.sqrt();
+        Ok(())
+    }
+
+    /// The current episode's scheduled fault (`faults` in the config), if any.
+    pub fn scheduled_fault(&self) -> Option<ScheduledFault> {
+        self.fault
     }
 
     /// The model.
@@ -539,11 +586,15 @@ impl Sim {
 
     /// Rotor speeds at the stage offsets 0, dt/2 and dt: the exact solution of the first-order lag
     /// towards the held command (the value at dt equals RotorS's discrete filter).
+    /// A motor of efficiency e lags towards sqrt(e) x its command (`c * 1.0` is `c`: nominal
+    /// motors are bit for bit the model without faults).
     fn rotor_profiles(&self, m: &SimModel) -> [[f64; MAX_ROTORS]; 3] {
         let mut out = [[0.0; MAX_ROTORS]; 3];
         let speeds = self.state.rotor_speed_rad_s.iter();
         let commands = self.state.rotor_command_rad_s.iter();
-        for (i, (&w0, &c)) in speeds.zip(commands).enumerate().take(m.n) {
+        let factors = self.speed_factor.iter();
+        for (i, ((&w0, &c), &k)) in speeds.zip(commands).zip(factors).enumerate().take(m.n) {
+            let c = c * k;
             let d = if c > w0 { &m.decay_up } else { &m.decay_down };
             out[0][i] = w0;
             out[1][i] = c + (w0 - c) * d[0];
@@ -556,6 +607,14 @@ impl Sim {
         let cfg = &m.config;
         let dt = m.dt;
         let t = self.state.time_s;
+        if let Some(f) = self.fault
+            && !self.fault_applied
+            && t >= f.time_s
+        {
+            self.fault_applied = true;
+            self.efficiency[f.rotor] = f.efficiency;
+            self.speed_factor[f.rotor] = f.efficiency.sqrt();
+        }
         let wind_v = self.wind_velocity(m);
         if let Some(turbulence) = &mut self.turbulence {
             turbulence.advance();
