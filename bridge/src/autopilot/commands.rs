@@ -4,6 +4,7 @@
 use mavlink::dialects::common::*;
 
 use super::Autopilot;
+use crate::commander::failure_injector::{MotorFailure, decode_inject_failure};
 use crate::commander::{ArmChange, ModeChange, Refusal};
 use crate::link::setpoint;
 use crate::link::{Dest, LinkId, Out};
@@ -62,6 +63,7 @@ impl Autopilot {
             MavCmd::MAV_CMD_DO_SET_HOME => self.cmd_set_home(&p),
             MavCmd::MAV_CMD_DO_FLIGHTTERMINATION => self.cmd_flight_termination(&p, out),
             MavCmd::MAV_CMD_DO_LAND_START => self.cmd_land_start(out),
+            MavCmd::MAV_CMD_INJECT_FAILURE => self.cmd_inject_failure(&p, out),
             MavCmd::MAV_CMD_USER_1 => self.cmd_reset(&p, out),
             _ => MAV_RESULT_UNSUPPORTED,
         }
@@ -308,6 +310,52 @@ impl Autopilot {
                 message_id: id.min(u32::from(u16::MAX)) as u16,
             }),
         ));
+        MAV_RESULT_ACCEPTED
+    }
+
+    /// INJECT_FAILURE: motor failures in the simulator (SYS_FAILURE_EN = 1), answered as PX4's
+    /// failure injector answers (`commander::failure_injector`); a refused command changes nothing.
+    fn cmd_inject_failure(&mut self, p: &[f32; 7], out: &mut Vec<Out>) -> MavResult {
+        let enabled = self.params.get_i32("SYS_FAILURE_EN") == Some(1);
+        let rotors = self.sim.state().n_rotors;
+        let injection = match decode_inject_failure(p, rotors, enabled) {
+            Ok(i) => i,
+            Err(result) => {
+                if !enabled {
+                    self.say(
+                        MavSeverity::MAV_SEVERITY_WARNING,
+                        "Failure injection disabled: set SYS_FAILURE_EN to 1",
+                        out,
+                    );
+                }
+                return result;
+            }
+        };
+        let (efficiency, what) = match injection.failure {
+            MotorFailure::Ok => (1.0, "ok".to_owned()),
+            MotorFailure::Off => (0.0, "off".to_owned()),
+            MotorFailure::Slow => {
+                let e = f64::from(self.params.get_f32("SIM_MOT_SLOW_EFF").unwrap_or(0.5));
+                (e, format!("slow ({:.0} % thrust)", 100.0 * e))
+            }
+        };
+        if !(0.0..=1.0).contains(&efficiency) {
+            return MAV_RESULT_DENIED;
+        }
+        let rotors: Vec<usize> = injection.rotors().collect();
+        for &r in &rotors {
+            if self.sim.set_motor_efficiency(r, efficiency).is_err() {
+                // Unreachable: the decoder names only the airframe's motors.
+                return MAV_RESULT_FAILED;
+            }
+        }
+        let list: Vec<String> = rotors.iter().map(|r| (r + 1).to_string()).collect();
+        let noun = if list.len() == 1 { "motor" } else { "motors" };
+        self.say(
+            MavSeverity::MAV_SEVERITY_WARNING,
+            &format!("Failure injection: {noun} {} {what}", list.join(",")),
+            out,
+        );
         MAV_RESULT_ACCEPTED
     }
 

@@ -193,6 +193,12 @@ impl Autopilot {
         self.sim.state()
     }
 
+    /// Each motor's efficiency in the simulator (1 nominal, 0 off): MAV_CMD_INJECT_FAILURE and the
+    /// configured fault schedule change it, a reset restores it.
+    pub fn motor_efficiency(&self) -> &[f64] {
+        self.sim.motor_efficiency()
+    }
+
     /// Sim time since boot, s (keeps running across resets).
     pub fn time_s(&self) -> f64 {
         self.time_offset_s + self.sim.state().time_s

@@ -3,6 +3,7 @@
 //! failsafes, the flight envelope, and the land detector's auto-disarm (`land_detector`). It holds
 //! the inputs these decisions rest on: when the last offboard setpoint arrived (the setpoints
 //! themselves are stored by the modules that fly them) and the manual input, with the time it came.
+//! Its failure injector (`failure_injector`, PX4's FailureInjector) decodes MAV_CMD_INJECT_FAILURE.
 //!
 //! No vehicle, no clock and no sockets: the caller ([`crate::autopilot::Autopilot`]) tells it the
 //! sim time and whether the vehicle is on the ground, and carries out what it decides (the
@@ -14,6 +15,7 @@ use mavlink::dialects::common::{MavModeFlag, MavResult, MavSeverity};
 use crate::link::setpoint::ManualInput;
 use crate::mode::FlightMode;
 
+pub mod failure_injector;
 mod land_detector;
 
 /// Manual input older than this is lost (PX4's COM_RC_LOSS_T default), s.

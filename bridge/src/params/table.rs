@@ -168,6 +168,20 @@ pub fn vehicle_params(hover_thrust: f32, wind: &WindConfig) -> Vec<ParamDef> {
             "MAVLink vehicle type (13: hexarotor)",
         ),
         i(
+            "SYS_FAILURE_EN",
+            0,
+            0,
+            1,
+            "Failure injection (MAV_CMD_INJECT_FAILURE): 0 disabled (the command is denied), 1 enabled",
+        ),
+        f(
+            "SIM_MOT_SLOW_EFF",
+            0.5,
+            0.0,
+            1.0,
+            "Sim: thrust fraction a motor keeps after FAILURE_TYPE_SLOW is injected",
+        ),
+        i(
             "SYS_AUTOSTART",
             6001,
             0,
