@@ -450,6 +450,21 @@ mod tests {
     }
 
     #[test]
+    fn a_motor_fault_is_a_sim_faults_table() {
+        let s =
+            Scenario::from_toml("[sim.faults]\nmotor = 3\nefficiency = 0.5\nat_s = [2.0, 5.0]\n")
+                .unwrap();
+        let f = &s.sim.faults;
+        assert_eq!((f.motor, f.efficiency, f.at_s), (Some(3), 0.5, [2.0, 5.0]));
+        let mut want = Scenario::lee_gust();
+        want.sim.faults = f.clone();
+        assert_eq!(s, want);
+        assert!(Scenario::lee_gust().sim.faults.is_none());
+        // --calm keeps the fault: only the wind goes.
+        assert_eq!(s.calm_twin().sim.faults, s.sim.faults);
+    }
+
+    #[test]
     fn broken_files_get_clear_errors() {
         let e = |t: &str| format!("{:#}", Scenario::from_toml(t).unwrap_err());
         assert!(e("base = \"nope\"").contains("not a preset"));
@@ -458,6 +473,10 @@ mod tests {
         assert!(e("eval_seed = 2023\n").contains("search_seed"));
         assert!(e("[baselines]\nbest_taus = [9.0, 1, 1, 1, 1, 1, 1, 1, 1]\n").contains("tau"));
         assert!(e("[sim.wind.dryden]\nairspeed_m_s = 0.0\n").contains("airspeed"));
+        assert!(e("[sim.faults]\nmotor = 9\n").contains("faults.motor = 9"));
+        assert!(e("[sim.faults]\nmotor = 2\nefficiency = -1.0\n").contains("faults.efficiency"));
+        assert!(e("[sim.faults]\nmotor = 2\nat_s = [5.0, 1.0]\n").contains("faults.at_s"));
+        assert!(e("[sim.faults]\nmotr = 2\n").contains("motr"));
         assert!(Scenario::load("nonexistent-scenario").is_err());
     }
 

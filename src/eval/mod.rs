@@ -541,6 +541,55 @@ mod tests {
         assert_eq!(order, [0, 1, 2]);
     }
 
+    /// The PID on `n` evaluation episodes of `scenario`, in process.
+    fn pid_episodes(scenario: &Scenario, n: usize) -> Vec<EpisodeResult> {
+        let episodes = evaluation_episodes(scenario, Some(n));
+        let make = || {
+            Ok((
+                crate::env::InProcess::new(scenario)?,
+                crate::policy::FixedPid::new(&scenario.limits),
+            ))
+        };
+        run_parallel(&episodes, scenario, 1, |_| true, make, || {}).unwrap()
+    }
+
+    fn trajectory_bits(r: &EpisodeResult) -> Vec<u64> {
+        let t = r.trajectory.as_ref().expect("recorded");
+        t.iter()
+            .flat_map(|p| p.pos.iter().map(|x| x.to_bits()))
+            .chain([r.total_reward.to_bits(), r.final_distance_m.to_bits()])
+            .collect()
+    }
+
+    #[test]
+    fn an_evaluation_on_a_plant_with_a_motor_fault_runs_replays_and_differs_from_nominal() {
+        let nominal = Scenario::lee_gust();
+        let mut faulty = nominal.clone();
+        faulty.sim.faults = gustpilot_sim::FaultConfig {
+            motor: Some(2),
+            efficiency: 0.0,
+            at_s: [1.0, 4.0],
+        };
+        faulty.validate().unwrap();
+        let n = 3;
+        let a = pid_episodes(&faulty, n);
+        let b = pid_episodes(&faulty, n);
+        let c = pid_episodes(&nominal, n);
+        assert_eq!(a.len(), n);
+        for ((ra, rb), rc) in a.iter().zip(&b).zip(&c) {
+            assert_eq!(trajectory_bits(ra), trajectory_bits(rb), "a seed replays");
+            assert_ne!(trajectory_bits(ra), trajectory_bits(rc), "the fault acts");
+            // Until the earliest fault time (1 s: 20 steps) the episode is the nominal one.
+            let (ta, tc) = (
+                ra.trajectory.as_ref().unwrap(),
+                rc.trajectory.as_ref().unwrap(),
+            );
+            for (pa, pc) in ta.iter().zip(tc).take(20) {
+                assert_eq!(pa.pos, pc.pos);
+            }
+        }
+    }
+
     #[test]
     fn success_bins_count_each_value_once_and_close_the_last_bin() {
         let points = [
