@@ -261,3 +261,18 @@ fn the_faults_table_parses_and_its_errors_are_typed() {
     let e = SimConfig::from_toml_str("[faults]\nmotor = 2\nefficiency = 2.0\n").unwrap_err();
     assert!(e.to_string().contains("faults.efficiency"), "{e}");
 }
+
+#[test]
+fn the_example_files_faults_block_parses_once_uncommented() {
+    let text = include_str!("../../config/sim.example.toml");
+    let block: String = text
+        .lines()
+        .skip_while(|l| !l.starts_with("# [faults]"))
+        .take_while(|l| l.starts_with("# "))
+        .map(|l| format!("{}\n", &l[2..]))
+        .collect();
+    assert!(block.starts_with("[faults]\nmotor = 3"), "{block}");
+    let cfg = SimConfig::from_toml_str(&block).unwrap();
+    assert_eq!(cfg.faults.motor, Some(3));
+    assert_eq!(cfg.faults.schedule(5).unwrap().time_s, 0.0);
+}
