@@ -303,6 +303,15 @@ impl Scenario {
         }
     }
 
+    /// The wind field to draw behind plots: the hemicyl field where the scenario has one.
+    pub fn plot_field(&self) -> Option<gustpilot_sim::WindField> {
+        self.sim
+            .wind
+            .field
+            .as_ref()
+            .map(|_| gustpilot_sim::WindField::hemicyl())
+    }
+
     /// Checks the parts that have their own validation.
     ///
     /// # Errors

@@ -101,7 +101,14 @@ fn episode_dict<'py>(py: Python<'py>, env: &TaskEnv) -> PyResult<Bound<'py, PyDi
 }
 
 /// A step's (observation, reward, terminated, truncated, outcome, distance).
-type StepTuple<'py> = (Bound<'py, PyArray1<f64>>, f64, bool, bool, &'static str, f64);
+type StepTuple<'py> = (
+    Bound<'py, PyArray1<f64>>,
+    f64,
+    bool,
+    bool,
+    &'static str,
+    f64,
+);
 
 /// One vehicle on the waypoint task (`gustpilot.WaypointEnv` wraps it).
 #[pyclass(module = "gustpilot._core")]
@@ -553,15 +560,9 @@ fn plot_trajectories(
     caption: &str,
 ) -> PyResult<()> {
     let s = load_scenario(scenario)?;
-    let field = s
-        .sim
-        .wind
-        .field
-        .as_ref()
-        .map(|_| gustpilot_sim::WindField::hemicyl());
     gustpilot::plot::trajectories_over_wind_svg(
         &path,
-        field.as_ref(),
+        s.plot_field().as_ref(),
         s.origin_enu,
         &trajectories,
         caption,

@@ -3,6 +3,9 @@
 
 use std::sync::Arc;
 
+mod common;
+use common::{bits, fly_pattern};
+
 use gustpilot_sim::{
     AttitudeCommand, Command, FieldSource, GustConfig, InitialState, RandomGustConfig, RotorStart,
     Sim, SimConfig, SimModel, VehicleState,
@@ -195,40 +198,6 @@ fn busy_config() -> SimConfig {
     cfg.wind.field = Some(FieldSource::Hemicyl);
     cfg.wind.random_gusts = Some(RandomGustConfig::default());
     cfg
-}
-
-fn fly_pattern(sim: &mut Sim, seconds: f64) -> Vec<VehicleState> {
-    let hover = sim.hover_command();
-    let mut out = Vec::new();
-    let ticks = (seconds / 0.05).round() as usize;
-    for k in 0..ticks {
-        let t = k as f64 * 0.05;
-        let cmd = AttitudeCommand {
-            roll_rad: 0.15 * (0.7 * t).sin(),
-            pitch_rad: 0.1 * (1.3 * t).cos(),
-            yaw_rate_rad_s: 0.2 * (0.5 * t).sin(),
-            thrust_n: hover.thrust_n * (1.0 + 0.05 * (0.9 * t).sin()),
-        };
-        sim.step_for(&Command::Attitude(cmd), 0.05).unwrap();
-        out.push(*sim.state());
-    }
-    out
-}
-
-fn bits(s: &VehicleState) -> Vec<u64> {
-    let mut v: Vec<u64> = s
-        .position_enu
-        .iter()
-        .chain(s.velocity_enu.iter())
-        .chain(s.attitude.coords.iter())
-        .chain(s.omega_flu.iter())
-        .chain(s.wind_velocity_enu.iter())
-        .chain(s.wind_force_enu.iter())
-        .chain(s.rotor_speeds().iter())
-        .map(|x| x.to_bits())
-        .collect();
-    v.push(s.time_s.to_bits());
-    v
 }
 
 /// Two simulations of `model` from `init` with `seed` fly 30 s bit for bit alike, and a reset of one

@@ -187,12 +187,7 @@ pub(crate) fn run(opts: EvalOptions) -> Result<()> {
     )?;
     gustpilot::util::fs::write_atomic(&opts.out.join("table.md"), table.as_bytes())?;
     // Plots.
-    let field = scenario
-        .sim
-        .wind
-        .field
-        .as_ref()
-        .map(|_| gustpilot_sim::WindField::hemicyl());
+    let field = scenario.plot_field();
     for (c, results) in &all {
         let trajs: Vec<_> = results
             .iter()
