@@ -1,9 +1,12 @@
 #!/usr/bin/env bash
 # Creates the Python environment of tests/pymavlink, tests/tools, tests/python (the gustpilot package's
 # tests: Gymnasium, Stable-Baselines3 on a CPU-only torch) and tools/gustpilot-sweep (Ray Tune) in
-# <repo>/.venv (git-ignored). The gustpilot package itself is installed by tools/pytest.sh
-# (`pip install .`, rebuilt whenever the sources change).
-# Idempotent: a stamp file keyed on this script's own hash skips the work when nothing changed.
+# <repo>/.venv (git-ignored), and the tools package (tools/pyproject.toml: gustpilot_tools, the
+# gustpilot-sweep, gustpilot-seeds-table, gustpilot-paired, ... console scripts) into it on every run.
+# The gustpilot package itself is installed by tools/pytest.sh (`pip install .`, rebuilt whenever the
+# sources change).
+# Idempotent: a stamp file keyed on this script's own hash skips the third-party installs when nothing
+# changed (the tools package is reinstalled all the same: its sources may have changed).
 # A lean install: MAVProxy goes in with --no-deps (its full dependency set pulls OpenCV/wxPython/VTK,
 # about 1.3 GB); the few pure-Python modules it imports headless are installed explicitly.
 set -euo pipefail
@@ -32,9 +35,15 @@ CLOUDPICKLE_VERSION=3.1.3
 STAMP="$VENV/.gustpilot-setup-stamp"
 HASH=$(sha256sum "$SCRIPT" | cut -d' ' -f1)
 
+install_tools() {
+    echo "setup-python: installing the tools package (pip install ./tools: gustpilot_tools)"
+    "$VENV/bin/python" -m pip install --quiet ./tools
+}
+
 if [[ -f "$STAMP" && "$(cat "$STAMP")" == "$HASH" && -x "$VENV/bin/python" ]] &&
     "$VENV/bin/python" -c 'import pytest, pymavlink, serial, MAVProxy, mavsdk, ray.tune, gymnasium, stable_baselines3, torch' 2>/dev/null; then
-    echo "setup-python: $VENV is up to date (stamp $HASH), nothing to do"
+    echo "setup-python: $VENV is up to date (stamp $HASH), nothing else to do"
+    install_tools
     exit 0
 fi
 
@@ -69,11 +78,12 @@ echo "setup-python: installing gymnasium==$GYMNASIUM_VERSION stable-baselines3==
 "${PIP[@]}" install --quiet --only-binary=:all: "gymnasium==$GYMNASIUM_VERSION"
 "${PIP[@]}" install --quiet --no-deps "stable-baselines3==$SB3_VERSION" "cloudpickle==$CLOUDPICKLE_VERSION"
 tools/bench/setup-torch-python.sh
+install_tools
 
 echo "setup-python: checking imports and 'mavproxy.py --help'"
-"$VENV/bin/python" -c 'import pytest, pymavlink.mavutil, serial, MAVProxy, mavsdk, gymnasium, stable_baselines3, torch'
+"$VENV/bin/python" -c 'import pytest, pymavlink.mavutil, serial, MAVProxy, mavsdk, gymnasium, stable_baselines3, torch, gustpilot_tools.sweep'
 "$VENV/bin/mavproxy.py" --help >/dev/null
 
 echo "$HASH" >"$STAMP"
 echo "setup-python: done:"
-"${PIP[@]}" list 2>/dev/null | grep -iE '^(pytest|pymavlink|pyserial|mavproxy|mavsdk|ray|gymnasium|stable.baselines3|torch) ' | sed 's/^/  /'
+"${PIP[@]}" list 2>/dev/null | grep -iE '^(pytest|pymavlink|pyserial|mavproxy|mavsdk|ray|gymnasium|stable.baselines3|torch|gustpilot.tools) ' | sed 's/^/  /'

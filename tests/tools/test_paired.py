@@ -1,10 +1,8 @@
-"""tools/paired.py: McNemar's paired comparison of controllers on the same episodes."""
+"""gustpilot_tools.paired: McNemar's paired comparison of controllers on the same episodes."""
 
-import pathlib
 import subprocess
 import sys
 
-SCRIPT = pathlib.Path(__file__).resolve().parents[2] / "tools" / "paired.py"
 
 
 def write(path, outcomes):
@@ -14,7 +12,7 @@ def write(path, outcomes):
 
 
 def run(*args):
-    return subprocess.run([sys.executable, str(SCRIPT), *args], capture_output=True, text=True)
+    return subprocess.run([sys.executable, "-m", "gustpilot_tools.paired", *args], capture_output=True, text=True)
 
 
 def test_counts_discordant_episodes_and_z(tmp_path):

@@ -1,11 +1,10 @@
-"""tools/bench/sac_update_table.py: the SAC update table from criterion's and the PyTorch mirror's outputs."""
+"""gustpilot_tools.bench.sac_update_table: the SAC update table from criterion's and the PyTorch mirror's outputs."""
 
 import json
-import pathlib
 import subprocess
 import sys
 
-SCRIPT = pathlib.Path(__file__).resolve().parents[2] / "tools" / "bench" / "sac_update_table.py"
+MODULE = ["-m", "gustpilot_tools.bench.sac_update_table"]
 
 
 def fake_round(root, r, scale):
@@ -28,7 +27,7 @@ def test_ratios_and_floor_share_with_their_range_over_rounds(tmp_path):
     fake_round(tmp_path, 1, 1.0)
     fake_round(tmp_path, 2, 1.5)
     fake_round(tmp_path, 3, 1.2)
-    r = subprocess.run([sys.executable, str(SCRIPT), str(tmp_path), "3"], capture_output=True, text=True)
+    r = subprocess.run([sys.executable, *MODULE, str(tmp_path), "3"], capture_output=True, text=True)
     assert r.returncode == 0, r.stderr
     row = [line for line in r.stdout.splitlines() if line.startswith("| LB 276 -> 9 | original | 1 |")][0]
     cells = [c.strip() for c in row.strip("|").split("|")]
@@ -41,5 +40,5 @@ def test_ratios_and_floor_share_with_their_range_over_rounds(tmp_path):
 
 def test_refuses_a_missing_round(tmp_path):
     fake_round(tmp_path, 1, 1.0)
-    r = subprocess.run([sys.executable, str(SCRIPT), str(tmp_path), "2"], capture_output=True, text=True)
+    r = subprocess.run([sys.executable, *MODULE, str(tmp_path), "2"], capture_output=True, text=True)
     assert r.returncode != 0

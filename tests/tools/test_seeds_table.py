@@ -1,14 +1,12 @@
-"""tools/seeds-table.py: Table 1 per training seed, with the mean and the spread over seeds."""
+"""gustpilot_tools.seeds_table: Table 1 per training seed, with the mean and the spread over seeds."""
 
 import json
 import os
-import pathlib
 import subprocess
 import sys
 
 import pytest
 
-SCRIPT = pathlib.Path(__file__).resolve().parents[2] / "tools" / "seeds-table.py"
 
 
 def summary(rows):
@@ -25,7 +23,7 @@ def write(root, rel, data):
 
 
 def run(cwd):
-    return subprocess.run([sys.executable, str(SCRIPT)], cwd=cwd, capture_output=True, text=True)
+    return subprocess.run([sys.executable, "-m", "gustpilot_tools.seeds_table"], cwd=cwd, capture_output=True, text=True)
 
 
 def trained(root, controller, seed, step, total=1_000_000, unit_actions=True):

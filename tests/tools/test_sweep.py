@@ -297,18 +297,43 @@ def test_a_missing_binary_is_refused(tmp_path):
 
 
 def test_the_shipped_specs_load(tmp_path):
+    # From outside the repository, which $GUSTPILOT_ROOT names (the sweeps' root folders are relative to
+    # the current directory, the train settings' schema is the repository's).
+    env = dict(os.environ, GUSTPILOT_ROOT=str(REPO))
     for name, trials in (("sweep.example.toml", 8), ("sweep.paper.toml", 12), ("sweep.lee-gust-lb.toml", 3),
                          ("sweep.paper-literal-lb.toml", 3), ("sweep.lee-gust-mf.toml", 3), ("sweep.lee-gust-lb-far.toml", 3)):
         r = subprocess.run([sys.executable, str(SWEEP), "status", str(REPO / "config" / name)], capture_output=True,
-                           text=True, cwd=tmp_path)
+                           text=True, cwd=tmp_path, env=env)
         assert r.returncode == 0, r.stderr
         assert len(r.stdout.splitlines()) == 2 + trials, r.stdout
 
 
+def test_outside_the_repository_without_gustpilot_root_is_a_clear_error(tmp_path):
+    env = {k: v for k, v in os.environ.items() if k != "GUSTPILOT_ROOT"}
+    r = subprocess.run([sys.executable, "-m", "gustpilot_tools.sweep", "status", str(REPO / "config" / "sweep.example.toml")],
+                       capture_output=True, text=True, cwd=tmp_path, env=env)
+    assert r.returncode == 2, r.stdout + r.stderr
+    assert "not inside the gustpilot repository" in r.stderr and "GUSTPILOT_ROOT" in r.stderr, r.stderr
+    assert "Traceback" not in r.stderr
+
+
+def test_the_module_and_the_console_script_are_the_wrapper(tmp_path):
+    # `python -m gustpilot_tools.sweep` and .venv/bin/gustpilot-sweep (the console script beside this
+    # Python) answer as tools/gustpilot-sweep does.
+    p = REPO / "config" / "sweep.example.toml"
+    ref = sweep("status", p)
+    mod = subprocess.run([sys.executable, "-m", "gustpilot_tools.sweep", "status", str(p), "--bin", BIN],
+                         capture_output=True, text=True, cwd=REPO)
+    script = pathlib.Path(sys.executable).parent / "gustpilot-sweep"
+    cs = subprocess.run([str(script), "status", str(p), "--bin", BIN], capture_output=True, text=True, cwd=REPO)
+    assert ref.returncode == mod.returncode == cs.returncode == 0, ref.stderr + mod.stderr + cs.stderr
+    assert ref.stdout == mod.stdout == cs.stdout
+
+
 def test_train_settings_with_stage_lists_and_tables_round_trip_through_the_trial_config():
-    sys.path.insert(0, str(REPO / "tools"))
-    import gustpilot_sweep
     import tomllib
+
+    from gustpilot_tools import sweep as gustpilot_sweep
 
     d = {
         "eval_every": 0,

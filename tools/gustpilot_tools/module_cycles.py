@@ -1,24 +1,28 @@
-#!/usr/bin/env python3
 """Module graph of a crate: every `crate::<top>` path in its source tree (code lines, doc and comment
 lines left out), grouped by top-level module (a module in a folder, `a/b.rs` or `a/b/mod.rs`, counts
 as `a`); prints the edges and any cycle (strongly connected component with more than one module; a
 self-loop is ignored).
 
-    tools/module-cycles.py [SRC ...]
+    .venv/bin/gustpilot-module-cycles [SRC ...]      # or: python -m gustpilot_tools.module_cycles
 
 Each SRC is one crate's source folder (default: every crate of the workspace, `src`, `bridge/src`
-and `sim/src`, found next to this tool). The crate root (`lib.rs`, `main.rs`) draws no edges, but
-its re-exports of modules (`pub use link::{codec, ports};`, `pub use a::b as c;`) are followed:
-`crate::codec` counts as `link`. The root crate's `cli/` (the binary's command line) is left out.
-Exits 1 if any crate has a cycle."""
-import os, re, sys
+and `sim/src` of the repository, gustpilot_tools.repo_root()). The crate root (`lib.rs`, `main.rs`)
+draws no edges, but its re-exports of modules (`pub use link::{codec, ports};`, `pub use a::b as c;`)
+are followed: `crate::codec` counts as `link`. The root crate's `cli/` (the binary's command line) is
+left out. Exits 1 if any crate has a cycle."""
+from __future__ import annotations
 
-HERE = os.path.dirname(os.path.abspath(__file__))
-WORKSPACE = os.path.dirname(HERE)
+import os
+import re
+import sys
+from collections.abc import Sequence
+
+from gustpilot_tools import RepoRootError, repo_root
+
 CRATES = ['src', 'bridge/src', 'sim/src']
 
 
-def module_aliases(root):
+def module_aliases(root: str) -> dict[str, str]:
     """`pub use a::b;`, `pub use a::{b, c};` and `pub use a::b as c;` in the crate root, where b is
     a module: the alias (b or c) -> its top-level module a."""
     alias = {}
@@ -45,7 +49,7 @@ def module_aliases(root):
     return alias
 
 
-def graph(root):
+def graph(root: str) -> dict[str, set[str]]:
     alias = module_aliases(root)
     edges = {}
     for dp, _, fs in os.walk(root):
@@ -73,7 +77,7 @@ def graph(root):
     return edges
 
 
-def cycles_of(edges):
+def cycles_of(edges: dict[str, set[str]]) -> tuple[list[str], list[list[str]]]:
     nodes = sorted(set(edges) | {m for v in edges.values() for m in v})
     idx, low, on, st, sccs, c = {}, {}, set(), [], [], [0]
 
@@ -104,12 +108,20 @@ def cycles_of(edges):
     return nodes, [s for s in sccs if len(s) > 1]
 
 
-def main(argv):
-    roots = argv or [os.path.join(WORKSPACE, c) for c in CRATES]
+def main(argv: Sequence[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    try:
+        workspace = str(repo_root())
+    except RepoRootError as e:
+        if not argv:
+            print(f'module-cycles: {e}', file=sys.stderr)
+            return 2
+        workspace = None  # explicit folders: named as given
+    roots = argv or [os.path.join(workspace, c) for c in CRATES]
     bad = False
     for root in roots:
         if len(roots) > 1:
-            print(f'== {os.path.relpath(root, WORKSPACE) if root.startswith(WORKSPACE) else root}')
+            print(f'== {os.path.relpath(root, workspace) if workspace and root.startswith(workspace) else root}')
         edges = graph(root)
         nodes, cycles = cycles_of(edges)
         for n in nodes:
@@ -120,4 +132,4 @@ def main(argv):
 
 
 if __name__ == '__main__':
-    sys.exit(main(sys.argv[1:]))
+    sys.exit(main())

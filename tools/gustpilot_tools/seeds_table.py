@@ -1,4 +1,3 @@
-#!/usr/bin/env python3
 """Table 1 per training seed, with the mean and spread over seeds: results/seeds.md and .json.
 
 Seed 0's rows come from results/table1 (the shipped policies); seed N > 0 from
@@ -15,8 +14,10 @@ for every run, `train.eval_episodes` of them: 100, or 20 in the oldest runs): at
 evaluations in (B - 100,000, B], so unfinished seeds count up to where they are. The same curves are
 drawn in results/seeds_curves.svg. Runs from the repository root:
 
-    python3 tools/seeds-table.py
+    .venv/bin/gustpilot-seeds-table      # or: .venv/bin/python -m gustpilot_tools.seeds_table
 """
+
+from __future__ import annotations
 
 import csv
 import glob
@@ -26,6 +27,8 @@ import os
 import re
 import statistics
 import sys
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from typing import Any
 
 METRICS = [
     ("success_rate_pct", "success", "{:.1f}%"),
@@ -34,7 +37,7 @@ METRICS = [
 ]
 
 
-def summary_row(path, controller):
+def summary_row(path: str, controller: str) -> dict[str, Any]:
     with open(path) as f:
         data = json.load(f)
     for row in data["summaries"]:
@@ -43,7 +46,7 @@ def summary_row(path, controller):
     raise SystemExit(f"seeds-table: {path} has no row for {controller}")
 
 
-def run_field(controller, seed, name, *keys):
+def run_field(controller: str, seed: int | str, name: str, *keys: str) -> Any:
     """A field of results/training/train-<controller>-s<seed>/<name>, or None where it is missing."""
     try:
         with open(f"results/training/train-{controller}-s{seed}/{name}") as f:
@@ -55,22 +58,22 @@ def run_field(controller, seed, name, *keys):
         return None
 
 
-def as_int(value):
+def as_int(value: Any) -> int | None:
     try:
         return int(value)
     except (TypeError, ValueError):
         return None
 
 
-def steps_seen(controller, seed):
+def steps_seen(controller: str, seed: int | str) -> int | None:
     return as_int(run_field(controller, seed, "checkpoint.json", "step"))
 
 
-def protocol_steps(controller, seed):
+def protocol_steps(controller: str, seed: int | str) -> int | None:
     return as_int(run_field(controller, seed, "config.json", "train", "steps"))
 
 
-def convention(controller, seed):
+def convention(controller: str, seed: int | str) -> str:
     """The SAC action convention of the seed's run: unit-box (`sac.unit_actions`) or scaled."""
     sac = run_field(controller, seed, "config.json", "train", "sac")
     if not isinstance(sac, dict):
@@ -78,7 +81,7 @@ def convention(controller, seed):
     return "unit-box" if sac.get("unit_actions", False) else "scaled"
 
 
-def finished(controller, seed):
+def finished(controller: str, seed: int | str) -> bool:
     """True when the seed's run has seen every step of its protocol; unknown counts as unfinished."""
     steps, total = steps_seen(controller, seed), protocol_steps(controller, seed)
     return steps is not None and total is not None and steps >= total
@@ -89,7 +92,7 @@ WINDOW = 100_000  # a budget's success: the mean of the periodic evaluations in 
 BUDGETS = [100_000, 250_000, 500_000, 750_000, 1_000_000]
 
 
-def seeds_of(controller):
+def seeds_of(controller: str) -> list[int]:
     """The seeds with a run snapshot of the controller (variants such as train-lb-carry-s0 are not seeds)."""
     seeds = []
     for path in glob.glob(f"results/training/train-{controller}-s*"):
@@ -99,7 +102,7 @@ def seeds_of(controller):
     return sorted(seeds)
 
 
-def evaluations(controller, seed):
+def evaluations(controller: str, seed: int | str) -> list[tuple[int, float]]:
     """The run's periodic evaluations as (step, success in [0, 1]); [] where there are none."""
     path = f"results/training/train-{controller}-s{seed}/eval.csv"
     try:
@@ -112,7 +115,8 @@ def evaluations(controller, seed):
         sys.exit(f"seeds-table: {path} is not a periodic-evaluation log: {e}")
 
 
-def at_budget(evals, steps, budget, eval_every=EVAL_EVERY, window=WINDOW):
+def at_budget(evals: Iterable[tuple[int, float]], steps: int | None, budget: int, eval_every: int = EVAL_EVERY,
+              window: int = WINDOW) -> float | None:
     """Mean success (%) of the evaluations due in (budget - window, budget] (each is due at a multiple
     of `eval_every` steps and runs at the first episode end after it), or None where the run has not
     seen `budget` steps (`steps`, from its checkpoint) or has no evaluation in the window.
@@ -124,7 +128,8 @@ def at_budget(evals, steps, budget, eval_every=EVAL_EVERY, window=WINDOW):
 
 
 
-def budget_row(vals, all_seeds):
+def budget_row(vals: Mapping[Any, float | None], all_seeds: Sequence[Any]
+               ) -> tuple[list[str], str, tuple[float, float | None, int]] | None:
     """One matched-budget row from {seed: success % or None}: the per-seed cells, the
     "mean% +- sd (n=k)" aggregate and (mean, sd, k); None when no seed has a value."""
     have = [v for v in vals.values() if v is not None]
@@ -136,7 +141,7 @@ def budget_row(vals, all_seeds):
     agg = f"{mean:.1f}%" + ("" if sd is None else f" +- {sd:.1f}") + f" (n={len(have)})"
     return cells, agg, (mean, sd, len(have))
 
-def budget_table(curves):
+def budget_table(curves: Mapping[str, Mapping[int, list[tuple[int, float]]]]) -> tuple[list[str], list[dict[str, Any]]]:
     """Markdown lines and JSON rows of success at matched budgets, per controller."""
     all_seeds = sorted({s for c in curves for s in curves[c]})
     lines = [
@@ -167,7 +172,8 @@ def budget_table(curves):
     return lines, rows
 
 
-def curves_svg(curves, path, title=None, xmax=1_000_000, label=lambda s: f"seed {s}"):
+def curves_svg(curves: Mapping[str, Mapping[Any, Sequence[tuple[int, float]]]], path: str, title: str | None = None,
+               xmax: int = 1_000_000, label: Callable[[Any], str] = lambda s: f"seed {s}") -> None:
     """Success over training steps: one panel per key of `curves` (a controller), a line per key of
     its value (a seed: `label` names it), each line a list of (step, success in [0, 1]). The x axis
     runs to `xmax` or the last step drawn. tools/gustpilot-sweep draws its group and trial curves
@@ -177,7 +183,7 @@ def curves_svg(curves, path, title=None, xmax=1_000_000, label=lambda s: f"seed 
     xmax = max([xmax] + [st for by in curves.values() for ev in by.values() for st, _ in ev])
     if title is None:
         title = ("Periodic evaluation (held-out episodes of the evaluation area, 1 m) per training seed; "
-                 "made by python3 tools/seeds-table.py")
+                 "made by .venv/bin/gustpilot-seeds-table")
     out = [f'<svg xmlns="http://www.w3.org/2000/svg" width="{w}" height="{h * len(curves) + 30}" font-family="sans-serif" font-size="12">',
            '<rect width="100%" height="100%" fill="white"/>',
            f'<text x="{w / 2}" y="18" text-anchor="middle" font-size="14">{html.escape(title)}</text>']
@@ -214,7 +220,7 @@ def curves_svg(curves, path, title=None, xmax=1_000_000, label=lambda s: f"seed 
     os.replace(path + ".tmp", path)
 
 
-def over_seeds(c, entries, only):
+def over_seeds(c: str, entries: Sequence[tuple[int, dict[str, Any]]], only: str | None) -> tuple[str, dict[str, Any]]:
     """The mean +- sample sd row (Markdown, JSON) of controller c over the finished seeds `entries`;
     `only` names their common convention where the row is one convention's subset of mixed seeds."""
     convs = sorted({convention(c, s) for s, _ in entries})
@@ -232,7 +238,7 @@ def over_seeds(c, entries, only):
     return f"| {c} | {len(entries)} | {conv} | " + " | ".join(cells) + " |", agg
 
 
-def main():
+def main() -> None:
     table1 = "results/table1/summary.json"
     if not os.path.exists(table1):
         sys.exit("seeds-table: results/table1/summary.json is missing: run gustpilot eval --controllers pid,lb,mf --out results/table1")
@@ -246,7 +252,7 @@ def main():
     lines = [
         "# Table 1 per training seed",
         "",
-        "Made by `python3 tools/seeds-table.py` from `results/table1` (seed 0) and `results/seeds/`",
+        "Made by `.venv/bin/gustpilot-seeds-table` from `results/table1` (seed 0) and `results/seeds/`",
         "(seeds 1 and up, written by `gustpilot eval ... --out results/seeds/table1-X-sSEED`). The same 500 evaluation",
         "episodes for every row. Mean and spread (the sample standard deviation) over the seeds whose",
         "run has finished its protocol; an unfinished seed is marked and left out of them. Where a",

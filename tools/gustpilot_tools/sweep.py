@@ -12,11 +12,16 @@ curves and the Table 1 evaluation of every finished trial. docs/training.md desc
     tools/gustpilot-sweep run SPEC [--resume] [--address ADDR] [--cpus N]
     tools/gustpilot-sweep status SPEC
     tools/gustpilot-sweep report SPEC [--no-eval]
+
+(or `.venv/bin/gustpilot-sweep ...`, `python -m gustpilot_tools.sweep ...`). The repository (its
+config/train.example.toml, target/release/gustpilot, scenario paths relative to it) is
+gustpilot_tools.repo_root(): found from the current directory, or $GUSTPILOT_ROOT.
 """
+
+from __future__ import annotations
 
 import argparse
 import csv
-import importlib.util
 import itertools
 import json
 import os
@@ -25,10 +30,16 @@ import statistics
 import subprocess
 import sys
 import time
-import tomllib
+from collections.abc import Callable, Sequence
+from typing import Any
 
-ROOT = pathlib.Path(__file__).resolve().parents[1]
-TOOLS = ROOT / "tools"
+try:
+    import tomllib
+except ImportError:  # Python 3.10
+    import tomli as tomllib  # type: ignore[no-redef]
+
+from gustpilot_tools import RepoRootError, repo_root, seeds_table
+
 CONTROLLERS = ("lb", "mf")
 SCENARIO_NAMES = ("lee-gust", "paper-literal", "paper")
 TOP_KEYS = {"name", "root", "controllers", "scenarios", "seeds", "steps", "threads", "binary",
@@ -45,14 +56,6 @@ class SpecError(Exception):
     """A sweep spec that cannot be run; the message says what is wrong."""
 
 
-def _seeds_table():
-    """tools/seeds-table.py as a module (its budget and curve helpers)."""
-    spec = importlib.util.spec_from_file_location("seeds_table", TOOLS / "seeds-table.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
-
-
 # ---------------------------------------------------------------------------------------------------
 # The spec
 
@@ -60,7 +63,7 @@ def _seeds_table():
 def _train_schema():
     """Every `gustpilot train` setting with its default: config/train.example.toml (a Rust test holds it
     equal to the defaults)."""
-    with open(ROOT / "config" / "train.example.toml", "rb") as f:
+    with open(repo_root() / "config" / "train.example.toml", "rb") as f:
         return tomllib.load(f)
 
 
@@ -129,7 +132,7 @@ def _positive_int(spec, key, default):
     return v
 
 
-def load_spec(path, binary=None):
+def load_spec(path: str | os.PathLike[str], binary: str | None = None) -> dict[str, Any]:
     """The sweep of the spec file `path`: its settings and its trials, every path absolute. Raises
     SpecError with a clear message on a broken or inconsistent spec."""
     path = pathlib.Path(path)
@@ -158,7 +161,7 @@ def load_spec(path, binary=None):
             continue
         p = (path.parent / s) if not os.path.isabs(s) else pathlib.Path(s)
         if not p.exists():
-            p = ROOT / s
+            p = repo_root() / s
         if not p.is_file():
             raise SpecError(f"{path}: scenario '{s}' is neither {', '.join(SCENARIO_NAMES)} nor a TOML file")
         resolved.append(str(p.resolve()))
@@ -207,7 +210,7 @@ def load_spec(path, binary=None):
     if not root.is_absolute():
         root = pathlib.Path.cwd() / root
     sweep_dir = (root / f"sweep-{name}").resolve()
-    binary = binary or spec.get("binary") or os.environ.get("GUSTPILOT_BIN") or str(ROOT / "target" / "release" / "gustpilot")
+    binary = binary or spec.get("binary") or os.environ.get("GUSTPILOT_BIN") or str(repo_root() / "target" / "release" / "gustpilot")
     binary = str(pathlib.Path(binary).resolve())
 
     trials = []
@@ -261,7 +264,7 @@ def _toml_value(v):
     raise TypeError(v)
 
 
-def to_toml(d):
+def to_toml(d: dict[str, Any]) -> str:
     """A TOML text of a table of scalars, lists (of scalars or of tables, such as the curriculum's
     stages, written inline) and sub-tables (enough for train settings)."""
     lines, tables = [], []
@@ -276,7 +279,7 @@ def to_toml(d):
     return "\n".join(lines) + "\n"
 
 
-def write_atomic(path, text):
+def write_atomic(path: str | os.PathLike[str], text: str) -> None:
     path = pathlib.Path(path)
     tmp = path.with_name(path.name + ".tmp")
     tmp.write_text(text)
@@ -307,7 +310,7 @@ def _csv_rows(path):
     return list(csv.DictReader(text.splitlines()))
 
 
-def checkpoint_step(run_dir):
+def checkpoint_step(run_dir: str | os.PathLike[str]) -> int | None:
     p = _read_json(pathlib.Path(run_dir) / "checkpoint.json")
     try:
         return int(p["step"])
@@ -315,7 +318,7 @@ def checkpoint_step(run_dir):
         return None
 
 
-def run_total(run_dir):
+def run_total(run_dir: str | os.PathLike[str]) -> int | None:
     """The run's own length (config.json's train.steps), or None before the run wrote it."""
     c = _read_json(pathlib.Path(run_dir) / "config.json")
     try:
@@ -324,13 +327,13 @@ def run_total(run_dir):
         return None
 
 
-def is_finished(run_dir, steps):
+def is_finished(run_dir: str | os.PathLike[str], steps: int) -> bool:
     """True when the run's last checkpoint has seen `steps` (the trial's budget) or more."""
     s = checkpoint_step(run_dir)
     return s is not None and s >= steps
 
 
-def metrics(run_dir, steps):
+def metrics(run_dir: str | os.PathLike[str], steps: int) -> dict[str, Any]:
     """What a trial reports: training progress (episodes.csv), its success and reward over the last
     100 episodes, and the last periodic evaluation (eval.csv)."""
     run_dir = pathlib.Path(run_dir)
@@ -353,7 +356,7 @@ def metrics(run_dir, steps):
     return m
 
 
-def train_command(t):
+def train_command(t: dict[str, Any]) -> list[str]:
     return [t["binary"], "train", "--controller", t["controller"], "--scenario", t["scenario"],
             "--seed", str(t["seed"]), "--steps", str(t["steps"]), "--threads", str(t["threads"]),
             "--config", str(pathlib.Path(t["run_dir"]) / CONFIG_FILE), "--out", t["run_dir"],
@@ -409,7 +412,7 @@ def _write_state(run_dir, **state):
     write_atomic(pathlib.Path(run_dir) / STATE_FILE, json.dumps(state, indent=2) + "\n")
 
 
-def run_trial(t, report=print):
+def run_trial(t: dict[str, Any], report: Callable[[dict[str, Any]], Any] = print) -> None:
     """One trial (what Tune runs): `gustpilot train --resume` in the trial's run folder, its metrics
     passed to `report` each time its CSV logs grow; nothing to run where the run has finished. Raises
     RuntimeError, with the log's last lines, where train fails."""
@@ -455,7 +458,7 @@ def run_trial(t, report=print):
     _write_state(run_dir, state="finished" if m["finished"] else "stopped", returncode=0, command=cmd)
 
 
-def log_tail(path, lines=15):
+def log_tail(path: str | os.PathLike[str], lines: int = 15) -> str:
     try:
         with open(path, errors="replace") as f:
             return "".join(f.readlines()[-lines:])
@@ -473,7 +476,7 @@ def _tune_trial(config, trials):
 # Commands
 
 
-def trial_state(t):
+def trial_state(t: dict[str, Any]) -> str:
     """not started, running, stopped (unfinished, not running), finished or failed; a trial that
     another node of a cluster runs shows as "running on HOST" (its process is not visible here)."""
     run_dir = pathlib.Path(t["run_dir"])
@@ -499,7 +502,7 @@ def _alive(pid, run_dir):
     return b"train" in args and str(run_dir).encode() in args
 
 
-def cmd_run(args):
+def cmd_run(args: argparse.Namespace) -> int:
     sweep = load_spec(args.spec, args.bin)
     if not os.access(sweep["binary"], os.X_OK):
         raise SpecError(f"no gustpilot binary at {sweep['binary']}: build it with "
@@ -517,12 +520,12 @@ def cmd_run(args):
     # A worker that exits (a stopped trial, Ctrl-C) leaves its `gustpilot train` to the supervisor's
     # SIGTERM (a checkpoint at the next episode end) instead of Ray's SIGKILL.
     os.environ.setdefault("RAY_kill_child_processes_on_worker_exit", "false")
-    # Local workers import this module from tools/; remote ones get it by value (below).
-    os.environ["PYTHONPATH"] = os.pathsep.join([str(TOOLS)] + [p for p in os.environ.get("PYTHONPATH", "").split(os.pathsep) if p])
     import ray
     from ray import tune
     from ray import cloudpickle
 
+    # Local workers import gustpilot_tools from the venv (tools/setup-python.sh installs it there);
+    # workers of a cluster whose nodes lack it get this module by value.
     cloudpickle.register_pickle_by_value(sys.modules[__name__])
     if args.address:
         ray.init(address=args.address, logging_level="WARNING", log_to_driver=False)
@@ -573,7 +576,7 @@ def cmd_run(args):
     return 0
 
 
-def print_status(sweep):
+def print_status(sweep: dict[str, Any]) -> None:
     rows = [("trial", "state", "step", "episodes", "last 100 success", "last evaluation")]
     for t in sweep["trials"]:
         m = metrics(t["run_dir"], t["steps"])
@@ -585,7 +588,7 @@ def print_status(sweep):
         print("  ".join(c.ljust(w) for c, w in zip(r, widths)).rstrip())
 
 
-def cmd_status(args):
+def cmd_status(args: argparse.Namespace) -> int:
     sweep = load_spec(args.spec, args.bin)
     print(f"sweep {sweep['name']}: {sweep['sweep_dir']}")
     print_status(sweep)
@@ -616,11 +619,11 @@ def _table1(t, binary, rep, threads):
     return _read_json(summary)
 
 
-def cmd_report(args):
+def cmd_report(args: argparse.Namespace) -> int:
     """The seeds table (Markdown and JSON), the curves of every group and trial (SVG) and the Table 1
     evaluation of every finished trial, in <sweep>/report/."""
     sweep = load_spec(args.spec, args.bin)
-    st = _seeds_table()
+    st = seeds_table
     rep = sweep["report"]
     out = pathlib.Path(sweep["sweep_dir"]) / "report"
     out.mkdir(parents=True, exist_ok=True)
@@ -674,7 +677,7 @@ def cmd_report(args):
         over.append(agg)
         lines.append(f"| {g} | {len(done)} | " + " | ".join(cells) + " |")
 
-    # Matched budgets, from the periodic evaluations (seeds-table.py's at_budget).
+    # Matched budgets, from the periodic evaluations (gustpilot_tools.seeds_table's at_budget).
     lines += ["", "## Periodic evaluation at matched training budgets", "",
               "Success on train's periodic held-out evaluation (the mean of a trial's evaluations in the window",
               "up to each budget; unfinished trials count up to where they are); mean +- sample sd over seeds.", "",
@@ -725,7 +728,7 @@ def cmd_report(args):
     return 0
 
 
-def main(argv=None):
+def main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="gustpilot-sweep", description=__doc__.split("\n\n")[0])
     sub = ap.add_subparsers(dest="cmd", required=True)
     for name, help_ in (("run", "run (or with --resume continue) every trial of the sweep"),
@@ -747,6 +750,10 @@ def main(argv=None):
     args = ap.parse_args(argv)
     try:
         return {"run": cmd_run, "status": cmd_status, "report": cmd_report}[args.cmd](args)
-    except SpecError as e:
+    except (SpecError, RepoRootError) as e:
         print(f"gustpilot-sweep: {e}", file=sys.stderr)
         return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

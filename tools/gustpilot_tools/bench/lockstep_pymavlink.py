@@ -1,23 +1,27 @@
-#!/usr/bin/env python3
 """Lockstep round trips per second with a pymavlink client, for comparison with the Rust client
 (bridge/examples/bench_link.rs): send SET_ATTITUDE_TARGET, wait for the end-of-step ODOMETRY.
 
-    .venv/bin/python tools/bench/lockstep_pymavlink.py [path/to/gustpilot]
+    .venv/bin/python -m gustpilot_tools.bench.lockstep_pymavlink [path/to/gustpilot]
+    .venv/bin/gustpilot-lockstep-pymavlink [path/to/gustpilot]          # the same
 """
+from __future__ import annotations
+
 import math
 import statistics
 import subprocess
 import sys
 import time
+from collections.abc import Callable, Sequence
+from typing import Any
 
 from pymavlink import mavutil
 
 INSTANCE = 8
-BIN = sys.argv[1] if len(sys.argv) > 1 else "target/release/gustpilot"
+DEFAULT_BIN = "target/release/gustpilot"
 STEPS = 5000
 
 
-def wait(conn, mtype, cond=lambda m: True, timeout=5.0):
+def wait(conn: Any, mtype: str, cond: Callable[[Any], bool] = lambda m: True, timeout: float = 5.0) -> Any:
     end = time.monotonic() + timeout
     while time.monotonic() < end:
         m = conn.recv_match(type=mtype, blocking=True, timeout=0.5)
@@ -26,8 +30,9 @@ def wait(conn, mtype, cond=lambda m: True, timeout=5.0):
     raise TimeoutError(mtype)
 
 
-def run_once():
-    proc = subprocess.Popen([BIN, "sim", "--lockstep", "--instance", str(INSTANCE), "--log", "warn"],
+def run_once(binary: str = DEFAULT_BIN) -> float:
+    """One lockstep vehicle, 200 warm-up steps, then STEPS timed round trips: round trips per second."""
+    proc = subprocess.Popen([binary, "sim", "--lockstep", "--instance", str(INSTANCE), "--log", "warn"],
                             stdout=subprocess.DEVNULL)
     try:
         conn = mavutil.mavlink_connection("udpin:127.0.0.1:%d" % (14540 + INSTANCE), source_system=1,
@@ -58,6 +63,13 @@ def run_once():
         proc.wait()
 
 
-rates = sorted(run_once() for _ in range(3))
-print("lockstep round trips (pymavlink client, %d steps x 3 runs): median %.0f/s (min %.0f, max %.0f)"
-      % (STEPS, statistics.median(rates), rates[0], rates[-1]))
+def main(argv: Sequence[str] | None = None) -> None:
+    argv = sys.argv[1:] if argv is None else argv
+    binary = argv[0] if len(argv) > 0 else DEFAULT_BIN
+    rates = sorted(run_once(binary) for _ in range(3))
+    print("lockstep round trips (pymavlink client, %d steps x 3 runs): median %.0f/s (min %.0f, max %.0f)"
+          % (STEPS, statistics.median(rates), rates[0], rates[-1]))
+
+
+if __name__ == "__main__":
+    main()

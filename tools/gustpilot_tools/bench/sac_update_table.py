@@ -2,13 +2,16 @@
 thread count, the Rust update (fused, and its reference form), the sgemm floor of its matrix products,
 the PyTorch mirror, and the ratios (median over rounds, with the range when there are several).
 
-Usage: python3 tools/bench/sac_update_table.py DIR ROUNDS
+Usage: .venv/bin/gustpilot-sac-update-table DIR ROUNDS   (or python -m gustpilot_tools.bench.sac_update_table)
 DIR holds rust-R-T/ (criterion's sac_update group of round R at T threads) and torch-R.json.
 """
+
+from __future__ import annotations
 
 import json
 import statistics
 import sys
+from collections.abc import Sequence
 from pathlib import Path
 
 SIZES = {"lb": ("lb_276_9", "LB 276 -> 9"), "mf": ("mf_114_3", "MF 114 -> 3")}
@@ -20,7 +23,7 @@ def criterion_ms(dir_: Path, name: str) -> float:
     return est["mean"]["point_estimate"] / 1e6
 
 
-def cell(values, fmt="{:.1f}"):
+def cell(values: Sequence[float], fmt: str = "{:.1f}") -> str:
     """The median, and the range when there are several values."""
     med = statistics.median(values)
     if len(values) == 1:
@@ -54,7 +57,7 @@ def table(root: Path, rounds: int) -> str:
     return "\n".join(rows)
 
 
-def main():
+def main() -> None:
     if len(sys.argv) != 3:
         sys.exit(__doc__)
     print(table(Path(sys.argv[1]), int(sys.argv[2])))

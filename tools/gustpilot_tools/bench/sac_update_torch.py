@@ -10,10 +10,13 @@ the Polyak step (tau 0.005) of the targets. Networks: MLPs 2 x 256, LeakyReLU(0.
 Sizes: lb = 276 states, 9 actions; mf = 114 states, 3 actions; actions within [-1, 1].
 
 Run (the machine should be otherwise idle; compare medians of interleaved runs):
-  tools/bench/setup-torch-python.sh && .venv/bin/python tools/bench/sac_update_torch.py
-  .venv/bin/python tools/bench/sac_update_torch.py --sizes lb --variants original --threads 2 --json out.json
-  .venv/bin/python tools/bench/sac_update_torch.py --check --iters 5 --warmup 2   # quick correctness run
+  tools/bench/setup-torch-python.sh && .venv/bin/python -m gustpilot_tools.bench.sac_update_torch
+  .venv/bin/python -m gustpilot_tools.bench.sac_update_torch --sizes lb --variants original --threads 2 --json out.json
+  .venv/bin/python -m gustpilot_tools.bench.sac_update_torch --check --iters 5 --warmup 2   # quick correctness run
+(.venv/bin/gustpilot-sac-update-torch is the same.)
 """
+
+from __future__ import annotations
 
 import argparse
 import json
@@ -21,6 +24,8 @@ import math
 import statistics
 import time
 import warnings
+from collections.abc import Sequence
+from typing import Any
 
 warnings.filterwarnings("ignore", message="Failed to initialize NumPy")  # numpy is not needed
 import torch  # noqa: E402
@@ -34,7 +39,7 @@ LOG_STD_MIN, LOG_STD_MAX = -20.0, 2.0
 BATCH, CAPACITY = 256, 20_000
 
 
-def mlp(inp, out=None):
+def mlp(inp: int, out: int | None = None) -> nn.Sequential:
     layers, d = [], inp
     for h in HIDDEN:
         layers += [nn.Linear(d, h), nn.LeakyReLU(0.01)]
@@ -47,7 +52,7 @@ def mlp(inp, out=None):
 class Actor(nn.Module):
     """The tanh-squashed Gaussian policy (src/sac.rs `Actor`, `squashed_log_prob`)."""
 
-    def __init__(self, obs, act, low, high):
+    def __init__(self, obs: int, act: int, low: Sequence[float], high: Sequence[float]) -> None:
         super().__init__()
         self.trunk = mlp(obs)
         self.mean, self.log_std = nn.Linear(HIDDEN[-1], act), nn.Linear(HIDDEN[-1], act)
@@ -55,7 +60,7 @@ class Actor(nn.Module):
         self.scale = (torch.tensor(high) - self.low) * 0.5
         self.log_scale_sum = float(self.scale.log().sum())
 
-    def sample(self, s, eps):
+    def sample(self, s: torch.Tensor, eps: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
         h = self.trunk(s)
         mean, log_std = self.mean(h), self.log_std(h).clamp(LOG_STD_MIN, LOG_STD_MAX)
         u = mean + log_std.exp() * eps
@@ -66,14 +71,14 @@ class Actor(nn.Module):
         return self.low + (u.tanh() + 1.0) * self.scale, logp, mean, log_std
 
 
-def polyak(src, target):
+def polyak(src: nn.Module, target: nn.Module) -> None:
     with torch.no_grad():
         for t, s in zip(target.parameters(), src.parameters()):
             t.lerp_(s, TAU)
 
 
 class Sac:
-    def __init__(self, obs, act, variant):
+    def __init__(self, obs: int, act: int, variant: str) -> None:
         self.variant, self.act = variant, act
         self.actor = Actor(obs, act, [-1.0] * act, [1.0] * act)
         self.q = [mlp(obs + act, 1), mlp(obs + act, 1)]
@@ -93,7 +98,7 @@ class Sac:
             self.opt_alpha = adam([self.log_alpha])
             self.target_entropy = -float(act)
 
-    def networks(self):
+    def networks(self) -> dict[str, nn.Module]:
         nets = {"pi": self.actor, "q1": self.q[0], "q2": self.q[1]}
         if self.variant == "original":
             nets.update(v=self.v, v_target=self.v_target)
@@ -101,10 +106,11 @@ class Sac:
             nets.update(q1_target=self.q_target[0], q2_target=self.q_target[1])
         return nets
 
-    def q_of(self, i, s, a, nets=None):
+    def q_of(self, i: int, s: torch.Tensor, a: torch.Tensor, nets: Sequence[nn.Module] | None = None) -> torch.Tensor:
         return (nets or self.q)[i](torch.cat([s, a], 1))
 
-    def update(self, s, a, r, s2, done):
+    def update(self, s: torch.Tensor, a: torch.Tensor, r: torch.Tensor, s2: torch.Tensor, done: torch.Tensor
+               ) -> dict[str, float]:
         """`Sac::update`: returns the losses before the step (read out as Rust does)."""
         eps = torch.randn(s.shape[0], self.act)
         alpha = ALPHA if self.variant == "original" else math.exp(self.log_alpha.item())
@@ -155,7 +161,7 @@ class Sac:
         return losses
 
 
-def filled_replay(obs, act):
+def filled_replay(obs: int, act: int) -> tuple[torch.Tensor, ...]:
     """benches/sac_update.rs `filled`: deterministic synthetic transitions, float32."""
     k = torch.arange(CAPACITY, dtype=torch.float32).unsqueeze(1)
     s = ((k * 7 + torch.arange(obs, dtype=torch.float32)) * 0.013).sin()
@@ -165,13 +171,13 @@ def filled_replay(obs, act):
     return s, a, r, s.clone(), done
 
 
-def batch(replay):
+def batch(replay: Sequence[torch.Tensor]) -> list[torch.Tensor]:
     """255 uniform indices plus the newest (CER), gathered with index_select."""
     idx = torch.cat([torch.randint(CAPACITY, (BATCH - 1,)), torch.tensor([CAPACITY - 1])])
     return [t.index_select(0, idx) for t in replay]
 
 
-def check(size, variant):
+def check(size: str, variant: str) -> None:
     """The log-prob matches one built from torch.distributions.Normal and log1p(-tanh^2); one update
     changes every network (and log_alpha) and its losses are finite."""
     obs, act = SIZES[size]
@@ -197,7 +203,7 @@ def check(size, variant):
     print(f"check {size} {variant}: ok, every network changed, losses finite: {shown}")
 
 
-def bench(size, variant, threads, iters, warmup):
+def bench(size: str, variant: str, threads: int, iters: int, warmup: int) -> dict[str, Any]:
     obs, act = SIZES[size]
     torch.set_num_threads(threads)
     torch.manual_seed(0)
@@ -218,7 +224,7 @@ def bench(size, variant, threads, iters, warmup):
                 mean_ms=mean, median_ms=median, cpu_median_ms=statistics.median(cpu), updates_per_s=1e3 / mean, torch=torch.__version__)
 
 
-def main():
+def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--sizes", nargs="+", choices=list(SIZES), default=list(SIZES))
     ap.add_argument("--variants", nargs="+", choices=["original", "v2"], default=["original", "v2"])
