@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Runs the Python tests against the real binaries: the pymavlink / MAVProxy / MAVSDK clients against the
-# vehicle (tests/pymavlink), the Python tools (tests/tools: tools/seeds-table.py, and
+# vehicle (tests/pymavlink), the Python tools (tests/tools: gustpilot_tools' seeds table, paired test, module cycles, and
 # tools/gustpilot-sweep on a local Ray with tiny `gustpilot train` trials) and the gustpilot package
 # (tests/python: its Gymnasium envs, evaluate(), the MAVLink backend, Stable-Baselines3):
 #   tools/pytest.sh [pytest args...]

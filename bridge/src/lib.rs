@@ -3,7 +3,7 @@
 //!
 //! # Layout
 //! Modules with one job each, as PX4 splits its own (commander, navigator, mc_pos_control), composed
-//! by a thin autopilot; no two import each other (`tools/module-cycles.py`).
+//! by a thin autopilot; no two import each other (`gustpilot_tools.module_cycles`).
 //! ```text
 //!  UDP (GCS link 18570 -> 14550, offboard link 14580 -> 14540)
 //!    |  datagrams

@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # The SAC update benchmark of BENCHMARKS.md in one command: the Rust update (criterion, fused and
 # reference forms, and the sgemm floor of its matrix products) at 1 and 2 torch threads, then the
-# PyTorch mirror at 1 and 2 threads, then the table with the ratios (tools/bench/sac_update_table.py).
+# PyTorch mirror at 1 and 2 threads, then the table with the ratios (gustpilot_tools.bench.sac_update_table).
 # Run it on an otherwise idle machine; ROUNDS=n repeats the whole sequence n times (interleaved), and
 # the table gives the median and the range over rounds.
 set -euo pipefail
@@ -16,7 +16,7 @@ for r in $(seq 1 "$ROUNDS"); do
         SAC_BENCH_THREADS=$t cargo bench --features train --bench sac_update -- --noplot >/dev/null 2>&1
         cp -r target/criterion/sac_update "$OUT/rust-$r-$t"
     done
-    .venv/bin/python tools/bench/sac_update_torch.py --threads 1 2 --iters 200 --warmup 20 \
+    .venv/bin/python -m gustpilot_tools.bench.sac_update_torch --threads 1 2 --iters 200 --warmup 20 \
         --json "$OUT/torch-$r.json" >/dev/null
 done
-python3 tools/bench/sac_update_table.py "$OUT" "$ROUNDS"
+.venv/bin/python -m gustpilot_tools.bench.sac_update_table "$OUT" "$ROUNDS"

@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Installs PyTorch 2.13.0 for Python into <repo>/.venv (git-ignored; created if missing, its other
-# packages kept), CPU-only and small, for tools/bench/sac_update_torch.py.
+# packages kept), CPU-only and small, for gustpilot_tools.bench.sac_update_torch.
 #
 # PyPI's Linux torch wheel is the CUDA build: its dependencies are several GB of nvidia-* wheels, and
 # the CPU wheels' host is not reachable here. So, as tools/setup-libtorch.sh does for the C++ side:
