@@ -502,6 +502,12 @@ def _alive(pid, run_dir):
     return b"train" in args and str(run_dir).encode() in args
 
 
+def _me() -> str:
+    """How this tool was started, for the hints it prints: the wrapper's or console script's path as
+    given, or `python -m gustpilot_tools.sweep`."""
+    return "python -m gustpilot_tools.sweep" if sys.argv[0].endswith(".py") else sys.argv[0]
+
+
 def cmd_run(args: argparse.Namespace) -> int:
     sweep = load_spec(args.spec, args.bin)
     if not os.access(sweep["binary"], os.X_OK):
@@ -570,9 +576,9 @@ def cmd_run(args: argparse.Namespace) -> int:
     unfinished = [t["name"] for t in sweep["trials"] if not is_finished(t["run_dir"], t["steps"])]
     if failed or unfinished:
         print(f"gustpilot-sweep: {len(failed)} failed, {len(unfinished)} unfinished trial(s); "
-              f"`{sys.argv[0]} run {args.spec} --resume` continues them", file=sys.stderr)
+              f"`{_me()} run {args.spec} --resume` continues them", file=sys.stderr)
         return 1
-    print(f"gustpilot-sweep: all {len(sweep['trials'])} trials finished; `{sys.argv[0]} report {args.spec}` next")
+    print(f"gustpilot-sweep: all {len(sweep['trials'])} trials finished; `{_me()} report {args.spec}` next")
     return 0
 
 
