@@ -327,7 +327,7 @@ mod tests {
             Err(PortError::OutsidePool { .. })
         ));
         // An instance clear of every pool.
-        assert!(ports_clear_of(200, None).is_ok());
+        assert!(ports_clear_of(300, None).is_ok());
         // A pool's own instances are not collisions with itself.
         assert!(ports_clear_of(100, Some(InstancePool::Eval)).is_ok());
         assert!(ports_clear_of(100, None).is_err());
