@@ -56,6 +56,7 @@ pub mod autopilot;
 pub mod client;
 pub mod commander;
 pub mod geo;
+pub mod geofence;
 pub mod link;
 pub mod mc_att_control;
 pub mod mc_pos_control;

@@ -278,7 +278,8 @@ impl Autopilot {
                 self.navigator.forget_progress();
             }
             Some(MissionEvent::CurrentSet(seq)) => self.navigator.set_current_item(seq),
-            None => {}
+            // The commander's geofence check reads the new fence at the next tick.
+            Some(MissionEvent::FenceChanged) | None => {}
         }
     }
 

@@ -26,7 +26,7 @@ use mavlink::dialects::common::*;
 use nalgebra::Vector3;
 
 use crate::BridgeError;
-use crate::commander::{Commander, Limits};
+use crate::commander::{Commander, GF_ACTION_DEFAULT, Limits};
 use crate::geo::GeoOrigin;
 use crate::link::codec::{Incoming, LocalFrame};
 use crate::mc_att_control::AttitudeControl;
@@ -112,6 +112,8 @@ pub struct Autopilot {
     /// Sim time at which the current episode started (telemetry time keeps running across resets).
     time_offset_s: f64,
     battery_used: f64,
+    /// Home as last sent in HOME_POSITION on a change (None: not yet sent).
+    home_sent: Option<Vector3<f64>>,
     start_altitude_m: f64,
     seq: u8,
     boot: std::time::Instant,
@@ -177,6 +179,7 @@ impl Autopilot {
             seed: config.seed,
             time_offset_s: 0.0,
             battery_used: 0.0,
+            home_sent: None,
             start_altitude_m: config.start_altitude_m,
             seq: 0,
             boot: std::time::Instant::now(),
@@ -271,6 +274,10 @@ impl Autopilot {
             offboard_loss_s: self.params.f64_or("COM_OF_LOSS_T", 1.0),
             offboard_loss_action: self.params.get_i32("COM_OBL_RC_ACT").unwrap_or(0),
             rc_loss_action: self.params.get_i32("NAV_RCL_ACT").unwrap_or(2),
+            geofence_action: self
+                .params
+                .get_i32("GF_ACTION")
+                .unwrap_or(GF_ACTION_DEFAULT),
             disarm_land_s: self.params.f64_or("COM_DISARM_LAND", 2.0),
         }
     }

@@ -6,7 +6,7 @@ use mavlink::dialects::common::MavMessage;
 use super::Autopilot;
 use crate::link::codec::NedState;
 use crate::link::{Dest, LinkId, Out};
-use crate::telemetry::{ODOMETRY_ID, Snapshot};
+use crate::telemetry::{ODOMETRY_ID, Snapshot, home_position};
 
 impl Autopilot {
     /// The vehicle state in MAVLink's frames, now.
@@ -32,6 +32,12 @@ impl Autopilot {
             armed: self.commander.armed(),
             failsafe: self.commander.failsafe(),
             crashed: self.commander.crashed(),
+            prearm_ok: self
+                .commander
+                .prearm_check(self.time_s(), &self.limits())
+                .is_ok(),
+            geofence_present: !self.mission.fence().is_empty(),
+            geofence_breached: self.commander.geofence_breached(),
             landed_state: self.navigator.landed_state(mode, s.on_ground),
             mission: &self.mission,
             last_cmd: &self.last_cmd,
@@ -60,7 +66,18 @@ impl Autopilot {
 
     fn telemetry_except(&mut self, out: &mut Vec<Out>, skip: Option<(LinkId, u32)>) {
         let due = self.telemetry.due(self.time_s());
+        let home = self.navigator.home_enu();
+        let home_changed = self.home_sent != Some(home);
+        self.home_sent = Some(home);
         let v = self.snapshot();
+        if home_changed {
+            // HOME_POSITION at once when home is set or moves (arming, DO_SET_HOME), besides the
+            // 0.5 Hz stream, so that a client's home is never stale.
+            out.push(Out {
+                to: Dest::All,
+                msg: home_position(v.frame, &v.home_enu, v.time_s),
+            });
+        }
         for (link, id) in due {
             if skip == Some((link, id)) {
                 continue;

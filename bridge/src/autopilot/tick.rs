@@ -7,7 +7,7 @@ use mavlink::dialects::common::MavSeverity;
 use nalgebra::Vector3;
 
 use super::Autopilot;
-use crate::commander::envelope_exceeded;
+use crate::commander::{GeofenceAction, envelope_exceeded};
 use crate::link::{Dest, Out};
 use crate::mc_att_control;
 use crate::mc_pos_control::Target;
@@ -53,6 +53,7 @@ impl Autopilot {
             self.disarm("Disarmed: crash", out);
         }
         self.check_envelope(&s, out);
+        self.check_geofence(&s, out);
         self.run_land_detector(&s, out);
         self.report_mission_execution(out);
     }
@@ -97,6 +98,28 @@ impl Autopilot {
             );
             self.commander.set_crashed();
             self.disarm("Disarmed: flight termination", out);
+        }
+    }
+
+    /// The geofence breach check (every tick, armed or not: outside the fence arming is refused)
+    /// and GF_ACTION when a breach begins in flight.
+    fn check_geofence(&mut self, s: &VehicleState, out: &mut Vec<Out>) {
+        let breached = self.mission.fence().breached(&self.frame, &s.position_enu);
+        let limits = self.limits();
+        match self.commander.geofence_check(breached, &limits) {
+            None => {}
+            Some(GeofenceAction::Warn(text)) => {
+                self.say(MavSeverity::MAV_SEVERITY_WARNING, text, out);
+            }
+            Some(GeofenceAction::Failsafe(fs)) => {
+                self.say(MavSeverity::MAV_SEVERITY_CRITICAL, fs.text, out);
+                self.set_mode(fs.mode, out);
+            }
+            Some(GeofenceAction::Terminate(text)) => {
+                self.say(MavSeverity::MAV_SEVERITY_EMERGENCY, text, out);
+                self.commander.set_crashed();
+                self.disarm("Disarmed: flight termination", out);
+            }
         }
     }
 

@@ -28,6 +28,10 @@ pub const FORCE_MAGIC: f32 = 21196.0;
 /// The flight envelope's radius about the local origin, m: an armed vehicle farther out is
 /// terminated, and a reset or reposition target must lie closer.
 pub const ENVELOPE_RADIUS_M: f64 = 5000.0;
+/// GF_ACTION 0: no geofence action (and no pre-arm check).
+pub const GF_ACTION_NONE: i32 = 0;
+/// GF_ACTION's default, as PX4: 2, hold position.
+pub const GF_ACTION_DEFAULT: i32 = 2;
 
 /// Why an armed vehicle at `distance_m` from the local origin, with its body z axis at `tilt_cos`
 /// (the cosine of the tilt), is outside the flight envelope, if it is: then the motors stop.
@@ -106,6 +110,8 @@ pub struct Limits {
     pub disarm_land_s: f64,
     /// NAV_RCL_ACT: what the manual-control-loss failsafe does (0/1 Hold, 2 RTL, 3 Land, 5/6 disarm).
     pub rc_loss_action: i32,
+    /// GF_ACTION: what a geofence breach does (0 none, 1 warning, 2 Hold, 3 RTL, 4 terminate, 5 Land).
+    pub geofence_action: i32,
 }
 
 impl Default for Limits {
@@ -115,6 +121,7 @@ impl Default for Limits {
             offboard_loss_action: 0,
             disarm_land_s: 2.0,
             rc_loss_action: 2,
+            geofence_action: GF_ACTION_DEFAULT,
         }
     }
 }
@@ -135,6 +142,8 @@ pub struct Commander {
     /// Land detector: since when the armed vehicle is on the ground.
     landed_since_s: Option<f64>,
     armed_since_s: f64,
+    /// The vehicle is outside the geofence (the last check's result).
+    geofence_breached: bool,
 }
 
 impl Default for Commander {
@@ -156,6 +165,7 @@ impl Commander {
             was_airborne: false,
             landed_since_s: None,
             armed_since_s: 0.0,
+            geofence_breached: false,
         }
     }
 
@@ -250,26 +260,40 @@ impl Commander {
             return Ok(ArmChange::Unchanged);
         }
         if !force {
-            if self.crashed {
-                return Err(Refusal::denied(
-                    MavSeverity::MAV_SEVERITY_CRITICAL,
-                    "Arming denied: crash detected, reset the simulation",
-                ));
-            }
-            if self.mode == FlightMode::Offboard
-                && !self.offboard_alive(now_s, limits.offboard_loss_s)
-            {
-                return Err(Refusal::denied(
-                    MavSeverity::MAV_SEVERITY_CRITICAL,
-                    "Arming denied: no offboard setpoints",
-                ));
-            }
+            self.prearm_check(now_s, limits)?;
         }
         self.armed = true;
         self.armed_since_s = now_s;
         self.was_airborne = !on_ground;
         self.landed_since_s = None;
         Ok(ArmChange::Armed)
+    }
+
+    /// The pre-arm checks of the current mode (PX4's `HealthAndArmingChecks`, whose result for the
+    /// current mode is SYS_STATUS's MAV_SYS_STATUS_PREARM_CHECK health bit): refused after a crash
+    /// or flight termination, in OFFBOARD without a live setpoint stream, and outside the geofence
+    /// while GF_ACTION is not 0. The refusal is what an ARM_DISARM without force gets.
+    pub fn prearm_check(&self, now_s: f64, limits: &Limits) -> Result<(), Refusal> {
+        if self.crashed {
+            return Err(Refusal::denied(
+                MavSeverity::MAV_SEVERITY_CRITICAL,
+                "Arming denied: crash detected, reset the simulation",
+            ));
+        }
+        if self.mode == FlightMode::Offboard && !self.offboard_alive(now_s, limits.offboard_loss_s)
+        {
+            return Err(Refusal::denied(
+                MavSeverity::MAV_SEVERITY_CRITICAL,
+                "Arming denied: no offboard setpoints",
+            ));
+        }
+        if self.geofence_breached && limits.geofence_action != GF_ACTION_NONE {
+            return Err(Refusal::denied(
+                MavSeverity::MAV_SEVERITY_CRITICAL,
+                "Arming denied: vehicle outside geofence",
+            ));
+        }
+        Ok(())
     }
 
     fn disarm_request(&mut self, force: bool, on_ground: bool) -> Result<ArmChange, Refusal> {
@@ -382,6 +406,29 @@ impl Commander {
         Some(fs)
     }
 
+    /// Whether the last geofence check found the vehicle outside the fence.
+    pub fn geofence_breached(&self) -> bool {
+        self.geofence_breached
+    }
+
+    /// The geofence check's result (`breached`: outside the fence), once per controller tick. A
+    /// breach that begins while armed fires GF_ACTION once (a vehicle that stays outside, or whose
+    /// pilot takes over, is not pushed again until it has been back inside); the failsafe flag is
+    /// set unless the action is none or a warning. Outside the fence arming is refused
+    /// ([`Commander::prearm_check`]) unless GF_ACTION is 0.
+    pub fn geofence_check(&mut self, breached: bool, limits: &Limits) -> Option<GeofenceAction> {
+        let began = breached && !self.geofence_breached;
+        self.geofence_breached = breached;
+        if !(began && self.armed) {
+            return None;
+        }
+        let action = geofence_action(limits.geofence_action)?;
+        if !matches!(action, GeofenceAction::Warn(_)) {
+            self.failsafe = true;
+        }
+        Some(action)
+    }
+
     /// A simulation reset: crash and failsafe flags cleared, the land detector restarted (arming,
     /// mode and the offboard stream timer are kept).
     pub fn reset(&mut self, on_ground: bool) {
@@ -390,6 +437,38 @@ impl Commander {
         self.was_airborne = !on_ground;
         self.landed_since_s = None;
     }
+}
+
+/// What a geofence breach does (GF_ACTION).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum GeofenceAction {
+    /// GF_ACTION 1: a warning only.
+    Warn(&'static str),
+    /// GF_ACTION 2, 3, 5: switch to Hold, RTL or Land.
+    Failsafe(Failsafe),
+    /// GF_ACTION 4: flight termination (motors stopped, as DO_FLIGHTTERMINATION; the caller stops
+    /// them and disarms).
+    Terminate(&'static str),
+}
+
+/// GF_ACTION as PX4 has it: 0 none, 1 warning, 2 Hold, 3 RTL, 4 terminate, 5 Land; other values
+/// (the parameter's range refuses them) hold, as 2.
+pub fn geofence_action(action: i32) -> Option<GeofenceAction> {
+    let failsafe = |mode, text| {
+        GeofenceAction::Failsafe(Failsafe {
+            mode,
+            disarm: false,
+            text,
+        })
+    };
+    Some(match action {
+        GF_ACTION_NONE => return None,
+        1 => GeofenceAction::Warn("Geofence violated"),
+        3 => failsafe(FlightMode::Rtl, "Geofence breached, returning"),
+        4 => GeofenceAction::Terminate("Geofence breached, flight termination"),
+        5 => failsafe(FlightMode::Land, "Geofence breached, landing"),
+        _ => failsafe(FlightMode::Hold, "Geofence breached, holding position"),
+    })
 }
 
 /// NAV_RCL_ACT: 2 RTL, 3 Land, 5 / 6 disarm (in Hold; PX4's terminate and lockdown), anything else
@@ -457,6 +536,7 @@ mod tests {
         offboard_loss_action: 0,
         disarm_land_s: 2.0,
         rc_loss_action: 1,
+        geofence_action: GF_ACTION_DEFAULT,
     };
     /// DO_SET_MODE's param1 with the custom-mode bit.
     const CUSTOM: f32 = 1.0;
@@ -863,5 +943,101 @@ mod tests {
         // And never while disarmed.
         let mut c = Commander::new();
         assert!(!c.land_detector(60.0, true, &L));
+    }
+
+    #[test]
+    fn the_prearm_check_is_what_arming_needs() {
+        let mut c = Commander::new();
+        assert_eq!(c.prearm_check(0.0, &L), Ok(()));
+        switch_offboard_without_setpoints(&mut c);
+        let r = c.prearm_check(10.0, &L).unwrap_err();
+        assert_eq!(r.result, MAV_RESULT_DENIED);
+        assert_eq!(
+            arm(&mut c, 10.0, true),
+            Err(r),
+            "arming refuses what the check refuses"
+        );
+        c.set_mode(FlightMode::Hold);
+        assert_eq!(c.prearm_check(10.0, &L), Ok(()));
+        c.set_crashed();
+        assert!(c.prearm_check(10.0, &L).is_err());
+        c.reset(true);
+        assert_eq!(c.prearm_check(10.0, &L), Ok(()));
+    }
+
+    fn switch_offboard_without_setpoints(c: &mut Commander) {
+        c.set_mode(FlightMode::Offboard);
+        assert!(!c.offboard_alive(10.0, L.offboard_loss_s));
+    }
+
+    #[test]
+    fn outside_the_geofence_arming_is_refused_unless_gf_action_is_0() {
+        let mut c = Commander::new();
+        assert_eq!(c.geofence_check(true, &L), None, "disarmed: no action");
+        assert!(c.geofence_breached());
+        let r = arm(&mut c, 0.0, true).unwrap_err();
+        assert_eq!(
+            r.text.map(|t| t.1),
+            Some("Arming denied: vehicle outside geofence")
+        );
+        let none = Limits {
+            geofence_action: GF_ACTION_NONE,
+            ..L
+        };
+        assert_eq!(c.prearm_check(0.0, &none), Ok(()));
+        c.geofence_check(false, &L);
+        assert_eq!(arm(&mut c, 0.0, true), Ok(ArmChange::Armed));
+    }
+
+    #[test]
+    fn a_breach_fires_gf_action_once_until_back_inside() {
+        for (action, expect) in [
+            (0, None),
+            (1, Some(GeofenceAction::Warn("Geofence violated"))),
+            (2, geofence_action(2)),
+            (3, geofence_action(3)),
+            (4, geofence_action(4)),
+            (5, geofence_action(5)),
+        ] {
+            let limits = Limits {
+                geofence_action: action,
+                ..L
+            };
+            let mut c = Commander::new();
+            arm(&mut c, 0.0, true).unwrap();
+            assert_eq!(c.geofence_check(false, &limits), None);
+            assert_eq!(
+                c.geofence_check(true, &limits),
+                expect,
+                "GF_ACTION {action}"
+            );
+            assert_eq!(
+                c.failsafe(),
+                action >= 2,
+                "GF_ACTION {action}: failsafe flag"
+            );
+            assert_eq!(c.geofence_check(true, &limits), None, "still outside: once");
+            c.geofence_check(false, &limits);
+            assert_eq!(c.geofence_check(true, &limits), expect, "a second breach");
+        }
+        let modes: Vec<_> = [2, 3, 5]
+            .iter()
+            .map(|&a| match geofence_action(a) {
+                Some(GeofenceAction::Failsafe(f)) => (f.mode, f.disarm),
+                other => panic!("{other:?}"),
+            })
+            .collect();
+        assert_eq!(
+            modes,
+            [
+                (FlightMode::Hold, false),
+                (FlightMode::Rtl, false),
+                (FlightMode::Land, false)
+            ]
+        );
+        assert!(matches!(
+            geofence_action(4),
+            Some(GeofenceAction::Terminate(_))
+        ));
     }
 }

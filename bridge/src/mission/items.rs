@@ -24,7 +24,8 @@ fn is_supported_command(cmd: MavCmd) -> bool {
     )
 }
 
-/// Commands whose x, y, z are a position.
+/// Commands whose x, y, z are a position (the fence's included: a legacy MISSION_ITEM's
+/// coordinates must convert for them too).
 fn has_position(cmd: MavCmd) -> bool {
     matches!(
         cmd,
@@ -32,6 +33,10 @@ fn has_position(cmd: MavCmd) -> bool {
             | MavCmd::MAV_CMD_NAV_TAKEOFF
             | MavCmd::MAV_CMD_NAV_LAND
             | MavCmd::MAV_CMD_NAV_LOITER_UNLIM
+            | MavCmd::MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION
+            | MavCmd::MAV_CMD_NAV_FENCE_POLYGON_VERTEX_EXCLUSION
+            | MavCmd::MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION
+            | MavCmd::MAV_CMD_NAV_FENCE_CIRCLE_EXCLUSION
     )
 }
 

@@ -6,9 +6,10 @@
 //! ids, to which every reply is addressed) and [`MissionManager::poll`] periodically, which
 //! re-sends an unanswered upload request after 0.25 s and gives the upload up after 10 requests.
 //! An upload replaces the stored mission only once every item has arrived and been accepted; an
-//! aborted or timed-out upload keeps the old mission. Only the plan (mission) type is stored:
-//! geofence and rally lists are reported empty and their uploads refused with
-//! `MAV_MISSION_UNSUPPORTED`.
+//! aborted or timed-out upload keeps the old mission. The plan (mission) and the geofence
+//! (`mission_type` FENCE, checked and parsed by [`crate::geofence`]: an upload whose items do not
+//! make a fence is refused with the item's MISSION_ACK result and the old fence kept) are stored;
+//! the rally list is reported empty and its uploads refused with `MAV_MISSION_UNSUPPORTED`.
 //!
 //! Supported items: NAV_WAYPOINT, NAV_TAKEOFF, NAV_LAND, NAV_RETURN_TO_LAUNCH, NAV_LOITER_UNLIM,
 //! DO_CHANGE_SPEED, in the frames GLOBAL, GLOBAL_INT, GLOBAL_RELATIVE_ALT, GLOBAL_RELATIVE_ALT_INT
@@ -28,6 +29,7 @@ use mavlink::dialects::common::{
     MavMissionType, MavSeverity, MissionState,
 };
 
+use crate::geofence::{FenceBuilder, Geofence};
 use crate::params::{VEHICLE_SYSTEM_ID, addressed_to, statustext};
 
 mod items;
@@ -51,6 +53,8 @@ pub enum MissionEvent {
     Cleared,
     /// The current item was set to this sequence number (MISSION_SET_CURRENT).
     CurrentSet(u16),
+    /// A new geofence was accepted, or the geofence was cleared.
+    FenceChanged,
 }
 
 /// What [`MissionManager::handle`] did with a message.
@@ -67,6 +71,10 @@ pub struct MissionOutcome {
 struct Upload {
     system: u8,
     component: u8,
+    /// MISSION or FENCE.
+    ty: MavMissionType,
+    /// A fence upload's items, checked as they come.
+    fence: Option<FenceBuilder>,
     count: u16,
     items: Vec<MISSION_ITEM_INT_DATA>,
     last_request_s: f64,
@@ -84,7 +92,7 @@ impl Upload {
             seq: self.next_seq(),
             target_system: self.system,
             target_component: self.component,
-            mission_type: MavMissionType::MAV_MISSION_TYPE_MISSION,
+            mission_type: self.ty,
         })
     }
 }
@@ -93,12 +101,15 @@ impl Upload {
 #[derive(Debug, Clone)]
 pub struct MissionManager {
     items: Vec<MISSION_ITEM_INT_DATA>,
+    fence_items: Vec<MISSION_ITEM_INT_DATA>,
+    fence: Geofence,
     current: u16,
     state: MissionState,
     mission_mode: u8,
     upload: Option<Upload>,
-    /// Partner and count of the last completed upload: a repeat of its last item re-sends the ACK.
-    last_upload: Option<(u8, u8, u16)>,
+    /// Partner, count and type of the last completed upload: a repeat of its last item re-sends
+    /// the ACK.
+    last_upload: Option<(u8, u8, u16, MavMissionType)>,
     system_id: u8,
 }
 
@@ -128,6 +139,8 @@ impl MissionManager {
     pub fn new() -> Self {
         Self {
             items: Vec::new(),
+            fence_items: Vec::new(),
+            fence: Geofence::default(),
             current: 0,
             state: MissionState::MISSION_STATE_NO_MISSION,
             mission_mode: 0,
@@ -141,6 +154,16 @@ impl MissionManager {
     /// `mission_type` MISSION; other fields as uploaded).
     pub fn items(&self) -> &[MISSION_ITEM_INT_DATA] {
         &self.items
+    }
+
+    /// The stored geofence items, in sequence order (as [`MissionManager::items`]).
+    pub fn fence_items(&self) -> &[MISSION_ITEM_INT_DATA] {
+        &self.fence_items
+    }
+
+    /// The geofence the stored fence items make (empty: none).
+    pub fn fence(&self) -> &Geofence {
+        &self.fence
     }
 
     /// The current item's sequence number (0 for an empty mission).
@@ -288,7 +311,7 @@ impl MissionManager {
                 up.system,
                 up.component,
                 MavMissionResult::MAV_MISSION_OPERATION_CANCELLED,
-                MavMissionType::MAV_MISSION_TYPE_MISSION,
+                up.ty,
             );
             tracing::warn!(
                 seq = up.next_seq(),
@@ -308,7 +331,10 @@ impl MissionManager {
             MavMissionType::MAV_MISSION_TYPE_MISSION => {
                 u16::try_from(self.items.len()).unwrap_or(u16::MAX)
             }
-            MavMissionType::MAV_MISSION_TYPE_FENCE | MavMissionType::MAV_MISSION_TYPE_RALLY => 0,
+            MavMissionType::MAV_MISSION_TYPE_FENCE => {
+                u16::try_from(self.fence_items.len()).unwrap_or(u16::MAX)
+            }
+            MavMissionType::MAV_MISSION_TYPE_RALLY => 0,
             MavMissionType::MAV_MISSION_TYPE_ALL => {
                 return reply(ack(
                     sys,
@@ -335,14 +361,16 @@ impl MissionManager {
     ) -> MissionOutcome {
         let item = match ty {
             MavMissionType::MAV_MISSION_TYPE_MISSION => self.items.get(usize::from(seq)),
+            MavMissionType::MAV_MISSION_TYPE_FENCE => self.fence_items.get(usize::from(seq)),
             _ => None,
         };
+        let is_mission = ty == MavMissionType::MAV_MISSION_TYPE_MISSION;
         match item {
             Some(item) => reply(MavMessage::MISSION_ITEM_INT(MISSION_ITEM_INT_DATA {
                 target_system: sys,
                 target_component: comp,
-                current: u8::from(seq == self.current),
-                mission_type: MavMissionType::MAV_MISSION_TYPE_MISSION,
+                current: u8::from(is_mission && seq == self.current),
+                mission_type: ty,
                 ..item.clone()
             })),
             None => reply(ack(
@@ -360,7 +388,11 @@ impl MissionManager {
         (sys, comp): (u8, u8),
         now_s: f64,
     ) -> MissionOutcome {
-        if d.mission_type != MavMissionType::MAV_MISSION_TYPE_MISSION {
+        let ty = d.mission_type;
+        if !matches!(
+            ty,
+            MavMissionType::MAV_MISSION_TYPE_MISSION | MavMissionType::MAV_MISSION_TYPE_FENCE
+        ) {
             return reply(ack(
                 sys,
                 comp,
@@ -390,8 +422,8 @@ impl MissionManager {
         }
         if d.count == 0 {
             self.upload = None;
-            self.clear();
             self.last_upload = None;
+            let event = self.clear_type(ty);
             return MissionOutcome {
                 replies: vec![ack(
                     sys,
@@ -399,12 +431,14 @@ impl MissionManager {
                     MavMissionResult::MAV_MISSION_ACCEPTED,
                     d.mission_type,
                 )],
-                event: Some(MissionEvent::Cleared),
+                event: Some(event),
             };
         }
         let up = Upload {
             system: sys,
             component: comp,
+            ty,
+            fence: (ty == MavMissionType::MAV_MISSION_TYPE_FENCE).then(FenceBuilder::default),
             count: d.count,
             items: Vec::with_capacity(usize::from(d.count)),
             last_request_s: now_s,
@@ -423,25 +457,18 @@ impl MissionManager {
         (sys, comp): (u8, u8),
         now_s: f64,
     ) -> MissionOutcome {
-        if item.mission_type != MavMissionType::MAV_MISSION_TYPE_MISSION {
-            return MissionOutcome::default();
-        }
+        let ty = item.mission_type;
         let Some(up) = self.upload.as_mut() else {
             // The last item again: our ACK was lost, send it again.
-            if let Some((s, c, count)) = self.last_upload
-                && (s, c) == (sys, comp)
+            if let Some((s, c, count, last_ty)) = self.last_upload
+                && (s, c, last_ty) == (sys, comp, ty)
                 && item.seq.checked_add(1) == Some(count)
             {
-                return reply(ack(
-                    sys,
-                    comp,
-                    MavMissionResult::MAV_MISSION_ACCEPTED,
-                    MavMissionType::MAV_MISSION_TYPE_MISSION,
-                ));
+                return reply(ack(sys, comp, MavMissionResult::MAV_MISSION_ACCEPTED, ty));
             }
             return MissionOutcome::default();
         };
-        if (up.system, up.component) != (sys, comp) {
+        if (up.system, up.component, up.ty) != (sys, comp, ty) {
             return MissionOutcome::default();
         }
         up.last_request_s = now_s;
@@ -449,16 +476,20 @@ impl MissionManager {
         if item.seq != up.next_seq() {
             return reply(up.request());
         }
-        if let Some(result) = check_item(&item).or(conversion_error) {
+        let refused = match up.fence.as_mut() {
+            Some(fence) => conversion_error.or_else(|| {
+                fence.push(&item).err().map(|e| {
+                    tracing::warn!("{e}");
+                    e.result()
+                })
+            }),
+            None => check_item(&item).or(conversion_error),
+        };
+        if let Some(result) = refused {
             tracing::warn!(seq = item.seq, command = ?item.command, frame = ?item.frame, ?result,
-                "mission item refused, upload aborted");
+                ?ty, "mission item refused, upload aborted");
             self.upload = None;
-            return reply(ack(
-                sys,
-                comp,
-                result,
-                MavMissionType::MAV_MISSION_TYPE_MISSION,
-            ));
+            return reply(ack(sys, comp, result, ty));
         }
         item.target_system = 0;
         item.target_component = 0;
@@ -467,21 +498,34 @@ impl MissionManager {
             return reply(up.request());
         }
         let count = up.count;
-        if let Some(done) = self.upload.take() {
-            self.items = done.items;
-        }
-        self.current = 0;
-        self.state = MissionState::MISSION_STATE_NOT_STARTED;
-        self.last_upload = Some((sys, comp, count));
-        tracing::info!(items = count, "mission uploaded");
+        let Some(done) = self.upload.take() else {
+            return MissionOutcome::default();
+        };
+        let event = match done.fence {
+            Some(builder) => match builder.finish() {
+                Ok(fence) => {
+                    self.fence = fence;
+                    self.fence_items = done.items;
+                    tracing::info!(items = count, "geofence uploaded");
+                    MissionEvent::FenceChanged
+                }
+                Err(e) => {
+                    tracing::warn!("{e}; geofence upload refused, old fence kept");
+                    return reply(ack(sys, comp, e.result(), ty));
+                }
+            },
+            None => {
+                self.items = done.items;
+                self.current = 0;
+                self.state = MissionState::MISSION_STATE_NOT_STARTED;
+                tracing::info!(items = count, "mission uploaded");
+                MissionEvent::Uploaded
+            }
+        };
+        self.last_upload = Some((sys, comp, count, ty));
         MissionOutcome {
-            replies: vec![ack(
-                sys,
-                comp,
-                MavMissionResult::MAV_MISSION_ACCEPTED,
-                MavMissionType::MAV_MISSION_TYPE_MISSION,
-            )],
-            event: Some(MissionEvent::Uploaded),
+            replies: vec![ack(sys, comp, MavMissionResult::MAV_MISSION_ACCEPTED, ty)],
+            event: Some(event),
         }
     }
 
@@ -499,18 +543,38 @@ impl MissionManager {
     }
 
     fn on_clear(&mut self, ty: MavMissionType, (sys, comp): (u8, u8)) -> MissionOutcome {
-        let clears_mission = matches!(
-            ty,
-            MavMissionType::MAV_MISSION_TYPE_MISSION | MavMissionType::MAV_MISSION_TYPE_ALL
-        );
         let mut out = reply(ack(sys, comp, MavMissionResult::MAV_MISSION_ACCEPTED, ty));
-        if clears_mission {
+        if ty == MavMissionType::MAV_MISSION_TYPE_RALLY {
+            return out;
+        }
+        if self
+            .upload
+            .as_ref()
+            .is_some_and(|up| ty == MavMissionType::MAV_MISSION_TYPE_ALL || up.ty == ty)
+        {
             self.upload = None;
-            self.last_upload = None;
-            self.clear();
-            out.event = Some(MissionEvent::Cleared);
+        }
+        self.last_upload = None;
+        if ty == MavMissionType::MAV_MISSION_TYPE_ALL {
+            // The fence goes too; the mission's event is the one the navigator needs.
+            self.clear_type(MavMissionType::MAV_MISSION_TYPE_FENCE);
+            out.event = Some(self.clear_type(MavMissionType::MAV_MISSION_TYPE_MISSION));
+        } else {
+            out.event = Some(self.clear_type(ty));
         }
         out
+    }
+
+    /// Empties the mission (MISSION) or the fence (FENCE); what changed.
+    fn clear_type(&mut self, ty: MavMissionType) -> MissionEvent {
+        if ty == MavMissionType::MAV_MISSION_TYPE_FENCE {
+            self.fence_items.clear();
+            self.fence = Geofence::default();
+            MissionEvent::FenceChanged
+        } else {
+            self.clear();
+            MissionEvent::Cleared
+        }
     }
 
     fn on_set_current(&mut self, seq: u16) -> MissionOutcome {

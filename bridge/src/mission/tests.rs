@@ -558,26 +558,146 @@ fn set_current_in_and_out_of_range() {
 }
 
 #[test]
-fn fence_and_rally_lists_are_empty_and_their_uploads_unsupported() {
+fn the_rally_list_is_empty_and_its_upload_unsupported() {
     let mut m = uploaded();
-    for ty in [
-        MavMissionType::MAV_MISSION_TYPE_FENCE,
-        MavMissionType::MAV_MISSION_TYPE_RALLY,
-    ] {
-        let out = m.handle(&request_list(ty, 0), GCS.0, GCS.1, 0.0);
-        let MavMessage::MISSION_COUNT(c) = &out.replies[0] else {
-            panic!("{:?}", out.replies);
-        };
-        assert_eq!((c.count, c.mission_type), (0, ty));
-        let out = m.handle(&count(2, ty), GCS.0, GCS.1, 0.0);
-        let a = ack_of(&out.replies).expect("ack");
-        assert_eq!(
-            (a.mavtype, a.mission_type),
-            (MavMissionResult::MAV_MISSION_UNSUPPORTED, ty)
-        );
-        assert!(!m.is_uploading());
-    }
+    let ty = MavMissionType::MAV_MISSION_TYPE_RALLY;
+    let out = m.handle(&request_list(ty, 0), GCS.0, GCS.1, 0.0);
+    let MavMessage::MISSION_COUNT(c) = &out.replies[0] else {
+        panic!("{:?}", out.replies);
+    };
+    assert_eq!((c.count, c.mission_type), (0, ty));
+    let out = m.handle(&count(2, ty), GCS.0, GCS.1, 0.0);
+    let a = ack_of(&out.replies).expect("ack");
+    assert_eq!(
+        (a.mavtype, a.mission_type),
+        (MavMissionResult::MAV_MISSION_UNSUPPORTED, ty)
+    );
+    assert!(!m.is_uploading());
     assert_eq!(m.items().len(), 3);
+}
+
+fn fence_circle(seq: u16, radius: f32) -> MISSION_ITEM_INT_DATA {
+    MISSION_ITEM_INT_DATA {
+        param1: radius,
+        x: 473_977_420,
+        y: 85_455_940,
+        seq,
+        command: MavCmd::MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION,
+        target_system: 1,
+        target_component: 1,
+        frame: MavFrame::MAV_FRAME_GLOBAL_INT,
+        mission_type: MavMissionType::MAV_MISSION_TYPE_FENCE,
+        ..Default::default()
+    }
+}
+
+#[test]
+fn a_fence_upload_asks_for_fence_items_and_leaves_the_mission_alone() {
+    let fence = MavMissionType::MAV_MISSION_TYPE_FENCE;
+    let mut m = uploaded();
+    let out = m.handle(&request_list(fence, 0), GCS.0, GCS.1, 0.0);
+    let MavMessage::MISSION_COUNT(c) = &out.replies[0] else {
+        panic!("{:?}", out.replies);
+    };
+    assert_eq!((c.count, c.mission_type), (0, fence), "no fence yet");
+    let out = m.handle(&count(2, fence), GCS.0, GCS.1, 0.0);
+    let MavMessage::MISSION_REQUEST_INT(r) = &out.replies[0] else {
+        panic!("{:?}", out.replies);
+    };
+    assert_eq!((r.seq, r.mission_type), (0, fence));
+    // A mission item in the middle of a fence upload is not the fence's.
+    let stray = MavMessage::MISSION_ITEM_INT(plan()[0].clone());
+    assert!(m.handle(&stray, GCS.0, GCS.1, 0.0).replies.is_empty());
+    m.handle(
+        &MavMessage::MISSION_ITEM_INT(fence_circle(0, 30.0)),
+        GCS.0,
+        GCS.1,
+        0.0,
+    );
+    let out = m.handle(
+        &MavMessage::MISSION_ITEM_INT(fence_circle(1, 60.0)),
+        GCS.0,
+        GCS.1,
+        0.0,
+    );
+    let a = ack_of(&out.replies).expect("ack");
+    assert_eq!(
+        (a.mavtype, a.mission_type),
+        (MavMissionResult::MAV_MISSION_ACCEPTED, fence)
+    );
+    assert_eq!(out.event, Some(MissionEvent::FenceChanged));
+    assert_eq!(m.fence_items().len(), 2);
+    assert_eq!(m.fence().shapes().len(), 2);
+    assert_eq!(m.items().len(), 3, "the mission is untouched");
+    // The last fence item again: the ACK again, with the fence's type.
+    let out = m.handle(
+        &MavMessage::MISSION_ITEM_INT(fence_circle(1, 60.0)),
+        GCS.0,
+        GCS.1,
+        0.0,
+    );
+    assert_eq!(ack_of(&out.replies).map(|a| a.mission_type), Some(fence));
+    // A fence upload that times out is cancelled with the fence's type; the fence stays.
+    m.handle(&count(1, fence), GCS.0, GCS.1, 10.0);
+    let mut t = 10.0;
+    let mut cancelled = None;
+    for _ in 0..MAX_REQUEST_TRIES + 1 {
+        t += 0.3;
+        for msg in m.poll(t) {
+            if let MavMessage::MISSION_REQUEST_INT(r) = &msg {
+                assert_eq!(r.mission_type, fence);
+            }
+            if let MavMessage::MISSION_ACK(a) = msg {
+                cancelled = Some((a.mavtype, a.mission_type));
+            }
+        }
+    }
+    assert_eq!(
+        cancelled,
+        Some((MavMissionResult::MAV_MISSION_OPERATION_CANCELLED, fence))
+    );
+    assert_eq!(m.fence_items().len(), 2);
+    // Count 0 clears the fence only.
+    let out = m.handle(&count(0, fence), GCS.0, GCS.1, 20.0);
+    assert_eq!(out.event, Some(MissionEvent::FenceChanged));
+    assert!(m.fence().is_empty() && m.fence_items().is_empty());
+    assert_eq!(m.items().len(), 3);
+}
+
+#[test]
+fn a_bad_fence_item_aborts_the_upload_and_keeps_the_old_fence() {
+    let fence = MavMissionType::MAV_MISSION_TYPE_FENCE;
+    let mut m = MissionManager::new();
+    m.handle(&count(1, fence), GCS.0, GCS.1, 0.0);
+    m.handle(
+        &MavMessage::MISSION_ITEM_INT(fence_circle(0, 30.0)),
+        GCS.0,
+        GCS.1,
+        0.0,
+    );
+    assert_eq!(m.fence_items().len(), 1);
+    m.handle(&count(2, fence), GCS.0, GCS.1, 0.0);
+    m.handle(
+        &MavMessage::MISSION_ITEM_INT(fence_circle(0, 10.0)),
+        GCS.0,
+        GCS.1,
+        0.0,
+    );
+    let out = m.handle(
+        &MavMessage::MISSION_ITEM_INT(fence_circle(1, f32::NAN)),
+        GCS.0,
+        GCS.1,
+        0.0,
+    );
+    let a = ack_of(&out.replies).expect("ack");
+    assert_eq!(
+        (a.mavtype, a.mission_type),
+        (MavMissionResult::MAV_MISSION_INVALID_PARAM1, fence)
+    );
+    assert_eq!(out.event, None);
+    assert!(!m.is_uploading());
+    assert_eq!(m.fence_items().len(), 1);
+    assert_eq!(m.fence_items()[0].param1, 30.0, "the old fence");
 }
 
 #[test]

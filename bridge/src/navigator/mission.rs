@@ -19,6 +19,8 @@ pub(super) struct MissionProgress {
     /// Where the current item flies to (ENU), set when the item starts.
     pub(super) target: Option<Vector3<f64>>,
     pub(super) landing: bool,
+    /// The current item is a NAV_TAKEOFF (EXTENDED_SYS_STATE's TAKEOFF, as PX4's takeoff setpoint).
+    pub(super) takeoff: bool,
     /// The current item was reached and MISSION_ITEM_REACHED sent (a land item stays current on the
     /// ground until the land detector disarms).
     pub(super) reached: bool,
@@ -30,6 +32,7 @@ impl MissionProgress {
             seq,
             target: None,
             landing: false,
+            takeoff: false,
             reached: false,
         }
     }
@@ -111,6 +114,7 @@ impl Navigator {
                     let t = item_local_position(item, ctx.frame, self.home_enu, s.position_enu);
                     progress.target = Some(t);
                     progress.landing = item.command == MavCmd::MAV_CMD_NAV_LAND;
+                    progress.takeoff = item.command == MavCmd::MAV_CMD_NAV_TAKEOFF;
                     t
                 }
             };

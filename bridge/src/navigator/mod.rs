@@ -358,15 +358,19 @@ impl Navigator {
         }
     }
 
-    /// EXTENDED_SYS_STATE's landed state in `mode`.
+    /// EXTENDED_SYS_STATE's landed state in `mode`, as PX4 sets it: ON_GROUND when landed, else
+    /// TAKEOFF or LANDING while an automatic mode flies a takeoff or land setpoint (AUTO.TAKEOFF,
+    /// a mission's NAV_TAKEOFF item; AUTO.LAND, RTL's descent, a mission's NAV_LAND item), else
+    /// IN_AIR.
     pub(crate) fn landed_state(&self, mode: FlightMode, on_ground: bool) -> MavLandedState {
+        let mission = self.progress.filter(|_| mode == FlightMode::Mission);
         if on_ground {
             MavLandedState::MAV_LANDED_STATE_ON_GROUND
-        } else if mode == FlightMode::Takeoff {
+        } else if mode == FlightMode::Takeoff || mission.is_some_and(|p| p.takeoff) {
             MavLandedState::MAV_LANDED_STATE_TAKEOFF
         } else if mode == FlightMode::Land
             || (mode == FlightMode::Rtl && self.rtl == RtlPhase::Land)
-            || self.progress.is_some_and(|p| p.landing)
+            || mission.is_some_and(|p| p.landing)
         {
             MavLandedState::MAV_LANDED_STATE_LANDING
         } else {

@@ -284,10 +284,28 @@ fn a_mission_flies_its_items_in_turn_and_holds_after_the_last() {
     let mut n = navigator_in(FlightMode::Mission, &ground, &m);
     let t = fly(step(&mut n, FlightMode::Mission, &ground, None, &mut m).0);
     assert_eq!((t.xy, t.vertical), ([260.0, 0.0], Vertical::Altitude(5.0)));
+    // Climbing on the takeoff item: TAKEOFF, as PX4's takeoff setpoint; not in another mode.
+    assert_eq!(
+        n.landed_state(FlightMode::Mission, false),
+        MavLandedState::MAV_LANDED_STATE_TAKEOFF
+    );
+    assert_eq!(
+        n.landed_state(FlightMode::Hold, false),
+        MavLandedState::MAV_LANDED_STATE_IN_AIR
+    );
+    assert_eq!(
+        n.landed_state(FlightMode::Mission, true),
+        MavLandedState::MAV_LANDED_STATE_ON_GROUND
+    );
     // The takeoff altitude reached: MISSION_ITEM_REACHED 0, MISSION_CURRENT 1, and the waypoint.
     let up = at([260.0, 0.0, 4.8], [0.0; 3], 0.0);
     let (st, out) = step(&mut n, FlightMode::Mission, &up, None, &mut m);
     let t = fly(st);
+    assert_eq!(
+        n.landed_state(FlightMode::Mission, false),
+        MavLandedState::MAV_LANDED_STATE_IN_AIR,
+        "on the waypoint"
+    );
     // 1e-7 degrees is about a centimetre.
     assert!(
         (t.xy[0] - 260.0).abs() < 0.02 && (t.xy[1] - 20.0).abs() < 0.02,

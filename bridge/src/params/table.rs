@@ -159,6 +159,13 @@ pub fn vehicle_params(hover_thrust: f32, wind: &WindConfig) -> Vec<ParamDef> {
             20.0,
             "Disarm delay after landing, s (-1: never)",
         ),
+        i(
+            "GF_ACTION",
+            2,
+            0,
+            5,
+            "Geofence breach action: 0 none, 1 warning, 2 hold, 3 return, 4 terminate, 5 land",
+        ),
         i("MAV_SYS_ID", 1, 1, 250, "MAVLink system id"),
         i(
             "MAV_TYPE",

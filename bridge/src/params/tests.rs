@@ -97,6 +97,11 @@ fn table_has_the_required_params_with_their_types_and_defaults() {
     assert_eq!(p.get("MPC_THR_HOVER"), Some(ParamValue::F32(0.42)));
     assert_eq!(p.get("COM_OF_LOSS_T"), Some(ParamValue::F32(1.0)));
     assert_eq!(p.get("COM_OBL_RC_ACT"), Some(ParamValue::I32(0)));
+    assert_eq!(
+        p.get("GF_ACTION"),
+        Some(ParamValue::I32(2)),
+        "PX4's default: hold"
+    );
     assert_eq!(p.get("MIS_TAKEOFF_ALT"), Some(ParamValue::F32(2.5)));
     assert_eq!(p.get("MPC_LAND_SPEED"), Some(ParamValue::F32(0.7)));
     assert_eq!(p.get("MPC_XY_VEL_MAX"), Some(ParamValue::F32(5.0)));

@@ -99,6 +99,12 @@ pub struct Snapshot<'a> {
     pub failsafe: bool,
     /// A crash or flight termination happened.
     pub crashed: bool,
+    /// The pre-arm checks of the current mode pass (arming would be accepted).
+    pub prearm_ok: bool,
+    /// A geofence is loaded.
+    pub geofence_present: bool,
+    /// The vehicle is outside the geofence.
+    pub geofence_breached: bool,
     /// EXTENDED_SYS_STATE's landed state.
     pub landed_state: MavLandedState,
     /// The mission (MISSION_CURRENT).
@@ -429,10 +435,20 @@ fn sys_status(v: &Snapshot<'_>) -> MavMessage {
         | S::MAV_SYS_STATUS_AHRS
         | S::MAV_SYS_STATUS_SENSOR_BATTERY
         | S::MAV_SYS_STATUS_PREARM_CHECK;
-    // No fence here; but MAVProxy announces a "fence breach" whenever the GEOFENCE health bit is
-    // clear, so it is reported healthy (not present).
+    // MAVProxy announces a "fence breach" whenever the GEOFENCE health bit is clear, so without a
+    // fence it is reported healthy (not present); with one, present and enabled, and healthy
+    // while the vehicle is inside.
     let mut health = present | S::MAV_SYS_STATUS_GEOFENCE;
-    if v.crashed {
+    let mut present = present;
+    if v.geofence_present {
+        present |= S::MAV_SYS_STATUS_GEOFENCE;
+    }
+    if v.geofence_breached {
+        health.remove(S::MAV_SYS_STATUS_GEOFENCE);
+    }
+    // PX4: the health bit is set when the current mode's arming checks pass (MAVSDK's
+    // `health.is_armable`).
+    if !v.prearm_ok {
         health.remove(S::MAV_SYS_STATUS_PREARM_CHECK);
     }
     let (voltage, remaining) = battery(v.battery_used);
