@@ -18,9 +18,10 @@
 //!    |       link::signing (MAVLink 2 signatures), link::faults (simulated loss, latency,
 //!    |       duplication, reordering), link::ports (the PX4 instance -> port scheme)
 //!  autopilot::Autopilot::handle ---- routes each decoded message to the module that owns it
-//!    |    (autopilot/messages, autopilot/commands): params::Params, mission::MissionManager,
-//!    |    MAVFTP NAK, PING, TIMESYNC, and
-//!    |    commander::Commander ---- arming and its checks, mode changes, failsafes, the flight
+//!    |    (autopilot/messages, autopilot/commands): params::Params, mission::MissionManager
+//!    |    (the mission and the fence list, parsed by geofence::FenceBuilder), MAVFTP NAK, PING,
+//!    |    TIMESYNC, and
+//!    |    commander::Commander ---- arming and its pre-arm checks, mode changes, failsafes, the flight
 //!    |                              envelope, the land detector (proof of life of the offboard
 //!    |                              stream, the manual input)
 //!    |    navigator::Navigator ---- Hold/Takeoff/Land/RTL/Mission/reposition targets, home, the
@@ -30,7 +31,8 @@
 //!    |                             mode's command (the offboard attitude setpoint, the sticks, or
 //!    |                             the navigator's target flown by
 //!    |                             mc_pos_control::PositionController), one Sim tick, crash and
-//!    |                             envelope checks, the commander's land detector
+//!    |                             envelope checks, the geofence check (geofence::Geofence,
+//!    |                             GF_ACTION by the commander), the commander's land detector
 //!  telemetry::Telemetry ---- the streams due on each link (autopilot/streams), built by
 //!                            link::codec::NedState: the one place ENU/FLU becomes NED/FRD
 //!                            (via gustpilot_sim::frames); STATUSTEXT flood control
