@@ -26,8 +26,6 @@ fn busy_config() -> SimConfig {
     cfg
 }
 
-/// A wandering attitude pattern for `seconds`, one state per 0.05 s.
-
 fn hover_for(sim: &mut Sim, seconds: f64) {
     let cmd = Command::Attitude(sim.hover_command());
     sim.step_for(&cmd, seconds).unwrap();
