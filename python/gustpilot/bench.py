@@ -20,39 +20,47 @@ import gustpilot
 from gustpilot import _core
 
 
-def single_env_rate(task: str, scenario: str, seconds: float) -> float:
+ROWS = 64
+
+
+def action_table(space_low: np.ndarray, space_high: np.ndarray, n: int, seed: int = 0) -> np.ndarray:
+    """``ROWS`` random action rows for ``n`` envs, uniform in the box (rows x n x act_dim), drawn once:
+    Python and Rust cycle the same actions, so the vehicles fly the same steps."""
+    rng = np.random.default_rng(seed)
+    return rng.uniform(space_low, space_high, size=(ROWS, n, len(space_low)))
+
+
+def single_env_rate(task: str, scenario: str, seconds: float) -> tuple[float, float]:
+    """(Python, Rust alone) env steps/s of one env."""
     env = gustpilot.WaypointEnv(task=task, scenario=scenario)
+    table = action_table(env.action_space.low, env.action_space.high, 1)
     env.reset(seed=0)
-    rng = np.random.default_rng(0)
-    low, high = env.action_space.low, env.action_space.high
     steps, started = 0, time.perf_counter()
     while time.perf_counter() - started < seconds:
-        for _ in range(200):
-            _, _, terminated, truncated, _ = env.step(rng.uniform(low, high))
+        for k in range(ROWS):
+            _, _, terminated, truncated, _ = env.step(table[k, 0])
             if terminated or truncated:
                 env.reset()
-        steps += 200
-    return steps / (time.perf_counter() - started)
+        steps += ROWS
+    py = steps / (time.perf_counter() - started)
+    rs = _core.rust_steps_per_s(scenario, task, table, max(int(py * seconds), ROWS), batch=False)
+    return py, rs
 
 
-def vector_env_rate(task: str, scenario: str, n: int, seconds: float, threads: int) -> float:
+def vector_env_rate(task: str, scenario: str, n: int, seconds: float, threads: int) -> tuple[float, float]:
+    """(Python, Rust alone) env steps/s of the vector env of ``n`` vehicles."""
     venv = gustpilot.WaypointVectorEnv(num_envs=n, task=task, scenario=scenario, threads=threads)
+    low, high = venv.single_action_space.low, venv.single_action_space.high
+    table = action_table(low, high, n)
     venv.reset(seed=0)
-    rng = np.random.default_rng(0)
-    low, high = venv.action_space.low, venv.action_space.high
     steps, started = 0, time.perf_counter()
     while time.perf_counter() - started < seconds:
-        for _ in range(20):
-            venv.step(rng.uniform(low, high))
-        steps += 20 * n
-    return steps / (time.perf_counter() - started)
-
-
-def rust_rate(task: str, scenario: str, n: int, seconds: float, threads: int) -> float:
-    # Size the run from a short probe so that it lasts about `seconds`.
-    probe = _core.rust_batch_steps_per_s(scenario, task, n, 20, threads)
-    steps = max(int(probe * seconds / n), 20)
-    return _core.rust_batch_steps_per_s(scenario, task, n, steps, threads)
+        for k in range(ROWS):
+            venv.step(table[k])
+        steps += ROWS * n
+    py = steps / (time.perf_counter() - started)
+    rs = _core.rust_steps_per_s(scenario, task, table, max(int(py * seconds / n), ROWS), threads=threads)
+    return py, rs
 
 
 def main() -> None:
@@ -66,20 +74,20 @@ def main() -> None:
     args = ap.parse_args()
     sizes = [int(s) for s in args.sizes.split(",")]
 
-    def median(f, *a) -> float:
-        return statistics.median(f(*a) for _ in range(args.rounds))
+    def median(f, *a) -> tuple[float, float]:
+        runs = [f(*a) for _ in range(args.rounds)]
+        return statistics.median(r[0] for r in runs), statistics.median(r[1] for r in runs)
 
-    print(f"`{args.task}` in `{args.scenario}`, random actions; median of {args.rounds} x {args.seconds:g} s; "
-          f"{platform.machine()}, {os.cpu_count()} cores; threads {args.threads or os.cpu_count()}\n")  # fmt: skip
-    print("| env | env steps/s from Python | the same batch from Rust alone | Python / Rust |")
+    print(f"`{args.task}` in `{args.scenario}`, {ROWS} random action rows cycled (the same in Python and Rust); "
+          f"median of {args.rounds} x {args.seconds:g} s; {platform.machine()}, {os.cpu_count()} cores; "
+          f"threads {args.threads or os.cpu_count()}\n")  # fmt: skip
+    print("| env | env steps/s from Python | the same steps from Rust alone | Python / Rust |")
     print("|---|---|---|---|")
-    py = median(single_env_rate, args.task, args.scenario, args.seconds)
-    rs = median(rust_rate, args.task, args.scenario, 1, args.seconds, 1)
-    print(f"| single env (`gymnasium.make`) | {py:,.0f} | {rs:,.0f} (1 env, 1 thread) | {py / rs:.0%} |")
+    py, rs = median(single_env_rate, args.task, args.scenario, args.seconds)
+    print(f"| single env (`gymnasium.make`) | {py:,.0f} | {rs:,.0f} (`TaskEnv`) | {py / rs:.0%} |")
     for n in sizes:
-        py = median(vector_env_rate, args.task, args.scenario, n, args.seconds, args.threads)
-        rs = median(rust_rate, args.task, args.scenario, n, args.seconds, args.threads)
-        print(f"| vector env, N = {n} (`gymnasium.make_vec`) | {py:,.0f} | {rs:,.0f} | {py / rs:.0%} |")
+        py, rs = median(vector_env_rate, args.task, args.scenario, n, args.seconds, args.threads)
+        print(f"| vector env, N = {n} (`gymnasium.make_vec`) | {py:,.0f} | {rs:,.0f} (`VecTaskEnv`) | {py / rs:.0%} |")
 
 
 if __name__ == "__main__":

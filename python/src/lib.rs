@@ -586,46 +586,53 @@ fn curriculum_d_reached(step: u64, total_steps: u64) -> f64 {
     gustpilot::task::Curriculum::default().d_reached(step, total_steps)
 }
 
-/// The batch step rate without Python (env steps/s): `num_envs` vehicles of `task` on the training
-/// area stepped `steps` times by the same batch code the vector env calls, with fixed pseudo-random
-/// actions inside the box, from Rust alone (the benchmark's reference for the Python boundary's cost).
+/// The step rate without Python (env steps/s), the benchmark's reference for the Python boundary's
+/// cost: `actions` (rows x num_envs x act_dim) cycled for `steps` steps, on the training area, from
+/// Rust alone, by the same code the envs call: the batch ([`VecTaskEnv`], `threads` workers) when
+/// `batch`, else one [`TaskEnv`] (num_envs = 1) reset when its episode ends.
 #[pyfunction]
-#[pyo3(signature = (scenario, task, num_envs, steps, threads=0))]
-fn rust_batch_steps_per_s(
+#[pyo3(signature = (scenario, task, actions, steps, batch=true, threads=0))]
+fn rust_steps_per_s(
     py: Python<'_>,
     scenario: &str,
     task: &str,
-    num_envs: usize,
+    actions: numpy::PyReadonlyArray3<'_, f64>,
     steps: usize,
+    batch: bool,
     threads: usize,
 ) -> PyResult<f64> {
     let sc = load_scenario(scenario)?;
     let opts = options(task, "train", None, None)?;
+    let [rows, n, a] = [actions.shape()[0], actions.shape()[1], actions.shape()[2]];
+    if rows == 0 || (!batch && n != 1) {
+        return Err(PyValueError::new_err(
+            "actions: at least one row, and one env unless batch",
+        ));
+    }
+    let table = actions.as_slice().map_err(value_err)?.to_vec();
     py.detach(|| {
-        let mut v = VecTaskEnv::in_process(&sc, &opts, num_envs, AutoReset::NextStep, threads)?;
-        let (lo, hi) = {
-            let (lo, hi) = v.envs()[0].action_bounds();
-            (lo.to_vec(), hi.to_vec())
-        };
-        let a = lo.len();
-        // 64 action rows from a fixed LCG, cycled (as cheap as the step loop itself allows).
-        let mut x: u64 = 0x9E37_79B9_7F4A_7C15;
-        let table: Vec<f64> = (0..64 * num_envs * a)
-            .map(|i| {
-                x = x
-                    .wrapping_mul(6_364_136_223_846_793_005)
-                    .wrapping_add(1_442_695_040_888_963_407);
-                let u = (x >> 11) as f64 / (1u64 << 53) as f64;
-                lo[i % a] + u * (hi[i % a] - lo[i % a])
-            })
-            .collect();
-        v.reset(Some(&vec![Some(0); num_envs]), None)?;
-        let started = std::time::Instant::now();
-        for k in 0..steps {
-            let row = (k % 64) * num_envs * a;
-            v.step(&table[row..row + num_envs * a])?;
+        let started;
+        if batch {
+            let mut v = VecTaskEnv::in_process(&sc, &opts, n, AutoReset::NextStep, threads)?;
+            v.reset(Some(&vec![Some(0); n]), None)?;
+            started = std::time::Instant::now();
+            for k in 0..steps {
+                let r = (k % rows) * n * a;
+                v.step(&table[r..r + n * a])?;
+            }
+        } else {
+            let mut env = TaskEnv::in_process(&sc, &opts)?;
+            let mut obs = vec![0.0; env.obs_dim()];
+            env.reset(None, &mut obs)?;
+            started = std::time::Instant::now();
+            for k in 0..steps {
+                let r = (k % rows) * a;
+                if env.step(&table[r..r + a], &mut obs)?.outcome.is_done() {
+                    env.reset(None, &mut obs)?;
+                }
+            }
         }
-        Ok::<f64, GymError>((steps * num_envs) as f64 / started.elapsed().as_secs_f64().max(1e-9))
+        Ok::<f64, GymError>((steps * n) as f64 / started.elapsed().as_secs_f64().max(1e-9))
     })
     .map_err(to_py)
 }
@@ -646,7 +653,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(episode_set, m)?)?;
     m.add_function(wrap_pyfunction!(plot_trajectories, m)?)?;
     m.add_function(wrap_pyfunction!(tasks, m)?)?;
-    m.add_function(wrap_pyfunction!(rust_batch_steps_per_s, m)?)?;
+    m.add_function(wrap_pyfunction!(rust_steps_per_s, m)?)?;
     m.add_function(wrap_pyfunction!(curriculum_d_reached, m)?)?;
     m.add_function(wrap_pyfunction!(observation_fields, m)?)?;
     m.add("ResetNeeded", m.py().get_type::<ResetNeeded>())?;
