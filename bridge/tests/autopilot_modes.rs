@@ -8,6 +8,9 @@ use gustpilot_sim::SimConfig;
 use mavlink::MavHeader;
 use mavlink::dialects::common::*;
 
+mod common;
+use common::texts;
+
 const GCS: MavHeader = MavHeader {
     system_id: 255,
     component_id: 190,
@@ -23,21 +26,6 @@ fn command(ap: &mut Autopilot, cmd: MavCmd, p: [f32; 7]) -> (MavResult, Vec<Out>
         "every command is acknowledged"
     );
     (result, out)
-}
-
-fn texts(out: &[Out]) -> Vec<String> {
-    out.iter()
-        .filter_map(|o| match &o.msg {
-            MavMessage::STATUSTEXT(s) => Some(
-                s.text
-                    .to_str()
-                    .unwrap_or("")
-                    .trim_end_matches('\0')
-                    .to_owned(),
-            ),
-            _ => None,
-        })
-        .collect()
 }
 
 /// Runs `seconds` of ticks, collecting everything sent.

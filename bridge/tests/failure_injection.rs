@@ -9,6 +9,9 @@ use mavlink::dialects::common::*;
 
 use MavResult::*;
 
+mod common;
+use common::texts;
+
 const GCS: MavHeader = MavHeader {
     system_id: 255,
     component_id: 190,
@@ -34,21 +37,6 @@ fn command(ap: &mut Autopilot, cmd: MavCmd, p: [f32; 7]) -> (MavResult, Vec<Out>
 fn inject(ap: &mut Autopilot, unit: f32, ty: f32, instance: f32, mask: f32) -> MavResult {
     let p = [unit, ty, instance, mask, 0.0, 0.0, 0.0];
     command(ap, MavCmd::MAV_CMD_INJECT_FAILURE, p).0
-}
-
-fn texts(out: &[Out]) -> Vec<String> {
-    out.iter()
-        .filter_map(|o| match &o.msg {
-            MavMessage::STATUSTEXT(s) => Some(
-                s.text
-                    .to_str()
-                    .unwrap_or("")
-                    .trim_end_matches('\0')
-                    .to_owned(),
-            ),
-            _ => None,
-        })
-        .collect()
 }
 
 fn run(ap: &mut Autopilot, seconds: f64) {

@@ -12,6 +12,9 @@ use gustpilot_sim::SimConfig;
 use mavlink::MavHeader;
 use mavlink::dialects::common::*;
 
+mod common;
+use common::texts;
+
 const GCS: MavHeader = MavHeader {
     system_id: 255,
     component_id: 190,
@@ -30,21 +33,6 @@ fn send(ap: &mut Autopilot, msg: MavMessage) -> Vec<Out> {
     let mut out = Vec::new();
     ap.handle(LinkId::Gcs, Incoming::Message(GCS, msg), &mut out);
     out
-}
-
-fn texts(out: &[Out]) -> Vec<String> {
-    out.iter()
-        .filter_map(|o| match &o.msg {
-            MavMessage::STATUSTEXT(s) => Some(
-                s.text
-                    .to_str()
-                    .unwrap_or("")
-                    .trim_end_matches('\0')
-                    .to_owned(),
-            ),
-            _ => None,
-        })
-        .collect()
 }
 
 /// Runs `seconds` of ticks with telemetry after each, as the vehicle's loop does.

@@ -3,11 +3,12 @@
 use std::net::SocketAddr;
 use std::time::Duration;
 
-use gustpilot_bridge::autopilot::{Autopilot, AutopilotConfig};
+use gustpilot_bridge::autopilot::{Autopilot, AutopilotConfig, Out};
 use gustpilot_bridge::client::Client;
 use gustpilot_bridge::mode::FlightMode;
 use gustpilot_bridge::vehicle::{Clock, LinkConfig, RunSummary, VehicleConfig, VehicleThread};
 use gustpilot_sim::SimConfig;
+use mavlink::dialects::common::MavMessage;
 
 #[allow(dead_code)] // each test binary uses a different part
 pub struct TestVehicle {
@@ -69,4 +70,21 @@ impl TestVehicle {
     pub fn stop(self) -> RunSummary {
         self.vehicle.stop().unwrap()
     }
+}
+
+/// The STATUSTEXTs among `out`, as text.
+#[allow(dead_code)] // each test binary uses a different part
+pub fn texts(out: &[Out]) -> Vec<String> {
+    out.iter()
+        .filter_map(|o| match &o.msg {
+            MavMessage::STATUSTEXT(s) => Some(
+                s.text
+                    .to_str()
+                    .unwrap_or("")
+                    .trim_end_matches('\0')
+                    .to_owned(),
+            ),
+            _ => None,
+        })
+        .collect()
 }
