@@ -18,7 +18,8 @@ use gustpilot::gym::{
 use gustpilot::policy::net::PolicyNet;
 use gustpilot::scenario::{Preset, Scenario};
 use gustpilot::task::{
-    Outcome, TargetArea, episode_set as task_episode_set, lb_field_names, mf_field_names,
+    Outcome, TargetArea, direct_field_names, episode_set as task_episode_set, lb_field_names,
+    mf_field_names,
 };
 use numpy::{
     PyArray1, PyArray2, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2, PyUntypedArrayMethods,
@@ -576,6 +577,7 @@ fn observation_fields(task: &str) -> PyResult<Vec<&'static str>> {
     Ok(match task.parse::<GymTask>().map_err(to_py)? {
         GymTask::Mf => mf_field_names().to_vec(),
         GymTask::Lb => lb_field_names().to_vec(),
+        GymTask::Direct => direct_field_names().to_vec(),
     })
 }
 

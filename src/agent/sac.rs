@@ -156,6 +156,9 @@ pub struct Sac {
     pub(super) critic: Critic,
     pub(super) opt_pi: Adam,
     pub(super) opt_q: [Adam; 2],
+    /// An asymmetric agent's actor input: the first `actor_dim` columns of a state; the critics
+    /// see all of it. `None`: actor and critics see the same state (LB, MF).
+    actor_dim: Option<i64>,
 }
 
 impl Sac {
@@ -170,10 +173,38 @@ impl Sac {
         high: &[f32],
         cfg: SacConfig,
     ) -> Result<Self, tch::TchError> {
+        Self::build(obs_dim, 0, low, high, cfg)
+    }
+
+    /// An asymmetric agent: the actor sees an `actor_dim` observation, the critics that and
+    /// `privileged` more values after it (a state is `[observation, privileged]`; the actor takes
+    /// its first `actor_dim` columns). [`Sac::act`] and the exported policy take the observation
+    /// alone.
+    ///
+    /// # Errors
+    /// If libtorch fails to set the networks up.
+    pub fn asymmetric(
+        actor_dim: usize,
+        privileged: usize,
+        low: &[f32],
+        high: &[f32],
+        cfg: SacConfig,
+    ) -> Result<Self, tch::TchError> {
+        Self::build(actor_dim, privileged, low, high, cfg)
+    }
+
+    fn build(
+        obs_dim: usize,
+        privileged: usize,
+        low: &[f32],
+        high: &[f32],
+        cfg: SacConfig,
+    ) -> Result<Self, tch::TchError> {
         keep_freed_memory();
-        let (o, a) = (obs_dim as i64, low.len() as i64);
+        let (a, actor_o) = (low.len() as i64, obs_dim as i64);
+        let o = (obs_dim + privileged) as i64;
         let pi_vs = nn::VarStore::new(Device::Cpu);
-        let actor = Actor::new(&pi_vs.root(), o, a, &cfg.hidden, low, high, &cfg);
+        let actor = Actor::new(&pi_vs.root(), actor_o, a, &cfg.hidden, low, high, &cfg);
         let q = [Net::new(o + a, &cfg.hidden), Net::new(o + a, &cfg.hidden)];
         let critic = match cfg.variant {
             Variant::Original => {
@@ -215,7 +246,16 @@ impl Sac {
             actor,
             q,
             critic,
+            actor_dim: (privileged > 0).then_some(actor_o),
         })
+    }
+
+    /// The actor's part of a batch of states: all of it, or an asymmetric agent's first columns.
+    fn actor_input(&self, s: &Tensor) -> Tensor {
+        match self.actor_dim {
+            Some(d) => s.narrow(1, 0, d),
+            None => s.shallow_clone(),
+        }
     }
 
     /// The temperature now.
@@ -245,7 +285,9 @@ impl Sac {
         match &self.critic {
             Critic::Original { v_target, .. } => v_target.forward(&b.s2),
             Critic::V2 { q_target, .. } => {
-                let (a2, logp2, _, _) = self.actor.sample_with(&b.s2, &noise.next);
+                let (a2, logp2, _, _) = self
+                    .actor
+                    .sample_with(&self.actor_input(&b.s2), &noise.next);
                 let sa = Tensor::cat(&[&b.s2, &self.critic_action(&a2)], 1);
                 q_target[0].forward(&sa).minimum(&q_target[1].forward(&sa))
                     - logp2.unsqueeze(1) * alpha
@@ -272,7 +314,7 @@ impl Sac {
         let q = [q_loss(0), q_loss(1)];
         // J_pi = E[alpha log pi(a|s) - min_i Q_i(s, a)], a reparameterised, plus the reference
         // code's mean and log-std regularisation.
-        let (a, logp, mean, log_std) = self.actor.sample_with(&b.s, &noise.pi);
+        let (a, logp, mean, log_std) = self.actor.sample_with(&self.actor_input(&b.s), &noise.pi);
         let min_q = self.q_of(0, &b.s, &a).minimum(&self.q_of(1, &b.s, &a));
         let logp = logp.unsqueeze(1);
         let reg = (mean.pow_tensor_scalar(2).mean(Kind::Float)
@@ -354,7 +396,7 @@ impl Sac {
         pre: &[Tensor; 2],
         alpha: f64,
     ) -> PolicyLoss {
-        let (a, logp, mean, log_std) = self.actor.sample_fused(&b.s, &noise.pi);
+        let (a, logp, mean, log_std) = self.actor.sample_fused(&self.actor_input(&b.s), &noise.pi);
         let a = self.critic_action(&a);
         let q = |i: usize| {
             let moved = self.q[i].first_layer_moved(&pre[i], a_data, &a);
@@ -586,6 +628,16 @@ impl Sac {
         Vec::<f32>::try_from(a.flatten(0, -1)).unwrap_or_else(|_| vec![0.0; act])
     }
 
+    /// Stochastic actions for `rows` standardised observations (row-major, the actor's input
+    /// alone), noise from `rng`: one forward pass for a batch of vehicles.
+    pub fn act_batch(&self, s: &[f32], rows: usize, rng: &mut ChaCha8Rng) -> Vec<f32> {
+        let act = self.actor.act_dim();
+        let noise = normal_tensor(rng, rows, act);
+        let st = Tensor::from_slice(s).view([rows as i64, (s.len() / rows.max(1)) as i64]);
+        let (a, _, _, _) = tch::no_grad(|| self.actor.sample_with(&st, &noise));
+        Vec::<f32>::try_from(a.flatten(0, -1)).unwrap_or_else(|_| vec![0.0; rows * act])
+    }
+
     /// The deterministic action (tanh of the mean) for one standardised state.
     pub fn act_deterministic(&self, s: &[f32]) -> Vec<f32> {
         let act = self.actor.act_dim();
@@ -814,6 +866,55 @@ mod tests {
                 );
             }
         }
+    }
+
+    /// An asymmetric agent: the actor sees the first columns only (its actions do not move with the
+    /// privileged ones, its export takes the observation alone), the critics see every column (their
+    /// loss does), and an update trains every network.
+    #[test]
+    fn an_asymmetric_actor_ignores_the_privileged_columns_and_its_critics_use_them() {
+        tch::manual_seed(4);
+        let cfg = SacConfig {
+            variant: Variant::V2,
+            hidden: vec![16, 16],
+            ..Default::default()
+        };
+        let mut sac = Sac::asymmetric(3, 2, &[-1.0, -2.0], &[1.0, 2.0], cfg).unwrap();
+        let b = fixed_batch(5, 2);
+        let noise = Noise::draw(&mut ChaCha8Rng::seed_from_u64(2), 64, 2, Variant::V2);
+        let mut changed = fixed_batch(5, 2);
+        tch::no_grad(|| {
+            let _ = changed.s.narrow(1, 3, 2).fill_(7.0);
+            let _ = changed.s2.narrow(1, 3, 2).fill_(-7.0);
+        });
+        let (l, lc) = (sac.losses(&b, &noise), sac.losses(&changed, &noise));
+        assert!(
+            (l.q1 - lc.q1).abs() > 1e-6,
+            "the critics see the privileged columns"
+        );
+        let obs = [0.1f32, -0.2, 0.3];
+        let a = sac.act_deterministic(&obs);
+        assert_eq!(a.len(), 2);
+        let rows = sac.act_batch(&[obs, obs].concat(), 2, &mut ChaCha8Rng::seed_from_u64(1));
+        assert_eq!(rows.len(), 4);
+        let before = snapshot(&sac);
+        sac.update_with(&b, &noise);
+        let after = snapshot(&sac);
+        for (net, _) in sac.stores() {
+            let moved = before.iter().zip(&after).any(|((n, x), (_, y))| {
+                n.starts_with(&format!("{net}/")) && (x - y).abs().max().double_value(&[]) > 0.0
+            });
+            assert!(moved, "{net} did not change");
+        }
+        let net = sac
+            .export(
+                crate::policy::ControllerChoice::Direct,
+                &[0.0; 3],
+                &[1.0; 3],
+                Default::default(),
+            )
+            .unwrap();
+        assert_eq!((net.obs_dim(), net.act_dim()), (3, 2));
     }
 
     #[test]

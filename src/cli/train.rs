@@ -10,7 +10,8 @@ use anyhow::bail;
 
 #[derive(clap::Args)]
 pub(crate) struct TrainArgs {
-    /// lb (SAC tunes the PID's poles) or mf (SAC flies roll, pitch, thrust).
+    /// lb (SAC tunes the PID's poles), mf (SAC flies roll, pitch, thrust) or direct (roll, pitch,
+    /// thrust within the PID's limits, its own recipe: docs/training.md).
     #[arg(long, value_enum)]
     controller: gustpilot::policy::ControllerChoice,
     /// Environment steps (default 1,000,000); the curriculum scales with it.
@@ -19,7 +20,8 @@ pub(crate) struct TrainArgs {
     /// Seed of the run (default 0).
     #[arg(long)]
     seed: Option<u64>,
-    /// Training settings (TOML; see config/train.example.toml). Flags override it.
+    /// Training settings (TOML; see config/train.example.toml, for direct config/direct.example.toml).
+    /// Flags override it.
     #[arg(long)]
     config: Option<PathBuf>,
     #[arg(long, default_value = "lee-gust", help = gustpilot::scenario::scenario_help())]
@@ -83,10 +85,74 @@ pub(crate) fn export(_: ExportArgs) -> Result<()> {
     bail!("this gustpilot was built without training (the `train` feature); see `train --help`")
 }
 
+/// `train --controller direct`: its own recipe (`gustpilot::train::train_direct`).
+#[cfg(feature = "train")]
+fn train_direct(args: &TrainArgs, scenario: &gustpilot::scenario::Scenario) -> Result<()> {
+    use gustpilot::train::DirectConfig;
+    if args.resume || args.over_mavlink || args.lb_taus.is_some() || args.stop_after.is_some() {
+        anyhow::bail!(
+            "--resume, --over-mavlink, --lb-taus and --stop-after are for lb and mf; a direct run \
+             is short and restarts from scratch (its policy files are written at every evaluation)"
+        );
+    }
+    let mut cfg = match &args.config {
+        Some(p) => DirectConfig::load(p)?,
+        None => DirectConfig::default(),
+    };
+    if let Some(n) = args.steps {
+        cfg.steps = n;
+    }
+    if let Some(n) = args.seed {
+        cfg.seed = n;
+    }
+    if let Some(n) = args.threads {
+        cfg.threads = n;
+    }
+    if let Some(v) = args.variant {
+        cfg.sac.variant = v;
+    }
+    let out = args
+        .out
+        .clone()
+        .unwrap_or_else(|| PathBuf::from(format!("runs/train-direct-s{}", cfg.seed)));
+    let s = gustpilot::train::train_direct(scenario, &args.scenario, &cfg, &out, args.quiet)
+        .with_context(|| format!("training direct into {}", out.display()))?;
+    let best = s.best.map_or_else(
+        || "none".to_owned(),
+        |b| {
+            format!(
+                "{:.1} % at {:.0} s ({} steps)",
+                b.success_pct, b.train_s, b.env_steps
+            )
+        },
+    );
+    println!(
+        "{} env steps, {} episodes, {} updates in {:.0} s of training ({:.0} env steps/s, {:.0} updates/s)",
+        s.env_steps, s.episodes, s.updates, s.train_s, s.env_steps_per_s, s.updates_per_s
+    );
+    println!(
+        "held-out best {best}; pid-best on the same episodes {:.1} %{}",
+        s.pid_best_pct,
+        if s.cut_by_time {
+            "; cut by max_minutes"
+        } else {
+            ""
+        }
+    );
+    println!(
+        "run folder: {} (best.safetensors, policy.safetensors, curve.csv, curve.svg)",
+        out.display()
+    );
+    Ok(())
+}
+
 #[cfg(feature = "train")]
 pub(crate) fn train(args: TrainArgs) -> Result<()> {
     use gustpilot::train::{TrainConfig, TrainError, TrainOptions};
     let scenario = gustpilot::scenario::Scenario::load(&args.scenario)?;
+    if args.controller == gustpilot::policy::ControllerChoice::Direct {
+        return train_direct(&args, &scenario);
+    }
     let mut cfg = match &args.config {
         Some(p) => TrainConfig::load(p)?,
         None => TrainConfig::default(),

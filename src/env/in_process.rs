@@ -127,4 +127,8 @@ impl Backend for InProcess {
     fn wind(&self) -> Option<[f64; 3]> {
         Some(self.ap.state().wind_velocity_enu.into())
     }
+
+    fn wind_force(&self) -> Option<[f64; 3]> {
+        Some(self.ap.state().wind_force_enu.into())
+    }
 }

@@ -71,6 +71,11 @@ pub trait Backend {
     fn wind(&self) -> Option<[f64; 3]> {
         None
     }
+    /// The wind force on the vehicle after the latest step (ENU, N), if the backend can see it
+    /// (a `direct` critic's privileged state).
+    fn wind_force(&self) -> Option<[f64; 3]> {
+        None
+    }
 }
 
 impl<B: Backend + ?Sized> Backend for Box<B> {
@@ -83,6 +88,9 @@ impl<B: Backend + ?Sized> Backend for Box<B> {
     fn wind(&self) -> Option<[f64; 3]> {
         (**self).wind()
     }
+    fn wind_force(&self) -> Option<[f64; 3]> {
+        (**self).wind_force()
+    }
 }
 
 impl<B: Backend + ?Sized> Backend for &mut B {
@@ -94,6 +102,9 @@ impl<B: Backend + ?Sized> Backend for &mut B {
     }
     fn wind(&self) -> Option<[f64; 3]> {
         (**self).wind()
+    }
+    fn wind_force(&self) -> Option<[f64; 3]> {
+        (**self).wind_force()
     }
 }
 

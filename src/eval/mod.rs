@@ -239,7 +239,7 @@ pub fn paper_row(controller: ControllerChoice) -> Option<Summary> {
         ControllerChoice::Pid => row(488.0, 710.797, 1.454, 50.6, 61.197),
         ControllerChoice::Mf => row(357.0, 2238.970, 6.256, 74.2, 86.056),
         ControllerChoice::Lb => row(281.0, 4034.434, 14.346, 91.6, 89.2),
-        ControllerChoice::PidBest | ControllerChoice::LbScript => None,
+        ControllerChoice::PidBest | ControllerChoice::LbScript | ControllerChoice::Direct => None,
     }
 }
 

@@ -3,8 +3,9 @@
 //! rules of [`Env`] unchanged.
 //!
 //! - [`TaskEnv`]: one vehicle. The observation is the controller's six-block state ([`Agent::state`],
-//!   raw, not standardised: MF 114 values, LB 276); the action is what the controller's network
-//!   outputs (MF roll, pitch, thrust in rad, rad, N; LB the nine tau increments in s), clipped to the
+//!   raw, not standardised: MF 114 values, LB 276, `direct` 96); the action is what the controller's
+//!   network outputs (MF and `direct` roll, pitch, thrust in rad, rad, N; LB the nine tau increments
+//!   in s), clipped to the
 //!   controller's box as the controller clips it. Rewards, terminations (success, failure) and
 //!   truncations are the [`Env`]'s.
 //! - [`VecTaskEnv`] (in `batch`): many vehicles stepped as one batch on a thread pool, each with its
@@ -31,9 +32,11 @@ use rand_chacha::ChaCha8Rng;
 use rand_core::{Rng, SeedableRng};
 
 use crate::env::{Backend, Env, EnvError, Episode, InProcess, OverMavlink, Rules, spawn_lockstep};
-use crate::policy::{Agent, ControllerChoice, LbAgent, MfAgent};
+use crate::policy::{Agent, ControllerChoice, DirectAgent, LbAgent, MfAgent};
 use crate::scenario::Scenario;
-use crate::task::{Outcome, TargetArea, VehicleObs, sample_target};
+use crate::task::{
+    DIRECT_PRIVILEGED, Outcome, TargetArea, VehicleObs, privileged_state, sample_target,
+};
 use crate::util::process::KillOnDrop;
 
 /// Which controller's observation and action the env speaks.
@@ -45,11 +48,14 @@ pub enum GymTask {
     /// The learning-based controller: the 46-field observation, the nine tau increments; the PID
     /// flies (the scenario's `[limits]`).
     Lb,
+    /// The `direct` controller: the 16-field observation without absolute position, the roll,
+    /// pitch and thrust box of the scenario's `[limits]` (the PID's authority).
+    Direct,
 }
 
 impl GymTask {
     /// Every task.
-    pub const ALL: [GymTask; 2] = [GymTask::Mf, GymTask::Lb];
+    pub const ALL: [GymTask; 3] = [GymTask::Mf, GymTask::Lb, GymTask::Direct];
 
     /// Its name (`mf`, `lb`).
     pub fn name(self) -> &'static str {
@@ -61,6 +67,7 @@ impl GymTask {
         match self {
             GymTask::Mf => ControllerChoice::Mf,
             GymTask::Lb => ControllerChoice::Lb,
+            GymTask::Direct => ControllerChoice::Direct,
         }
     }
 
@@ -70,6 +77,7 @@ impl GymTask {
         match self {
             GymTask::Mf => Box::new(MfAgent::new(limits)),
             GymTask::Lb => Box::new(LbAgent::new(limits)),
+            GymTask::Direct => Box::new(DirectAgent::new(limits, &scenario.task.reward)),
         }
     }
 }
@@ -83,7 +91,7 @@ impl std::str::FromStr for GymTask {
             .ok_or_else(|| GymError::Unknown {
                 what: "task",
                 value: s.to_owned(),
-                expected: "mf, lb",
+                expected: "mf, lb, direct",
             })
     }
 }
@@ -491,6 +499,19 @@ impl TaskEnv {
     /// The wind at the vehicle (ENU, m/s), where the backend sees it (in process).
     pub fn wind(&self) -> Option<[f64; 3]> {
         self.env.backend().wind()
+    }
+
+    /// The privileged state now ([`privileged_state`]: wind velocity and force at the vehicle, the
+    /// unclipped target error, the altitude), what a `direct` critic sees and its actor does not.
+    /// Zero wind where the backend cannot see it (over MAVLink).
+    pub fn privileged(&self) -> [f64; DIRECT_PRIVILEGED] {
+        let backend = self.env.backend();
+        privileged_state(
+            &self.obs,
+            self.env.episode().target,
+            backend.wind().unwrap_or_default(),
+            backend.wind_force().unwrap_or_default(),
+        )
     }
 }
 

@@ -420,3 +420,64 @@ mod tests {
         assert_eq!((max(&t), min(&t)), (max(&long), min(&long)));
     }
 }
+
+/// Success (%) against minutes of training: one line per named series of `(minutes, success %)`
+/// points, and a reference level (a baseline's success on the same episodes) as a dashed line.
+pub fn wall_time_curve_svg(
+    path: &Path,
+    series: &[(String, Vec<(f64, f64)>)],
+    reference: Option<(&str, f64)>,
+    caption: &str,
+) -> Result<()> {
+    let root = SVGBackend::new(path, (1000, 500)).into_drawing_area();
+    root.fill(&WHITE).map_err(err)?;
+    let root = root.titled(caption, ("sans-serif", 15)).map_err(err)?;
+    let t_max = series
+        .iter()
+        .flat_map(|(_, s)| s.iter().map(|p| p.0))
+        .fold(1.0, f64::max);
+    let mut chart = ChartBuilder::on(&root)
+        .margin(10)
+        .x_label_area_size(35)
+        .y_label_area_size(50)
+        .build_cartesian_2d(0.0..t_max * 1.02, 0.0..100.0)
+        .map_err(err)?;
+    chart
+        .configure_mesh()
+        .x_desc("minutes of training (wall time, evaluations excluded)")
+        .y_desc("held-out success [%]")
+        .draw()
+        .map_err(err)?;
+    let colors = [BLUE, RED, GREEN, MAGENTA, CYAN, BLACK];
+    for (k, (name, points)) in series.iter().enumerate() {
+        let color = colors[k % colors.len()];
+        chart
+            .draw_series(LineSeries::new(points.iter().copied(), color))
+            .map_err(err)?
+            .label(name.as_str())
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], color));
+        chart
+            .draw_series(points.iter().map(|&p| Circle::new(p, 3, color.filled())))
+            .map_err(err)?;
+    }
+    if let Some((name, level)) = reference {
+        let dashes = (0..100).filter(|i| i % 2 == 0).map(|i| {
+            let (a, b) = (t_max * i as f64 / 100.0, t_max * (i + 1) as f64 / 100.0);
+            PathElement::new(vec![(a, level), (b, level)], BLACK)
+        });
+        chart
+            .draw_series(dashes)
+            .map_err(err)?
+            .label(format!("{name} ({level:.1} %)"))
+            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], BLACK));
+    }
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::LowerRight)
+        .background_style(WHITE.mix(0.8))
+        .border_style(BLACK)
+        .draw()
+        .map_err(err)?;
+    root.present().map_err(err)?;
+    Ok(())
+}

@@ -23,6 +23,10 @@ pub enum ControllerChoice {
     Lb,
     /// Model-free: SAC flies roll, pitch and thrust.
     Mf,
+    /// A learned policy that flies roll, pitch and thrust within the model-based `[limits]` (the
+    /// PID's authority), from an observation that does not depend on where the mission is; its own
+    /// training recipe (`docs/training.md`).
+    Direct,
 }
 
 impl ControllerChoice {
@@ -34,12 +38,16 @@ impl ControllerChoice {
             ControllerChoice::LbScript => "lb-script",
             ControllerChoice::Lb => "lb",
             ControllerChoice::Mf => "mf",
+            ControllerChoice::Direct => "direct",
         }
     }
 
-    /// Whether SAC trains it (LB, MF); the others are scripted.
+    /// Whether it is trained (LB, MF, direct); the others are scripted.
     pub fn learned(self) -> bool {
-        matches!(self, ControllerChoice::Lb | ControllerChoice::Mf)
+        matches!(
+            self,
+            ControllerChoice::Lb | ControllerChoice::Mf | ControllerChoice::Direct
+        )
     }
 
     /// The limits it flies with: the scenario's model-free box for MF, its model-based limits for
@@ -53,6 +61,7 @@ impl ControllerChoice {
         match self {
             ControllerChoice::Lb => Some("policies/lb.safetensors"),
             ControllerChoice::Mf => Some("policies/mf.safetensors"),
+            ControllerChoice::Direct => Some("policies/direct.safetensors"),
             _ => None,
         }
     }
@@ -66,7 +75,7 @@ impl std::fmt::Display for ControllerChoice {
 
 /// A name that is none of [`ControllerChoice::name`]'s.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
-#[error("unknown controller {0:?} (expected pid, pid-best, lb-script, lb or mf)")]
+#[error("unknown controller {0:?} (expected pid, pid-best, lb-script, lb, mf or direct)")]
 pub struct UnknownController(pub String);
 
 impl std::str::FromStr for ControllerChoice {
@@ -82,12 +91,13 @@ impl std::str::FromStr for ControllerChoice {
 
 impl ControllerChoice {
     /// Every controller.
-    pub const ALL: [ControllerChoice; 5] = [
+    pub const ALL: [ControllerChoice; 6] = [
         ControllerChoice::Pid,
         ControllerChoice::PidBest,
         ControllerChoice::LbScript,
         ControllerChoice::Lb,
         ControllerChoice::Mf,
+        ControllerChoice::Direct,
     ];
 }
 

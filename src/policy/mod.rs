@@ -12,7 +12,8 @@ use std::path::{Path, PathBuf};
 use crate::control::{ControlLimits, LowLevel, MAX_INCREMENT, PolePlacementPid};
 use crate::policy::net::PolicyNet;
 use crate::task::{
-    LB_OBS, MF_OBS, Outcome, StateStack, VehicleObs, lb_observation, mf_observation,
+    DIRECT_OBS, LB_OBS, MF_OBS, Outcome, RewardConfig, StateStack, VehicleObs, direct_observation,
+    lb_observation, mf_observation,
 };
 
 /// Why a controller could not be built.
@@ -483,12 +484,7 @@ impl Agent for MfAgent {
     }
 
     fn action_bounds(&self) -> (Vec<f32>, Vec<f32>) {
-        let l = &self.limits;
-        let t = l.max_tilt_rad as f32;
-        (
-            vec![-t, -t, l.min_thrust_n() as f32],
-            vec![t, t, l.max_thrust_n() as f32],
-        )
+        box_bounds(&self.limits)
     }
 
     fn reset(&mut self, first: &VehicleObs, target: [f64; 3]) {
@@ -514,13 +510,113 @@ impl Agent for MfAgent {
         _target: [f64; 3],
         _dt_s: f64,
     ) -> LowLevel {
-        let cmd = LowLevel {
-            roll_rad: action.first().copied().unwrap_or(0.0),
-            pitch_rad: action.get(1).copied().unwrap_or(0.0),
-            thrust_n: action.get(2).copied().unwrap_or(0.0),
+        let cmd = box_command(action, &self.limits);
+        self.last_action = cmd.as_array();
+        cmd
+    }
+}
+
+/// A roll, pitch, thrust action (rad, rad, N) as the command: clamped into `limits` (a NaN angle
+/// counts as 0), as MF and `direct` apply theirs.
+fn box_command(action: &[f64], limits: &ControlLimits) -> LowLevel {
+    LowLevel {
+        roll_rad: action.first().copied().unwrap_or(0.0),
+        pitch_rad: action.get(1).copied().unwrap_or(0.0),
+        thrust_n: action.get(2).copied().unwrap_or(0.0),
+    }
+    .clamp(limits)
+}
+
+/// The action bounds of a roll, pitch, thrust box (MF's and `direct`'s).
+fn box_bounds(l: &ControlLimits) -> (Vec<f32>, Vec<f32>) {
+    let t = l.max_tilt_rad as f32;
+    (
+        vec![-t, -t, l.min_thrust_n() as f32],
+        vec![t, t, l.max_thrust_n() as f32],
+    )
+}
+
+/// The `direct` agent: the action is roll, pitch and thrust within the scenario's model-based
+/// `[limits]` (the PID's authority); the observation is [`direct_observation`] (no absolute
+/// position), six blocks of it.
+pub struct DirectAgent {
+    limits: ControlLimits,
+    band: RewardConfig,
+    stack: StateStack,
+    last_unit: [f64; 3],
+}
+
+impl DirectAgent {
+    /// With the vehicle limits and the task's altitude band (`reward`).
+    pub fn new(limits: &ControlLimits, band: &RewardConfig) -> Self {
+        Self {
+            limits: limits.clone(),
+            band: *band,
+            stack: StateStack::new(DIRECT_OBS),
+            last_unit: [0.0; 3],
+        }
+    }
+
+    /// A command in the unit box of the limits (`[-1, 1]` per element).
+    fn unit(&self, cmd: &LowLevel) -> [f64; 3] {
+        let l = &self.limits;
+        let (lo, hi) = (l.min_thrust_n(), l.max_thrust_n());
+        let thrust = if hi > lo {
+            2.0 * (cmd.thrust_n - lo) / (hi - lo) - 1.0
+        } else {
+            0.0
+        };
+        [
+            cmd.roll_rad / l.max_tilt_rad,
+            cmd.pitch_rad / l.max_tilt_rad,
+            thrust,
+        ]
+    }
+}
+
+impl Agent for DirectAgent {
+    fn kind(&self) -> ControllerChoice {
+        ControllerChoice::Direct
+    }
+
+    fn obs_dim(&self) -> usize {
+        DIRECT_OBS
+    }
+
+    fn action_bounds(&self) -> (Vec<f32>, Vec<f32>) {
+        box_bounds(&self.limits)
+    }
+
+    fn reset(&mut self, first: &VehicleObs, target: [f64; 3]) {
+        let hover = LowLevel {
+            roll_rad: 0.0,
+            pitch_rad: 0.0,
+            thrust_n: self.limits.hover_thrust_n(),
         }
         .clamp(&self.limits);
-        self.last_action = cmd.as_array();
+        self.last_unit = self.unit(&hover);
+        let o = direct_observation(self.last_unit, first, target, &self.band);
+        self.stack.reset(&o);
+    }
+
+    fn observe(&mut self, obs: &VehicleObs, target: [f64; 3]) {
+        let o = direct_observation(self.last_unit, obs, target, &self.band);
+        self.stack.push(&o);
+    }
+
+    fn state(&self) -> &StateStack {
+        &self.stack
+    }
+
+    fn apply(
+        &mut self,
+        action: &[f64],
+        _obs: &VehicleObs,
+        _target: [f64; 3],
+        _dt_s: f64,
+    ) -> LowLevel {
+        let cmd = box_command(action, &self.limits);
+        self.last_unit = self.unit(&cmd);
         cmd
     }
 }
@@ -603,6 +699,9 @@ pub type LearningBased = Learned<LbAgent>;
 /// The model-free controller: the policy outputs roll, pitch and thrust.
 pub type ModelFree = Learned<MfAgent>;
 
+/// The `direct` controller: the policy outputs roll, pitch and thrust within the PID's limits.
+pub type Direct = Learned<DirectAgent>;
+
 fn check_net(
     net: &PolicyNet,
     kind: ControllerChoice,
@@ -684,6 +783,20 @@ impl ModelFree {
     /// If the network is not an MF policy of the right sizes.
     pub fn new(net: PolicyNet, limits: &ControlLimits) -> Result<Self, PolicyError> {
         Self::with_agent(net, MfAgent::new(limits))
+    }
+}
+
+impl Direct {
+    /// Around a loaded policy network.
+    ///
+    /// # Errors
+    /// If the network is not a `direct` policy of the right sizes.
+    pub fn new(
+        net: PolicyNet,
+        limits: &ControlLimits,
+        band: &RewardConfig,
+    ) -> Result<Self, PolicyError> {
+        Self::with_agent(net, DirectAgent::new(limits, band))
     }
 }
 
@@ -776,6 +889,7 @@ pub fn build(
         ControllerChoice::LbScript => Box::new(ScriptedTaus::new(best, limits)?),
         ControllerChoice::Lb => Box::new(LearningBased::new(load()?, limits)?),
         ControllerChoice::Mf => Box::new(ModelFree::new(load()?, limits)?),
+        ControllerChoice::Direct => Box::new(Direct::new(load()?, limits, &scenario.task.reward)?),
     })
 }
 
@@ -799,6 +913,34 @@ mod tests {
             agent.apply(&[inc; 9], &hover(), target, 0.05);
         }
         agent.taus()
+    }
+
+    #[test]
+    fn the_direct_agent_flies_the_pid_box_and_sees_its_last_action_in_unit_terms() {
+        let s = crate::scenario::Scenario::lee_gust();
+        let l = &s.limits;
+        let mut agent = DirectAgent::new(l, &s.task.reward);
+        let (lo, hi) = agent.action_bounds();
+        assert_eq!(
+            lo,
+            vec![
+                -(l.max_tilt_rad as f32),
+                -(l.max_tilt_rad as f32),
+                l.min_thrust_n() as f32
+            ]
+        );
+        assert_eq!(hi[2], l.max_thrust_n() as f32);
+        let target = [30.0, -25.0, 8.0];
+        agent.reset(&hover(), target);
+        assert_eq!(agent.state().state_len(), 6 * DIRECT_OBS);
+        // Out-of-box and NaN actions are clamped as the PID's commands are.
+        let cmd = agent.apply(&[9.0, f64::NAN, 1e6], &hover(), target, 0.05);
+        assert_eq!(cmd.roll_rad, l.max_tilt_rad);
+        assert_eq!(cmd.pitch_rad, 0.0);
+        assert_eq!(cmd.thrust_n, l.max_thrust_n());
+        agent.observe(&hover(), target);
+        let o = agent.state().state();
+        assert_eq!(&o[0..3], &[1.0, 0.0, 1.0]);
     }
 
     #[test]

@@ -7,7 +7,9 @@
 //!   starts at `(0, 0, 3)` and `pos[2]` is the altitude.
 //! - **Observations**: MF has the paper's 19 fields ([`mf_observation`]); LB has 46, not the paper's
 //!   37 (its own list adds up to 46; all 46 are used, [`lb_observation`]). The layout lives here, in
-//!   the builders and in [`mf_field_names`] / [`lb_field_names`], nowhere else.
+//!   the builders and in [`mf_field_names`] / [`lb_field_names`], nowhere else. The `direct`
+//!   controller's 16 (no absolute position, hand-scaled) and its critic's privileged state live in
+//!   `direct.rs` ([`direct_observation`], [`privileged_state`]).
 //! - **State**: six blocks `[o_t; o_{t-1}; o_{t-2}; o_t - o_{t-1}; o_{t-1} - o_{t-2};
 //!   (o_t - o_{t-1}) - (o_{t-1} - o_{t-2})]` ([`StateStack`]): 114 for MF, 276 for LB (the paper's
 //!   222 = 6 x 37). At reset the history is filled with the first observation (differences 0).
@@ -31,8 +33,13 @@
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
+mod direct;
 mod targets;
 
+pub use direct::{
+    DIRECT_OBS, DIRECT_PRIVILEGED, direct_field_names, direct_observation, privileged_state,
+    to_heading,
+};
 pub use targets::{EpisodeSpec, TargetArea, episode_set, sample_target};
 
 /// Why a task configuration, a target area or a saved normaliser was refused.

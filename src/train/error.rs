@@ -74,6 +74,9 @@ pub enum TrainError {
     /// The environment.
     #[error(transparent)]
     Env(#[from] crate::env::EnvError),
+    /// The batch of vehicles refused something.
+    #[error(transparent)]
+    Gym(#[from] crate::gym::GymError),
     /// The periodic evaluation.
     #[error(transparent)]
     Eval(#[from] crate::eval::EvalError),

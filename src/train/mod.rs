@@ -24,6 +24,7 @@ macro_rules! refuse {
 }
 
 mod config;
+mod direct;
 mod error;
 mod logs;
 mod periodic;
@@ -31,6 +32,7 @@ mod run_dir;
 mod warm_start;
 
 pub use config::{TrainConfig, TrainOptions};
+pub use direct::{CurvePoint, DirectConfig, DirectSummary, train_direct};
 pub use error::TrainError;
 pub use logs::{EpisodeRow, EvalRow, LossSums, moving_mean, plot_run};
 pub use run_dir::TrainState;
