@@ -19,7 +19,8 @@
 //!    |       duplication, reordering), link::ports (the PX4 instance -> port scheme)
 //!  autopilot::Autopilot::handle ---- routes each decoded message to the module that owns it
 //!    |    (autopilot/messages, autopilot/commands): params::Params, mission::MissionManager
-//!    |    (the mission and the fence list, parsed by geofence::FenceBuilder), MAVFTP NAK, PING,
+//!    |    (the mission and the fence list, parsed by geofence::FenceBuilder), ftp::FtpServer
+//!    |    (MAVLink FTP over one directory), PING,
 //!    |    TIMESYNC, and
 //!    |    commander::Commander ---- arming and its pre-arm checks, mode changes, failsafes, the flight
 //!    |                              envelope, the land detector (proof of life of the offboard
@@ -57,6 +58,7 @@ pub use gustpilot_sim::frames;
 pub mod autopilot;
 pub mod client;
 pub mod commander;
+pub mod ftp;
 pub mod geo;
 pub mod geofence;
 pub mod link;

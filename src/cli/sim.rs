@@ -72,8 +72,34 @@ pub(crate) struct SimArgs {
     /// Refuse unsigned or badly signed frames (counted, never acted on).
     #[arg(long)]
     require_signing: bool,
+    /// Directory served over MAVLink FTP (paths are taken inside it; `..` and symbolic links out of
+    /// it are refused). Default: a fresh directory per run, `$TMPDIR/gustpilot-ftp-<instance>-<pid>`
+    /// holding PX4's storage directory `fs/microsd/`, removed when the vehicle stops.
+    #[arg(long)]
+    ftp_root: Option<PathBuf>,
     #[command(flatten)]
     faults: LinkFaultArgs,
+}
+
+/// The default FTP root: made at start, removed when the vehicle stops.
+struct TempFtpRoot(PathBuf);
+
+impl TempFtpRoot {
+    fn create(instance: u16) -> Result<Self> {
+        let dir =
+            std::env::temp_dir().join(format!("gustpilot-ftp-{instance}-{}", std::process::id()));
+        std::fs::create_dir_all(dir.join("fs/microsd"))
+            .with_context(|| format!("creating the FTP root {}", dir.display()))?;
+        Ok(Self(dir))
+    }
+}
+
+impl Drop for TempFtpRoot {
+    fn drop(&mut self) {
+        if let Err(e) = std::fs::remove_dir_all(&self.0) {
+            tracing::warn!(root = %self.0.display(), "removing the FTP root: {e}");
+        }
+    }
 }
 
 pub(crate) fn sim_vehicle(args: SimArgs) -> Result<()> {
@@ -117,7 +143,19 @@ pub(crate) fn sim_vehicle(args: SimArgs) -> Result<()> {
                 format!("--instance {n}: the system id {n} + 1 must be at most 250")
             })?,
     };
-    let autopilot = Autopilot::new(&ap_config, sim_config).context("building the vehicle")?;
+    let mut autopilot = Autopilot::new(&ap_config, sim_config).context("building the vehicle")?;
+    let temp_root = match &args.ftp_root {
+        Some(_) => None,
+        None => Some(TempFtpRoot::create(n)?),
+    };
+    let ftp_root = args
+        .ftp_root
+        .clone()
+        .or_else(|| temp_root.as_ref().map(|t| t.0.clone()))
+        .context("no FTP root")?;
+    let sandbox = gustpilot_bridge::ftp::Sandbox::new(&ftp_root)?;
+    tracing::info!(root = %sandbox.root().display(), "MAVLink FTP");
+    autopilot.serve_ftp(gustpilot_bridge::ftp::FtpServer::new(sandbox));
     let clock = if args.lockstep {
         if args.speedup != 1.0 {
             tracing::warn!(
@@ -160,8 +198,17 @@ pub(crate) fn sim_vehicle(args: SimArgs) -> Result<()> {
             gcs = %gcs.local, gcs_remote = %gcs.remote, offboard = %offboard.local,
             offboard_remote = %offboard.remote, ?clock, "vehicle up"
         );
-        let shutdown = async {
-            let _ = tokio::signal::ctrl_c().await;
+        // SIGINT or SIGTERM: a clean stop (the summary, the default FTP root removed).
+        let mut term = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())
+            .map_err(|source| gustpilot_bridge::BridgeError::Io {
+                context: "installing the SIGTERM handler".into(),
+                source,
+            })?;
+        let shutdown = async move {
+            tokio::select! {
+                _ = tokio::signal::ctrl_c() => {}
+                _ = term.recv() => {}
+            }
         };
         vehicle::run(links, autopilot, config, shutdown).await
     })?;
@@ -174,5 +221,6 @@ pub(crate) fn sim_vehicle(args: SimArgs) -> Result<()> {
         fault_lost = summary.fault_lost,
         "vehicle stopped"
     );
+    drop(temp_root);
     Ok(())
 }

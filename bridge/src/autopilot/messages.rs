@@ -113,7 +113,8 @@ impl Autopilot {
         }
     }
 
-    /// MAVFTP addressed to this vehicle: a NAK.
+    /// MAVLink FTP addressed to this vehicle: the FTP server's replies (a burst's packets too), to
+    /// the sender; without a served directory every request is NAKed FileNotFound.
     fn on_ftp(
         &mut self,
         link: LinkId,
@@ -121,8 +122,18 @@ impl Autopilot {
         f: &FILE_TRANSFER_PROTOCOL_DATA,
         out: &mut Vec<Out>,
     ) {
-        if self.addressed(f.target_system, f.target_component) {
-            out.push(reply(link, ftp_nak(f, header)));
+        if !self.addressed(f.target_system, f.target_component) {
+            return;
+        }
+        let now = self.wall_s();
+        let from = (header.system_id as u8, header.component_id);
+        match &mut self.ftp {
+            Some(server) => {
+                for p in server.handle(from, &f.payload, now) {
+                    out.push(reply(link, ftp_message(p.0, header)));
+                }
+            }
+            None => out.push(reply(link, ftp_nak(f, header))),
         }
     }
 
@@ -327,17 +338,20 @@ impl Autopilot {
     }
 }
 
-/// MAVFTP: every request is answered with a NAK (ERR_FileNotFound), so clients fall back at once.
+/// MAVLink FTP without a served directory: every request is answered with a NAK (FileNotFound).
 fn ftp_nak(req: &FILE_TRANSFER_PROTOCOL_DATA, to: &MavHeader) -> MavMessage {
-    let p = &req.payload;
-    let seq = u16::from_le_bytes([p[0], p[1]]).wrapping_add(1);
-    let mut payload = [0u8; 251];
-    payload[0..2].copy_from_slice(&seq.to_le_bytes());
-    payload[2] = p[2]; // session
-    payload[3] = 129; // NAK
-    payload[4] = 1; // size
-    payload[5] = p[3]; // the request's opcode
-    payload[12] = 10; // ERR_FileNotFound
+    use crate::ftp::{FtpError, Payload, op};
+    let mut p = Payload(req.payload);
+    let opcode = p.opcode();
+    p.set_seq(p.seq().wrapping_add(1));
+    p.set_opcode(op::NAK);
+    p.set_req_opcode(opcode);
+    p.set_data(&[FtpError::FileNotFound as u8]);
+    ftp_message(p.0, to)
+}
+
+/// FILE_TRANSFER_PROTOCOL with `payload`, to the sender `to`.
+fn ftp_message(payload: [u8; 251], to: &MavHeader) -> MavMessage {
     MavMessage::FILE_TRANSFER_PROTOCOL(FILE_TRANSFER_PROTOCOL_DATA {
         target_network: 0,
         target_system: to.system_id as u8,

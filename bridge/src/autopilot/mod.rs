@@ -27,6 +27,7 @@ use nalgebra::Vector3;
 
 use crate::BridgeError;
 use crate::commander::{Commander, GF_ACTION_DEFAULT, Limits};
+use crate::ftp::FtpServer;
 use crate::geo::GeoOrigin;
 use crate::link::codec::{Incoming, LocalFrame};
 use crate::mc_att_control::AttitudeControl;
@@ -120,6 +121,8 @@ pub struct Autopilot {
     sysid: u8,
     /// While a COMMAND_INT is handled: its x, y (degrees * 1e7 in global frames) and frame.
     int_xy: Option<(i32, i32, MavFrame)>,
+    /// MAVLink FTP over the served directory (None: every request NAKed FileNotFound).
+    ftp: Option<FtpServer>,
 }
 
 impl Autopilot {
@@ -185,6 +188,7 @@ impl Autopilot {
             boot: std::time::Instant::now(),
             sysid: config.system_id,
             int_xy: None,
+            ftp: None,
             sim,
             sim_config,
             field,
@@ -355,9 +359,18 @@ impl Autopilot {
         self.boot.elapsed().as_secs_f64()
     }
 
-    /// Polls the time-driven microservices (mission upload retries, on wall-clock time).
+    /// Serves MAVLink FTP with `server` (`gustpilot sim --ftp-root`).
+    pub fn serve_ftp(&mut self, server: FtpServer) {
+        self.ftp = Some(server);
+    }
+
+    /// Polls the time-driven microservices (mission upload retries, FTP's idle sessions, on
+    /// wall-clock time).
     pub fn poll(&mut self, out: &mut Vec<Out>) {
         let now = self.wall_s();
+        if let Some(ftp) = &mut self.ftp {
+            ftp.poll(now);
+        }
         out.extend(
             self.mission
                 .poll(now)

@@ -512,7 +512,8 @@ pub fn autopilot_version() -> MavMessage {
             | C::MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT
             | C::MAV_PROTOCOL_CAPABILITY_COMMAND_INT
             | C::MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
-            | C::MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE,
+            | C::MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
+            | C::MAV_PROTOCOL_CAPABILITY_FTP,
         uid: 0x6775_7374_7069_6c74, // "gustpilt"
         flight_sw_version: (1 << 24) | (15 << 16) | 255,
         middleware_sw_version: 0,
