@@ -195,3 +195,47 @@ def test_bad_ftp_requests_are_refused_as_px4_does_and_change_nothing(served):
     again = raw.reply(seq, MKDIR)
     assert first["opcode"] == ACK and again["raw"] == first["raw"]
     assert (root / "fs" / "new").is_dir()
+
+
+def test_mavsdk_ftp_lists_downloads_in_bursts_uploads_and_compares(served, tmp_path):
+    """MAVSDK 4.1.0's ftp plugin (its own client, its own CRC32) on the offboard link."""
+    import queue
+
+    from mavsdk import ComponentType, Configuration, ConnectionResult, Mavsdk
+    from mavsdk.plugins.ftp import FilesystemEntry, Ftp, FtpResult
+
+    v, root, outside = served
+    sdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
+    try:
+        assert sdk.add_any_connection("udpin://0.0.0.0:%d" % v.offboard_port) == ConnectionResult.SUCCESS
+        system = sdk.first_autopilot(10.0)
+        assert system is not None, "MAVSDK found no autopilot"
+        ftp = Ftp(system)
+
+        entries = {e.name: e for e in ftp.list_directory("/").entries}
+        assert entries["etc"].entry_type == FilesystemEntry.EntryType.DIRECTORY, entries
+        assert entries["big.bin"].entry_type == FilesystemEntry.EntryType.FILE
+        assert entries["big.bin"].size_bytes == 20_000
+
+        def transfer(start):
+            done = queue.Queue()
+            start(lambda result, progress, _: done.put(result) if result != FtpResult.NEXT else None)
+            result = done.get(timeout=20)
+            assert result == FtpResult.SUCCESS, result
+
+        for burst in (True, False):
+            dest = tmp_path / ("mavsdk-burst" if burst else "mavsdk-read")
+            dest.mkdir()
+            transfer(lambda cb: ftp.download_async("/big.bin", str(dest), burst, cb))
+            assert (dest / "big.bin").read_bytes() == (root / "big.bin").read_bytes(), "burst %s" % burst
+
+        up = tmp_path / "from-mavsdk.bin"
+        up.write_bytes(os.urandom(1_234))
+        transfer(lambda cb: ftp.upload_async(str(up), "/fs/microsd", cb))
+        assert (root / "fs" / "microsd" / "from-mavsdk.bin").read_bytes() == up.read_bytes()
+        # are_files_identical compares MAVSDK's CRC32 of the local file with the vehicle's.
+        assert ftp.are_files_identical(str(up), "/fs/microsd/from-mavsdk.bin")
+        assert not ftp.are_files_identical(str(up), "/big.bin")
+        assert not (outside / "from-mavsdk.bin").exists()
+    finally:
+        sdk = None

@@ -7,9 +7,13 @@
 //! - A size field over [`MAX_DATA`] (239) is InvalidDataSize before anything else is looked at.
 //! - Retransmissions: a request whose sequence number is one less than the last small reply's (at
 //!   most 4 data bytes: every ACK without file data, every NAK but NoSessionsAvailable), from the
-//!   same client, gets that reply again and is not executed twice.
+//!   same client, gets that reply again and is not executed twice. Beyond PX4, the request must
+//!   also be the same (header and data): MAVSDK starts every operation at sequence number 0, so two
+//!   CalcFileCRC32 of different files in a row would otherwise get the first file's CRC twice.
 //! - Sessions: [`MAX_SESSIONS`], each owned by the (system, component) that opened it; another
-//!   client's session id is InvalidSession. ResetSessions closes every session; a session idle for
+//!   client's session id is InvalidSession. A new session gets the lowest free id, so a single
+//!   transfer is session 0 as in PX4 before its multi-session server: MAVSDK 4.1 sends session 0
+//!   whatever the open ACK said (PX4's newest server counts ids up). ResetSessions closes every session; a session idle for
 //!   [`IDLE_CLOSE_S`] is closed.
 //! - ReadFile reads `size` bytes (0: [`MAX_DATA`]) at `offset`; at or past the end: EOF.
 //!   BurstReadFile answers with data packets from `offset` (each the burst size, 0: [`MAX_DATA`])
@@ -62,9 +66,8 @@ struct Session {
 pub struct FtpServer {
     sandbox: Sandbox,
     sessions: [Option<Session>; MAX_SESSIONS],
-    next_session_id: u8,
-    /// The last small reply, for a retransmitted request, and who it went to.
-    last_reply: Option<(Client, Payload)>,
+    /// The last small reply, for a retransmitted request: who it went to, the request, the reply.
+    last_reply: Option<(Client, Payload, Payload)>,
     last_request_s: f64,
 }
 
@@ -103,7 +106,6 @@ impl FtpServer {
         Self {
             sandbox,
             sessions: Default::default(),
-            next_session_id: 0,
             last_reply: None,
             last_request_s: 0.0,
         }
@@ -142,9 +144,10 @@ impl FtpServer {
             tracing::warn!(size = p.size(), "FTP: invalid data size");
             Err(Nak::from(FtpError::InvalidDataSize))
         } else {
-            if let Some((to, last)) = &self.last_reply
+            if let Some((to, asked, last)) = &self.last_reply
                 && *to == from
                 && p.seq().wrapping_add(1) == last.seq()
+                && same_request(asked, &p)
             {
                 return vec![last.clone()];
             }
@@ -152,7 +155,7 @@ impl FtpServer {
             self.last_reply = None;
             if opcode == op::BURST_READ_FILE {
                 match self.burst(&p, from) {
-                    Ok(packets) => return self.sent(from, packets),
+                    Ok(packets) => return self.sent(from, Payload(*request), packets),
                     Err(e) => Err(e),
                 }
             } else {
@@ -173,16 +176,16 @@ impl FtpServer {
                 }
             }
         }
-        self.sent(from, vec![p])
+        self.sent(from, Payload(*request), vec![p])
     }
 
     /// Remembers the last reply if it is small (as PX4's `_reply`), and passes the replies on.
-    fn sent(&mut self, to: Client, replies: Vec<Payload>) -> Vec<Payload> {
+    fn sent(&mut self, to: Client, request: Payload, replies: Vec<Payload>) -> Vec<Payload> {
         if let Some(last) = replies.last() {
             let no_sessions = last.opcode() == op::NAK
                 && last.data().first() == Some(&(FtpError::NoSessionsAvailable as u8));
             if usize::from(last.size()) <= 4 && !no_sessions {
-                self.last_reply = Some((to, last.clone()));
+                self.last_reply = Some((to, request, last.clone()));
             }
         }
         replies
@@ -352,14 +355,11 @@ impl FtpServer {
         Ok(())
     }
 
-    fn allocate_session_id(&mut self) -> u8 {
-        loop {
-            let id = self.next_session_id;
-            self.next_session_id = self.next_session_id.wrapping_add(1);
-            if !self.sessions.iter().flatten().any(|s| s.id == id) {
-                return id;
-            }
-        }
+    /// The lowest id no open session has (at most [`MAX_SESSIONS`] are open).
+    fn allocate_session_id(&self) -> u8 {
+        (0..=u8::MAX)
+            .find(|id| !self.sessions.iter().flatten().any(|s| s.id == *id))
+            .unwrap_or(0)
     }
 
     fn read(&mut self, p: &mut Payload, from: Client) -> Work {
@@ -464,6 +464,11 @@ impl FtpServer {
         }
         Ok(packets.into())
     }
+}
+
+/// Whether two requests are the same: header and the data their size covers.
+fn same_request(a: &Payload, b: &Payload) -> bool {
+    a.0[..HEADER_LEN] == b.0[..HEADER_LEN] && a.data() == b.data()
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

@@ -207,6 +207,9 @@ fn sessions_are_limited_and_owned() {
         nak(&f.send(op::READ_FILE, 200, 0, b"")),
         Some(FtpError::InvalidSession)
     );
+    assert_eq!(ids, [0, 1, 2], "the lowest free id");
+    assert_eq!(f.send(op::TERMINATE_SESSION, 1, 0, b"").opcode(), op::ACK);
+    assert_eq!(f.open(op::OPEN_FILE_RO, "etc/hello.txt"), 1, "reused");
     assert_eq!(f.send(op::RESET_SESSIONS, 0, 0, b"").opcode(), op::ACK);
     assert_eq!(f.ftp.open_sessions(), 0);
     f.open(op::OPEN_FILE_RO, "etc/hello.txt");
@@ -241,6 +244,17 @@ fn a_repeated_request_gets_the_last_reply_and_runs_once() {
     let r2 = f.ftp.handle(GCS, &w, 0.0);
     assert_eq!(r1, r2);
     assert_eq!(r1[0].data(), &3u32.to_le_bytes());
+    // A different request with the same sequence number (MAVSDK starts each operation at 0) runs.
+    std::fs::write(f.dir.join("one"), b"1").unwrap();
+    std::fs::write(f.dir.join("two"), b"2").unwrap();
+    let one = f
+        .ftp
+        .handle(GCS, &req(0, op::CALC_FILE_CRC32, 0, 0, b"one"), 0.0);
+    let two = f
+        .ftp
+        .handle(GCS, &req(0, op::CALC_FILE_CRC32, 0, 0, b"two"), 0.0);
+    assert_eq!(one[0].data(), &crc32part(b"1", 0).to_le_bytes());
+    assert_eq!(two[0].data(), &crc32part(b"2", 0).to_le_bytes());
 }
 
 #[test]
