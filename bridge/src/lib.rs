@@ -56,6 +56,7 @@
 pub use gustpilot_sim::frames;
 
 pub mod autopilot;
+pub mod battery;
 pub mod client;
 pub mod commander;
 pub mod ftp;

@@ -49,13 +49,19 @@ impl Autopilot {
                 self.telemetry.set_interval(link, p[0], p[1], known)
             }
             MavCmd::MAV_CMD_GET_MESSAGE_INTERVAL => self.cmd_get_message_interval(link, &p, out),
-            MavCmd::MAV_CMD_REQUEST_MESSAGE => match self.message(p[0] as u32) {
-                Some(msg) => {
-                    out.push(reply(link, msg));
+            MavCmd::MAV_CMD_REQUEST_MESSAGE => {
+                let msgs = if p[0].is_finite() {
+                    self.messages(p[0] as u32)
+                } else {
+                    Vec::new()
+                };
+                if msgs.is_empty() {
+                    MAV_RESULT_UNSUPPORTED
+                } else {
+                    out.extend(msgs.into_iter().map(|msg| reply(link, msg)));
                     MAV_RESULT_ACCEPTED
                 }
-                None => MAV_RESULT_UNSUPPORTED,
-            },
+            }
             MavCmd::MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES => {
                 out.push(reply(link, autopilot_version()));
                 MAV_RESULT_ACCEPTED

@@ -26,6 +26,7 @@ use mavlink::dialects::common::*;
 use nalgebra::Vector3;
 
 use crate::BridgeError;
+use crate::battery::Batteries;
 use crate::commander::{Commander, GF_ACTION_DEFAULT, Limits};
 use crate::ftp::FtpServer;
 use crate::geo::GeoOrigin;
@@ -112,7 +113,7 @@ pub struct Autopilot {
     seed: u64,
     /// Sim time at which the current episode started (telemetry time keeps running across resets).
     time_offset_s: f64,
-    battery_used: f64,
+    batteries: Batteries,
     /// Home as last sent in HOME_POSITION on a change (None: not yet sent).
     home_sent: Option<Vector3<f64>>,
     start_altitude_m: f64,
@@ -181,7 +182,7 @@ impl Autopilot {
             last_cmd: AttitudeCommand::default(),
             seed: config.seed,
             time_offset_s: 0.0,
-            battery_used: 0.0,
+            batteries: Batteries::new(),
             home_sent: None,
             start_altitude_m: config.start_altitude_m,
             seq: 0,

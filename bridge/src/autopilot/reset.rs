@@ -112,7 +112,7 @@ impl Autopilot {
             return;
         }
         self.commander.reset(self.sim.state().on_ground);
-        self.battery_used = 0.0;
+        self.batteries.reset();
         self.prev_vel = Vector3::zeros();
         self.accel_enu = Vector3::zeros();
         self.navigator

@@ -42,7 +42,7 @@ impl Autopilot {
             mission: &self.mission,
             last_cmd: &self.last_cmd,
             max_thrust_n: self.sim_config.airframe.max_thrust_n(),
-            battery_used: self.battery_used,
+            batteries: self.batteries.readings(&self.params),
             time_s: self.time_s(),
             manual: self.commander.live_manual(self.time_s()),
             max_rotor_rad_s: self.sim_config.airframe.max_rot_velocity_rad_s,
@@ -82,7 +82,7 @@ impl Autopilot {
             if skip == Some((link, id)) {
                 continue;
             }
-            if let Some(msg) = self.telemetry.message(id, &v) {
+            for msg in self.telemetry.messages(id, &v) {
                 out.push(Out {
                     to: Dest::Link(link),
                     msg,
@@ -96,8 +96,15 @@ impl Autopilot {
         self.ned().odometry()
     }
 
-    /// The message with MAVLink id `id`, built from the current state, if the vehicle produces it.
+    /// The message with MAVLink id `id`, built from the current state, if the vehicle produces it
+    /// (BATTERY_STATUS: the first battery's).
     pub fn message(&self, id: u32) -> Option<MavMessage> {
         self.telemetry.message(id, &self.snapshot())
+    }
+
+    /// Every message with id `id` now: one per instance (BATTERY_STATUS: one per battery), else as
+    /// [`Autopilot::message`].
+    pub fn messages(&self, id: u32) -> Vec<MavMessage> {
+        self.telemetry.messages(id, &self.snapshot())
     }
 }

@@ -80,7 +80,7 @@ impl Autopilot {
         self.accel_enu = (s.velocity_enu - self.prev_vel) / dt;
         self.prev_vel = s.velocity_enu;
         let thrust_frac = self.last_cmd.thrust_n / self.sim_config.airframe.max_thrust_n();
-        self.battery_used = (self.battery_used + dt * (0.0004 + 0.004 * thrust_frac)).min(0.5);
+        self.batteries.drain(dt, thrust_frac, &self.params);
     }
 
     /// Flight termination outside the flight envelope (inverted, or too far from home).

@@ -290,6 +290,7 @@ pub fn vehicle_params(hover_thrust: f32, wind: &WindConfig) -> Vec<ParamDef> {
             "Sim: first gust start after reset, upper bound, s",
         ),
     ];
+    defs.extend(crate::battery::params());
     defs.sort_by(|a, b| a.name.cmp(b.name));
     defs
 }

@@ -113,8 +113,8 @@ pub struct Snapshot<'a> {
     pub last_cmd: &'a AttitudeCommand,
     /// The maximum collective thrust, N.
     pub max_thrust_n: f64,
-    /// Battery charge used, 0..0.5.
-    pub battery_used: f64,
+    /// The enabled batteries (BATTERY_STATUS each; SYS_STATUS from the first).
+    pub batteries: Vec<crate::battery::Reading>,
     /// Sim time since boot, s.
     pub time_s: f64,
     /// The live manual input (MANUAL_CONTROL or RC override), if any (RC_CHANNELS).
@@ -226,6 +226,15 @@ impl Telemetry {
         }
     }
 
+    /// Every message with id `id`: BATTERY_STATUS once per battery (PX4's stream sends each
+    /// instance), anything else as [`Telemetry::message`].
+    pub fn messages(&self, id: u32, v: &Snapshot<'_>) -> Vec<MavMessage> {
+        if id == 147 {
+            return v.batteries.iter().map(|b| b.battery_status()).collect();
+        }
+        self.message(id, v).into_iter().collect()
+    }
+
     /// The message with MAVLink id `id`, built from `v`, if the vehicle produces it.
     pub fn message(&self, id: u32, v: &Snapshot<'_>) -> Option<MavMessage> {
         let n = &v.ned;
@@ -255,7 +264,7 @@ impl Telemetry {
                 target_component: 0,
             }),
             141 => n.altitude(home_alt),
-            147 => battery_status(v.battery_used),
+            147 => v.batteries.first()?.battery_status(),
             148 => autopilot_version(),
             231 => n.wind_cov(),
             242 => home_position(v.frame, &v.home_enu, v.time_s),
@@ -451,13 +460,16 @@ fn sys_status(v: &Snapshot<'_>) -> MavMessage {
     if !v.prearm_ok {
         health.remove(S::MAV_SYS_STATUS_PREARM_CHECK);
     }
-    let (voltage, remaining) = battery(v.battery_used);
+    let (voltage_battery, battery_remaining) = match v.batteries.first() {
+        Some(b) => ((b.voltage_v * 1e3) as u16, (b.remaining * 100.0) as i8),
+        None => (u16::MAX, -1),
+    };
     MavMessage::SYS_STATUS(SYS_STATUS_DATA {
         onboard_control_sensors_present: present,
         onboard_control_sensors_enabled: present,
         onboard_control_sensors_health: health,
         load: 250,
-        voltage_battery: (voltage * 1e3) as u16,
+        voltage_battery,
         current_battery: -1,
         drop_rate_comm: 0,
         errors_comm: 0,
@@ -465,41 +477,10 @@ fn sys_status(v: &Snapshot<'_>) -> MavMessage {
         errors_count2: 0,
         errors_count3: 0,
         errors_count4: 0,
-        battery_remaining: (remaining * 100.0) as i8,
+        battery_remaining,
         onboard_control_sensors_present_extended: MavSysStatusSensorExtended::empty(),
         onboard_control_sensors_enabled_extended: MavSysStatusSensorExtended::empty(),
         onboard_control_sensors_health_extended: MavSysStatusSensorExtended::empty(),
-    })
-}
-
-/// Voltage (V) and remaining charge (0..1): a 4S pack draining with thrust, held at 50 % or more
-/// like PX4 SITL's simulated battery, full again after a reset.
-fn battery(used: f64) -> (f64, f64) {
-    let remaining = 1.0 - used;
-    (4.0 * (3.5 + 0.7 * remaining), remaining)
-}
-
-fn battery_status(used: f64) -> MavMessage {
-    let (v, remaining) = battery(used);
-    let mut voltages = [u16::MAX; 10];
-    for c in voltages.iter_mut().take(4) {
-        *c = (v / 4.0 * 1e3) as u16;
-    }
-    MavMessage::BATTERY_STATUS(BATTERY_STATUS_DATA {
-        current_consumed: (used * 5000.0) as i32,
-        energy_consumed: -1,
-        temperature: i16::MAX,
-        voltages,
-        current_battery: -1,
-        id: 0,
-        battery_function: MavBatteryFunction::MAV_BATTERY_FUNCTION_ALL,
-        mavtype: MavBatteryType::MAV_BATTERY_TYPE_LIPO,
-        battery_remaining: (remaining * 100.0) as i8,
-        time_remaining: 0,
-        charge_state: MavBatteryChargeState::MAV_BATTERY_CHARGE_STATE_OK,
-        voltages_ext: [0; 4],
-        mode: MavBatteryMode::MAV_BATTERY_MODE_UNKNOWN,
-        fault_bitmask: MavBatteryFault::empty(),
     })
 }
 
