@@ -30,6 +30,9 @@ def test_inject_failure_is_gated_turns_a_motor_off_and_restores_it(vehicle):
     # Unsupported types and units, bad instances: refused.
     mav.expect_ack(conn, INJECT, MOTOR, mavlink.FAILURE_TYPE_WRONG, 1, result=mavlink.MAV_RESULT_UNSUPPORTED)
     mav.expect_ack(conn, INJECT, mavlink.FAILURE_UNIT_SENSOR_GPS, OFF, 0, result=mavlink.MAV_RESULT_UNSUPPORTED)
+    mav.expect_ack(conn, INJECT, 102, OFF, 1, result=mavlink.MAV_RESULT_UNSUPPORTED)  # no such unit
+    mav.expect_ack(conn, INJECT, MOTOR, 99, 1, result=mavlink.MAV_RESULT_UNSUPPORTED)  # no such type
+    mav.expect_ack(conn, INJECT, float("nan"), OFF, 1, result=mavlink.MAV_RESULT_UNSUPPORTED)
     mav.expect_ack(conn, INJECT, MOTOR, OFF, 7, result=mavlink.MAV_RESULT_DENIED)
     mav.expect_ack(conn, INJECT, MOTOR, OFF, float("nan"), 0, result=mavlink.MAV_RESULT_DENIED)
     # Take off to 8 m and hold.
