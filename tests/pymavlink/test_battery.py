@@ -50,3 +50,40 @@ def test_one_battery_by_default_two_with_bat2_and_sys_status_from_the_first(vehi
     assert set(answered) == {1}, answered
     s = mav.recv(conn, "SYS_STATUS", 3.0)
     assert abs(s.voltage_battery - 6 * answered[1].voltages[0]) <= 12, (s, answered[1])
+
+
+def send_battery(conn, sysid, compid, battery_id, function, temperature):
+    """BATTERY_STATUS as (sysid, compid): 4 cells of 4.0 V, 80 % left."""
+    with conn.send_lock:
+        saved = conn.mav.srcSystem, conn.mav.srcComponent
+        conn.mav.srcSystem, conn.mav.srcComponent = sysid, compid
+        try:
+            conn.mav.battery_status_send(
+                battery_id, function, mavlink.MAV_BATTERY_TYPE_LIPO, temperature,
+                [4000] * 4 + [0xFFFF] * 6, -1, -1, -1, 80,
+            )
+        finally:
+            conn.mav.srcSystem, conn.mav.srcComponent = saved
+
+
+def test_external_batteries_keep_their_ids_as_px4s_test_reads_them(vehicle):
+    """PX4's test_mavlink_battery_status: a battery component's BATTERY_STATUS (ids 120, 121; 122 a
+    payload battery) comes back from the autopilot under the same ids with the same temperature;
+    the payload one does not, nor one from another system or sent as the autopilot itself."""
+    conn = vehicle.connect_gcs()
+    me = conn.target_system
+    mav.expect_ack(conn, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, BATTERY_STATUS, -1)  # stream off
+    for battery_id, function, temperature in [
+        (122, mavlink.MAV_BATTERY_FUNCTION_PAYLOAD, 2600),
+        (120, mavlink.MAV_BATTERY_FUNCTION_ALL, 2600),
+        (121, mavlink.MAV_BATTERY_FUNCTION_ALL, 32767),
+    ]:
+        send_battery(conn, me, 180, battery_id, function, temperature)
+    send_battery(conn, me + 1, 180, 130, mavlink.MAV_BATTERY_FUNCTION_ALL, 0)  # another system
+    send_battery(conn, me, 1, 131, mavlink.MAV_BATTERY_FUNCTION_ALL, 0)  # "the autopilot itself"
+    mav.expect_ack(conn, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, BATTERY_STATUS, 0)  # default rate
+    temps = {}
+    for m in mav.messages(conn, "BATTERY_STATUS", 3.0):
+        temps[m.id] = m.temperature
+    assert set(temps) == {0, 120, 121}, "autopilot's battery ids: %s" % sorted(temps)
+    assert temps[120] == 2600 and temps[121] == 32767

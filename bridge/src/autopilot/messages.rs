@@ -52,6 +52,7 @@ impl Autopilot {
             MavMessage::PING(p) => self.on_ping(link, &header, p, out),
             MavMessage::TIMESYNC(t) => self.on_timesync(link, &header, t, out),
             MavMessage::FILE_TRANSFER_PROTOCOL(f) => self.on_ftp(link, &header, f, out),
+            MavMessage::BATTERY_STATUS(b) => self.on_battery_status(&header, b),
             MavMessage::PARAM_REQUEST_LIST(_)
             | MavMessage::PARAM_REQUEST_READ(_)
             | MavMessage::PARAM_SET(_) => self.on_param(link, &msg, out),
@@ -134,6 +135,16 @@ impl Autopilot {
                 }
             }
             None => out.push(reply(link, ftp_nak(f, header))),
+        }
+    }
+
+    /// BATTERY_STATUS from another component of this system: an external battery (as PX4's
+    /// mavlink receiver); other systems' and the autopilot's own are ignored.
+    fn on_battery_status(&mut self, header: &MavHeader, b: &BATTERY_STATUS_DATA) {
+        if header.system_id == u32::from(self.sysid) && header.component_id != super::COMPONENT_ID {
+            let now = self.wall_s();
+            self.batteries
+                .external(header.component_id, b, now, &self.params);
         }
     }
 

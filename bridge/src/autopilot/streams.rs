@@ -42,7 +42,7 @@ impl Autopilot {
             mission: &self.mission,
             last_cmd: &self.last_cmd,
             max_thrust_n: self.sim_config.airframe.max_thrust_n(),
-            batteries: self.batteries.readings(&self.params),
+            batteries: self.batteries.reports(&self.params, self.wall_s()),
             time_s: self.time_s(),
             manual: self.commander.live_manual(self.time_s()),
             max_rotor_rad_s: self.sim_config.airframe.max_rot_velocity_rad_s,

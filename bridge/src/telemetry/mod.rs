@@ -114,7 +114,7 @@ pub struct Snapshot<'a> {
     /// The maximum collective thrust, N.
     pub max_thrust_n: f64,
     /// The enabled batteries (BATTERY_STATUS each; SYS_STATUS from the first).
-    pub batteries: Vec<crate::battery::Reading>,
+    pub batteries: Vec<crate::battery::Report>,
     /// Sim time since boot, s.
     pub time_s: f64,
     /// The live manual input (MANUAL_CONTROL or RC override), if any (RC_CHANNELS).
@@ -230,7 +230,11 @@ impl Telemetry {
     /// instance), anything else as [`Telemetry::message`].
     pub fn messages(&self, id: u32, v: &Snapshot<'_>) -> Vec<MavMessage> {
         if id == 147 {
-            return v.batteries.iter().map(|b| b.battery_status()).collect();
+            return v
+                .batteries
+                .iter()
+                .map(|b| MavMessage::BATTERY_STATUS(b.status.clone()))
+                .collect();
         }
         self.message(id, v).into_iter().collect()
     }
@@ -264,7 +268,7 @@ impl Telemetry {
                 target_component: 0,
             }),
             141 => n.altitude(home_alt),
-            147 => v.batteries.first()?.battery_status(),
+            147 => MavMessage::BATTERY_STATUS(v.batteries.first()?.status.clone()),
             148 => autopilot_version(),
             231 => n.wind_cov(),
             242 => home_position(v.frame, &v.home_enu, v.time_s),
@@ -461,7 +465,7 @@ fn sys_status(v: &Snapshot<'_>) -> MavMessage {
         health.remove(S::MAV_SYS_STATUS_PREARM_CHECK);
     }
     let (voltage_battery, battery_remaining) = match v.batteries.first() {
-        Some(b) => ((b.voltage_v * 1e3) as u16, (b.remaining * 100.0) as i8),
+        Some(b) => (b.voltage_mv, b.status.battery_remaining),
         None => (u16::MAX, -1),
     };
     MavMessage::SYS_STATUS(SYS_STATUS_DATA {
