@@ -20,7 +20,8 @@
 //!  autopilot::Autopilot::handle ---- routes each decoded message to the module that owns it
 //!    |    (autopilot/messages, autopilot/commands): params::Params, mission::MissionManager
 //!    |    (the mission and the fence list, parsed by geofence::FenceBuilder), ftp::FtpServer
-//!    |    (MAVLink FTP over one directory), PING,
+//!    |    (MAVLink FTP over one directory), battery::Batteries (BATTERY_STATUS of
+//!    |    onboard and external batteries), PING,
 //!    |    TIMESYNC, and
 //!    |    commander::Commander ---- arming and its pre-arm checks, mode changes, failsafes, the flight
 //!    |                              envelope, the land detector (proof of life of the offboard

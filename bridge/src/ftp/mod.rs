@@ -141,7 +141,7 @@ impl FtpServer {
         let mut p = Payload(*request);
         let opcode = p.opcode();
         let result = if usize::from(p.size()) > MAX_DATA {
-            tracing::warn!(size = p.size(), "FTP: invalid data size");
+            tracing::debug!(size = p.size(), "FTP: invalid data size");
             Err(Nak::from(FtpError::InvalidDataSize))
         } else {
             if let Some((to, asked, last)) = &self.last_reply
