@@ -17,7 +17,7 @@
 
 use mavlink::dialects::common::*;
 
-use crate::params::{ParamDef, ParamValue, Params};
+use crate::params::Params;
 
 /// BAT1 and BAT2.
 pub const MAX_BATTERIES: usize = 2;
@@ -264,95 +264,10 @@ impl Reading {
     }
 }
 
-/// The batteries' parameters (PX4's names), for the parameter table.
-pub fn params() -> Vec<ParamDef> {
-    let f = |name, value, min, max, description| ParamDef {
-        name,
-        value: ParamValue::F32(value),
-        min,
-        max,
-        description,
-    };
-    let i = |name, value: i32, min: i32, max: i32, description| ParamDef {
-        name,
-        value: ParamValue::I32(value),
-        min: min as f32,
-        max: max as f32,
-        description,
-    };
-    vec![
-        i(
-            "BAT1_SOURCE",
-            0,
-            -1,
-            2,
-            "Battery 1 source: -1 disabled, 0 power module, 1 external, 2 ESCs",
-        ),
-        i("BAT1_N_CELLS", 4, 1, 14, "Battery 1: cells in series"),
-        f(
-            "BAT1_V_EMPTY",
-            3.5,
-            2.5,
-            4.5,
-            "Battery 1: empty cell voltage, V",
-        ),
-        f(
-            "BAT1_V_CHARGED",
-            4.2,
-            3.0,
-            5.0,
-            "Battery 1: full cell voltage, V",
-        ),
-        f(
-            "BAT1_CAPACITY",
-            5000.0,
-            1.0,
-            100_000.0,
-            "Battery 1: capacity, mAh",
-        ),
-        i(
-            "BAT2_SOURCE",
-            -1,
-            -1,
-            2,
-            "Battery 2 source: -1 disabled, 0 power module, 1 external, 2 ESCs",
-        ),
-        i("BAT2_N_CELLS", 4, 1, 14, "Battery 2: cells in series"),
-        f(
-            "BAT2_V_EMPTY",
-            3.5,
-            2.5,
-            4.5,
-            "Battery 2: empty cell voltage, V",
-        ),
-        f(
-            "BAT2_V_CHARGED",
-            4.2,
-            3.0,
-            5.0,
-            "Battery 2: full cell voltage, V",
-        ),
-        f(
-            "BAT2_CAPACITY",
-            5000.0,
-            1.0,
-            100_000.0,
-            "Battery 2: capacity, mAh",
-        ),
-        f(
-            "SIM_BAT_MIN_PCT",
-            50.0,
-            0.0,
-            100.0,
-            "Sim: the batteries drain no lower than this, %",
-        ),
-    ]
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::params::vehicle_params;
+    use crate::params::{ParamValue, vehicle_params};
     use gustpilot_sim::WindConfig;
 
     fn params() -> Params {

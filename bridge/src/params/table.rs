@@ -290,7 +290,78 @@ pub fn vehicle_params(hover_thrust: f32, wind: &WindConfig) -> Vec<ParamDef> {
             "Sim: first gust start after reset, upper bound, s",
         ),
     ];
-    defs.extend(crate::battery::params());
+    defs.extend(battery_params());
     defs.sort_by(|a, b| a.name.cmp(b.name));
     defs
+}
+
+/// The batteries' parameters (PX4's names; `crate::battery` reads them).
+fn battery_params() -> Vec<ParamDef> {
+    vec![
+        i(
+            "BAT1_SOURCE",
+            0,
+            -1,
+            2,
+            "Battery 1 source: -1 disabled, 0 power module, 1 external, 2 ESCs",
+        ),
+        i("BAT1_N_CELLS", 4, 1, 14, "Battery 1: cells in series"),
+        f(
+            "BAT1_V_EMPTY",
+            3.5,
+            2.5,
+            4.5,
+            "Battery 1: empty cell voltage, V",
+        ),
+        f(
+            "BAT1_V_CHARGED",
+            4.2,
+            3.0,
+            5.0,
+            "Battery 1: full cell voltage, V",
+        ),
+        f(
+            "BAT1_CAPACITY",
+            5000.0,
+            1.0,
+            100_000.0,
+            "Battery 1: capacity, mAh",
+        ),
+        i(
+            "BAT2_SOURCE",
+            -1,
+            -1,
+            2,
+            "Battery 2 source: -1 disabled, 0 power module, 1 external, 2 ESCs",
+        ),
+        i("BAT2_N_CELLS", 4, 1, 14, "Battery 2: cells in series"),
+        f(
+            "BAT2_V_EMPTY",
+            3.5,
+            2.5,
+            4.5,
+            "Battery 2: empty cell voltage, V",
+        ),
+        f(
+            "BAT2_V_CHARGED",
+            4.2,
+            3.0,
+            5.0,
+            "Battery 2: full cell voltage, V",
+        ),
+        f(
+            "BAT2_CAPACITY",
+            5000.0,
+            1.0,
+            100_000.0,
+            "Battery 2: capacity, mAh",
+        ),
+        f(
+            "SIM_BAT_MIN_PCT",
+            50.0,
+            0.0,
+            100.0,
+            "Sim: the batteries drain no lower than this, %",
+        ),
+    ]
 }
