@@ -239,3 +239,20 @@ def test_mavsdk_ftp_lists_downloads_in_bursts_uploads_and_compares(served, tmp_p
         assert not (outside / "from-mavsdk.bin").exists()
     finally:
         sdk = None
+
+
+def test_the_default_root_is_a_fresh_directory_removed_at_exit(start_vehicle):
+    import tempfile
+    from pathlib import Path
+
+    v = start_vehicle()
+    root = Path(tempfile.gettempdir()) / ("gustpilot-ftp-%d-%d" % (v.instance, v.proc.pid))
+    assert (root / "fs" / "microsd").is_dir(), "default root %s" % root
+    conn = v.connect_gcs()
+    raw = Raw(conn)
+    r = raw.request(3, b"/")  # ListDirectory
+    assert r["opcode"] == ACK and r["data"] == b"Dfs\0", r
+    assert raw.request(CREATE, b"/fs/microsd/x.bin")["opcode"] == ACK
+    assert (root / "fs" / "microsd" / "x.bin").exists()
+    assert v.stop() == 0
+    assert not root.exists(), "the default root is removed when the vehicle stops"
