@@ -26,7 +26,9 @@ use mavlink::dialects::common::*;
 use nalgebra::Vector3;
 
 use crate::BridgeError;
+use crate::battery::Batteries;
 use crate::commander::{Commander, GF_ACTION_DEFAULT, Limits};
+use crate::ftp::FtpServer;
 use crate::geo::GeoOrigin;
 use crate::link::codec::{Incoming, LocalFrame};
 use crate::mc_att_control::AttitudeControl;
@@ -111,7 +113,7 @@ pub struct Autopilot {
     seed: u64,
     /// Sim time at which the current episode started (telemetry time keeps running across resets).
     time_offset_s: f64,
-    battery_used: f64,
+    batteries: Batteries,
     /// Home as last sent in HOME_POSITION on a change (None: not yet sent).
     home_sent: Option<Vector3<f64>>,
     start_altitude_m: f64,
@@ -120,6 +122,8 @@ pub struct Autopilot {
     sysid: u8,
     /// While a COMMAND_INT is handled: its x, y (degrees * 1e7 in global frames) and frame.
     int_xy: Option<(i32, i32, MavFrame)>,
+    /// MAVLink FTP over the served directory (None: every request NAKed FileNotFound).
+    ftp: Option<FtpServer>,
 }
 
 impl Autopilot {
@@ -178,13 +182,14 @@ impl Autopilot {
             last_cmd: AttitudeCommand::default(),
             seed: config.seed,
             time_offset_s: 0.0,
-            battery_used: 0.0,
+            batteries: Batteries::new(),
             home_sent: None,
             start_altitude_m: config.start_altitude_m,
             seq: 0,
             boot: std::time::Instant::now(),
             sysid: config.system_id,
             int_xy: None,
+            ftp: None,
             sim,
             sim_config,
             field,
@@ -355,9 +360,18 @@ impl Autopilot {
         self.boot.elapsed().as_secs_f64()
     }
 
-    /// Polls the time-driven microservices (mission upload retries, on wall-clock time).
+    /// Serves MAVLink FTP with `server` (`gustpilot sim --ftp-root`).
+    pub fn serve_ftp(&mut self, server: FtpServer) {
+        self.ftp = Some(server);
+    }
+
+    /// Polls the time-driven microservices (mission upload retries, FTP's idle sessions, on
+    /// wall-clock time).
     pub fn poll(&mut self, out: &mut Vec<Out>) {
         let now = self.wall_s();
+        if let Some(ftp) = &mut self.ftp {
+            ftp.poll(now);
+        }
         out.extend(
             self.mission
                 .poll(now)
