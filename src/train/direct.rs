@@ -93,7 +93,7 @@ impl Default for DirectConfig {
             reward_scale: 0.01,
             area: "eval".into(),
             max_steps: None,
-            curriculum: Curriculum::stages(&[(0.0, 3.0), (0.25, 2.0), (0.5, 1.0)]),
+            curriculum: Curriculum::stages(&[(0.0, 2.0), (0.15, 1.0)]),
             asymmetric: true,
             eval_every: 100_000,
             eval_episodes: 100,
@@ -556,4 +556,24 @@ fn write_curve(out: &Path, curve: &[CurvePoint], pid_best_pct: f64, scenario: &s
         ),
     )?;
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_example_file_is_the_defaults() {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("config/direct.example.toml");
+        assert_eq!(DirectConfig::load(&path).unwrap(), DirectConfig::default());
+    }
+
+    #[test]
+    fn the_episode_streams_are_the_runs_own() {
+        let seeds: std::collections::HashSet<u64> = (0..3)
+            .flat_map(|s| (0..64).map(move |i| env_seed(s, i)))
+            .collect();
+        assert_eq!(seeds.len(), 3 * 64);
+        assert!(seeds.iter().all(|&s| s > 1 << 40), "far from evaluation seeds");
+    }
 }
