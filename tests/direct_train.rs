@@ -111,7 +111,7 @@ fn the_same_seed_trains_the_same_policy_bit_for_bit() {
             .unwrap()
             .lines()
             .skip(1)
-            .map(|l| l.split(',').skip(1).collect::<Vec<_>>().join(","))
+            .map(|l| l.split(',').skip(2).collect::<Vec<_>>().join(","))
             .collect::<Vec<_>>()
     };
     // Everything but the seconds is the same.

@@ -2,10 +2,12 @@
 
 The observation is the controller's six-block state, raw (not standardised): ``[o_t; o_{t-1};
 o_{t-2}; o_t - o_{t-1}; o_{t-1} - o_{t-2}; (o_t - o_{t-1}) - (o_{t-1} - o_{t-2})]`` of the MF
-observation (19 fields, 114 values) or the LB observation (46 fields, 276 values); the field
-names are :attr:`WaypointEnv.field_names`. The action is the controller's: MF roll and pitch (rad)
-and collective thrust (N) inside the scenario's ``[mf_limits]`` box; LB the nine tau increments (s)
-of the pole-placement PID, which flies. Actions outside the box are clipped as the controller clips
+observation (19 fields, 114 values), the LB observation (46 fields, 276 values) or the ``direct``
+observation (16 hand-scaled fields without absolute position, 96 values); the field names are
+:attr:`WaypointEnv.field_names`. The action is the controller's: MF roll and pitch (rad) and
+collective thrust (N) inside the scenario's ``[mf_limits]`` box; ``direct`` the same inside the
+model-based ``[limits]`` (the PID's authority); LB the nine tau increments (s) of the pole-placement
+PID, which flies. Actions outside the box are clipped as the controller clips
 them. Rewards, terminations (success within ``d_reached``, failure outside the altitude band) and
 truncations (``max_steps``) are the Rust ``Env``'s.
 
@@ -51,7 +53,8 @@ class WaypointEnv(gym.Env[np.ndarray, np.ndarray]):
     """One vehicle on the waypoint task (see the module docs).
 
     Args:
-        task: ``"mf"`` (roll, pitch, thrust) or ``"lb"`` (tau increments).
+        task: ``"mf"`` (roll, pitch, thrust), ``"lb"`` (tau increments) or ``"direct"`` (roll,
+            pitch, thrust within the PID's limits).
         scenario: a preset name (``lee-gust``, ``paper-literal``) or a scenario TOML path.
         area: ``"train"`` (targets 5-20 m away, 300 steps) or ``"eval"`` (20-50 m, 1000 steps).
         d_reached: reach radius, m (default: the scenario's, 1 m).

@@ -96,7 +96,7 @@ def evaluate(
     Args:
         policy: a callable ``obs -> action``, a :class:`PolicyFile` (or its path), or a model with
             SB3's ``predict(obs, deterministic=True)``.
-        task: ``mf`` or ``lb`` (default: the policy file's; ``mf`` for other policies).
+        task: ``mf``, ``lb`` or ``direct`` (default: the policy file's; ``mf`` for other policies).
         scenario: a preset name or a scenario TOML path.
         episodes, seed: how many, and the seed of the episode set (default: the scenario's
             ``eval_episodes`` and ``eval_seed``: Table 1's). Choose settings on another seed.

@@ -17,7 +17,7 @@ class PolicyFile:
     def __init__(self, path: str | os.PathLike[str]) -> None:
         self.path = os.fspath(path)
         self._core = _core.Policy(self.path)
-        #: ``mf`` or ``lb``: the task whose observations it takes.
+        #: ``mf``, ``lb`` or ``direct``: the task whose observations it takes.
         self.task: str = self._core.controller
         #: The file's metadata (seed, steps, scenario, ...).
         self.metadata: dict[str, str] = dict(self._core.metadata)

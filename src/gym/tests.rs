@@ -293,3 +293,35 @@ fn a_batch_refuses_bad_actions_before_stepping_any_env() {
         Err(GymError::Invalid(_))
     ));
 }
+
+#[test]
+fn the_direct_task_sees_no_absolute_position_and_its_critic_sees_the_wind() {
+    let s = scenario();
+    let mut env = TaskEnv::in_process(&s, &opts(GymTask::Direct, Area::Eval)).unwrap();
+    assert_eq!(env.obs_dim(), 6 * crate::task::DIRECT_OBS);
+    let (lo, hi) = env.action_bounds();
+    assert_eq!(hi[2], s.limits.max_thrust_n());
+    assert_eq!(lo[0], -s.limits.max_tilt_rad);
+    env.seed(3);
+    let mut obs = vec![0.0; env.obs_dim()];
+    env.reset(None, &mut obs).unwrap();
+    let hover = [0.0, 0.0, s.limits.hover_thrust_n()];
+    for _ in 0..40 {
+        env.step(&hover, &mut obs).unwrap();
+    }
+    // The error block is clipped: a 20-50 m target reads as at most 1 (5 m) per axis.
+    assert!(obs[11..14].iter().all(|v| v.abs() <= 1.0));
+    let p = env.privileged();
+    let wind = env.wind().unwrap();
+    assert!(wind.iter().any(|w| *w != 0.0), "lee-gust blows");
+    let w = crate::task::to_heading(wind, env.vehicle().euler[2]);
+    assert!((p[0] - w[0] / 10.0).abs() < 1e-12);
+    let v = env.vehicle();
+    let t = env.episode().target;
+    let e = crate::task::to_heading(
+        [v.pos[0] - t[0], v.pos[1] - t[1], v.pos[2] - t[2]],
+        v.euler[2],
+    );
+    assert!((p[6] - e[0] / 20.0).abs() < 1e-12);
+    assert!(p[3..6].iter().any(|f| *f != 0.0), "the wind force is seen");
+}

@@ -444,7 +444,7 @@ pub fn wall_time_curve_svg(
         .map_err(err)?;
     chart
         .configure_mesh()
-        .x_desc("minutes of training (wall time, evaluations excluded)")
+        .x_desc("minutes since the run started (wall time)")
         .y_desc("held-out success [%]")
         .draw()
         .map_err(err)?;

@@ -49,8 +49,8 @@ use crate::task::{Curriculum, DIRECT_PRIVILEGED, EpisodeSpec, episode_set};
 pub struct DirectConfig {
     /// Environment steps in all (every vehicle's steps counted); the curriculum scales with it.
     pub steps: u64,
-    /// Stop early after this many minutes of wall time (0: no limit). A run cut by it is not
-    /// reproducible.
+    /// Stop early so that the whole run, held-out evaluations included, takes at most this many
+    /// minutes of wall time (0: no limit). A run cut by it is not bit-for-bit reproducible.
     pub max_minutes: f64,
     /// Seed of the run: networks, exploration, episode streams, batches.
     pub seed: u64,
@@ -177,6 +177,8 @@ impl DirectConfig {
 /// One row of `curve.csv`: a held-out evaluation.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct CurvePoint {
+    /// Seconds since the run started (wall time, evaluations included), at this evaluation's start.
+    pub wall_s: f64,
     /// Seconds of training so far (wall time, the evaluations' own time excluded).
     pub train_s: f64,
     /// Environment steps so far.
@@ -200,6 +202,8 @@ pub struct DirectSummary {
     pub updates: u64,
     /// Seconds of training (evaluations excluded).
     pub train_s: f64,
+    /// Seconds of the whole run (evaluations included).
+    pub wall_s: f64,
     /// Seconds in SAC updates.
     pub update_s: f64,
     /// Environment steps per second of training.
@@ -393,14 +397,18 @@ pub fn train_direct(
         .map_err(|e| TrainError::Config(e.to_string()))?,
     );
     let mut cut_by_time = false;
+    // The last evaluation's duration: the time cut keeps room for one more.
+    let mut last_eval_s = 0.0f64;
     loop {
-        let train_s = started.elapsed().as_secs_f64() - eval_s;
+        let wall_s = started.elapsed().as_secs_f64();
+        let train_s = wall_s - eval_s;
         if steps >= next_eval || steps >= cfg.steps {
             let t0 = Instant::now();
             let net = export(&sac, obs_dim, &meta(steps))?;
             let mut policy = Direct::new(net.clone(), &scenario.limits, &scenario.task.reward)?;
             let (success_pct, mean_reward) = held_out.fly(&mut policy, scenario)?;
             let p = CurvePoint {
+                wall_s,
                 train_s,
                 env_steps: steps,
                 updates,
@@ -426,12 +434,13 @@ pub fn train_direct(
                 save(&net, out.join("best.safetensors"))?;
             }
             next_eval = steps + cfg.eval_every;
-            eval_s += t0.elapsed().as_secs_f64();
+            last_eval_s = t0.elapsed().as_secs_f64();
+            eval_s += last_eval_s;
             if steps >= cfg.steps {
                 break;
             }
         }
-        if cfg.max_minutes > 0.0 && train_s > cfg.max_minutes * 60.0 {
+        if cfg.max_minutes > 0.0 && wall_s + 1.5 * last_eval_s > cfg.max_minutes * 60.0 {
             cut_by_time = true;
             // One last evaluation of where it stopped.
             next_eval = steps;
@@ -512,6 +521,7 @@ pub fn train_direct(
     bar.finish_and_clear();
     let train_s = curve.last().map_or(0.0, |p| p.train_s);
     let summary = DirectSummary {
+        wall_s: started.elapsed().as_secs_f64(),
         env_steps: steps,
         episodes,
         updates,
@@ -534,17 +544,17 @@ pub fn train_direct(
 
 /// `curve.csv` and `curve.svg` of the held-out evaluations so far.
 fn write_curve(out: &Path, curve: &[CurvePoint], pid_best_pct: f64, scenario: &str) -> Result<()> {
-    let mut csv = String::from("train_s,env_steps,updates,success_pct,mean_reward\n");
+    let mut csv = String::from("wall_s,train_s,env_steps,updates,success_pct,mean_reward\n");
     for p in curve {
         csv.push_str(&format!(
-            "{:.1},{},{},{:.2},{:.2}\n",
-            p.train_s, p.env_steps, p.updates, p.success_pct, p.mean_reward
+            "{:.1},{:.1},{},{},{:.2},{:.2}\n",
+            p.wall_s, p.train_s, p.env_steps, p.updates, p.success_pct, p.mean_reward
         ));
     }
     crate::util::fs::write_atomic(&out.join("curve.csv"), csv.as_bytes())?;
     let series: Vec<(f64, f64)> = curve
         .iter()
-        .map(|p| (p.train_s / 60.0, p.success_pct))
+        .map(|p| (p.wall_s / 60.0, p.success_pct))
         .collect();
     crate::plot::wall_time_curve_svg(
         &out.join("curve.svg"),

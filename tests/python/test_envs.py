@@ -33,13 +33,13 @@ def test_the_ids_are_registered_and_make_builds_both_envs():
     venv.close()
 
 
-@pytest.mark.parametrize("task", ["mf", "lb"])
+@pytest.mark.parametrize("task", ["mf", "lb", "direct"])
 def test_gymnasium_check_env_passes(task):
     env = gym.make("gustpilot/Waypoint-v0", task=task).unwrapped
     check_env(env, skip_render_check=True)
 
 
-@pytest.mark.parametrize("task", ["mf", "lb"])
+@pytest.mark.parametrize("task", ["mf", "lb", "direct"])
 def test_sb3_check_env_passes(task):
     sb3_checker = pytest.importorskip("stable_baselines3.common.env_checker")
     import warnings
@@ -230,7 +230,7 @@ def test_a_recorded_trajectory_is_plotted(tmp_path):
 
 
 def test_field_names_cover_the_observation():
-    for task, n in (("mf", 114), ("lb", 276)):
+    for task, n in (("mf", 114), ("lb", 276), ("direct", 96)):
         env = WaypointEnv(task=task)
         names = env.field_names
         assert len(names) == n == len(set(names))
