@@ -3,18 +3,20 @@
 A sweep spec (TOML, see config/sweep.example.toml) names the grid; every point of it is a trial, one
 `gustpilot train` process in its own run folder, <root>/sweep-<name>/<trial>. Ray Tune schedules the
 trials, as many at once as the CPUs allow (a trial asks for `threads` CPUs), and each trial reports
-its metrics to Tune from the run's CSV logs as they grow. A trial always runs `gustpilot train
---resume`: it continues from the run folder's last checkpoint where there is one (bit for bit, with
-the replay in the checkpoint), and a finished run only reports its final metrics, so `run --resume`
-after a kill continues every unfinished trial and redoes none. `report` writes the seeds table, the
-curves and the Table 1 evaluation of every finished trial. docs/training.md describes it.
+its metrics to Tune from the run's CSV logs as they grow. An lb or mf trial always runs `gustpilot
+train --resume`: it continues from the run folder's last checkpoint where there is one (bit for bit,
+with the replay in the checkpoint), and a finished run only reports its final metrics, so `run
+--resume` after a kill continues every unfinished trial and redoes none. A direct trial (its own
+recipe, config/direct.example.toml) has no checkpoints: an unfinished one starts again from scratch
+in a cleared folder. `report` writes the seeds table, the curves and the Table 1 evaluation of every
+finished trial beside the PID baselines. docs/training.md describes it.
 
     tools/gustpilot-sweep run SPEC [--resume] [--address ADDR] [--cpus N]
     tools/gustpilot-sweep status SPEC
     tools/gustpilot-sweep report SPEC [--no-eval]
 
 (or `.venv/bin/gustpilot-sweep ...`, `python -m gustpilot_tools.sweep ...`). The repository (its
-config/train.example.toml, target/release/gustpilot, scenario paths relative to it) is
+config/train.example.toml and config/direct.example.toml, target/release/gustpilot, scenario paths relative to it) is
 gustpilot_tools.repo_root(): found from the current directory, or $GUSTPILOT_ROOT.
 """
 
@@ -24,8 +26,10 @@ import argparse
 import csv
 import itertools
 import json
+import math
 import os
 import pathlib
+import shutil
 import statistics
 import subprocess
 import sys
@@ -40,7 +44,16 @@ except ImportError:  # Python 3.10
 
 from gustpilot_tools import RepoRootError, repo_root, seeds_table
 
-CONTROLLERS = ("lb", "mf")
+CONTROLLERS = ("lb", "mf", "direct")
+# The settings files whose keys and defaults are each controller's schema ([train], [grid]).
+SCHEMA_FILES = {"lb": "config/train.example.toml", "mf": "config/train.example.toml",
+                "direct": "config/direct.example.toml"}
+# Controllers with checkpoints and `train --resume`; the others restart an unfinished run from scratch.
+RESUMABLE = ("lb", "mf")
+# What a direct run writes into its folder (train.log and sweep-trial.json are the sweep's own).
+DIRECT_FILES = ("config.json", "curve.csv", "curve.svg", "policy.safetensors", "best.safetensors", "summary.json")
+# The baselines every report evaluates beside the trials, on each trial's evaluation scenario.
+BASELINES = ("pid", "pid-best")
 SCENARIO_NAMES = ("lee-gust", "paper-literal", "paper")
 TOP_KEYS = {"name", "root", "controllers", "scenarios", "seeds", "steps", "threads", "binary",
             "max_concurrent", "poll_s", "train", "grid", "report"}
@@ -60,11 +73,41 @@ class SpecError(Exception):
 # The spec
 
 
-def _train_schema():
-    """Every `gustpilot train` setting with its default: config/train.example.toml (a Rust test holds it
-    equal to the defaults)."""
-    with open(repo_root() / "config" / "train.example.toml", "rb") as f:
-        return tomllib.load(f)
+_SCHEMAS: dict[str, dict[str, Any]] = {}
+
+
+def _optional_settings(text: str) -> dict[str, Any]:
+    """The settings a schema file lists commented out ("# max_steps = 1000": optional, no default),
+    by their dotted keys, with the example value as the type to hold them to."""
+    out, table = {}, ""
+    for line in text.splitlines():
+        if line.startswith("[") and not line.startswith("[["):
+            table = line.strip("[] ") + "."
+        elif line.startswith("[["):
+            table = None  # inside an array of tables: nothing optional to take from there
+        elif line.startswith("# ") and table is not None:
+            try:
+                one = tomllib.loads(line[2:])
+            except tomllib.TOMLDecodeError:
+                continue
+            if len(one) == 1:
+                (k, v), = one.items()
+                if not isinstance(v, dict):
+                    out[f"{table}{k}"] = v
+    return out
+
+
+def _train_schema(controller: str = "lb") -> dict[str, Any]:
+    """Every `gustpilot train --controller C` setting with its default, by dotted key:
+    config/train.example.toml for lb and mf, config/direct.example.toml for direct (Rust tests hold
+    both equal to the defaults), with the settings they list commented out (optional ones)."""
+    file = SCHEMA_FILES[controller]
+    if file not in _SCHEMAS:
+        text = (repo_root() / file).read_text()
+        schema = _optional_settings(text)
+        schema.update(_flatten(tomllib.loads(text)))
+        _SCHEMAS[file] = schema
+    return _SCHEMAS[file]
 
 
 def _flatten(d, prefix=""):
@@ -78,18 +121,29 @@ def _flatten(d, prefix=""):
     return out
 
 
-def _check_train_key(key, value, schema, where):
+def _check_train_key(key, value, controllers, where):
+    """`value` of the train setting `key`, checked against the schema of every controller in
+    `controllers` (a float setting given as an integer becomes a float)."""
     if key in OWN_TRAIN_KEYS:
         raise SpecError(f"{where}: '{key}' is set by the spec's top-level '{key}s' or '{key}' key, not here")
-    flat = _flatten(schema)
-    if key not in flat:
-        raise SpecError(f"{where}: unknown train setting '{key}' (config/train.example.toml lists them)")
-    default = flat[key]
-    ok = (isinstance(value, bool) == isinstance(default, bool)
-          and (isinstance(value, type(default)) or (isinstance(default, float) and isinstance(value, int))))
-    if not ok:
-        raise SpecError(f"{where}: '{key}' = {value!r} is not a {type(default).__name__} like its default {default!r}")
-    return float(value) if isinstance(default, float) else value
+    for c in controllers:
+        flat = _train_schema(c)
+        if key not in flat:
+            if len(controllers) == 1:
+                others = sorted({o for o in CONTROLLERS if o != c and key in _train_schema(o)})
+                hint = f" ('{key}' is a setting of {' and '.join(others)} trials)" if others else ""
+                raise SpecError(f"{where}: unknown train setting '{key}' for {c} trials: "
+                                f"{SCHEMA_FILES[c]} lists them{hint}")
+            raise SpecError(f"{where}: '{key}' is not a train setting of {c} trials ({SCHEMA_FILES[c]} lists "
+                            "them): a setting of only some of the controllers goes in [train.<controller>] (a [grid] axis is "
+                            "every controller's)")
+        default = flat[key]
+        ok = (isinstance(value, bool) == isinstance(default, bool)
+              and (isinstance(value, type(default)) or (isinstance(default, float) and isinstance(value, int))))
+        if not ok:
+            raise SpecError(f"{where}: '{key}' = {value!r} is not a {type(default).__name__} like {default!r} "
+                            f"in {SCHEMA_FILES[c]}")
+    return float(value) if isinstance(_train_schema(controllers[0])[key], float) else value
 
 
 def _set_dotted(d, key, value):
@@ -180,14 +234,28 @@ def load_spec(path: str | os.PathLike[str], binary: str | None = None) -> dict[s
     if not isinstance(poll_s, (int, float)) or isinstance(poll_s, bool) or poll_s <= 0:
         raise SpecError(f"{path}: 'poll_s' must be a positive number of seconds, not {poll_s!r}")
 
-    schema = _train_schema()
     train = spec.get("train", {})
     if not isinstance(train, dict):
         raise SpecError(f"{path}: [train] must be a table of train settings")
+    # [train.<controller>]: settings of that controller's trials only, held to its schema.
+    own = {c: train[c] for c in CONTROLLERS if c in train}
+    for c, table in own.items():
+        if c not in controllers:
+            raise SpecError(f"{path}: [train.{c}] but '{c}' is not one of the spec's controllers")
+        if not isinstance(table, dict):
+            raise SpecError(f"{path}: [train.{c}] must be a table of {c} train settings")
+    common = {k: v for k, v in train.items() if k not in own}
     checked = {}
-    for k, v in _flatten(train).items():
-        _set_dotted(checked, k, _check_train_key(k, v, schema, f"{path} [train]"))
-    train = checked
+    for k, v in _flatten(common).items():
+        _set_dotted(checked, k, _check_train_key(k, v, controllers, f"{path} [train]"))
+    per_controller = {}
+    for c in controllers:
+        cfg = json.loads(json.dumps(checked))
+        for k, v in _flatten(own.get(c, {})).items():
+            if k in _flatten(checked):
+                raise SpecError(f"{path}: '{k}' is both in [train] and in [train.{c}]")
+            _set_dotted(cfg, k, _check_train_key(k, v, [c], f"{path} [train.{c}]"))
+        per_controller[c] = cfg
     grid = spec.get("grid", {})
     if not isinstance(grid, dict):
         raise SpecError(f"{path}: [grid] must be a table of 'setting' = [values]")
@@ -195,9 +263,11 @@ def load_spec(path: str | os.PathLike[str], binary: str | None = None) -> dict[s
     for k, vs in _flatten(grid).items():
         if not isinstance(vs, list) or not vs:
             raise SpecError(f"{path} [grid]: '{k}' must be a non-empty list of values")
-        vs = [_check_train_key(k, v, schema, f"{path} [grid]") for v in vs]
-        if k in _flatten(train):
-            raise SpecError(f"{path}: '{k}' is both in [train] and in [grid]")
+        vs = [_check_train_key(k, v, controllers, f"{path} [grid]") for v in vs]
+        for c in controllers:
+            if k in _flatten(per_controller[c]):
+                where = "[train]" if k in _flatten(checked) else f"[train.{c}]"
+                raise SpecError(f"{path}: '{k}' is both in {where} and in [grid]")
         axes.append((k, vs))
     report = spec.get("report", {})
     if not isinstance(report, dict) or set(report) - REPORT_KEYS:
@@ -218,7 +288,7 @@ def load_spec(path: str | os.PathLike[str], binary: str | None = None) -> dict[s
     for c, (scen, label), setting, seed in itertools.product(controllers, zip(resolved, labels), settings, seeds):
         suffix = "".join(f"-{k.split('.')[-1]}-{_slug(v)}" for k, v in setting)
         tname = f"{c}-{label}{suffix}-s{seed}"
-        cfg = json.loads(json.dumps(train))
+        cfg = json.loads(json.dumps(per_controller[c]))
         for k, v in setting:
             _set_dotted(cfg, k, v)
         run_dir = sweep_dir / tname
@@ -327,15 +397,36 @@ def run_total(run_dir: str | os.PathLike[str]) -> int | None:
         return None
 
 
-def is_finished(run_dir: str | os.PathLike[str], steps: int) -> bool:
-    """True when the run's last checkpoint has seen `steps` (the trial's budget) or more."""
+def direct_summary(run_dir: str | os.PathLike[str]) -> dict[str, Any] | None:
+    """A direct run's summary.json (written when the run ends), or None before it."""
+    d = _read_json(pathlib.Path(run_dir) / "summary.json")
+    return d if isinstance(d, dict) else None
+
+
+def is_finished(run_dir: str | os.PathLike[str], steps: int, controller: str = "lb") -> bool:
+    """True when the run has done the trial's budget `steps`: for lb and mf, its last checkpoint has
+    seen `steps` or more; for direct, its summary.json says `steps` or more, or a cut by max_minutes."""
+    if controller not in RESUMABLE:
+        s = direct_summary(run_dir)
+        try:
+            return s is not None and (int(s["env_steps"]) >= steps or s["cut_by_time"] is True)
+        except (KeyError, TypeError, ValueError):
+            return False
     s = checkpoint_step(run_dir)
     return s is not None and s >= steps
 
 
-def metrics(run_dir: str | os.PathLike[str], steps: int) -> dict[str, Any]:
-    """What a trial reports: training progress (episodes.csv), its success and reward over the last
-    100 episodes, and the last periodic evaluation (eval.csv)."""
+def has_run(run_dir: str | os.PathLike[str], controller: str = "lb") -> bool:
+    """True when a train has started in the folder (lb, mf: a checkpoint; direct: its config.json)."""
+    return (pathlib.Path(run_dir) / ("checkpoint.json" if controller in RESUMABLE else "config.json")).exists()
+
+
+def metrics(run_dir: str | os.PathLike[str], steps: int, controller: str = "lb") -> dict[str, Any]:
+    """What a trial reports. lb, mf: training progress (episodes.csv), its success and reward over the
+    last 100 episodes, and the last periodic evaluation (eval.csv). direct: the last held-out
+    evaluation (curve.csv: its env steps, success in [0, 1], mean reward, seconds of training)."""
+    if controller not in RESUMABLE:
+        return _direct_metrics(run_dir, steps)
     run_dir = pathlib.Path(run_dir)
     eps = _csv_rows(run_dir / "episodes.csv")
     ev = _csv_rows(run_dir / "eval.csv")
@@ -356,11 +447,56 @@ def metrics(run_dir: str | os.PathLike[str], steps: int) -> dict[str, Any]:
     return m
 
 
+def direct_curve(run_dir: str | os.PathLike[str]) -> list[dict[str, float]]:
+    """A direct run's held-out evaluations (curve.csv) as numbers, in order."""
+    out = []
+    for r in _csv_rows(pathlib.Path(run_dir) / "curve.csv"):
+        try:
+            out.append({"train_s": float(r["train_s"]), "env_steps": int(r["env_steps"]), "updates": int(r["updates"]),
+                        "success": float(r["success_pct"]) / 100.0, "mean_reward": float(r["mean_reward"])})
+        except (KeyError, TypeError, ValueError):
+            break  # not a curve.csv row: what came before it stands
+    return out
+
+
+def _direct_metrics(run_dir, steps):
+    curve = direct_curve(run_dir)
+    last = curve[-1] if curve else None
+    summary = direct_summary(run_dir)
+    best = (summary or {}).get("best") or {}
+    m = {
+        "step": last["env_steps"] if last else 0,
+        "train_s": last["train_s"] if last else 0.0,
+        "updates": last["updates"] if last else 0,
+        "evaluations": len(curve),
+        "eval_step": last["env_steps"] if last else 0,
+        "eval_success": last["success"] if last else float("nan"),
+        "eval_reward": last["mean_reward"] if last else float("nan"),
+        "best_success": float(best["success_pct"]) / 100.0 if "success_pct" in best else float("nan"),
+        "episodes": int(summary["episodes"]) if summary and "episodes" in summary else 0,
+        "cut_by_time": bool(summary and summary.get("cut_by_time") is True),
+    }
+    m["finished"] = is_finished(run_dir, steps, "direct")
+    return m
+
+
 def train_command(t: dict[str, Any]) -> list[str]:
-    return [t["binary"], "train", "--controller", t["controller"], "--scenario", t["scenario"],
-            "--seed", str(t["seed"]), "--steps", str(t["steps"]), "--threads", str(t["threads"]),
-            "--config", str(pathlib.Path(t["run_dir"]) / CONFIG_FILE), "--out", t["run_dir"],
-            "--resume", "--quiet"]
+    cmd = [t["binary"], "train", "--controller", t["controller"], "--scenario", t["scenario"],
+           "--seed", str(t["seed"]), "--steps", str(t["steps"]), "--threads", str(t["threads"]),
+           "--config", str(pathlib.Path(t["run_dir"]) / CONFIG_FILE), "--out", t["run_dir"], "--quiet"]
+    return cmd + ["--resume"] if t["controller"] in RESUMABLE else cmd
+
+
+def clear_run(run_dir: str | os.PathLike[str]) -> None:
+    """Empties the folder of a direct trial that starts (again) from scratch: every file and folder in
+    it but the sweep's own train.log (appended to) and sweep-trial.json."""
+    for p in pathlib.Path(run_dir).iterdir():
+        if p.name in (LOG_FILE, STATE_FILE):
+            continue
+        if p.is_dir() and not p.is_symlink():
+            shutil.rmtree(p)
+        else:
+            p.unlink()
 
 
 # The supervisor between a trial and its `gustpilot train`: it asks for SIGTERM when the trial's thread
@@ -413,16 +549,20 @@ def _write_state(run_dir, **state):
 
 
 def run_trial(t: dict[str, Any], report: Callable[[dict[str, Any]], Any] = print) -> None:
-    """One trial (what Tune runs): `gustpilot train --resume` in the trial's run folder, its metrics
-    passed to `report` each time its CSV logs grow; nothing to run where the run has finished. Raises
+    """One trial (what Tune runs): `gustpilot train` in the trial's run folder (lb, mf: `--resume`,
+    from its last checkpoint; direct: from scratch, the folder cleared first), its metrics passed to
+    `report` each time its CSV logs grow; nothing to run where the run has finished. Raises
     RuntimeError, with the log's last lines, where train fails."""
     run_dir = pathlib.Path(t["run_dir"])
     run_dir.mkdir(parents=True, exist_ok=True)
-    if is_finished(run_dir, t["steps"]):
-        report(metrics(run_dir, t["steps"]))
+    c = t["controller"]
+    if is_finished(run_dir, t["steps"], c):
+        report(metrics(run_dir, t["steps"], c))
         _write_state(run_dir, state="finished", returncode=0, command=train_command(t))
         return
     _wait_for_earlier(run_dir)
+    if c not in RESUMABLE:
+        clear_run(run_dir)
     write_atomic(run_dir / CONFIG_FILE, to_toml(t["train"]))
     cmd = train_command(t)
     log_path = run_dir / LOG_FILE
@@ -444,8 +584,8 @@ def run_trial(t: dict[str, Any], report: Callable[[dict[str, Any]], Any] = print
             rc = proc.wait(timeout=t["poll_s"])
         except subprocess.TimeoutExpired:
             rc = None
-        m = metrics(run_dir, t["steps"])
-        key = (m["step"], m["evaluations"], m["checkpoint_step"])
+        m = metrics(run_dir, t["steps"], c)
+        key = (m["step"], m["evaluations"], m.get("checkpoint_step"), m["finished"])
         if rc is not None or key != last:
             if rc is None or rc == 0:
                 report(m)
@@ -480,7 +620,7 @@ def trial_state(t: dict[str, Any]) -> str:
     """not started, running, stopped (unfinished, not running), finished or failed; a trial that
     another node of a cluster runs shows as "running on HOST" (its process is not visible here)."""
     run_dir = pathlib.Path(t["run_dir"])
-    if is_finished(run_dir, t["steps"]):
+    if is_finished(run_dir, t["steps"], t["controller"]):
         return "finished"
     st = _read_json(run_dir / STATE_FILE) or {}
     if st.get("state") == "running" and st.get("host") not in (None, os.uname().nodename):
@@ -489,7 +629,8 @@ def trial_state(t: dict[str, Any]) -> str:
         return "running"
     if st.get("state") == "failed":
         return "failed"
-    return "stopped" if (run_dir / "checkpoint.json").exists() or (run_dir / "episodes.csv").exists() else "not started"
+    logs = ("checkpoint.json", "episodes.csv") if t["controller"] in RESUMABLE else ("config.json", "curve.csv")
+    return "stopped" if any((run_dir / f).exists() for f in logs) else "not started"
 
 
 def _alive(pid, run_dir):
@@ -514,7 +655,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         raise SpecError(f"no gustpilot binary at {sweep['binary']}: build it with "
                         "`cargo build --release --features train --bin gustpilot` (or pass --bin)")
     sweep_dir = pathlib.Path(sweep["sweep_dir"])
-    started = [t["name"] for t in sweep["trials"] if (pathlib.Path(t["run_dir"]) / "checkpoint.json").exists()]
+    started = [t["name"] for t in sweep["trials"] if has_run(t["run_dir"], t["controller"])]
     if started and not args.resume:
         raise SpecError(f"{sweep_dir} already holds runs ({', '.join(started[:4])}{', ...' if len(started) > 4 else ''}): "
                         "pass --resume to continue them, or change the sweep's name or root")
@@ -573,7 +714,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         t = by_name[name]
         log = pathlib.Path(t["run_dir"]) / LOG_FILE
         print(f"\ngustpilot-sweep: trial {name} FAILED; log {log}:\n{log_tail(log)}", file=sys.stderr)
-    unfinished = [t["name"] for t in sweep["trials"] if not is_finished(t["run_dir"], t["steps"])]
+    unfinished = [t["name"] for t in sweep["trials"] if not is_finished(t["run_dir"], t["steps"], t["controller"])]
     if failed or unfinished:
         print(f"gustpilot-sweep: {len(failed)} failed, {len(unfinished)} unfinished trial(s); "
               f"`{_me()} run {args.spec} --resume` continues them", file=sys.stderr)
@@ -585,10 +726,16 @@ def cmd_run(args: argparse.Namespace) -> int:
 def print_status(sweep: dict[str, Any]) -> None:
     rows = [("trial", "state", "step", "episodes", "last 100 success", "last evaluation")]
     for t in sweep["trials"]:
-        m = metrics(t["run_dir"], t["steps"])
+        m = metrics(t["run_dir"], t["steps"], t["controller"])
         ev = "-" if not m["evaluations"] else f"{100 * m['eval_success']:.0f}% at {m['eval_step']:,}"
-        rows.append((t["name"], trial_state(t), f"{m['checkpoint_step']:,}/{t['steps']:,}", str(m["episodes"]),
-                     f"{100 * m['train_success']:.0f}%" if m["episodes"] else "-", ev))
+        if t["controller"] in RESUMABLE:
+            rows.append((t["name"], trial_state(t), f"{m['checkpoint_step']:,}/{t['steps']:,}", str(m["episodes"]),
+                         f"{100 * m['train_success']:.0f}%" if m["episodes"] else "-", ev))
+        else:  # direct: where its last held-out evaluation was (no training-episode log)
+            if m["evaluations"]:
+                ev += f" ({m['train_s'] / 60:.1f} min)" + (", cut by max_minutes" if m["cut_by_time"] else "")
+            rows.append((t["name"], trial_state(t), f"{m['step']:,}/{t['steps']:,}",
+                         str(m["episodes"]) if m["finished"] else "-", "-", ev))
     widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
     for r in rows:
         print("  ".join(c.ljust(w) for c, w in zip(r, widths)).rstrip())
@@ -602,11 +749,12 @@ def cmd_status(args: argparse.Namespace) -> int:
 
 
 def _table1(t, binary, rep, threads):
-    """The Table 1 evaluation of a finished trial's policy: <run>/table1/summary.json (made once per
-    policy: redone only where the policy is newer)."""
+    """The Table 1 evaluation of a finished trial's policy (lb, mf: the last, policy.safetensors;
+    direct: the best held-out one, best.safetensors): <run>/table1/summary.json (made once per policy:
+    redone only where the policy is newer)."""
     run_dir = pathlib.Path(t["run_dir"])
     out = run_dir / "table1"
-    policy = run_dir / "policy.safetensors"
+    policy = run_dir / trial_policy(t)
     summary = out / "summary.json"
     if summary.exists() and summary.stat().st_mtime >= policy.stat().st_mtime:
         return _read_json(summary)
@@ -625,9 +773,37 @@ def _table1(t, binary, rep, threads):
     return _read_json(summary)
 
 
+def trial_policy(t: dict[str, Any]) -> str:
+    """The policy file of a trial that `report` evaluates, in its run folder."""
+    return "policy.safetensors" if t["controller"] in RESUMABLE else "best.safetensors"
+
+
+def _baselines(scenario, label, binary, rep, threads, out):
+    """The Table 1 evaluation of the PID baselines on `scenario` (the report's episodes):
+    <report>/baselines/<label>/summary.json, made again only where its command changes."""
+    cmd = [binary, "eval", "--controllers", ",".join(BASELINES), "--scenario", scenario, "--threads", str(threads)]
+    if "episodes" in rep:
+        cmd += ["--episodes", str(rep["episodes"])]
+    folder = out / "baselines" / label
+    made = _read_json(folder / "sweep-eval.json")
+    if made == {"command": cmd} and (folder / "summary.json").exists():
+        return _read_json(folder / "summary.json")
+    folder.parent.mkdir(parents=True, exist_ok=True)
+    tmp = folder.with_name(label + ".tmp")
+    shutil.rmtree(tmp, ignore_errors=True)
+    r = subprocess.run(cmd + ["--out", str(tmp)], capture_output=True, text=True)
+    if r.returncode != 0:
+        raise RuntimeError(f"the baselines on {label}: `{' '.join(cmd)}` failed:\n{r.stderr[-2000:]}")
+    write_atomic(tmp / "sweep-eval.json", json.dumps({"command": cmd}) + "\n")
+    shutil.rmtree(folder, ignore_errors=True)
+    os.replace(tmp, folder)
+    return _read_json(folder / "summary.json")
+
+
 def cmd_report(args: argparse.Namespace) -> int:
-    """The seeds table (Markdown and JSON), the curves of every group and trial (SVG) and the Table 1
-    evaluation of every finished trial, in <sweep>/report/."""
+    """The seeds table (Markdown and JSON), the curves of every group and trial (SVG; direct trials'
+    success over minutes of training also in direct_curves.csv) and the Table 1 evaluation of every
+    finished trial beside the PID baselines', in <sweep>/report/."""
     sweep = load_spec(args.spec, args.bin)
     st = seeds_table
     rep = sweep["report"]
@@ -644,15 +820,30 @@ def cmd_report(args: argparse.Namespace) -> int:
     per_trial, over, at_budgets = [], [], []
     for g, ts in groups.items():
         for t in ts:
-            m = metrics(t["run_dir"], t["steps"])
+            resumable = t["controller"] in RESUMABLE
+            m = metrics(t["run_dir"], t["steps"], t["controller"])
             row = {"trial": t["name"], "group": g, "controller": t["controller"], "scenario": t["scenario_label"],
                    "setting": t["setting"], "seed": t["seed"], "state": trial_state(t),
-                   "training_steps": m["checkpoint_step"], "finished": m["finished"],
-                   "train_success": m["train_success"], "table1": None}
+                   "training_steps": m["checkpoint_step"] if resumable else m["step"], "finished": m["finished"],
+                   "train_success": m["train_success"] if resumable else None,
+                   "policy": trial_policy(t), "table1": None}
+            if not resumable:
+                row.update(train_minutes=m["train_s"] / 60, cut_by_time=m["cut_by_time"],
+                           held_out_best=None if math.isnan(m["best_success"]) else m["best_success"])
             if m["finished"] and not args.no_eval:
                 s = _table1(t, sweep["binary"], rep, threads)
                 row["table1"] = next(r for r in s["summaries"] if r["controller"] == t["controller"])
             per_trial.append(row)
+    # The PID baselines on every scenario the trials are evaluated on.
+    baselines = []
+    if not args.no_eval:
+        for scen, label in dict.fromkeys((rep.get("scenario", t["scenario"]),
+                                          _scenario_label(rep.get("scenario", t["scenario"])))
+                                         for t in sweep["trials"]):
+            s = _baselines(scen, label, sweep["binary"], rep, threads, out)
+            baselines += [{"controller": r["controller"], "scenario": label, "table1": r}
+                          for r in s["summaries"] if r["controller"] in BASELINES]
+    direct = any(t["controller"] not in RESUMABLE for t in sweep["trials"])
     lines = [
         f"# Sweep {sweep['name']}: Table 1 per trial, mean +- sd over seeds",
         "",
@@ -660,14 +851,25 @@ def cmd_report(args: argparse.Namespace) -> int:
         f"{steps:,}-step budget on the Table 1 episodes of its scenario"
         + (f" ({rep['episodes']} episodes)" if "episodes" in rep else "") + "; the mean and the sample sd are over",
         "the finished seeds of a group (an unfinished trial is listed with its steps and left out).",
+    ]
+    if direct:
+        lines += ["A direct trial's policy is its best on the held-out evaluations (best.safetensors); a trial cut by",
+                  "its `max_minutes` is finished at the steps it reached."]
+    if baselines:
+        lines += ["The PID baselines (`pid`: nominal poles, `pid-best`: the scenario's best constant poles) fly the same",
+                  "episodes."]
+    lines += [
         "",
         "| trial | state | training steps | train success (last 100) | " + " | ".join(k[1] for k in metric_keys) + " |",
         "|---|---|---|---|" + "---|" * len(metric_keys),
     ]
     for r in per_trial:
         cells = ["-" if r["table1"] is None else f.format(r["table1"][k]) for k, _, f in metric_keys]
-        lines.append(f"| {r['trial']} | {r['state']} | {r['training_steps']:,} | {100 * r['train_success']:.1f}% | "
-                     + " | ".join(cells) + " |")
+        train = "-" if r["train_success"] is None else f"{100 * r['train_success']:.1f}%"
+        lines.append(f"| {r['trial']} | {r['state']} | {r['training_steps']:,} | {train} | " + " | ".join(cells) + " |")
+    for b in baselines:
+        cells = [f.format(b["table1"][k]) for k, _, f in metric_keys]
+        lines.append(f"| {b['controller']}-{b['scenario']} | baseline | - | - | " + " | ".join(cells) + " |")
     lines += ["", "| group | finished seeds | " + " | ".join(f"{k[1]} (mean +- sd)" for k in metric_keys) + " |",
               "|---|---|" + "---|" * len(metric_keys)]
     for g in groups:
@@ -690,10 +892,18 @@ def cmd_report(args: argparse.Namespace) -> int:
               "| group | budget | " + " | ".join(f"seed {s}" for s in sorted({t['seed'] for t in sweep['trials']}))
               + " | mean +- sd |", "|---|---|" + "---|" * (len({t['seed'] for t in sweep['trials']}) + 1)]
     all_seeds = sorted({t["seed"] for t in sweep["trials"]})
-    curves_group, curves_trial = {}, {}
+    curves_group, curves_trial, minutes = {}, {}, []
     for g, ts in groups.items():
         curves_group[g] = {}
         for t in ts:
+            if t["controller"] not in RESUMABLE:  # direct: its held-out evaluations, over env steps and minutes
+                curve = direct_curve(t["run_dir"])
+                ev = [(p["env_steps"], p["success"]) for p in curve]
+                curves_group[g][t["seed"]] = ev
+                curves_trial[t["name"]] = {"held-out evaluation": ev}
+                minutes += [{"trial": t["name"], "group": g, "seed": t["seed"], "train_min": p["train_s"] / 60,
+                             "env_steps": p["env_steps"], "success_pct": 100 * p["success"]} for p in curve]
+                continue
             ev = [(int(r["step"]), float(r["success"])) for r in _csv_rows(pathlib.Path(t["run_dir"]) / "eval.csv")]
             curves_group[g][t["seed"]] = ev
             eps = _csv_rows(pathlib.Path(t["run_dir"]) / "episodes.csv")
@@ -704,13 +914,15 @@ def cmd_report(args: argparse.Namespace) -> int:
             vals = {}
             for t in ts:
                 cfg = _read_json(pathlib.Path(t["run_dir"]) / "config.json") or {}
-                every = int(cfg.get("train", {}).get("eval_every", 0) or 0)
+                resumable = t["controller"] in RESUMABLE
+                # A direct run's config.json is its settings themselves; lb's and mf's hold them in "train".
+                every = int((cfg.get("train", {}) if resumable else cfg).get("eval_every", 0) or 0)
                 if every <= 0:
                     vals[t["seed"]] = None
                     continue
                 window = rep.get("window", 4 * every)
-                vals[t["seed"]] = st.at_budget(curves_group[g][t["seed"]], checkpoint_step(t["run_dir"]), b,
-                                               eval_every=every, window=window)
+                seen = checkpoint_step(t["run_dir"]) if resumable else (curves_group[g][t["seed"]] or [(None, 0)])[-1][0]
+                vals[t["seed"]] = st.at_budget(curves_group[g][t["seed"]], seen, b, eval_every=every, window=window)
             row = st.budget_row(vals, all_seeds)
             if row is None:
                 continue
@@ -726,9 +938,16 @@ def cmd_report(args: argparse.Namespace) -> int:
                       title=f"{name}: success over training steps")
     lines += ["", "Curves: `curves.svg` (per group, a line per seed), `trials/<trial>.svg` (per trial: periodic",
               "evaluation and training success), and each run folder's own `training_curve.svg`."]
+    if direct:
+        keys = ["trial", "group", "seed", "train_min", "env_steps", "success_pct"]
+        write_atomic(out / "direct_curves.csv", ",".join(keys) + "\n" + "".join(
+            ",".join(f"{r[k]:.3f}" if k == "train_min" else f"{r[k]:.2f}" if k == "success_pct" else str(r[k])
+                     for k in keys) + "\n" for r in minutes))
+        lines += ["Direct trials: `direct_curves.csv` (held-out success over minutes of training, a row per evaluation),",
+                  "and each run folder's own `curve.svg`."]
     write_atomic(out / "seeds.md", "\n".join(lines) + "\n")
-    write_atomic(out / "seeds.json", json.dumps({"per_trial": per_trial, "over_seeds": over, "at_budget": at_budgets},
-                                                indent=2) + "\n")
+    write_atomic(out / "seeds.json", json.dumps({"per_trial": per_trial, "over_seeds": over, "at_budget": at_budgets,
+                                                 "baselines": baselines}, indent=2) + "\n")
     print("\n".join(lines))
     print(f"\ngustpilot-sweep: report in {out}")
     return 0
