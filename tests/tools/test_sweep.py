@@ -342,3 +342,270 @@ def test_train_settings_with_stage_lists_and_tables_round_trip_through_the_trial
         "sac": {"alpha": 1.0, "hidden": [16, 16]},
     }
     assert tomllib.loads(gustpilot_sweep.to_toml(d)) == d
+
+
+# ---------------------------------------------------------------------------------------------------
+# direct trials: their own recipe (config/direct.example.toml), no checkpoints, curve.csv and summary.json
+
+DIRECT_STEPS = 3000
+DIRECT_TINY = f"""
+controllers = ["direct"]
+seeds = [0]
+steps = {DIRECT_STEPS}
+threads = 1
+poll_s = 0.5
+
+[train]
+num_envs = 4
+eval_every = 1500
+eval_episodes = 2
+max_minutes = 0.0
+
+[train.sac]
+initial_random_steps = 1000
+batch = 32
+hidden = [16, 16]
+replay_capacity = 10000
+
+[report]
+episodes = 6
+threads = 1
+"""
+
+
+def direct_spec(tmp, name, extra=""):
+    p = pathlib.Path(tmp) / f"{name}.toml"
+    p.write_text(f'name = "{name}"\nroot = "{tmp}/runs"\n' + extra + DIRECT_TINY)
+    return p
+
+
+def load(tmp_path, text):
+    from gustpilot_tools import sweep as gustpilot_sweep
+
+    p = tmp_path / "spec.toml"
+    p.write_text(f'name = "x"\nroot = "{tmp_path}/runs"\nseeds = [0]\nsteps = 10\n' + text)
+    return gustpilot_sweep.load_spec(p, binary=BIN)
+
+
+def test_direct_settings_are_held_to_config_direct_example_toml(tmp_path):
+    sweep = load(tmp_path, 'controllers = ["direct"]\n[train]\nnum_envs = 4\nmax_minutes = 1\narea = "train"\n'
+                           'eval_seed = 3\nmax_steps = 500\n[train.sac]\nhidden = [16, 16]\n'
+                           '[[train.curriculum]]\nfrom = 0.0\nd_reached_m = 1.0\n'
+                           '[grid]\nupdates_per_env_step = [0.125, 0.25]\n')
+    names = [t["name"] for t in sweep["trials"]]
+    assert names == ["direct-lee-gust-updates_per_env_step-0.125-s0", "direct-lee-gust-updates_per_env_step-0.25-s0"]
+    cfg = sweep["trials"][1]["train"]
+    # max_minutes, a float setting given as an integer, is a float; eval_seed and max_steps are the
+    # optional settings direct.example.toml lists commented out.
+    assert cfg == {"num_envs": 4, "max_minutes": 1.0, "area": "train", "eval_seed": 3, "max_steps": 500,
+                   "sac": {"hidden": [16, 16]}, "curriculum": [{"from": 0.0, "d_reached_m": 1.0}],
+                   "updates_per_env_step": 0.25}
+    assert isinstance(cfg["max_minutes"], float)
+
+
+@pytest.mark.parametrize("text,message", [
+    ('controllers = ["direct"]\n[train]\nlb_taus = "carry"\n',
+     "[train]: unknown train setting 'lb_taus' for direct trials: config/direct.example.toml lists them "
+     "('lb_taus' is a setting of lb and mf trials)"),
+    ('controllers = ["direct"]\n[train]\ncheckpoint_every = 100\n', "unknown train setting 'checkpoint_every' for direct"),
+    ('controllers = ["direct"]\n[grid]\nlog_every = [10, 20]\n', "[grid]: unknown train setting 'log_every' for direct"),
+    ('controllers = ["direct"]\n[train]\nnum_envs = "many"\n',
+     "'num_envs' = 'many' is not a int like 32 in config/direct.example.toml"),
+    ('controllers = ["direct"]\n[train]\neval_seed = "x"\n', "'eval_seed' = 'x' is not a int"),
+    ('controllers = ["direct"]\n[train]\nsteps = 5\n', "'steps' is set by"),
+    ('controllers = ["lb"]\n[train]\nnum_envs = 4\n',
+     "unknown train setting 'num_envs' for lb trials: config/train.example.toml lists them ('num_envs' is a setting of direct trials)"),
+    ('controllers = ["lb", "direct"]\n[train]\nnum_envs = 4\n',
+     "[train]: 'num_envs' is not a train setting of lb trials (config/train.example.toml lists them): "
+     "a setting of only some of the controllers goes in [train.<controller>]"),
+    ('controllers = ["lb", "direct"]\n[grid]\ndecision_steps = [1, 10]\n', "'decision_steps' is not a train setting of direct trials"),
+    ('controllers = ["lb", "direct"]\n[train.direct]\nlb_taus = "carry"\n',
+     "[train.direct]: unknown train setting 'lb_taus' for direct trials"),
+    ('controllers = ["direct"]\n[train.mf]\nlog_every = 10\n', "[train.mf] but 'mf' is not one of the spec's controllers"),
+    ('controllers = ["lb", "direct"]\n[train]\neval_every = 10\n[train.direct]\neval_every = 20\n',
+     "'eval_every' is both in [train] and in [train.direct]"),
+    ('controllers = ["direct"]\n[train.direct]\neval_every = 20\n[grid]\neval_every = [10, 20]\n',
+     "'eval_every' is both in [train.direct] and in [grid]"),
+])
+def test_a_bad_direct_spec_is_refused_with_a_clear_message(tmp_path, text, message):
+    p = tmp_path / "bad.toml"
+    p.write_text('name = "x"\nseeds = [0]\nsteps = 10\n' + text)
+    r = sweep("status", p)
+    assert r.returncode == 2, r.stdout + r.stderr
+    assert f"gustpilot-sweep: {p}" in r.stderr and message in r.stderr, r.stderr
+    assert "Traceback" not in r.stderr
+
+
+def test_direct_mixed_with_lb_takes_each_controllers_settings_from_its_own_table(tmp_path):
+    sweep = load(tmp_path, 'controllers = ["lb", "direct"]\n[train]\neval_every = 1000\neval_episodes = 5\n'
+                           '[train.lb]\nlb_taus = "carry"\ncheckpoint_every = 500\n'
+                           '[train.direct]\nnum_envs = 8\nmax_minutes = 2.5\n[train.direct.sac]\nhidden = [16, 16]\n'
+                           '[grid]\n"sac.batch" = [32, 64]\n')
+    by = {t["name"]: t for t in sweep["trials"]}
+    assert sorted(by) == sorted(f"{c}-lee-gust-batch-{b}-s0" for c in ("lb", "direct") for b in (32, 64))
+    assert by["lb-lee-gust-batch-64-s0"]["train"] == {"eval_every": 1000, "eval_episodes": 5, "lb_taus": "carry",
+                                                      "checkpoint_every": 500, "sac": {"batch": 64}}
+    assert by["direct-lee-gust-batch-32-s0"]["train"] == {"eval_every": 1000, "eval_episodes": 5, "num_envs": 8,
+                                                          "max_minutes": 2.5, "sac": {"hidden": [16, 16], "batch": 32}}
+    from gustpilot_tools import sweep as gustpilot_sweep
+
+    # A direct trial has no --resume (train refuses it); lb keeps it.
+    assert "--resume" not in gustpilot_sweep.train_command(by["direct-lee-gust-batch-32-s0"])
+    assert "--resume" in gustpilot_sweep.train_command(by["lb-lee-gust-batch-32-s0"])
+
+
+def write_direct_run(run, rows, summary=None, torn=""):
+    run.mkdir(parents=True, exist_ok=True)
+    (run / "config.json").write_text(json.dumps({"steps": 4000, "eval_every": 1000}))
+    (run / "curve.csv").write_text("train_s,env_steps,updates,success_pct,mean_reward\n"
+                                   + "".join(",".join(map(str, r)) + "\n" for r in rows) + torn)
+    if summary is not None:
+        (run / "summary.json").write_text(json.dumps(summary))
+
+
+def test_direct_metrics_come_from_curve_csv_and_summary_json(tmp_path):
+    from gustpilot_tools import sweep as gustpilot_sweep
+
+    run = tmp_path / "run"
+    assert gustpilot_sweep.metrics(run, 4000, "direct")["evaluations"] == 0
+    # Mid-run: the last complete row of curve.csv (a torn last line, as a kill mid-write leaves it, is left out).
+    write_direct_run(run, [(30.5, 1000, 100, 12.5, -500.0), (61.0, 2000, 225, 40.0, -120.5)], torn="90.2,30")
+    m = gustpilot_sweep.metrics(run, 4000, "direct")
+    assert m["step"] == m["eval_step"] == 2000 and m["evaluations"] == 2 and m["updates"] == 225
+    assert m["eval_success"] == pytest.approx(0.40) and m["eval_reward"] == pytest.approx(-120.5)
+    assert m["train_s"] == pytest.approx(61.0)
+    assert not m["finished"] and m["episodes"] == 0 and m["best_success"] != m["best_success"]  # nan: no summary yet
+    # The end: summary.json, with the best held-out evaluation and the episodes.
+    best = {"train_s": 61.0, "env_steps": 2000, "updates": 225, "success_pct": 40.0, "mean_reward": -120.5}
+    summary = {"env_steps": 4000, "episodes": 77, "updates": 450, "train_s": 120.0, "best": best,
+               "pid_best_pct": 50.0, "cut_by_time": False}
+    write_direct_run(run, [(30.5, 1000, 100, 12.5, -500.0), (61.0, 2000, 225, 40.0, -120.5),
+                           (120.0, 4000, 450, 25.0, -300.0)], summary)
+    m = gustpilot_sweep.metrics(run, 4000, "direct")
+    assert m["finished"] and m["step"] == 4000 and m["episodes"] == 77
+    assert m["eval_success"] == pytest.approx(0.25) and m["best_success"] == pytest.approx(0.40)
+    # lb's and mf's files mean nothing to a direct trial, and the other way round.
+    assert not gustpilot_sweep.is_finished(run, 4000, "lb")
+
+
+@pytest.mark.parametrize("summary,steps,finished", [
+    (None, 4000, False),                                        # running, or killed: no summary.json
+    ({"env_steps": 4000, "cut_by_time": False}, 4000, True),    # the budget done
+    ({"env_steps": 4000, "cut_by_time": False}, 8000, False),   # a larger budget than the run's: again from scratch
+    ({"env_steps": 2500, "cut_by_time": True}, 4000, True),     # cut by max_minutes: finished where it stopped
+    ({"env_steps": "x"}, 4000, False),                          # not a summary
+])
+def test_a_direct_trial_is_finished_by_its_summary(tmp_path, summary, steps, finished):
+    from gustpilot_tools import sweep as gustpilot_sweep
+
+    run = tmp_path / "run"
+    write_direct_run(run, [(1.0, 2500, 10, 0.0, -1.0)], summary)
+    assert gustpilot_sweep.is_finished(run, steps, "direct") is finished
+    t = {"run_dir": str(run), "steps": steps, "controller": "direct"}
+    assert gustpilot_sweep.trial_state(t) == ("finished" if finished else "stopped")
+    assert gustpilot_sweep.trial_state(dict(t, run_dir=str(tmp_path / "none"))) == "not started"
+
+
+def test_the_direct_spec_loads():
+    env = dict(os.environ, GUSTPILOT_ROOT=str(REPO))
+    r = subprocess.run([sys.executable, str(SWEEP), "status", str(REPO / "config" / "sweep.direct.toml")],
+                       capture_output=True, text=True, cwd=REPO, env=env)
+    assert r.returncode == 0, r.stderr
+    names = [line.split()[0] for line in r.stdout.splitlines()[2:]]
+    assert names == [f"direct-{s}-s{n}" for s in ("lee-gust", "paper-literal") for n in (0, 1, 2)]
+    from gustpilot_tools import sweep as gustpilot_sweep
+
+    spec = gustpilot_sweep.load_spec(REPO / "config" / "sweep.direct.toml", binary=BIN)
+    assert spec["steps"] == 2_000_000 and spec["threads"] == 1 and spec["max_concurrent"] == 2
+    assert spec["report"] == {"episodes": 500}
+    assert all(t["train"] == {"max_minutes": 15.0} for t in spec["trials"])
+
+
+def curve_columns(run):
+    """curve.csv without its seconds of training (wall time)."""
+    return [line.split(",")[1:] for line in (run / "curve.csv").read_text().splitlines()]
+
+
+@pytest.fixture(scope="module")
+def direct_sweep(tmp_path_factory, train_binary):
+    tmp = tmp_path_factory.mktemp("direct")
+    p = direct_spec(tmp, "direct")
+    r = sweep("run", p)
+    assert r.returncode == 0, r.stdout + r.stderr
+    return tmp, p
+
+
+def test_a_direct_trial_runs_to_its_budget_and_reports_curve_csv_to_tune(direct_sweep):
+    tmp, p = direct_sweep
+    root = tmp / "runs" / "sweep-direct"
+    run = root / "direct-lee-gust-s0"
+    summary = json.loads((run / "summary.json").read_text())
+    assert summary["env_steps"] >= DIRECT_STEPS and not summary["cut_by_time"]
+    cfg = json.loads((run / "config.json").read_text())
+    assert cfg["num_envs"] == 4 and cfg["sac"]["hidden"] == [16, 16] and cfg["threads"] == 1 and cfg["seed"] == 0
+    for f in ("best.safetensors", "policy.safetensors", "curve.svg"):
+        assert (run / f).exists(), f
+    log = (run / "train.log").read_text()
+    assert "--controller direct" in log and "--resume" not in log
+    results = [json.loads(line) for line in (root / "tune" / "direct-lee-gust-s0" / "result.json").read_text().splitlines()]
+    curve = (run / "curve.csv").read_text().splitlines()[1:]
+    last = results[-1]
+    assert last["finished"] and last["evaluations"] == len(curve) >= 2
+    assert last["step"] == int(curve[-1].split(",")[1]) >= DIRECT_STEPS
+    assert last["eval_success"] == pytest.approx(float(curve[-1].split(",")[3]) / 100)
+    assert last["train_s"] == pytest.approx(float(curve[-1].split(",")[0]))
+    st = sweep("status", p)
+    assert re.search(r"direct-lee-gust-s0 +finished +3,000/3,000", st.stdout), st.stdout
+
+
+def test_a_direct_sweep_resumed_redoes_finished_trials_never_and_unfinished_ones_from_scratch(direct_sweep):
+    tmp, p = direct_sweep
+    run = tmp / "runs" / "sweep-direct" / "direct-lee-gust-s0"
+    best, curve, log = (run / "best.safetensors").read_bytes(), curve_columns(run), (run / "train.log").read_text()
+    r = sweep("run", p)
+    assert r.returncode == 2 and "--resume" in r.stderr, r.stderr
+    r = sweep("run", p, "--resume")
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert (run / "train.log").read_text() == log, "a finished direct trial was started again"
+    # A run killed before its end (no summary.json) restarts from scratch in a cleared folder, and
+    # ends where the first run ended (the same settings, seed and threads, no max_minutes cut).
+    (run / "summary.json").unlink()
+    (run / "stale.txt").write_text("from the killed run")
+    st = sweep("status", p)
+    assert re.search(r"direct-lee-gust-s0 +stopped", st.stdout), st.stdout
+    r = sweep("run", p, "--resume")
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert not (run / "stale.txt").exists()
+    assert (run / "train.log").read_text().startswith(log) and (run / "train.log").read_text().count("== gustpilot-sweep:") == 2
+    assert curve_columns(run) == curve and (run / "best.safetensors").read_bytes() == best
+
+
+def test_the_report_gives_a_direct_trials_table1_beside_the_baselines_and_its_curve_over_minutes(direct_sweep):
+    tmp, p = direct_sweep
+    r = sweep("report", p)
+    assert r.returncode == 0, r.stdout + r.stderr
+    root = tmp / "runs" / "sweep-direct"
+    run = root / "direct-lee-gust-s0"
+    out = json.loads((root / "report" / "seeds.json").read_text())
+    (row,) = out["per_trial"]
+    summary = json.loads((run / "table1" / "summary.json").read_text())
+    assert [s["controller"] for s in summary["summaries"]] == ["direct"] and summary["summaries"][0]["episodes"] == 6
+    assert row["table1"] == summary["summaries"][0] and row["policy"] == "best.safetensors"
+    assert row["training_steps"] >= DIRECT_STEPS and row["train_success"] is None and row["cut_by_time"] is False
+    assert [b["controller"] for b in out["baselines"]] == ["pid", "pid-best"]
+    assert all(b["scenario"] == "lee-gust" and b["table1"]["episodes"] == 6 for b in out["baselines"])
+    assert out["over_seeds"][0]["group"] == "direct-lee-gust" and out["over_seeds"][0]["seeds"] == [0]
+    md = (root / "report" / "seeds.md").read_text()
+    assert "| direct-lee-gust-s0 | finished | 3,000 | - |" in md
+    assert "| pid-best-lee-gust | baseline | - | - |" in md and "| direct-lee-gust | 1 |" in md
+    curve = (run / "curve.csv").read_text().splitlines()[1:]
+    rows = (root / "report" / "direct_curves.csv").read_text().splitlines()
+    assert rows[0] == "trial,group,seed,train_min,env_steps,success_pct" and len(rows) == 1 + len(curve)
+    for line, c in zip(rows[1:], curve):
+        trial, group, seed, minutes, steps, pct = line.split(",")
+        train_s, env_steps, _, success_pct, _ = c.split(",")
+        assert (trial, group, seed, steps) == ("direct-lee-gust-s0", "direct-lee-gust", "0", env_steps)
+        assert float(minutes) == pytest.approx(float(train_s) / 60, abs=1e-3)
+        assert float(pct) == pytest.approx(float(success_pct))
+    assert (root / "report" / "trials" / "direct-lee-gust-s0.svg").read_text().startswith("<svg")
+    assert {(b["group"], b["budget"]) for b in out["at_budget"]} >= {("direct-lee-gust", DIRECT_STEPS)}
