@@ -1,5 +1,7 @@
 """tools/gustpilot-sweep end to end on a local Ray: a 2x2 sweep of tiny trials, a kill and a resume that
-ends where an uninterrupted trial ends, a failing trial that leaves the others alone, and bad specs.
+ends where an uninterrupted trial ends, a failing trial that leaves the others alone, and bad specs;
+direct trials (their own schema, no checkpoints, curve.csv and summary.json) end to end and on
+hand-written run folders.
 
 Needs a gustpilot built with the train feature ($GUSTPILOT_BIN; tools/pytest.sh builds it)."""
 
