@@ -50,8 +50,6 @@ SCHEMA_FILES = {"lb": "config/train.example.toml", "mf": "config/train.example.t
                 "direct": "config/direct.example.toml"}
 # Controllers with checkpoints and `train --resume`; the others restart an unfinished run from scratch.
 RESUMABLE = ("lb", "mf")
-# What a direct run writes into its folder (train.log and sweep-trial.json are the sweep's own).
-DIRECT_FILES = ("config.json", "curve.csv", "curve.svg", "policy.safetensors", "best.safetensors", "summary.json")
 # The baselines every report evaluates beside the trials, on each trial's evaluation scenario.
 BASELINES = ("pid", "pid-best")
 SCENARIO_NAMES = ("lee-gust", "paper-literal", "paper")
@@ -101,9 +99,10 @@ def _train_schema(controller: str = "lb") -> dict[str, Any]:
     """Every `gustpilot train --controller C` setting with its default, by dotted key:
     config/train.example.toml for lb and mf, config/direct.example.toml for direct (Rust tests hold
     both equal to the defaults), with the settings they list commented out (optional ones)."""
-    file = SCHEMA_FILES[controller]
+    file = str(repo_root() / SCHEMA_FILES[controller])
     if file not in _SCHEMAS:
-        text = (repo_root() / file).read_text()
+        with open(file) as f:
+            text = f.read()
         schema = _optional_settings(text)
         schema.update(_flatten(tomllib.loads(text)))
         _SCHEMAS[file] = schema
@@ -135,8 +134,8 @@ def _check_train_key(key, value, controllers, where):
                 raise SpecError(f"{where}: unknown train setting '{key}' for {c} trials: "
                                 f"{SCHEMA_FILES[c]} lists them{hint}")
             raise SpecError(f"{where}: '{key}' is not a train setting of {c} trials ({SCHEMA_FILES[c]} lists "
-                            "them): a setting of only some of the controllers goes in [train.<controller>] (a [grid] axis is "
-                            "every controller's)")
+                            "them): a setting of only some of the controllers goes in [train.<controller>] "
+                            "(a [grid] axis is every controller's)")
         default = flat[key]
         ok = (isinstance(value, bool) == isinstance(default, bool)
               and (isinstance(value, type(default)) or (isinstance(default, float) and isinstance(value, int))))
