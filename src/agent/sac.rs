@@ -882,7 +882,7 @@ mod tests {
         let mut sac = Sac::asymmetric(3, 2, &[-1.0, -2.0], &[1.0, 2.0], cfg).unwrap();
         let b = fixed_batch(5, 2);
         let noise = Noise::draw(&mut ChaCha8Rng::seed_from_u64(2), 64, 2, Variant::V2);
-        let mut changed = fixed_batch(5, 2);
+        let changed = fixed_batch(5, 2);
         tch::no_grad(|| {
             let _ = changed.s.narrow(1, 3, 2).fill_(7.0);
             let _ = changed.s2.narrow(1, 3, 2).fill_(-7.0);

@@ -300,8 +300,9 @@ fn the_direct_task_sees_no_absolute_position_and_its_critic_sees_the_wind() {
     let mut env = TaskEnv::in_process(&s, &opts(GymTask::Direct, Area::Eval)).unwrap();
     assert_eq!(env.obs_dim(), 6 * crate::task::DIRECT_OBS);
     let (lo, hi) = env.action_bounds();
-    assert_eq!(hi[2], s.limits.max_thrust_n());
-    assert_eq!(lo[0], -s.limits.max_tilt_rad);
+    // The PID's box (the bounds pass through f32, as a policy file holds them).
+    assert!((hi[2] - s.limits.max_thrust_n()).abs() < 1e-5);
+    assert!((lo[0] + s.limits.max_tilt_rad).abs() < 1e-6);
     env.seed(3);
     let mut obs = vec![0.0; env.obs_dim()];
     env.reset(None, &mut obs).unwrap();
@@ -323,5 +324,20 @@ fn the_direct_task_sees_no_absolute_position_and_its_critic_sees_the_wind() {
         v.euler[2],
     );
     assert!((p[6] - e[0] / 20.0).abs() < 1e-12);
-    assert!(p[3..6].iter().any(|f| *f != 0.0), "the wind force is seen");
+    // The wind force is the gusts' (zero between them): some step of some episode meets one.
+    let mut seen = false;
+    'episodes: for _ in 0..20 {
+        env.reset(None, &mut obs).unwrap();
+        for _ in 0..1000 {
+            let st = env.step(&hover, &mut obs).unwrap();
+            if env.privileged()[3..6].iter().any(|f| *f != 0.0) {
+                seen = true;
+                break 'episodes;
+            }
+            if st.outcome.is_done() {
+                break;
+            }
+        }
+    }
+    assert!(seen, "the gusts' force is seen");
 }

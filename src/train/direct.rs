@@ -58,7 +58,7 @@ pub struct DirectConfig {
     pub threads: usize,
     /// Vehicles stepped as one batch.
     pub num_envs: usize,
-    /// SAC updates per environment step (0.125: one update per 8 transitions).
+    /// SAC updates per environment step (0.0625: one update per 16 transitions).
     pub updates_per_env_step: f64,
     /// Rewards are multiplied by this before they are stored.
     pub reward_scale: f64,
@@ -84,12 +84,12 @@ pub struct DirectConfig {
 impl Default for DirectConfig {
     fn default() -> Self {
         Self {
-            steps: 2_000_000,
+            steps: 2_500_000,
             max_minutes: 15.0,
             seed: 0,
             threads: 2,
             num_envs: 32,
-            updates_per_env_step: 0.125,
+            updates_per_env_step: 0.0625,
             reward_scale: 0.01,
             area: "eval".into(),
             max_steps: None,
@@ -584,6 +584,9 @@ mod tests {
             .flat_map(|s| (0..64).map(move |i| env_seed(s, i)))
             .collect();
         assert_eq!(seeds.len(), 3 * 64);
-        assert!(seeds.iter().all(|&s| s > 1 << 40), "far from evaluation seeds");
+        assert!(
+            seeds.iter().all(|&s| s > 1 << 40),
+            "far from evaluation seeds"
+        );
     }
 }
