@@ -10,7 +10,7 @@ mod cli;
 fn main() -> ExitCode {
     cli::default_sigpipe();
     let args = cli::Cli::parse();
-    cli::init_logging(args.log.as_deref());
+    cli::init_logging(args.log.as_deref(), args.command.default_log());
     let result = match args.command {
         cli::Cmd::Simulate(args) => cli::simulate::simulate(args),
         cli::Cmd::Sim(args) => cli::sim::sim_vehicle(args),

@@ -455,3 +455,46 @@ fn eval_over_a_faulty_link_repeats_exactly_and_differs_from_a_clean_one() {
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("--over-mavlink"));
 }
+
+#[test]
+fn the_shipped_direct_policies_fly_over_mavlink_as_in_process() {
+    // `eval --over-mavlink` flies each episode through a lockstep `gustpilot sim`: the same episodes,
+    // bit for bit, as in process, for both shipped direct policies in their scenarios.
+    for (scenario, policy) in [
+        ("lee-gust", "policies/direct.safetensors"),
+        ("paper-literal", "policies/direct-paper-literal.safetensors"),
+    ] {
+        let run = |name: &str, extra: &[&str]| {
+            let out = scratch(name);
+            succeed(
+                gustpilot()
+                    .args(["--log", "warn", "eval", "--scenario", scenario])
+                    .args([
+                        "--controllers",
+                        "direct",
+                        "--episodes",
+                        "2",
+                        "--threads",
+                        "1",
+                    ])
+                    .arg("--policy")
+                    .arg(format!(
+                        "direct={}",
+                        std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+                            .join(policy)
+                            .display()
+                    ))
+                    .args(extra)
+                    .arg("--out")
+                    .arg(&out),
+            );
+            let csv = std::fs::read_to_string(out.join("episodes_direct.csv")).unwrap();
+            let _ = std::fs::remove_dir_all(&out);
+            csv
+        };
+        let local = run(&format!("direct-local-{scenario}"), &[]);
+        let remote = run(&format!("direct-mavlink-{scenario}"), &["--over-mavlink"]);
+        assert_eq!(local, remote, "{scenario}");
+        assert_eq!(local.lines().count(), 3, "{local}");
+    }
+}

@@ -113,11 +113,22 @@ pub(crate) fn parse_vec3(s: &str) -> Result<[f64; 3], String> {
     Ok(out)
 }
 
-pub(crate) fn init_logging(filter: Option<&str>) {
+impl Cmd {
+    /// The log filter when neither --log nor RUST_LOG names one: `info`; for `train`, without the
+    /// in-process vehicles' STATUSTEXT chatter (every episode arms, and every crash says so).
+    pub(crate) fn default_log(&self) -> &'static str {
+        match self {
+            Cmd::Train(_) => "info,gustpilot_bridge::telemetry::statustext=warn",
+            _ => "info",
+        }
+    }
+}
+
+pub(crate) fn init_logging(filter: Option<&str>, default: &str) {
     let filter = filter
         .map(tracing_subscriber::EnvFilter::new)
         .or_else(|| tracing_subscriber::EnvFilter::try_from_default_env().ok())
-        .unwrap_or_else(|| tracing_subscriber::EnvFilter::new("info"));
+        .unwrap_or_else(|| tracing_subscriber::EnvFilter::new(default));
     tracing_subscriber::fmt()
         .with_env_filter(filter)
         .with_writer(std::io::stderr)

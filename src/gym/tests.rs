@@ -63,6 +63,7 @@ fn a_policy_flown_through_the_env_scores_as_in_the_evaluation() {
     for (kind, task) in [
         (ControllerChoice::Mf, GymTask::Mf),
         (ControllerChoice::Lb, GymTask::Lb),
+        (ControllerChoice::Direct, GymTask::Direct),
     ] {
         let net = shipped(kind);
         let every: usize = net

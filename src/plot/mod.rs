@@ -388,39 +388,6 @@ pub fn training_curve_svg(
     Ok(())
 }
 
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn runs_cover_the_values_in_order() {
-        let v = [3, 3, 1, 1, 1, 3, 2];
-        let r = runs(&v);
-        assert_eq!(r, vec![(0, 2, 3), (2, 3, 1), (5, 1, 3), (6, 1, 2)]);
-        let back: Vec<u32> = r
-            .iter()
-            .flat_map(|&(_, len, x)| std::iter::repeat_n(x, len))
-            .collect();
-        assert_eq!(back, v);
-        assert!(runs(&[]).is_empty());
-    }
-
-    #[test]
-    fn thinning_keeps_each_buckets_extremes_and_short_series_whole() {
-        let short: Vec<(f64, f64)> = (0..10).map(|i| (f64::from(i), f64::from(i % 3))).collect();
-        assert_eq!(thin(&short, 1000), short);
-        let long: Vec<(f64, f64)> = (0..10_000)
-            .map(|i| (f64::from(i), (f64::from(i) * 0.37).sin() * f64::from(i)))
-            .collect();
-        let t = thin(&long, 100);
-        assert!(t.len() <= 200, "{} points", t.len());
-        assert!(t.windows(2).all(|w| w[0].0 < w[1].0), "in order");
-        let max = |p: &[(f64, f64)]| p.iter().map(|q| q.1).fold(f64::MIN, f64::max);
-        let min = |p: &[(f64, f64)]| p.iter().map(|q| q.1).fold(f64::MAX, f64::min);
-        assert_eq!((max(&t), min(&t)), (max(&long), min(&long)));
-    }
-}
-
 /// Success (%) against minutes of training: one line per named series of `(minutes, success %)`
 /// points, and a reference level (a baseline's success on the same episodes) as a dashed line.
 pub fn wall_time_curve_svg(
@@ -480,4 +447,37 @@ pub fn wall_time_curve_svg(
         .map_err(err)?;
     root.present().map_err(err)?;
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn runs_cover_the_values_in_order() {
+        let v = [3, 3, 1, 1, 1, 3, 2];
+        let r = runs(&v);
+        assert_eq!(r, vec![(0, 2, 3), (2, 3, 1), (5, 1, 3), (6, 1, 2)]);
+        let back: Vec<u32> = r
+            .iter()
+            .flat_map(|&(_, len, x)| std::iter::repeat_n(x, len))
+            .collect();
+        assert_eq!(back, v);
+        assert!(runs(&[]).is_empty());
+    }
+
+    #[test]
+    fn thinning_keeps_each_buckets_extremes_and_short_series_whole() {
+        let short: Vec<(f64, f64)> = (0..10).map(|i| (f64::from(i), f64::from(i % 3))).collect();
+        assert_eq!(thin(&short, 1000), short);
+        let long: Vec<(f64, f64)> = (0..10_000)
+            .map(|i| (f64::from(i), (f64::from(i) * 0.37).sin() * f64::from(i)))
+            .collect();
+        let t = thin(&long, 100);
+        assert!(t.len() <= 200, "{} points", t.len());
+        assert!(t.windows(2).all(|w| w[0].0 < w[1].0), "in order");
+        let max = |p: &[(f64, f64)]| p.iter().map(|q| q.1).fold(f64::MIN, f64::max);
+        let min = |p: &[(f64, f64)]| p.iter().map(|q| q.1).fold(f64::MAX, f64::min);
+        assert_eq!((max(&t), min(&t)), (max(&long), min(&long)));
+    }
 }

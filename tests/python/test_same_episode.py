@@ -17,6 +17,7 @@ from gustpilot import WaypointEnv
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 MF = ROOT / "policies" / "mf.safetensors"
 LB = ROOT / "policies" / "lb.safetensors"
+DIRECT = ROOT / "policies" / "direct.safetensors"
 
 
 def gustpilot_bin() -> str:
@@ -26,7 +27,7 @@ def gustpilot_bin() -> str:
     return exe
 
 
-@pytest.mark.parametrize("controller, policy", [("mf", MF), ("lb", LB)])
+@pytest.mark.parametrize("controller, policy", [("mf", MF), ("lb", LB), ("direct", DIRECT)])
 def test_evaluate_flies_the_episodes_gustpilot_eval_flies(tmp_path, controller, policy):
     n = 4
     out = tmp_path / "eval"
