@@ -8,6 +8,7 @@ use crate::commander::failure_injector::{MotorFailure, decode_inject_failure};
 use crate::commander::{ArmChange, ModeChange, Refusal};
 use crate::link::setpoint;
 use crate::link::{Dest, LinkId, Out};
+use crate::mission::slots;
 use crate::mode::FlightMode;
 use crate::telemetry::{autopilot_version, home_position};
 
@@ -22,6 +23,14 @@ impl Autopilot {
         p: [f32; 7],
         out: &mut Vec<Out>,
     ) -> MavResult {
+        let slots = match self.int_xy {
+            Some((x, y, _)) => slots::item_slots([p[0], p[1], p[2], p[3]], x, y, p[6]),
+            None => p,
+        };
+        if slots::unused_slot_set(cmd, &slots).is_some() {
+            // A slot the command does not use is set (PX4's parameter validation).
+            return MAV_RESULT_DENIED;
+        }
         match cmd {
             MavCmd::MAV_CMD_COMPONENT_ARM_DISARM => self.cmd_arm_disarm(&p, out),
             MavCmd::MAV_CMD_DO_SET_MODE => self.cmd_set_mode(&p, out),

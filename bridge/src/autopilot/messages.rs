@@ -45,6 +45,10 @@ impl Autopilot {
             MavMessage::SET_ATTITUDE_TARGET(d) => return self.on_attitude_target(d),
             MavMessage::SET_POSITION_TARGET_LOCAL_NED(d) => return self.on_position_target(d),
             MavMessage::SET_MODE(d) => self.on_set_mode(link, &header, d, out),
+            MavMessage::HEARTBEAT(h) if h.mavtype == MavType::MAV_TYPE_GCS => {
+                let now = self.time_s();
+                self.commander.gcs_heartbeat(now);
+            }
             MavMessage::MANUAL_CONTROL(d) => self.on_manual_control(d),
             MavMessage::RC_CHANNELS_OVERRIDE(d) => self.on_rc_override(d),
             MavMessage::COMMAND_LONG(c) => self.on_command_long(link, &header, c, out),

@@ -279,6 +279,8 @@ impl Autopilot {
                 .get_i32("GF_ACTION")
                 .unwrap_or(GF_ACTION_DEFAULT),
             disarm_land_s: self.params.f64_or("COM_DISARM_LAND", 2.0),
+            datalink_loss_s: self.params.f64_or("COM_DL_LOSS_T", 10.0),
+            datalink_loss_action: self.params.get_i32("NAV_DLL_ACT").unwrap_or(0),
         }
     }
 

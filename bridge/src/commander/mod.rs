@@ -112,6 +112,10 @@ pub struct Limits {
     pub rc_loss_action: i32,
     /// GF_ACTION: what a geofence breach does (0 none, 1 warning, 2 Hold, 3 RTL, 4 terminate, 5 Land).
     pub geofence_action: i32,
+    /// COM_DL_LOSS_T: no ground-station HEARTBEAT for this long is a lost data link, s.
+    pub datalink_loss_s: f64,
+    /// NAV_DLL_ACT: what the data-link-loss failsafe does (0 nothing, 1 Hold, 2 RTL, 3 Land, 5/6 disarm).
+    pub datalink_loss_action: i32,
 }
 
 impl Default for Limits {
@@ -122,6 +126,8 @@ impl Default for Limits {
             disarm_land_s: 2.0,
             rc_loss_action: 2,
             geofence_action: GF_ACTION_DEFAULT,
+            datalink_loss_s: 10.0,
+            datalink_loss_action: 0,
         }
     }
 }
@@ -144,6 +150,10 @@ pub struct Commander {
     armed_since_s: f64,
     /// The vehicle is outside the geofence (the last check's result).
     geofence_breached: bool,
+    /// When the last ground-station HEARTBEAT (MAV_TYPE_GCS) arrived, sim time.
+    gcs_heartbeat_s: Option<f64>,
+    /// The data-link-loss failsafe fired and no ground-station HEARTBEAT came since.
+    datalink_lost: bool,
 }
 
 impl Default for Commander {
@@ -166,7 +176,15 @@ impl Commander {
             landed_since_s: None,
             armed_since_s: 0.0,
             geofence_breached: false,
+            gcs_heartbeat_s: None,
+            datalink_lost: false,
         }
+    }
+
+    /// A ground station's HEARTBEAT arrived (the data link is there).
+    pub fn gcs_heartbeat(&mut self, now_s: f64) {
+        self.gcs_heartbeat_s = Some(now_s);
+        self.datalink_lost = false;
     }
 
     /// The flight mode.
@@ -388,6 +406,18 @@ impl Commander {
         if !self.armed {
             return None;
         }
+        // The data link: a ground station's HEARTBEAT that came and is now older than
+        // COM_DL_LOSS_T fires NAV_DLL_ACT once per loss, in any mode (PX4's data-link-loss failsafe).
+        if limits.datalink_loss_action != 0
+            && !self.datalink_lost
+            && self
+                .gcs_heartbeat_s
+                .is_some_and(|t| now_s - t > limits.datalink_loss_s)
+        {
+            self.datalink_lost = true;
+            self.failsafe = true;
+            return Some(datalink_loss_failsafe(limits.datalink_loss_action));
+        }
         let fs = match self.mode {
             FlightMode::Offboard if !self.offboard_alive(now_s, limits.offboard_loss_s) => {
                 offboard_loss_failsafe(limits.offboard_loss_action)
@@ -471,6 +501,33 @@ pub fn geofence_action(action: i32) -> Option<GeofenceAction> {
     })
 }
 
+/// NAV_DLL_ACT: 1 Hold, 2 RTL, 3 Land, 5 / 6 disarm (in Hold; PX4's terminate and lockdown).
+pub fn datalink_loss_failsafe(action: i32) -> Failsafe {
+    let (mode, disarm, text) = match action {
+        2 => (
+            FlightMode::Rtl,
+            false,
+            "Failsafe activated: no connection to the ground station, returning",
+        ),
+        3 => (
+            FlightMode::Land,
+            false,
+            "Failsafe activated: no connection to the ground station, landing",
+        ),
+        5 | 6 => (
+            FlightMode::Hold,
+            true,
+            "Failsafe activated: no connection to the ground station, disarming",
+        ),
+        _ => (
+            FlightMode::Hold,
+            false,
+            "Failsafe activated: no connection to the ground station, holding position",
+        ),
+    };
+    Failsafe { mode, disarm, text }
+}
+
 /// NAV_RCL_ACT: 2 RTL, 3 Land, 5 / 6 disarm (in Hold; PX4's terminate and lockdown), anything else
 /// Hold.
 pub fn rc_loss_failsafe(action: i32) -> Failsafe {
@@ -537,6 +594,8 @@ mod tests {
         disarm_land_s: 2.0,
         rc_loss_action: 1,
         geofence_action: GF_ACTION_DEFAULT,
+        datalink_loss_s: 10.0,
+        datalink_loss_action: 0,
     };
     /// DO_SET_MODE's param1 with the custom-mode bit.
     const CUSTOM: f32 = 1.0;
@@ -566,6 +625,41 @@ mod tests {
 
     fn arm(c: &mut Commander, now: f64, on_ground: bool) -> Result<ArmChange, Refusal> {
         c.arm_disarm(1.0, 0.0, now, on_ground, &L)
+    }
+
+    #[test]
+    fn a_lost_ground_station_fires_nav_dll_act_once_per_loss() {
+        let rtl = Limits {
+            datalink_loss_action: 2,
+            ..L
+        };
+        let mut c = Commander::new();
+        assert!(arm(&mut c, 0.0, true).is_ok());
+        // Never a ground station: no data link to lose.
+        assert_eq!(c.check_failsafes(100.0, &rtl), None);
+        c.gcs_heartbeat(100.0);
+        assert_eq!(
+            c.check_failsafes(110.0, &rtl),
+            None,
+            "10 s is not more than COM_DL_LOSS_T"
+        );
+        let fs = c
+            .check_failsafes(110.1, &rtl)
+            .expect("lost after COM_DL_LOSS_T");
+        assert_eq!((fs.mode, fs.disarm), (FlightMode::Rtl, false));
+        assert!(c.failsafe());
+        c.set_mode(fs.mode);
+        // Once per loss: not again until a heartbeat came back and was lost again.
+        assert_eq!(c.check_failsafes(130.0, &rtl), None);
+        c.gcs_heartbeat(131.0);
+        c.set_mode(FlightMode::Hold);
+        assert_eq!(c.check_failsafes(140.0, &rtl), None);
+        assert!(c.check_failsafes(141.5, &rtl).is_some());
+        // NAV_DLL_ACT 0 (PX4's default): disabled.
+        let mut c = Commander::new();
+        assert!(arm(&mut c, 0.0, true).is_ok());
+        c.gcs_heartbeat(0.0);
+        assert_eq!(c.check_failsafes(1000.0, &L), None);
     }
 
     #[test]

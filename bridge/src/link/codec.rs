@@ -508,6 +508,34 @@ impl NedState {
         })
     }
 
+    /// HIL_STATE_QUATERNION: the ground truth (PX4 SITL streams it on request; MAVSDK's
+    /// `telemetry.ground_truth()` reads it). NED velocity, FRD rates, the specific force.
+    pub fn hil_state_quaternion(&self) -> MavMessage {
+        let (lat, lon, alt) = self.global;
+        let q = self.q.quaternion();
+        let speed = self.vel.norm();
+        let mg = |a: f64| (a / 9.80665 * 1000.0).round().clamp(-32768.0, 32767.0) as i16;
+        let cm = |v: f64| (v * 100.0).round().clamp(-32768.0, 32767.0) as i16;
+        MavMessage::HIL_STATE_QUATERNION(HIL_STATE_QUATERNION_DATA {
+            time_usec: self.time_usec,
+            attitude_quaternion: [q.w as f32, q.i as f32, q.j as f32, q.k as f32],
+            rollspeed: self.rates.x as f32,
+            pitchspeed: self.rates.y as f32,
+            yawspeed: self.rates.z as f32,
+            lat: (lat * 1e7).round() as i32,
+            lon: (lon * 1e7).round() as i32,
+            alt: (alt * 1e3).round() as i32,
+            vx: cm(self.vel.x),
+            vy: cm(self.vel.y),
+            vz: cm(self.vel.z),
+            ind_airspeed: (speed * 100.0).round().min(65535.0) as u16,
+            true_airspeed: (speed * 100.0).round().min(65535.0) as u16,
+            xacc: mg(self.accel_frd.x),
+            yacc: mg(self.accel_frd.y),
+            zacc: mg(self.accel_frd.z),
+        })
+    }
+
     /// GPS_RAW_INT with a 3D fix.
     pub fn gps_raw_int(&self) -> MavMessage {
         let (lat, lon, alt) = self.global;

@@ -283,7 +283,17 @@ pub fn decode_reposition(
     frame: &LocalFrame,
 ) -> Option<Reposition> {
     let (lat, lon) = match int_xy {
-        Some((x, y, _)) if x != 0 || y != 0 => (f64::from(x) * 1e-7, f64::from(y) * 1e-7),
+        // INT32_MAX: the coordinate is unset (MAVLink's COMMAND_INT), as PX4 reads it.
+        Some((x, y, _)) if x != 0 || y != 0 => {
+            let deg = |v: i32| {
+                if v == i32::MAX {
+                    f64::NAN
+                } else {
+                    f64::from(v) * 1e-7
+                }
+            };
+            (deg(x), deg(y))
+        }
         Some(_) => (f64::NAN, f64::NAN),
         None => (f64::from(p[4]), f64::from(p[5])),
     };
@@ -447,6 +457,23 @@ mod tests {
         }
         let p = [f32::NAN, 1.0, 0.0, f32::NAN, f32::NAN, f32::NAN, f32::NAN];
         assert!(decode_reposition(&p, None, &frame()).is_some());
+    }
+
+    #[test]
+    fn command_int_x_y_of_int32_max_are_unset() {
+        let nan = f32::NAN;
+        let unset = Some((
+            i32::MAX,
+            i32::MAX,
+            MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+        ));
+        let r = decode_reposition(&[nan, 0.0, nan, nan, 0.0, 0.0, 15.0], unset, &frame())
+            .expect("x, y unset: keeps the point");
+        assert_eq!(r.xy, None);
+        assert_eq!(r.altitude, Some(RepositionAltitude::AboveHome(15.0)));
+        // Only one of them unset: half a coordinate, refused.
+        let half = Some((473_977_420, i32::MAX, MavFrame::MAV_FRAME_GLOBAL_INT));
+        assert!(decode_reposition(&[nan, 0.0, nan, nan, 0.0, 0.0, nan], half, &frame()).is_none());
     }
 
     #[test]

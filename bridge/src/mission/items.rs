@@ -21,6 +21,8 @@ fn is_supported_command(cmd: MavCmd) -> bool {
             | MavCmd::MAV_CMD_NAV_LOITER_UNLIM
             | MavCmd::MAV_CMD_DO_CHANGE_SPEED
             | MavCmd::MAV_CMD_DO_LAND_START
+            | MavCmd::MAV_CMD_NAV_DELAY
+            | MavCmd::MAV_CMD_COMPONENT_ARM_DISARM
     )
 }
 
@@ -61,6 +63,15 @@ pub(super) fn check_item(item: &MISSION_ITEM_INT_DATA) -> Option<MavMissionResul
     }
     if !is_supported_frame(item.frame) {
         return Some(MavMissionResult::MAV_MISSION_UNSUPPORTED_FRAME);
+    }
+    let slots = super::slots::item_slots(
+        [item.param1, item.param2, item.param3, item.param4],
+        item.x,
+        item.y,
+        item.z,
+    );
+    if let Some(i) = super::slots::unused_slot_set(item.command, &slots) {
+        return Some(super::slots::invalid_param(i));
     }
     if has_position(item.command) && is_global(item.frame) {
         if item.x.unsigned_abs() > 900_000_000 {

@@ -33,6 +33,7 @@ use crate::geofence::{FenceBuilder, Geofence};
 use crate::params::{VEHICLE_SYSTEM_ID, addressed_to, statustext};
 
 mod items;
+pub mod slots;
 
 pub use items::item_local_position;
 use items::{check_item, from_legacy};

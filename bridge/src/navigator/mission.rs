@@ -24,6 +24,8 @@ pub(super) struct MissionProgress {
     /// The current item was reached and MISSION_ITEM_REACHED sent (a land item stays current on the
     /// ground until the land detector disarms).
     pub(super) reached: bool,
+    /// When the current item started, sim time (NAV_DELAY counts from here), s.
+    pub(super) started_s: f64,
 }
 
 impl MissionProgress {
@@ -34,6 +36,7 @@ impl MissionProgress {
             landing: false,
             takeoff: false,
             reached: false,
+            started_s: f64::NAN,
         }
     }
 }
@@ -115,6 +118,7 @@ impl Navigator {
                     progress.target = Some(t);
                     progress.landing = item.command == MavCmd::MAV_CMD_NAV_LAND;
                     progress.takeoff = item.command == MavCmd::MAV_CMD_NAV_TAKEOFF;
+                    progress.started_s = s.time_s;
                     t
                 }
             };
@@ -144,6 +148,11 @@ impl Navigator {
                     return Err(FlightMode::Rtl);
                 }
                 MavCmd::MAV_CMD_NAV_LOITER_UNLIM => false,
+                // Hold where it is for param1 s (the time-of-day form, param1 < 0, goes on at once).
+                MavCmd::MAV_CMD_NAV_DELAY => {
+                    let delay = f64::from(item.param1);
+                    delay.is_nan() || delay <= 0.0 || s.time_s - progress.started_s >= delay
+                }
                 MavCmd::MAV_CMD_DO_CHANGE_SPEED => {
                     if item.param2 == -1.0 {
                         self.cruise_speed = None;

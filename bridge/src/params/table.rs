@@ -89,6 +89,28 @@ pub fn vehicle_params(hover_thrust: f32, wind: &WindConfig) -> Vec<ParamDef> {
              6 disarm",
         ),
         f(
+            "COM_DL_LOSS_T",
+            10.0,
+            5.0,
+            300.0,
+            "Data link loss timeout: no ground-station HEARTBEAT for this long, s",
+        ),
+        i(
+            "NAV_DLL_ACT",
+            0,
+            0,
+            6,
+            "Data link loss action: 0 disabled, 1 hold, 2 return, 3 land, 5 terminate, 6 disarm",
+        ),
+        i(
+            "COM_RCL_EXCEPT",
+            0,
+            0,
+            7,
+            "Modes without the RC-loss failsafe, bits: 0 mission, 1 hold, 2 offboard (here the \
+             RC-loss failsafe runs only in the stick modes, which no bit excepts)",
+        ),
+        f(
             "MIS_TAKEOFF_ALT",
             2.5,
             0.0,

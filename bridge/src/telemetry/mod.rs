@@ -248,6 +248,7 @@ impl Telemetry {
             74 => n.vfr_hud(v.last_cmd.thrust_n / v.max_thrust_n),
             83 => attitude_target(v),
             105 => n.highres_imu(),
+            115 => n.hil_state_quaternion(),
             111 => MavMessage::TIMESYNC(TIMESYNC_DATA {
                 tc1: 0,
                 ts1: (v.time_s * 1e9) as i64,
