@@ -285,7 +285,8 @@ class AutopilotTester:
         north_m, east_m = CoordinateTransformation(latitude_deg, longitude_deg).local_from_global(
             current.latitude_deg, current.longitude_deg)
         distance_m = math.hypot(north_m, east_m)
-        log("Distance to target: %.2f m" % distance_m)
+        log("Target: %.7f, %.7f, current: %.7f, %.7f, distance: %.2f m" % (
+            latitude_deg, longitude_deg, current.latitude_deg, current.longitude_deg, distance_m))
         return distance_m
 
     def check_home_within(self, acceptance_radius_m: float) -> None:

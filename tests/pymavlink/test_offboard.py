@@ -168,3 +168,29 @@ def test_commands_are_acked_while_setpoints_stream(vehicle):
         assert (ack.target_system, ack.target_component) == (245, 190), str(ack)
         assert armed_text is not None, "no 'Armed' STATUSTEXT on the offboard link; got %r" % seen
         mav.expect_ack(conn, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0)
+
+
+def _acks_after_not_reading(conn, pause_s: float, trials: int):
+    """`trials` times: read nothing for `pause_s` (the vehicle's telemetry piles up in the socket
+    buffer, the default Linux one), send GET_MESSAGE_INTERVAL, and look for its COMMAND_ACK."""
+    got = 0
+    for i in range(trials):
+        time.sleep(pause_s)
+        mav.send_command_long(conn, mavlink.MAV_CMD_GET_MESSAGE_INTERVAL, 33)
+        ack = mav.recv(conn, "COMMAND_ACK", 3.0, lambda m: m.command == mavlink.MAV_CMD_GET_MESSAGE_INTERVAL)
+        got += ack is not None
+        # Read for a second: the backlog is gone and each trial starts with an empty buffer.
+        drained = time.monotonic() + 1.0
+        while time.monotonic() < drained:
+            mav.recv(conn, None, 0.05)
+    return got
+
+
+def test_command_acks_survive_a_client_that_stops_reading(vehicle):
+    """A client that stops reading the offboard link for 2 s (10 times) or 4 s (3 times) still gets
+    every COMMAND_ACK: the link's telemetry (PX4's onboard rates) is packed into full datagrams, so
+    the default 208 KiB receive buffer holds about 4.5 s of it (docs/vehicle.md)."""
+    conn = mav.connect(vehicle.offboard_port, source_system=245, source_component=190)
+    vehicle._conns.append(conn)
+    assert _acks_after_not_reading(conn, 2.0, 10) == 10
+    assert _acks_after_not_reading(conn, 4.0, 3) == 3

@@ -127,6 +127,8 @@ impl Autopilot {
     fn run_land_detector(&mut self, s: &VehicleState, out: &mut Vec<Out>) {
         let now = self.time_s();
         let limits = self.limits();
+        let position = self.navigator.offboard_target(&self.params).is_some();
+        self.commander.set_offboard_position(position);
         if !self.commander.land_detector(now, s.on_ground, &limits) {
             return;
         }

@@ -154,6 +154,9 @@ pub struct Commander {
     gcs_heartbeat_s: Option<f64>,
     /// The data-link-loss failsafe fired and no ground-station HEARTBEAT came since.
     datalink_lost: bool,
+    /// OFFBOARD is flown by the onboard position controller (a position or velocity setpoint is
+    /// the newest), so the land detector disarms after a touchdown as in the other modes.
+    offboard_position: bool,
 }
 
 impl Default for Commander {
@@ -178,7 +181,14 @@ impl Commander {
             geofence_breached: false,
             gcs_heartbeat_s: None,
             datalink_lost: false,
+            offboard_position: false,
         }
+    }
+
+    /// Whether OFFBOARD is flown by the onboard position controller (position or velocity
+    /// setpoints) rather than by attitude setpoints (the land detector's concern).
+    pub fn set_offboard_position(&mut self, position: bool) {
+        self.offboard_position = position;
     }
 
     /// A ground station's HEARTBEAT arrived (the data link is there).
@@ -416,7 +426,9 @@ impl Commander {
         {
             self.datalink_lost = true;
             self.failsafe = true;
-            return Some(datalink_loss_failsafe(limits.datalink_loss_action));
+            return Some(
+                self.on_ground_disarms(datalink_loss_failsafe(limits.datalink_loss_action)),
+            );
         }
         let fs = match self.mode {
             FlightMode::Offboard if !self.offboard_alive(now_s, limits.offboard_loss_s) => {
@@ -433,7 +445,21 @@ impl Commander {
             _ => return None,
         };
         self.failsafe = true;
-        Some(fs)
+        Some(self.on_ground_disarms(fs))
+    }
+
+    /// A failsafe that fires on the ground after a flight (touched down, not yet disarmed) disarms
+    /// there instead of flying a Return, a Land or a Hold from the ground, as PX4 does.
+    fn on_ground_disarms(&self, fs: Failsafe) -> Failsafe {
+        if self.was_airborne && self.landed_since_s.is_some() {
+            Failsafe {
+                mode: FlightMode::Hold,
+                disarm: true,
+                text: "Failsafe activated on the ground: disarming",
+            }
+        } else {
+            fs
+        }
     }
 
     /// Whether the last geofence check found the vehicle outside the fence.
@@ -1007,6 +1033,43 @@ mod tests {
         assert!(!c.land_detector(8.0, true, &L), "touchdown at 8");
         assert!(!c.land_detector(9.9, true, &L));
         assert!(c.land_detector(10.0, true, &L), "2 s after touchdown");
+    }
+
+    #[test]
+    fn land_detector_disarms_offboard_position_control_after_touchdown() {
+        let mut c = flying_offboard(0.0);
+        c.set_offboard_position(true);
+        c.land_detector(1.0, false, &L);
+        assert!(!c.land_detector(2.0, true, &L), "touchdown at 2");
+        assert!(
+            c.land_detector(4.0, true, &L),
+            "2 s after touchdown, velocity setpoints"
+        );
+    }
+
+    #[test]
+    fn manual_loss_after_touchdown_disarms_instead_of_returning() {
+        let rtl = Limits {
+            rc_loss_action: 2,
+            ..L
+        };
+        let mut c = Commander::new();
+        c.manual_input(sticks(), 0.0);
+        switch(&mut c, FlightMode::Position, 0.0);
+        arm(&mut c, 0.0, true).expect("arms");
+        c.land_detector(1.0, false, &rtl); // airborne
+        c.manual_input(sticks(), 10.0);
+        assert!(!c.land_detector(10.0, true, &rtl), "touchdown at 10");
+        let fs = c.check_failsafes(10.6, &rtl).expect("sticks lost");
+        assert_eq!((fs.mode, fs.disarm), (FlightMode::Hold, true));
+        // In the air the same loss returns.
+        let mut c = Commander::new();
+        c.manual_input(sticks(), 0.0);
+        switch(&mut c, FlightMode::Position, 0.0);
+        arm(&mut c, 0.0, true).expect("arms");
+        c.land_detector(1.0, false, &rtl);
+        let fs = c.check_failsafes(0.6, &rtl).expect("sticks lost");
+        assert_eq!((fs.mode, fs.disarm), (FlightMode::Rtl, false));
     }
 
     #[test]

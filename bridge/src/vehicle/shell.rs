@@ -85,6 +85,15 @@ impl TlogWriter {
 /// of at most this many bytes (a loopback or Ethernet MTU holds it), as MAVLink over UDP allows.
 pub const MAX_DATAGRAM: usize = 1400;
 
+/// How long (wall time) the telemetry bound for a whole link may wait in its datagram for more
+/// frames, in real time: a link's streams (PX4's rates, about 26 kB/s on the offboard link) then go
+/// out in full datagrams, about 20 a second instead of one per controller tick, so that a client's
+/// socket buffer (208 KiB on Linux by default, which counts about 2.3 kB per datagram) holds about
+/// 4.5 s of them: a client that stops reading for a while still finds its COMMAND_ACK. Answers to
+/// one peer go out at once (with what was held before them), and lockstep sends every step's
+/// telemetry at once (the client waits for it).
+pub const TELEMETRY_HOLD: Duration = Duration::from_millis(50);
+
 /// Who a queued datagram goes to on its link.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub(super) enum Recipients {
@@ -100,8 +109,13 @@ pub(super) struct Shell {
     pub(super) tlog: Option<TlogWriter>,
     pub(super) peer_timeout: Duration,
     pub(super) buf: Vec<u8>,
-    /// Frames queued per link, all for the same recipients, sent as one datagram by [`Shell::send_queued`].
+    /// Frames queued per link, all for the same recipients, sent as one datagram by [`Shell::send_due`].
     pub(super) queued: [(Recipients, Vec<u8>); 2],
+    /// When the first frame of each link's queued datagram was queued.
+    pub(super) queued_since: [Option<Instant>; 2],
+    /// How long telemetry for a whole link may wait for more frames ([`TELEMETRY_HOLD`] in real
+    /// time; `None`: sent at the end of each flush, as lockstep needs).
+    pub(super) hold: Option<Duration>,
     pub(super) signing: Signing,
     pub(super) faults: FaultState,
     /// Whether outgoing datagrams meet the faults (real time only).
@@ -137,6 +151,7 @@ impl Shell {
         if self.queued[link].1.is_empty() {
             return;
         }
+        self.queued_since[link] = None;
         let (to, bytes) = std::mem::replace(&mut self.queued[link], (Recipients::Link, Vec::new()));
         if self.fault_out {
             let now = Instant::now();
@@ -158,10 +173,21 @@ impl Shell {
         self.queued[link].1 = bytes;
     }
 
-    /// Sends everything queued.
-    pub(super) async fn send_queued(&mut self) {
-        self.send_link(0).await;
-        self.send_link(1).await;
+    /// Sends what is due: an answer to one peer, telemetry that waited [`Shell::hold`], everything
+    /// without a hold.
+    pub(super) async fn send_due(&mut self) {
+        for link in 0..2 {
+            let due = match self.hold {
+                None => true,
+                Some(hold) => {
+                    self.queued[link].0 != Recipients::Link
+                        || self.queued_since[link].is_some_and(|t| t.elapsed() >= hold)
+                }
+            };
+            if due {
+                self.send_link(link).await;
+            }
+        }
     }
 
     /// Queues one encoded frame for `to` on `link`; a datagram goes out when the recipients change or
@@ -172,6 +198,9 @@ impl Shell {
             self.send_link(link).await;
         }
         self.queued[link].0 = to;
+        if self.queued[link].1.is_empty() {
+            self.queued_since[link] = Some(Instant::now());
+        }
         self.queued[link].1.extend_from_slice(frame);
     }
 
@@ -207,7 +236,7 @@ impl Shell {
             }
             self.buf = bytes;
         }
-        self.send_queued().await;
+        self.send_due().await;
     }
 
     pub(super) async fn send_unsupported_ack(
