@@ -98,6 +98,16 @@ pub(crate) fn parse_link_delay(s: &str) -> Result<(f64, f64), String> {
     gustpilot_bridge::faults::LinkFaults::parse_delay(s).map_err(|e| e.to_string())
 }
 
+/// A timeout: `500ms`, `0.5s` (a bare number is milliseconds), above 0 and at most 10 s.
+pub(crate) fn parse_timeout(s: &str) -> Result<f64, String> {
+    match gustpilot_bridge::faults::LinkFaults::parse_delay(s) {
+        Ok((t, hi)) if t == hi && t > 0.0 => Ok(t),
+        _ => Err(format!(
+            "`{s}`: expected one duration above 0 and at most 10 s, e.g. 500ms"
+        )),
+    }
+}
+
 pub(crate) fn parse_vec3(s: &str) -> Result<[f64; 3], String> {
     let parts: Vec<&str> = s.split(',').collect();
     if parts.len() != 3 {

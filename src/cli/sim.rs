@@ -5,7 +5,7 @@ use std::path::PathBuf;
 use anyhow::{Context, Result, bail};
 
 use super::simulate::load_sim_config;
-use super::{LinkFaultArgs, parse_vec3};
+use super::{LinkFaultArgs, parse_timeout, parse_vec3};
 
 #[derive(clap::Args)]
 pub(crate) struct SimArgs {
@@ -49,6 +49,12 @@ pub(crate) struct SimArgs {
     /// Agent period for --lockstep, seconds (a whole number of 0.01 s controller ticks).
     #[arg(long, default_value_t = 0.05)]
     agent_period: f64,
+    /// With --lockstep: the vehicle drives time, as PX4's lockstep SITL does. It awaits the client's
+    /// setpoint for at most this long (wall time, e.g. 0.5s or 200ms) after each step, then steps one
+    /// agent period by itself (no proof of life), so that a client that stops sending meets the
+    /// offboard-loss failsafe after COM_OF_LOSS_T of sim time. Without it time stops with the stream.
+    #[arg(long, value_parser = parse_timeout, requires = "lockstep")]
+    lockstep_timeout: Option<f64>,
     /// Start point (the local NED origin) "x,y,z" in the simulator's ENU world, metres; z is the height
     /// above the ground the vehicle starts at (0: standing on it).
     #[arg(long, default_value = "260,0,0", value_parser = parse_vec3)]
@@ -148,6 +154,7 @@ pub(crate) fn sim_vehicle(args: SimArgs) -> Result<()> {
         signing_key,
         require_signing: args.require_signing,
         faults,
+        lockstep_setpoint_timeout_s: args.lockstep_timeout,
         ..Default::default()
     };
     let rt = tokio::runtime::Builder::new_current_thread()

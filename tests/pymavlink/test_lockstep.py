@@ -102,6 +102,33 @@ def test_lockstep_offboard_climb_no_wallclock_failsafe(vehicle):
     assert mav.is_armed(hb)
 
 
+@pytest.mark.vehicle_args("--lockstep", "--lockstep-timeout", "100ms")
+def test_lockstep_timeout_lets_the_offboard_loss_failsafe_run(vehicle):
+    """--lockstep-timeout (PX4's lockstep, where the simulator drives time): each step awaits the
+    client's setpoint for 100 ms of wall time at most, then the vehicle steps by itself; a client
+    that stops sending in OFFBOARD meets the offboard-loss failsafe (COM_OBL_RC_ACT 0: Hold) after
+    COM_OF_LOSS_T (1 s) of sim time: 20 steps, about 2 s of wall time."""
+    conn = vehicle.connect_offboard()
+    hover = mav.param_value(conn, "MPC_THR_HOVER")
+    for _ in range(5):
+        step(conn, hover)
+    mav.arm(conn)
+    mav.set_mode(conn, mav.MAIN_OFFBOARD)
+    for _ in range(40):
+        odo, _ = step(conn, hover + 0.1)
+    t_stop = odo.time_usec
+    # Setpoints stop: sim time moves on by itself, an agent period per timeout.
+    hb = mav.wait_heartbeat(conn, 6.0, lambda h: mav.main_mode(h.custom_mode) != mav.MAIN_OFFBOARD)
+    assert hb is not None, "still in OFFBOARD 6 s after the setpoints stopped (--lockstep-timeout 100ms)"
+    assert hb.custom_mode == mav.MODE_AUTO_LOITER, mav.mode_name(hb.custom_mode)
+    odo = mav.recv(conn, "ODOMETRY", 2.0)
+    assert odo is not None, "no ODOMETRY: the vehicle's own steps stopped"
+    assert odo.time_usec - t_stop >= 1_000_000, "the failsafe came after only %d us of sim time" % (
+        odo.time_usec - t_stop)
+    # Setpoints still step the clock (and are proof of life again).
+    step(conn, hover)
+
+
 @pytest.mark.vehicle_args("--lockstep")
 def test_reset_user_1(vehicle):
     conn = vehicle.connect_offboard()

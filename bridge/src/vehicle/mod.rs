@@ -85,6 +85,13 @@ pub struct VehicleConfig {
     pub require_signing: bool,
     /// Simulated link faults (off by default): see [`crate::link::faults`].
     pub faults: LinkFaults,
+    /// Lockstep driven by the vehicle (PX4's lockstep, where the simulator drives time): when no
+    /// offboard setpoint came for this long (wall time) after the last step, the vehicle steps one
+    /// agent period by itself (telemetry and the ODOMETRY marker to the offboard link, no proof of
+    /// life), and again each time this passes, so a client that stops sending meets the
+    /// offboard-loss failsafe after COM_OF_LOSS_T of sim time. `None` (the default): time stops
+    /// with the setpoint stream.
+    pub lockstep_setpoint_timeout_s: Option<f64>,
 }
 
 impl Default for VehicleConfig {
@@ -97,6 +104,7 @@ impl Default for VehicleConfig {
             signing_key: None,
             require_signing: false,
             faults: LinkFaults::default(),
+            lockstep_setpoint_timeout_s: None,
         }
     }
 }
@@ -155,6 +163,8 @@ pub struct RunSummary {
     pub signing_rejected: u64,
     /// Datagrams (in lockstep: setpoints) the simulated link faults dropped.
     pub fault_lost: u64,
+    /// Lockstep steps the vehicle took by itself after the setpoint timeout.
+    pub lockstep_timeouts: u64,
 }
 
 /// Runs the vehicle until `shutdown` completes or the configured sim duration has passed.
@@ -174,6 +184,10 @@ pub async fn run(
     let mut pacer = tokio::time::interval(Duration::from_millis(1));
     pacer.set_missed_tick_behavior(MissedTickBehavior::Skip);
     let far = Instant::now() + Duration::from_secs(86_400 * 365);
+    let step_timeout = config
+        .lockstep_setpoint_timeout_s
+        .filter(|t| t.is_finite() && *t > 0.0 && !v.realtime)
+        .map(Duration::from_secs_f64);
     let mut buf_gcs = vec![0u8; 65_536];
     let mut buf_off = vec![0u8; 65_536];
     tokio::pin!(shutdown);
@@ -181,6 +195,7 @@ pub async fn run(
     while !v.duration_over(config.duration_s) {
         let next_in = v.inbox.peek().map(|d| d.due);
         let next_out = v.shell.outbox.peek().map(|d| d.due);
+        let next_step = step_timeout.map(|t| v.last_step + t);
         tokio::select! {
             _ = &mut shutdown => break,
             r = v.shell.links.sockets[0].recv_from(&mut buf_gcs) => v.on_recv(0, r, &buf_gcs).await,
@@ -193,6 +208,9 @@ pub async fn run(
             }
             _ = heartbeat.tick() => v.on_heartbeat().await,
             _ = pacer.tick(), if v.realtime => v.on_pacer().await,
+            _ = tokio::time::sleep_until(next_step.unwrap_or(far).into()), if next_step.is_some() => {
+                v.on_setpoint_timeout().await
+            }
         }
     }
     v.finish()
@@ -221,6 +239,8 @@ struct VehicleLoop {
     t0: f64,
     /// Arrival times of real-time setpoints not yet applied by a tick.
     pending_setpoints: Vec<Instant>,
+    /// Lockstep: when the last step ended (wall time), for the setpoint timeout.
+    last_step: Instant,
 }
 
 impl VehicleLoop {
@@ -272,6 +292,7 @@ impl VehicleLoop {
             start: Instant::now(),
             t0,
             pending_setpoints: Vec::new(),
+            last_step: Instant::now(),
         })
     }
 
@@ -478,6 +499,15 @@ impl VehicleLoop {
         }
         self.summary.lockstep_steps += 1;
         self.ap.lockstep_telemetry(link_id, &mut self.out);
+        self.last_step = Instant::now();
+    }
+
+    /// Lockstep with a setpoint timeout: no setpoint came in time, so the vehicle steps by itself
+    /// (the commander sees no proof of life: the offboard-loss failsafe runs on sim time).
+    async fn on_setpoint_timeout(&mut self) {
+        self.summary.lockstep_timeouts += 1;
+        self.lockstep_step(LinkId::Offboard);
+        self.shell.flush(&mut self.ap, &mut self.out, None).await;
     }
 
     /// The end of the run: the log flushed, the summary.
