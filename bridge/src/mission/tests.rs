@@ -18,7 +18,12 @@ fn item(
 ) -> MISSION_ITEM_INT_DATA {
     MISSION_ITEM_INT_DATA {
         param1: 0.0,
-        param2: 2.0,
+        // A waypoint's acceptance radius; other commands leave param2 unset (PX4's validation).
+        param2: if command == MavCmd::MAV_CMD_NAV_WAYPOINT {
+            2.0
+        } else {
+            0.0
+        },
         param3: 0.0,
         param4: f32::NAN,
         x,
@@ -455,22 +460,30 @@ fn all_supported_commands_and_frames_are_accepted() {
         MavCmd::MAV_CMD_NAV_LOITER_UNLIM,
         MavCmd::MAV_CMD_NAV_RETURN_TO_LAUNCH,
         MavCmd::MAV_CMD_NAV_LAND,
+        MavCmd::MAV_CMD_NAV_DELAY,
+        MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
     ];
-    let items: Vec<_> = (0..10u16)
+    let items: Vec<_> = (0..16u16)
         .map(|k| {
-            item(
-                k,
-                cmds[usize::from(k) % cmds.len()],
-                frames[usize::from(k) % frames.len()],
-                473_977_420,
-                85_455_940,
-                5.0,
-            )
+            let cmd = cmds[usize::from(k) % cmds.len()];
+            // x, y, z are no slots of these (PX4's parameter validation): left unset.
+            let position = !matches!(
+                cmd,
+                MavCmd::MAV_CMD_DO_CHANGE_SPEED
+                    | MavCmd::MAV_CMD_NAV_DELAY
+                    | MavCmd::MAV_CMD_COMPONENT_ARM_DISARM
+            );
+            let (x, y, z) = if position {
+                (473_977_420, 85_455_940, 5.0)
+            } else {
+                (0, 0, 0.0)
+            };
+            item(k, cmd, frames[usize::from(k) % frames.len()], x, y, z)
         })
         .collect();
     let out = upload(&mut m, &items);
     assert_eq!(out.event, Some(MissionEvent::Uploaded));
-    assert_eq!(m.items().len(), 10);
+    assert_eq!(m.items().len(), 16);
 }
 
 #[test]
