@@ -102,6 +102,10 @@ def test_geofence_breach_in_position_control_holds(tester: AutopilotTester) -> N
     try:
         tester.send_manual_control(1, 0.0, 0.0, 0.5, 0.0)
         tester._manual_control.start_position_control()
+        # The takeoff ended in Hold: Position mode first (HEARTBEAT is 1 Hz), then the failsafe's Hold.
+        assert tester.poll_condition_with_timeout(
+            lambda: (tester.send_manual_control(0.1, 0.0, 0.0, 0.5, 0.0) or
+                     tester._telemetry.flight_mode() == FlightMode.POSCTL), 3), "not in Position mode"
         deadline_ok = tester.poll_condition_with_timeout(
             lambda: (tester.send_manual_control(0.1, 1.0, 0.0, 0.5, 0.0) or
                      tester._telemetry.flight_mode() == FlightMode.HOLD), 60)

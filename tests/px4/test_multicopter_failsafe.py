@@ -19,7 +19,8 @@ PX4_SUB_MODE_AUTO_RTL = 5
 
 def test_rc_loss_in_position_control_returns(tester: AutopilotTester) -> None:
     """MANUAL_CONTROL stops in POSCTL at 10 m: RC loss, NAV_RCL_ACT 2 (PX4's default) flies Return
-    (within COM_RC_LOSS_T and a second), lands and disarms (120 s) within 5 m of home."""
+    (within COM_RC_LOSS_T, 0.5 s, plus two 1 Hz HEARTBEAT periods, which carry the mode), lands and
+    disarms (120 s) within 5 m of home."""
     tester.send_manual_control(1, 0.0, 0.0, 0.5, 0.0)
     tester._manual_control.start_position_control()
     tester.store_home()
@@ -30,7 +31,7 @@ def test_rc_loss_in_position_control_returns(tester: AutopilotTester) -> None:
     tester.send_manual_control(4, 0.5, 0.0, 0.5, 0.0)
     tester.check_home_not_within(5.0)
     # The sticks go silent.
-    tester.wait_for_flight_mode(FlightMode.RETURN_TO_LAUNCH, 1.5)
+    tester.wait_for_flight_mode(FlightMode.RETURN_TO_LAUNCH, 2.5)
     tester.wait_until_disarmed(120)
     tester.check_home_within(5.0)
 
