@@ -266,7 +266,10 @@ impl VehicleLoop {
                 (Recipients::Link, Vec::new()),
             ],
             queued_since: [None, None],
-            hold: (realtime && !faults_on).then_some(shell::TELEMETRY_HOLD),
+            hold: [
+                None,
+                (realtime && !faults_on).then_some(shell::TELEMETRY_HOLD),
+            ],
             signing: Signing::new(config.signing_key, config.require_signing),
             faults: FaultState::new(config.faults),
             fault_out: faults_on && realtime,

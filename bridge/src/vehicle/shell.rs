@@ -85,13 +85,14 @@ impl TlogWriter {
 /// of at most this many bytes (a loopback or Ethernet MTU holds it), as MAVLink over UDP allows.
 pub const MAX_DATAGRAM: usize = 1400;
 
-/// How long (wall time) the telemetry bound for a whole link may wait in its datagram for more
-/// frames, in real time: a link's streams (PX4's rates, about 26 kB/s on the offboard link) then go
-/// out in full datagrams, about 20 a second instead of one per controller tick, so that a client's
+/// How long (wall time) the telemetry bound for the whole offboard link may wait in its datagram for
+/// more frames, in real time: its streams (PX4's onboard rates, about 26 kB/s) then go out in full
+/// datagrams, about 20 a second instead of one per controller tick, so that a client's
 /// socket buffer (208 KiB on Linux by default, which counts about 2.3 kB per datagram) holds about
 /// 4.5 s of them: a client that stops reading for a while still finds its COMMAND_ACK. Answers to
 /// one peer go out at once (with what was held before them), and lockstep sends every step's
-/// telemetry at once (the client waits for it).
+/// telemetry at once (the client waits for it). The GCS link's streams (a tenth of it, in about 20
+/// datagrams a second) are not held.
 pub const TELEMETRY_HOLD: Duration = Duration::from_millis(50);
 
 /// Who a queued datagram goes to on its link.
@@ -113,9 +114,9 @@ pub(super) struct Shell {
     pub(super) queued: [(Recipients, Vec<u8>); 2],
     /// When the first frame of each link's queued datagram was queued.
     pub(super) queued_since: [Option<Instant>; 2],
-    /// How long telemetry for a whole link may wait for more frames ([`TELEMETRY_HOLD`] in real
-    /// time; `None`: sent at the end of each flush, as lockstep needs).
-    pub(super) hold: Option<Duration>,
+    /// How long telemetry for a whole link may wait for more frames, per link ([`TELEMETRY_HOLD`]
+    /// on the offboard link in real time; `None`: sent at the end of each flush, as lockstep needs).
+    pub(super) hold: [Option<Duration>; 2],
     pub(super) signing: Signing,
     pub(super) faults: FaultState,
     /// Whether outgoing datagrams meet the faults (real time only).
@@ -177,7 +178,7 @@ impl Shell {
     /// without a hold.
     pub(super) async fn send_due(&mut self) {
         for link in 0..2 {
-            let due = match self.hold {
+            let due = match self.hold[link] {
                 None => true,
                 Some(hold) => {
                     self.queued[link].0 != Recipients::Link
