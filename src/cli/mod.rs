@@ -144,3 +144,18 @@ pub(crate) fn default_sigpipe() {
         libc::signal(libc::SIGPIPE, libc::SIG_DFL);
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::parse_timeout;
+
+    #[test]
+    fn a_timeout_is_one_positive_duration_of_at_most_10_s() {
+        assert_eq!(parse_timeout("500ms"), Ok(0.5));
+        assert_eq!(parse_timeout("0.2s"), Ok(0.2));
+        assert_eq!(parse_timeout("100"), Ok(0.1));
+        for bad in ["0", "0ms", "-1s", "11s", "20ms..80ms", "soon", "nan"] {
+            assert!(parse_timeout(bad).is_err(), "{bad}");
+        }
+    }
+}
