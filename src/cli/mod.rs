@@ -98,6 +98,16 @@ pub(crate) fn parse_link_delay(s: &str) -> Result<(f64, f64), String> {
     gustpilot_bridge::faults::LinkFaults::parse_delay(s).map_err(|e| e.to_string())
 }
 
+/// A timeout: `500ms`, `0.5s` (a bare number is milliseconds), above 0 and at most 10 s.
+pub(crate) fn parse_timeout(s: &str) -> Result<f64, String> {
+    match gustpilot_bridge::faults::LinkFaults::parse_delay(s) {
+        Ok((t, hi)) if t == hi && t > 0.0 => Ok(t),
+        _ => Err(format!(
+            "`{s}`: expected one duration above 0 and at most 10 s, e.g. 500ms"
+        )),
+    }
+}
+
 pub(crate) fn parse_vec3(s: &str) -> Result<[f64; 3], String> {
     let parts: Vec<&str> = s.split(',').collect();
     if parts.len() != 3 {
@@ -143,5 +153,20 @@ pub(crate) fn default_sigpipe() {
     // SAFETY: called first thing in main, before any thread exists; SIG_DFL is a valid disposition.
     unsafe {
         libc::signal(libc::SIGPIPE, libc::SIG_DFL);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::parse_timeout;
+
+    #[test]
+    fn a_timeout_is_one_positive_duration_of_at_most_10_s() {
+        assert_eq!(parse_timeout("500ms"), Ok(0.5));
+        assert_eq!(parse_timeout("0.2s"), Ok(0.2));
+        assert_eq!(parse_timeout("100"), Ok(0.1));
+        for bad in ["0", "0ms", "-1s", "11s", "20ms..80ms", "soon", "nan"] {
+            assert!(parse_timeout(bad).is_err(), "{bad}");
+        }
     }
 }
