@@ -21,6 +21,7 @@ from typing import Any, Callable, Dict, List, Optional, Tuple
 
 from mavsdk import ComponentType, Configuration, ConnectionResult, Mavsdk
 from mavsdk.plugins.action import Action, ActionError
+from mavsdk.plugins.ftp import Ftp, FtpResult
 from mavsdk.plugins.manual_control import ManualControl
 from mavsdk.plugins.mavlink_direct import MavlinkDirect, MavlinkMessage
 from mavsdk.plugins.mission import Mission, MissionError, MissionItem, MissionPlan
@@ -97,6 +98,7 @@ class AutopilotTester:
         self._mavsdk: Any = None
         self._system: Any = None
         self._action: Any = None
+        self._ftp: Any = None
         self._manual_control: Any = None
         self._mavlink_direct: Any = None
         self._mission: Any = None
@@ -123,6 +125,7 @@ class AutopilotTester:
         assert system is not None, "No autopilot found within 25 s"
         self._system = system
         self._action = Action(system)
+        self._ftp = Ftp(system)
         self._manual_control = ManualControl(system)
         self._mavlink_direct = MavlinkDirect(system)
         self._mission = Mission(system)
@@ -232,6 +235,31 @@ class AutopilotTester:
 
     def get_all_params(self) -> Any:
         return self._param.get_all_params()
+
+    # -- MAVLink FTP -------------------------------------------------------------------------
+
+    def _ftp_wait(self, start: Callable[[Callable[..., None]], None], what: str, timeout_s: float) -> None:
+        done = threading.Event()
+        results: List[Any] = []
+
+        def on_progress(result: Any, _progress: Any, _user_data: Any = None) -> None:
+            if result != FtpResult.NEXT and not done.is_set():
+                results.append(result)
+                done.set()
+
+        start(on_progress)
+        assert done.wait(timeout_s), "%s: no result within %.0f s" % (what, timeout_s)
+        assert results[0] == FtpResult.SUCCESS, "%s: %s" % (what, results[0])
+
+    def ftp_download(self, remote_path: str, local_dir: str, timeout_s: float = 60) -> None:
+        """MAVSDK's Ftp.download (burst reads) of `remote_path` into `local_dir`, as PX4's tester."""
+        self._ftp_wait(lambda cb: self._ftp.download_async(remote_path, local_dir, True, cb),
+                       "FTP download of %s" % remote_path, timeout_s)
+
+    def ftp_upload(self, local_path: str, remote_dir: str, timeout_s: float = 60) -> None:
+        """MAVSDK's Ftp.upload of `local_path` into `remote_dir`, as PX4's tester."""
+        self._ftp_wait(lambda cb: self._ftp.upload_async(local_path, remote_dir, cb),
+                       "FTP upload of %s" % local_path, timeout_s)
 
     def set_takeoff_altitude(self, altitude_m: float) -> None:
         self._action.set_takeoff_altitude(altitude_m)

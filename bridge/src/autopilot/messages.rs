@@ -119,7 +119,8 @@ impl Autopilot {
     }
 
     /// MAVLink FTP addressed to this vehicle: the FTP server's replies (a burst's packets too), to
-    /// the sender; without a served directory every request is NAKed FileNotFound.
+    /// the sender, `@PARAM/param.pck` from and to the parameter table; without a served directory
+    /// every request is NAKed FileNotFound.
     fn on_ftp(
         &mut self,
         link: LinkId,
@@ -132,13 +133,18 @@ impl Autopilot {
         }
         let now = self.wall_s();
         let from = (header.system_id as u8, header.component_id);
+        let sys_id = self.params.get_i32("MAV_SYS_ID");
         match &mut self.ftp {
             Some(server) => {
-                for p in server.handle(from, &f.payload, now) {
+                for p in server.handle(from, &f.payload, now, &mut self.params) {
                     out.push(reply(link, ftp_message(p.0, header)));
                 }
             }
             None => out.push(reply(link, ftp_nak(f, header))),
+        }
+        // a param.pck upload sets parameters as PARAM_SET does
+        if self.params.get_i32("MAV_SYS_ID") != sys_id {
+            self.apply_system_id(out);
         }
     }
 

@@ -25,9 +25,15 @@
 //!   directory): EOF.
 //! - CalcFileCRC32: PX4's `crc32part` over the file (the reflected 0xEDB88320 polynomial, start 0,
 //!   no final inversion).
+//! - `@PARAM/param.pck` (a query may follow) is not a file of the root but the parameter table,
+//!   packed when it is opened ([`param_pck`]: PX4's `mavlink_ftp_param.cpp`): read-only opens
+//!   read that snapshot; CreateFile or OpenFileWO take an upload, applied to the table when the
+//!   session is terminated (a malformed upload: NAK Fail, nothing set). A query PX4 refuses is
+//!   FailErrno EINVAL at open.
 //! - Paths: see [`Sandbox`]; a refused path is FileProtected, and nothing on disk changes. The root
 //!   itself cannot be removed or renamed (FileProtected).
 
+pub mod param_pck;
 mod protocol;
 mod sandbox;
 
@@ -40,6 +46,8 @@ use std::path::PathBuf;
 pub use protocol::{FtpError, HEADER_LEN, MAX_DATA, PAYLOAD_LEN, Payload, op};
 pub use sandbox::{Refused, Sandbox, SandboxError};
 
+use crate::params::Params;
+
 /// Sessions open at once (PX4's `kMaxSessions`).
 pub const MAX_SESSIONS: usize = 3;
 /// Seconds without a request after which every session is closed (PX4: 30 s).
@@ -48,15 +56,26 @@ pub const IDLE_CLOSE_S: f64 = 30.0;
 pub const BURST_CHUNK_BYTES: usize = 35_000;
 
 const EINVAL: i32 = 22;
+const EBADF: u8 = 9;
 
 /// Who a request came from (MAVLink system and component id).
 pub type Client = (u8, u8);
+
+/// What a session reads or writes.
+#[derive(Debug)]
+enum Backing {
+    Disk(File),
+    /// `@PARAM/param.pck` opened for reading: the table packed at open.
+    ParamRead(Vec<u8>),
+    /// `@PARAM/param.pck` opened for writing: the bytes received so far.
+    ParamWrite(Vec<u8>),
+}
 
 #[derive(Debug)]
 struct Session {
     id: u8,
     owner: Client,
-    file: File,
+    file: Backing,
     /// Size at open: reads stop here (PX4 tests the end itself).
     size: u32,
 }
@@ -136,6 +155,7 @@ impl FtpServer {
         from: Client,
         request: &[u8; PAYLOAD_LEN],
         now_s: f64,
+        params: &mut Params,
     ) -> Vec<Payload> {
         self.last_request_s = now_s;
         let mut p = Payload(*request);
@@ -159,7 +179,7 @@ impl FtpServer {
                     Err(e) => Err(e),
                 }
             } else {
-                self.work(&mut p, from)
+                self.work(&mut p, from, params)
             }
         };
         p.set_seq(p.seq().wrapping_add(1));
@@ -191,13 +211,26 @@ impl FtpServer {
         replies
     }
 
-    fn work(&mut self, p: &mut Payload, from: Client) -> Work {
+    fn work(&mut self, p: &mut Payload, from: Client, params: &mut Params) -> Work {
         match p.opcode() {
             op::NONE => Ok(()),
             op::TERMINATE_SESSION => {
                 let i = self.session_index(p.session(), from)?;
+                let upload = match self.sessions[i].as_mut().map(|s| &mut s.file) {
+                    Some(Backing::ParamWrite(data)) => Some(std::mem::take(data)),
+                    _ => None,
+                };
                 self.close(i);
                 p.set_data(&[]);
+                if let Some(data) = upload {
+                    match param_pck::apply_upload(&data, params) {
+                        Ok(set) => tracing::info!(count = set.len(), "FTP: param.pck applied"),
+                        Err(e) => {
+                            tracing::warn!(%e, "FTP: param.pck upload refused");
+                            return Err(FtpError::Fail.into());
+                        }
+                    }
+                }
                 Ok(())
             }
             op::RESET_SESSIONS => {
@@ -206,9 +239,9 @@ impl FtpServer {
                 Ok(())
             }
             op::LIST_DIRECTORY => self.list(p),
-            op::OPEN_FILE_RO => self.open(p, from, Open::Read),
-            op::CREATE_FILE => self.open(p, from, Open::Create),
-            op::OPEN_FILE_WO => self.open(p, from, Open::Write),
+            op::OPEN_FILE_RO => self.open(p, from, Open::Read, params),
+            op::CREATE_FILE => self.open(p, from, Open::Create, params),
+            op::OPEN_FILE_WO => self.open(p, from, Open::Write, params),
             op::READ_FILE => self.read(p, from),
             op::WRITE_FILE => self.write(p, from),
             op::REMOVE_FILE => {
@@ -323,12 +356,39 @@ impl FtpServer {
         Ok(())
     }
 
-    fn open(&mut self, p: &mut Payload, from: Client, how: Open) -> Work {
+    fn open(&mut self, p: &mut Payload, from: Client, how: Open, params: &Params) -> Work {
         let slot = self
             .sessions
             .iter()
             .position(Option::is_none)
             .ok_or(Nak::from(FtpError::NoSessionsAvailable))?;
+        if param_pck::is_param_path(p.c_string()) {
+            let einval = |e: param_pck::PckError| {
+                tracing::debug!(%e, "FTP: param.pck refused");
+                Nak(FtpError::FailErrno, EINVAL as u8)
+            };
+            let (file, size) = match how {
+                Open::Read => {
+                    let q = param_pck::Query::parse(p.c_string()).map_err(einval)?;
+                    let data =
+                        param_pck::encode(params, q, MAX_DATA).map_err(einval)?;
+                    let size = u32::try_from(data.len()).map_err(|_| Nak::from(FtpError::Fail))?;
+                    (Backing::ParamRead(data), size)
+                }
+                Open::Create | Open::Write => (Backing::ParamWrite(Vec::new()), 0),
+            };
+            let id = self.allocate_session_id();
+            self.sessions[slot] = Some(Session {
+                id,
+                owner: from,
+                file,
+                size,
+            });
+            tracing::debug!(id, size, "FTP: param.pck session open");
+            p.set_session(id);
+            p.set_data(&size.to_le_bytes());
+            return Ok(());
+        }
         let path = self.sandbox.resolve(p.c_string())?;
         let mut o = OpenOptions::new();
         match how {
@@ -346,7 +406,7 @@ impl FtpServer {
         self.sessions[slot] = Some(Session {
             id,
             owner: from,
-            file,
+            file: Backing::Disk(file),
             size,
         });
         tracing::debug!(path = %path.display(), id, size, "FTP: session open");
@@ -383,10 +443,25 @@ impl FtpServer {
     fn write(&mut self, p: &mut Payload, from: Client) -> Work {
         let i = self.session_index(p.session(), from)?;
         let s = self.sessions[i]
-            .as_ref()
+            .as_mut()
             .ok_or(Nak::from(FtpError::InvalidSession))?;
         let data = p.data().to_vec();
-        s.file.write_all_at(&data, u64::from(p.offset()))?;
+        match &mut s.file {
+            Backing::Disk(f) => f.write_all_at(&data, u64::from(p.offset()))?,
+            Backing::ParamRead(_) => return Err(Nak(FtpError::FailErrno, EBADF)),
+            Backing::ParamWrite(buf) => {
+                // in order, as PX4 takes it: a repeated packet rewrites, a gap fails
+                let at = p.offset() as usize;
+                let end = at + data.len();
+                if at > buf.len() || end > usize::from(u16::MAX) {
+                    return Err(FtpError::Fail.into());
+                }
+                if end > buf.len() {
+                    buf.resize(end, 0);
+                }
+                buf[at..end].copy_from_slice(&data);
+            }
+        }
         p.set_data(&(data.len() as u32).to_le_bytes());
         Ok(())
     }
@@ -484,10 +559,19 @@ fn read_at(s: &Session, offset: u32, buf: &mut [u8]) -> Result<usize, Nak> {
         return Ok(0);
     }
     let n = buf.len().min((s.size - offset) as usize);
+    let file = match &s.file {
+        Backing::Disk(f) => f,
+        Backing::ParamRead(data) => {
+            let at = offset as usize;
+            let m = n.min(data.len().saturating_sub(at));
+            buf[..m].copy_from_slice(&data[at..at + m]);
+            return Ok(m);
+        }
+        Backing::ParamWrite(_) => return Err(Nak(FtpError::FailErrno, EBADF)),
+    };
     let mut got = 0;
     while got < n {
-        match s
-            .file
+        match file
             .read_at(&mut buf[got..n], u64::from(offset) + got as u64)
         {
             Ok(0) => break,

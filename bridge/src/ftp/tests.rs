@@ -8,6 +8,7 @@ const OTHER: Client = (245, 1);
 struct Fixture {
     dir: PathBuf,
     ftp: FtpServer,
+    params: Params,
     seq: u16,
 }
 
@@ -23,7 +24,12 @@ fn fixture(tag: &str) -> Fixture {
     std::fs::create_dir_all(dir.join("etc")).unwrap();
     std::fs::write(dir.join("etc/hello.txt"), b"hello, vehicle\n").unwrap();
     let ftp = FtpServer::new(Sandbox::new(&dir).unwrap());
-    Fixture { dir, ftp, seq: 0 }
+    Fixture {
+        dir,
+        ftp,
+        params: Params::new(crate::params::vehicle_params(0.5, &gustpilot_sim::wind::WindConfig::default())),
+        seq: 0,
+    }
 }
 
 fn req(seq: u16, opcode: u8, session: u8, offset: u32, data: &[u8]) -> [u8; PAYLOAD_LEN] {
@@ -48,7 +54,7 @@ impl Fixture {
     ) -> Vec<Payload> {
         self.seq = self.seq.wrapping_add(2);
         let r = req(self.seq, opcode, session, offset, data);
-        self.ftp.handle(from, &r, 0.0)
+        self.ftp.handle(from, &r, 0.0, &mut self.params)
     }
     fn send(&mut self, opcode: u8, session: u8, offset: u32, data: &[u8]) -> Payload {
         let mut r = self.send_from(GCS, opcode, session, offset, data);
@@ -107,7 +113,7 @@ fn nak(r: &Payload) -> Option<FtpError> {
 #[test]
 fn a_reply_edits_the_request_as_px4_does() {
     let mut f = fixture("reply");
-    let r = f.ftp.handle(GCS, &req(41, op::NONE, 7, 5, b""), 0.0);
+    let r = f.ftp.handle(GCS, &req(41, op::NONE, 7, 5, b""), 0.0, &mut f.params);
     assert_eq!(r.len(), 1);
     assert_eq!(
         (r[0].seq(), r[0].opcode(), r[0].req_opcode()),
@@ -169,7 +175,7 @@ fn oversized_requests_are_invalid_data_size_and_change_nothing() {
     ] {
         let mut raw = req(f.seq + 10, opcode, s, 0, b"etc/hello.txt");
         raw[4] = (MAX_DATA + 1) as u8;
-        let r = f.ftp.handle(GCS, &raw, 0.0);
+        let r = f.ftp.handle(GCS, &raw, 0.0, &mut f.params);
         assert_eq!(r.len(), 1);
         assert_eq!(
             nak(&r[0]),
@@ -224,24 +230,24 @@ fn a_repeated_request_gets_the_last_reply_and_runs_once() {
     let mut f = fixture("retransmit");
     let first = f
         .ftp
-        .handle(GCS, &req(10, op::CREATE_DIRECTORY, 0, 0, b"logs"), 0.0);
+        .handle(GCS, &req(10, op::CREATE_DIRECTORY, 0, 0, b"logs"), 0.0, &mut f.params);
     assert_eq!(first[0].opcode(), op::ACK);
     // The ACK got lost: the same request again gets the same ACK, not FileExists.
     let again = f
         .ftp
-        .handle(GCS, &req(10, op::CREATE_DIRECTORY, 0, 0, b"logs"), 0.0);
+        .handle(GCS, &req(10, op::CREATE_DIRECTORY, 0, 0, b"logs"), 0.0, &mut f.params);
     assert_eq!(again, first);
     // Another client with the same sequence number is a new request.
     let other = f
         .ftp
-        .handle(OTHER, &req(10, op::CREATE_DIRECTORY, 0, 0, b"logs"), 0.0);
+        .handle(OTHER, &req(10, op::CREATE_DIRECTORY, 0, 0, b"logs"), 0.0, &mut f.params);
     assert_eq!(nak(&other[0]), Some(FtpError::FileExists));
     // The write counts once: a repeated WriteFile is not appended twice (same offset anyway), and
     // its reply is the cached one.
     let s = f.open(op::CREATE_FILE, "logs/a.bin");
     let w = req(f.seq + 2, op::WRITE_FILE, s, 0, b"abc");
-    let r1 = f.ftp.handle(GCS, &w, 0.0);
-    let r2 = f.ftp.handle(GCS, &w, 0.0);
+    let r1 = f.ftp.handle(GCS, &w, 0.0, &mut f.params);
+    let r2 = f.ftp.handle(GCS, &w, 0.0, &mut f.params);
     assert_eq!(r1, r2);
     assert_eq!(r1[0].data(), &3u32.to_le_bytes());
     // A different request with the same sequence number (MAVSDK starts each operation at 0) runs.
@@ -249,10 +255,10 @@ fn a_repeated_request_gets_the_last_reply_and_runs_once() {
     std::fs::write(f.dir.join("two"), b"2").unwrap();
     let one = f
         .ftp
-        .handle(GCS, &req(0, op::CALC_FILE_CRC32, 0, 0, b"one"), 0.0);
+        .handle(GCS, &req(0, op::CALC_FILE_CRC32, 0, 0, b"one"), 0.0, &mut f.params);
     let two = f
         .ftp
-        .handle(GCS, &req(0, op::CALC_FILE_CRC32, 0, 0, b"two"), 0.0);
+        .handle(GCS, &req(0, op::CALC_FILE_CRC32, 0, 0, b"two"), 0.0, &mut f.params);
     assert_eq!(one[0].data(), &crc32part(b"1", 0).to_le_bytes());
     assert_eq!(two[0].data(), &crc32part(b"2", 0).to_le_bytes());
 }
@@ -375,7 +381,7 @@ fn burst_read_streams_the_file_then_eof() {
     let seq = f.seq + 2;
     let r = f
         .ftp
-        .handle(GCS, &req(seq, op::BURST_READ_FILE, s, 100, &[]), 0.0);
+        .handle(GCS, &req(seq, op::BURST_READ_FILE, s, 100, &[]), 0.0, &mut f.params);
     // 900 bytes in 239-byte packets: 4 data packets, then the EOF NAK.
     assert_eq!(r.len(), 5);
     let mut got = Vec::new();
@@ -397,6 +403,7 @@ fn burst_read_streams_the_file_then_eof() {
         GCS,
         &req(seq + 20, op::BURST_READ_FILE, s, 0, &[0; 80]),
         0.0,
+        &mut f.params,
     );
     assert_eq!(r[0].size(), 80);
     assert_eq!(
@@ -412,7 +419,7 @@ fn a_large_burst_stops_after_a_chunk() {
     let s = f.open(op::OPEN_FILE_RO, "big.bin");
     let r = f
         .ftp
-        .handle(GCS, &req(f.seq + 2, op::BURST_READ_FILE, s, 0, &[]), 0.0);
+        .handle(GCS, &req(f.seq + 2, op::BURST_READ_FILE, s, 0, &[]), 0.0, &mut f.params);
     let bytes: usize = r.iter().map(|p| p.data().len()).sum();
     assert!(
         bytes > BURST_CHUNK_BYTES && bytes <= BURST_CHUNK_BYTES + MAX_DATA,
@@ -482,4 +489,73 @@ fn paths_out_of_the_root_are_protected_and_change_nothing() {
     assert_eq!(std::fs::read_dir(&outside).unwrap().count(), 1);
     assert_eq!(f.ftp.open_sessions(), 0);
     std::fs::remove_dir_all(outside).unwrap();
+}
+
+#[test]
+fn param_pck_is_the_parameter_table_read_only_as_a_file() {
+    let mut f = fixture("parampck");
+    let before = f.tree();
+    let s = f.open(op::OPEN_FILE_RO, "@PARAM/param.pck?withdefaults=1");
+    let mut data = Vec::new();
+    loop {
+        let r = f.send(op::READ_FILE, s, data.len() as u32, b"");
+        if nak(&r) == Some(FtpError::Eof) {
+            break;
+        }
+        assert_eq!(r.opcode(), op::ACK);
+        data.extend_from_slice(r.data());
+    }
+    assert_eq!(f.send(op::TERMINATE_SESSION, s, 0, b"").opcode(), op::ACK);
+    let pck = param_pck::decode(&data).unwrap();
+    assert_eq!(pck.magic, param_pck::MAGIC_WITH_DEFAULTS);
+    assert_eq!(pck.entries.len(), f.params.len());
+    for (e, d) in pck.entries.iter().zip(f.params.defs()) {
+        assert_eq!((e.name.as_str(), e.value), (d.name, d.value));
+    }
+    // a refused query; the root is untouched (nothing named @PARAM appears)
+    let r = f.send(op::OPEN_FILE_RO, 0, 0, b"@PARAM/param.pck?withdefaults=2");
+    assert_eq!(nak(&r), Some(FtpError::FailErrno));
+    assert_eq!(f.tree(), before);
+}
+
+#[test]
+fn a_param_pck_upload_sets_the_table_when_the_session_ends() {
+    let mut f = fixture("parampckup");
+    let before = f.tree();
+    let name = b"NAV_ACC_RAD";
+    let mut body = vec![4u8, ((name.len() - 1) as u8) << 4];
+    body.extend_from_slice(name);
+    body.extend_from_slice(&7.5f32.to_le_bytes());
+    let mut file = param_pck::MAGIC.to_le_bytes().to_vec();
+    file.extend_from_slice(&1u16.to_le_bytes());
+    file.extend_from_slice(&((6 + body.len()) as u16).to_le_bytes());
+    file.extend_from_slice(&body);
+    let s = f.open(op::CREATE_FILE, "@PARAM/param.pck");
+    let (a, b) = file.split_at(5);
+    assert_eq!(f.send(op::WRITE_FILE, s, 0, a).opcode(), op::ACK);
+    assert_eq!(f.send(op::WRITE_FILE, s, 5, b).opcode(), op::ACK);
+    assert_ne!(f.params.get_f32("NAV_ACC_RAD"), Some(7.5), "set before the end");
+    assert_eq!(f.send(op::TERMINATE_SESSION, s, 0, b"").opcode(), op::ACK);
+    assert_eq!(f.params.get_f32("NAV_ACC_RAD"), Some(7.5));
+    // a truncated upload: NAK Fail at the end, nothing set
+    let s = f.open(op::CREATE_FILE, "@PARAM/param.pck");
+    let mut other = file.clone();
+    let n = other.len();
+    other[n - 4..].copy_from_slice(&9.5f32.to_le_bytes());
+    assert_eq!(
+        f.send(op::WRITE_FILE, s, 0, &other[..n - 1]).opcode(),
+        op::ACK
+    );
+    assert_eq!(
+        nak(&f.send(op::TERMINATE_SESSION, s, 0, b"")),
+        Some(FtpError::Fail)
+    );
+    assert_eq!(f.params.get_f32("NAV_ACC_RAD"), Some(7.5));
+    // a gap in the writes fails at once
+    let s = f.open(op::CREATE_FILE, "@PARAM/param.pck");
+    assert_eq!(
+        nak(&f.send(op::WRITE_FILE, s, 3, b"xx")),
+        Some(FtpError::Fail)
+    );
+    assert_eq!(f.tree(), before);
 }

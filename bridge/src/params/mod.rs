@@ -236,6 +236,8 @@ pub struct ParamOutcome {
 #[derive(Debug, Clone, PartialEq)]
 pub struct Params {
     defs: Vec<ParamDef>,
+    /// The values the table was built with, in `param_index` order.
+    defaults: Vec<ParamValue>,
     system_id: u8,
 }
 
@@ -249,6 +251,7 @@ impl Params {
     /// [`vehicle_params`] makes them); [`Params::try_new`] checks that.
     pub fn new(defs: Vec<ParamDef>) -> Self {
         Self {
+            defaults: defs.iter().map(|d| d.value).collect(),
             defs,
             system_id: VEHICLE_SYSTEM_ID,
         }
@@ -279,6 +282,7 @@ impl Params {
             }
         }
         Ok(Self {
+            defaults: defs.iter().map(|d| d.value).collect(),
             defs,
             system_id: VEHICLE_SYSTEM_ID,
         })
@@ -297,6 +301,11 @@ impl Params {
     /// The table, in `param_index` order.
     pub fn defs(&self) -> &[ParamDef] {
         &self.defs
+    }
+
+    /// The default (the value the table was built with) of the parameter at `index`.
+    pub fn default_at(&self, index: usize) -> Option<ParamValue> {
+        self.defaults.get(index).copied()
     }
 
     /// The `param_index` of a name.
