@@ -3,7 +3,9 @@
 //! breach test the commander runs every tick.
 //!
 //! A polygon is a run of consecutive MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION (or _EXCLUSION)
-//! items whose param1 is the polygon's vertex count; a circle is one
+//! items whose param1 is the polygon's vertex count, rounded to the nearest whole number (halves
+//! away from zero, as PX4) once it is known to be finite and in 0..=65535, and stored rounded
+//! ([`stored_form`]); a circle is one
 //! MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION (or _EXCLUSION) item whose param1 is the radius in m. x and y
 //! are latitude and longitude (degrees * 1e7) in a global frame; the altitude is not used. The
 //! vehicle is inside when it is inside at least one inclusion zone (or there is none) and inside
@@ -79,8 +81,8 @@ pub enum FenceError {
         /// The vertex count param1 gives.
         count: u16,
     },
-    /// A vertex count (param1) that is not a whole number.
-    #[error("fence item {seq}: vertex count {param1} is not a whole number")]
+    /// A vertex count (param1) that is not finite, negative, or over 65535.
+    #[error("fence item {seq}: vertex count {param1} is not a count")]
     BadVertexCount {
         /// The item.
         seq: u16,
@@ -127,17 +129,17 @@ pub enum FenceError {
 }
 
 impl FenceError {
-    /// The MISSION_ACK result that refuses the upload: PX4's MAV_MISSION_ERROR for a polygon of
-    /// fewer than 3 vertices ("Fence: too few vertices"), UNSUPPORTED for another command,
-    /// UNSUPPORTED_FRAME, INVALID_PARAM1 for a bad vertex count or radius and for vertex counts
-    /// that disagree, INVALID_PARAM5_X / 6_Y / 7 for coordinates.
+    /// The MISSION_ACK result that refuses the upload: UNSUPPORTED for another command,
+    /// UNSUPPORTED_FRAME, INVALID_PARAM1 for a bad vertex count (fewer than 3 included: PX4 checks
+    /// the count before it uses it) or radius and for vertex counts that disagree,
+    /// INVALID_PARAM5_X / 6_Y / 7 for coordinates.
     pub fn result(&self) -> MavMissionResult {
         use MavMissionResult::*;
         match self {
             Self::UnsupportedCommand { .. } => MAV_MISSION_UNSUPPORTED,
             Self::UnsupportedFrame { .. } => MAV_MISSION_UNSUPPORTED_FRAME,
-            Self::TooFewVertices { .. } => MAV_MISSION_ERROR,
-            Self::BadVertexCount { .. }
+            Self::TooFewVertices { .. }
+            | Self::BadVertexCount { .. }
             | Self::VertexCountMismatch { .. }
             | Self::BadRadius { .. } => MAV_MISSION_INVALID_PARAM1,
             Self::BadLatitude { .. } => MAV_MISSION_INVALID_PARAM5_X,
@@ -226,6 +228,26 @@ fn inside_polygon(v: &[[f64; 2]], p: [f64; 2]) -> bool {
     inside
 }
 
+/// The vertex count a polygon vertex's param1 gives: finite, rounded to the nearest whole number
+/// (halves away from zero), in 0..=65535.
+fn vertex_count(param1: f32) -> Option<u16> {
+    let n = param1.round();
+    (n.is_finite() && (0.0..=f32::from(u16::MAX)).contains(&n)).then_some(n as u16)
+}
+
+/// An accepted fence item as it is stored (and downloaded): a polygon vertex's param1 rounded to
+/// its vertex count, as PX4 stores it; other items unchanged.
+pub fn stored_form(item: &mut MISSION_ITEM_INT_DATA) {
+    use MavCmd::*;
+    if matches!(
+        item.command,
+        MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION | MAV_CMD_NAV_FENCE_POLYGON_VERTEX_EXCLUSION
+    ) && let Some(n) = vertex_count(item.param1)
+    {
+        item.param1 = f32::from(n);
+    }
+}
+
 /// A polygon being collected.
 #[derive(Debug, Clone)]
 struct OpenPolygon {
@@ -303,10 +325,7 @@ impl FenceBuilder {
             return Ok(());
         }
         let p1 = item.param1;
-        if !(p1.is_finite() && p1 >= 0.0 && p1.fract() == 0.0 && p1 <= f32::from(u16::MAX)) {
-            return Err(FenceError::BadVertexCount { seq, param1: p1 });
-        }
-        let count = p1 as u16;
+        let count = vertex_count(p1).ok_or(FenceError::BadVertexCount { seq, param1: p1 })?;
         if let Some(open) = &self.open
             && open.command != item.command
         {
@@ -453,14 +472,35 @@ mod tests {
     }
 
     #[test]
+    fn vertex_counts_round_to_the_nearest_and_are_stored_rounded() {
+        let incl = MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION;
+        for p1 in [3.5, 4.4, 4.0] {
+            let mut s = square(0, incl, 10.0);
+            for v in &mut s {
+                v.param1 = p1;
+            }
+            let f = Geofence::from_items(&s).unwrap_or_else(|e| panic!("{p1}: {e}"));
+            assert_eq!(f.shapes().len(), 1, "{p1}");
+            for v in &mut s {
+                stored_form(v);
+                assert_eq!(v.param1, 4.0, "{p1}");
+            }
+        }
+        // a circle's radius is stored as it came
+        let mut c = item(0, MAV_CMD_NAV_FENCE_CIRCLE_EXCLUSION, 2.5, 0.0, 0.0);
+        stored_form(&mut c);
+        assert_eq!(c.param1, 2.5);
+    }
+
+    #[test]
     fn bad_fences_are_refused_with_px4s_results() {
         use MavMissionResult::*;
         let incl = MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION;
         let result =
             |items: &[MISSION_ITEM_INT_DATA]| Geofence::from_items(items).map_err(|e| e.result());
-        // Two vertices: PX4's "Fence: too few vertices", MAV_MISSION_ERROR.
+        // Two vertices: refused as a bad count (PX4 checks the count before it uses it).
         let two = [item(0, incl, 2.0, 0.0, 0.0), item(1, incl, 2.0, 10.0, 0.0)];
-        assert_eq!(result(&two), Err(MAV_MISSION_ERROR));
+        assert_eq!(result(&two), Err(MAV_MISSION_INVALID_PARAM1));
         // A polygon of 4 that ends after 3 (the list ends, or a circle comes).
         let mut short = square(0, incl, 10.0);
         short.pop();
@@ -475,8 +515,20 @@ mod tests {
         let mut kinds = square(0, incl, 10.0);
         kinds[3].command = MAV_CMD_NAV_FENCE_POLYGON_VERTEX_EXCLUSION;
         assert_eq!(result(&kinds), Err(MAV_MISSION_INVALID_PARAM1));
-        // Fractional, NaN vertex count; NaN, negative, infinite radius.
-        for p1 in [3.5, f32::NAN, f32::INFINITY, -4.0] {
+        // Vertex counts PX4's test_fence_upload refuses (on a square: 4.5 rounds to 5); NaN,
+        // negative, infinite radius.
+        for p1 in [
+            4.5,
+            f32::NAN,
+            f32::INFINITY,
+            f32::NEG_INFINITY,
+            -1.0,
+            -4.0,
+            2.0,
+            2.4,
+            65.0,
+            65536.0,
+        ] {
             let mut s = square(0, incl, 10.0);
             s[0].param1 = p1;
             assert_eq!(result(&s), Err(MAV_MISSION_INVALID_PARAM1), "{p1}");

@@ -15,6 +15,8 @@ from autopilot_tester import (MAV_CMD_NAV_WAYPOINT, MAV_FRAME_GLOBAL_INT, MAV_MI
 MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION = 5001
 MAV_CMD_NAV_FENCE_POLYGON_VERTEX_EXCLUSION = 5002
 MAV_CMD_NAV_FENCE_CIRCLE_EXCLUSION = 5004
+# PX4's fence store (STORED_ITEMS in PX4's test).
+STORED_ITEMS = 64
 # MAVSDK reports MAV_MISSION_INVALID_PARAM1 to 7 as one result.
 INVALID = MissionRawResult.INVALID_ARGUMENT
 
@@ -35,12 +37,12 @@ def _fence(tester: AutopilotTester, items: List[FenceItem]):
 
 
 def test_fence_upload_rejects_malformed_polygons(tester: AutopilotTester) -> None:
-    """PX4 case test_fence_upload_rejects_malformed_polygons, its polygon-structure part: an inclusion
-    triangle (3 km around home) is stored as uploaded; a vertex replaced by an exclusion vertex, by a
-    vertex with another count, or by a circle is refused (INVALID) and the stored triangle stays,
-    and the next upload of the triangle succeeds; a waypoint in a fence is UNSUPPORTED. PX4's
-    vertex-count cases (NaN, infinite, 2, fractional counts rounded) are the fence bad-input work of
-    another branch (docs/vehicle.md)."""
+    """PX4 case test_fence_upload_rejects_malformed_polygons: an inclusion triangle (3 km around
+    home) is stored as uploaded; a vertex replaced by an exclusion vertex, by a vertex with another
+    count, or by a circle is refused (INVALID) and the stored triangle stays, and the next upload of
+    the triangle succeeds; vertex counts 4, NaN, +-inf, -1, 2, 64.5 and 65536 on every vertex are
+    refused (INVALID), the triangle kept; 2.5 and 3.4 round to 3 and the triangle is stored with
+    count 3; a waypoint in a fence is UNSUPPORTED."""
     tester.wait_until_ready()
     ct = tester.get_coordinate_transformation()
 
@@ -63,6 +65,16 @@ def test_fence_upload_rejects_malformed_polygons(tester: AutopilotTester) -> Non
         assert _fence(tester, [triangle[0], changed, triangle[2]]) == INVALID, label
         assert stored() == triangle, label + ": the active plan changed"
         assert _fence(tester, triangle) == MissionRawResult.SUCCESS, label + ", next upload"
+
+    # The vertex count is checked before it is used, and still rounded to the nearest integer.
+    for count in (4.0, math.nan, math.inf, -math.inf, -1.0, 2.0, STORED_ITEMS + 0.5, 65536.0):
+        label = "vertex count %s" % count
+        assert _fence(tester, [replace(vertex, param1=count) for vertex in triangle]) == INVALID, label
+        assert stored() == triangle, label + ": the active plan changed"
+    for count in (2.5, 3.4):
+        assert _fence(tester, [replace(vertex, param1=count) for vertex in triangle]) \
+            == MissionRawResult.SUCCESS, "vertex count %s" % count
+        assert stored() == triangle, "vertex count %s" % count
 
     assert _fence(tester, [replace(triangle[0], command=MAV_CMD_NAV_WAYPOINT, param1=0.0)]) \
         == MissionRawResult.UNSUPPORTED, "item that is not a fence item"

@@ -129,7 +129,7 @@ def test_fence_upload_download_and_bad_input(vehicle):
     nan_radius[4] = (mavlink.MAV_CMD_NAV_FENCE_CIRCLE_EXCLUSION, float("nan")) + nan_radius[4][2:]
     nan_count = [(incl, float("nan")) + item[2:] if item[0] == incl else item for item in good]
     for name, items, result in [
-        ("2 vertices", two, mavlink.MAV_MISSION_ERROR),
+        ("2 vertices", two, mavlink.MAV_MISSION_INVALID_PARAM1),
         ("a NaN vertex count", nan_count, mavlink.MAV_MISSION_INVALID_PARAM1),
         ("vertex counts 4 and 3", mismatched, mavlink.MAV_MISSION_INVALID_PARAM1),
         ("a waypoint in a fence", waypoint, mavlink.MAV_MISSION_UNSUPPORTED),

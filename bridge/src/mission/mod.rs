@@ -494,6 +494,9 @@ impl MissionManager {
         }
         item.target_system = 0;
         item.target_component = 0;
+        if up.fence.is_some() {
+            crate::geofence::stored_form(&mut item);
+        }
         up.items.push(item);
         if up.items.len() < usize::from(up.count) {
             return reply(up.request());
