@@ -370,8 +370,7 @@ impl FtpServer {
             let (file, size) = match how {
                 Open::Read => {
                     let q = param_pck::Query::parse(p.c_string()).map_err(einval)?;
-                    let data =
-                        param_pck::encode(params, q, MAX_DATA).map_err(einval)?;
+                    let data = param_pck::encode(params, q, MAX_DATA).map_err(einval)?;
                     let size = u32::try_from(data.len()).map_err(|_| Nak::from(FtpError::Fail))?;
                     (Backing::ParamRead(data), size)
                 }
@@ -571,9 +570,7 @@ fn read_at(s: &Session, offset: u32, buf: &mut [u8]) -> Result<usize, Nak> {
     };
     let mut got = 0;
     while got < n {
-        match file
-            .read_at(&mut buf[got..n], u64::from(offset) + got as u64)
-        {
+        match file.read_at(&mut buf[got..n], u64::from(offset) + got as u64) {
             Ok(0) => break,
             Ok(k) => got += k,
             Err(e) if e.kind() == io::ErrorKind::Interrupted => {}

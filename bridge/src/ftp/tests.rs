@@ -27,7 +27,10 @@ fn fixture(tag: &str) -> Fixture {
     Fixture {
         dir,
         ftp,
-        params: Params::new(crate::params::vehicle_params(0.5, &gustpilot_sim::wind::WindConfig::default())),
+        params: Params::new(crate::params::vehicle_params(
+            0.5,
+            &gustpilot_sim::wind::WindConfig::default(),
+        )),
         seq: 0,
     }
 }
@@ -113,7 +116,9 @@ fn nak(r: &Payload) -> Option<FtpError> {
 #[test]
 fn a_reply_edits_the_request_as_px4_does() {
     let mut f = fixture("reply");
-    let r = f.ftp.handle(GCS, &req(41, op::NONE, 7, 5, b""), 0.0, &mut f.params);
+    let r = f
+        .ftp
+        .handle(GCS, &req(41, op::NONE, 7, 5, b""), 0.0, &mut f.params);
     assert_eq!(r.len(), 1);
     assert_eq!(
         (r[0].seq(), r[0].opcode(), r[0].req_opcode()),
@@ -228,19 +233,28 @@ fn sessions_are_limited_and_owned() {
 #[test]
 fn a_repeated_request_gets_the_last_reply_and_runs_once() {
     let mut f = fixture("retransmit");
-    let first = f
-        .ftp
-        .handle(GCS, &req(10, op::CREATE_DIRECTORY, 0, 0, b"logs"), 0.0, &mut f.params);
+    let first = f.ftp.handle(
+        GCS,
+        &req(10, op::CREATE_DIRECTORY, 0, 0, b"logs"),
+        0.0,
+        &mut f.params,
+    );
     assert_eq!(first[0].opcode(), op::ACK);
     // The ACK got lost: the same request again gets the same ACK, not FileExists.
-    let again = f
-        .ftp
-        .handle(GCS, &req(10, op::CREATE_DIRECTORY, 0, 0, b"logs"), 0.0, &mut f.params);
+    let again = f.ftp.handle(
+        GCS,
+        &req(10, op::CREATE_DIRECTORY, 0, 0, b"logs"),
+        0.0,
+        &mut f.params,
+    );
     assert_eq!(again, first);
     // Another client with the same sequence number is a new request.
-    let other = f
-        .ftp
-        .handle(OTHER, &req(10, op::CREATE_DIRECTORY, 0, 0, b"logs"), 0.0, &mut f.params);
+    let other = f.ftp.handle(
+        OTHER,
+        &req(10, op::CREATE_DIRECTORY, 0, 0, b"logs"),
+        0.0,
+        &mut f.params,
+    );
     assert_eq!(nak(&other[0]), Some(FtpError::FileExists));
     // The write counts once: a repeated WriteFile is not appended twice (same offset anyway), and
     // its reply is the cached one.
@@ -253,12 +267,18 @@ fn a_repeated_request_gets_the_last_reply_and_runs_once() {
     // A different request with the same sequence number (MAVSDK starts each operation at 0) runs.
     std::fs::write(f.dir.join("one"), b"1").unwrap();
     std::fs::write(f.dir.join("two"), b"2").unwrap();
-    let one = f
-        .ftp
-        .handle(GCS, &req(0, op::CALC_FILE_CRC32, 0, 0, b"one"), 0.0, &mut f.params);
-    let two = f
-        .ftp
-        .handle(GCS, &req(0, op::CALC_FILE_CRC32, 0, 0, b"two"), 0.0, &mut f.params);
+    let one = f.ftp.handle(
+        GCS,
+        &req(0, op::CALC_FILE_CRC32, 0, 0, b"one"),
+        0.0,
+        &mut f.params,
+    );
+    let two = f.ftp.handle(
+        GCS,
+        &req(0, op::CALC_FILE_CRC32, 0, 0, b"two"),
+        0.0,
+        &mut f.params,
+    );
     assert_eq!(one[0].data(), &crc32part(b"1", 0).to_le_bytes());
     assert_eq!(two[0].data(), &crc32part(b"2", 0).to_le_bytes());
 }
@@ -379,9 +399,12 @@ fn burst_read_streams_the_file_then_eof() {
     std::fs::write(f.dir.join("big.bin"), &data).unwrap();
     let s = f.open(op::OPEN_FILE_RO, "big.bin");
     let seq = f.seq + 2;
-    let r = f
-        .ftp
-        .handle(GCS, &req(seq, op::BURST_READ_FILE, s, 100, &[]), 0.0, &mut f.params);
+    let r = f.ftp.handle(
+        GCS,
+        &req(seq, op::BURST_READ_FILE, s, 100, &[]),
+        0.0,
+        &mut f.params,
+    );
     // 900 bytes in 239-byte packets: 4 data packets, then the EOF NAK.
     assert_eq!(r.len(), 5);
     let mut got = Vec::new();
@@ -417,9 +440,12 @@ fn a_large_burst_stops_after_a_chunk() {
     let mut f = fixture("chunk");
     std::fs::write(f.dir.join("big.bin"), vec![7u8; 100_000]).unwrap();
     let s = f.open(op::OPEN_FILE_RO, "big.bin");
-    let r = f
-        .ftp
-        .handle(GCS, &req(f.seq + 2, op::BURST_READ_FILE, s, 0, &[]), 0.0, &mut f.params);
+    let r = f.ftp.handle(
+        GCS,
+        &req(f.seq + 2, op::BURST_READ_FILE, s, 0, &[]),
+        0.0,
+        &mut f.params,
+    );
     let bytes: usize = r.iter().map(|p| p.data().len()).sum();
     assert!(
         bytes > BURST_CHUNK_BYTES && bytes <= BURST_CHUNK_BYTES + MAX_DATA,
@@ -534,7 +560,11 @@ fn a_param_pck_upload_sets_the_table_when_the_session_ends() {
     let (a, b) = file.split_at(5);
     assert_eq!(f.send(op::WRITE_FILE, s, 0, a).opcode(), op::ACK);
     assert_eq!(f.send(op::WRITE_FILE, s, 5, b).opcode(), op::ACK);
-    assert_ne!(f.params.get_f32("NAV_ACC_RAD"), Some(7.5), "set before the end");
+    assert_ne!(
+        f.params.get_f32("NAV_ACC_RAD"),
+        Some(7.5),
+        "set before the end"
+    );
     assert_eq!(f.send(op::TERMINATE_SESSION, s, 0, b"").opcode(), op::ACK);
     assert_eq!(f.params.get_f32("NAV_ACC_RAD"), Some(7.5));
     // a truncated upload: NAK Fail at the end, nothing set
