@@ -135,7 +135,13 @@ pub const WAYPOINTS: [[f64; 3]; 4] = [
 fn item(seq: u16, command: MavCmd, lat: f64, lon: f64, alt: f64) -> MISSION_ITEM_INT_DATA {
     MISSION_ITEM_INT_DATA {
         param1: 0.0,
-        param2: 1.0,
+        // The acceptance radius of a waypoint; the other items leave the slot unset (PX4 refuses
+        // an item that sets a slot its command does not use).
+        param2: if command == MavCmd::MAV_CMD_NAV_WAYPOINT {
+            1.0
+        } else {
+            0.0
+        },
         param3: 0.0,
         param4: f32::NAN,
         x: (lat * 1e7).round() as i32,
