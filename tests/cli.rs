@@ -145,9 +145,20 @@ fn fly_without_a_vehicle_exits_with_the_no_heartbeat_code() {
 
 #[test]
 fn the_demo_flies_its_mission_through_two_processes() {
-    let out = scratch("demo");
+    demo_flies(&[], 7);
+}
+
+#[test]
+fn the_demo_flies_its_mission_with_the_direct_controller() {
+    demo_flies(&["--controller", "direct"], 5);
+}
+
+fn demo_flies(extra: &[&str], instance: u16) {
+    let out = scratch(&format!("demo-{instance}"));
     let status = gustpilot()
-        .args(["demo", "--instance", "7", "--out"])
+        .arg("demo")
+        .args(extra)
+        .args(["--instance", &instance.to_string(), "--out"])
         .arg(&out)
         .output()
         .unwrap();
