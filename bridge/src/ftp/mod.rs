@@ -11,10 +11,14 @@
 //!   also be the same (header and data): MAVSDK starts every operation at sequence number 0, so two
 //!   CalcFileCRC32 of different files in a row would otherwise get the first file's CRC twice.
 //! - Sessions: [`MAX_SESSIONS`], each owned by the (system, component) that opened it; another
-//!   client's session id is InvalidSession. A new session gets the lowest free id, so a single
-//!   transfer is session 0 as in PX4 before its multi-session server: MAVSDK 4.1 sends session 0
-//!   whatever the open ACK said (PX4's newest server counts ids up). ResetSessions closes every session; a session idle for
-//!   [`IDLE_CLOSE_S`] is closed.
+//!   client's session id is InvalidSession. A new session gets the id its open request carries
+//!   when no open session has it, else the lowest free id. MAVSDK 4.1 opens with session 0 and
+//!   sends session 0 whatever the open ACK said, so its transfers are session 0, as PX4's
+//!   one-session server always answers. pymavlink's MAVFTP (MAVProxy) counts its own id up after
+//!   each TerminateSession, opens with that id and may send an upload's first WriteFile requests
+//!   under it before the CreateFile ACK arrives: its session gets that id, not the one the
+//!   terminate just freed. ResetSessions closes every session; a session idle for [`IDLE_CLOSE_S`] is
+//!   closed.
 //! - ReadFile reads `size` bytes (0: [`MAX_DATA`]) at `offset`; at or past the end: EOF.
 //!   BurstReadFile answers with data packets from `offset` (each the burst size, 0: [`MAX_DATA`])
 //!   until the end of the file (a NAK EOF, `burst_complete` set) or [`BURST_CHUNK_BYTES`] (the
@@ -376,7 +380,7 @@ impl FtpServer {
                 }
                 Open::Create | Open::Write => (Backing::ParamWrite(Vec::new()), 0),
             };
-            let id = self.allocate_session_id();
+            let id = self.allocate_session_id(p.session());
             self.sessions[slot] = Some(Session {
                 id,
                 owner: from,
@@ -401,7 +405,7 @@ impl FtpServer {
             return Err(Nak(FtpError::FailErrno, 21)); // EISDIR, as read() would give
         }
         let size = u32::try_from(meta.len()).map_err(|_| Nak::from(FtpError::Fail))?;
-        let id = self.allocate_session_id();
+        let id = self.allocate_session_id(p.session());
         self.sessions[slot] = Some(Session {
             id,
             owner: from,
@@ -414,11 +418,14 @@ impl FtpServer {
         Ok(())
     }
 
-    /// The lowest id no open session has (at most [`MAX_SESSIONS`] are open).
-    fn allocate_session_id(&self) -> u8 {
-        (0..=u8::MAX)
-            .find(|id| !self.sessions.iter().flatten().any(|s| s.id == *id))
-            .unwrap_or(0)
+    /// The id for a new session: the one the open request carries if no open session has it, else
+    /// the lowest free one (at most [`MAX_SESSIONS`] are open).
+    fn allocate_session_id(&self, asked: u8) -> u8 {
+        let free = |id: &u8| !self.sessions.iter().flatten().any(|s| s.id == *id);
+        if free(&asked) {
+            return asked;
+        }
+        (0..=u8::MAX).find(free).unwrap_or(0)
     }
 
     fn read(&mut self, p: &mut Payload, from: Client) -> Work {

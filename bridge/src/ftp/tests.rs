@@ -589,3 +589,36 @@ fn a_param_pck_upload_sets_the_table_when_the_session_ends() {
     );
     assert_eq!(f.tree(), before);
 }
+
+#[test]
+fn an_open_takes_the_id_it_asks_for_when_free() {
+    // pymavlink's MAVFTP after a download of session 0: it counts its id up to 1, opens with 1 and
+    // may send WriteFile under 1 before the CreateFile ACK comes.
+    let mut f = fixture("asked-id");
+    let s = f.open(op::OPEN_FILE_RO, "/etc/hello.txt");
+    assert_eq!(s, 0);
+    assert_eq!(f.send(op::TERMINATE_SESSION, s, 0, b"").opcode(), op::ACK);
+    let r = f.send(op::CREATE_FILE, 1, 0, b"/etc/up.bin");
+    assert_eq!((r.opcode(), r.session()), (op::ACK, 1), "{r:?}");
+    let r = f.send(op::WRITE_FILE, 1, 0, b"abc");
+    assert_eq!((r.opcode(), r.session()), (op::ACK, 1), "{r:?}");
+    assert_eq!(
+        nak(&f.send(op::WRITE_FILE, 0, 0, b"x")),
+        Some(FtpError::InvalidSession)
+    );
+    assert_eq!(f.send(op::TERMINATE_SESSION, 1, 0, b"").opcode(), op::ACK);
+    assert_eq!(std::fs::read(f.dir.join("etc/up.bin")).unwrap(), b"abc");
+    // An id in use: the lowest free one.
+    assert_eq!(
+        f.send(op::OPEN_FILE_RO, 7, 0, b"/etc/hello.txt").session(),
+        7
+    );
+    assert_eq!(
+        f.send(op::OPEN_FILE_RO, 7, 0, b"/etc/hello.txt").session(),
+        0
+    );
+    assert_eq!(
+        f.send(op::OPEN_FILE_RO, 7, 0, b"/etc/hello.txt").session(),
+        1
+    );
+}
