@@ -5,7 +5,7 @@
 //! - **many vehicles as one batch**: `num_envs` in-process vehicles ([`VecTaskEnv`], the batch the
 //!   Python vector env steps), one policy forward pass for all of them per step;
 //! - **updates every k env steps**: `updates_per_env_step` SAC updates per env step (a fraction:
-//!   1/8 is one update per 8 transitions), not one per step;
+//!   the default 1/16 is one update per 16 transitions), not one per step;
 //! - **an asymmetric critic**: the critics see the actor's observation and the privileged state
 //!   ([`crate::task::privileged_state`]: the wind velocity and force at the vehicle, the unclipped
 //!   error, the altitude), which the actor never sees;
