@@ -441,7 +441,7 @@ fn a_bad_fence_is_refused_with_px4s_result_and_the_old_fence_stays() {
     let mut nan_alt = square_and_circle(&ap, 20.0);
     nan_alt[1].z = f32::INFINITY;
     for (name, items, result) in [
-        ("2 vertices", two, MAV_MISSION_ERROR),
+        ("2 vertices", two, MAV_MISSION_INVALID_PARAM1),
         (
             "vertex counts 4 and 3",
             mismatched,
