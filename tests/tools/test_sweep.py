@@ -5,6 +5,7 @@ hand-written run folders.
 
 Needs a gustpilot built with the train feature ($GUSTPILOT_BIN; tools/pytest.sh builds it)."""
 
+import csv
 import json
 import re
 import os
@@ -518,14 +519,20 @@ def test_the_direct_spec_loads():
     from gustpilot_tools import sweep as gustpilot_sweep
 
     spec = gustpilot_sweep.load_spec(REPO / "config" / "sweep.direct.toml", binary=BIN)
-    assert spec["steps"] == 2_000_000 and spec["threads"] == 1 and spec["max_concurrent"] == 2
+    assert spec["steps"] == 2_500_000 and spec["threads"] == 1 and spec["max_concurrent"] == 2
     assert spec["report"] == {"episodes": 500}
-    assert all(t["train"] == {"max_minutes": 15.0} for t in spec["trials"])
+    assert all(t["train"] == {"max_minutes": 15.0, "updates_per_env_step": 0.0625} for t in spec["trials"])
+
+
+def curve_rows(run):
+    """curve.csv's rows by column name."""
+    with open(run / "curve.csv", newline="") as f:
+        return list(csv.DictReader(f))
 
 
 def curve_columns(run):
-    """curve.csv without its seconds of training (wall time)."""
-    return [line.split(",")[1:] for line in (run / "curve.csv").read_text().splitlines()]
+    """curve.csv without its seconds (wall_s, train_s: the machine's, not the run's)."""
+    return [{k: v for k, v in r.items() if k not in ("wall_s", "train_s")} for r in curve_rows(run)]
 
 
 @pytest.fixture(scope="module")
@@ -550,14 +557,15 @@ def test_a_direct_trial_runs_to_its_budget_and_reports_curve_csv_to_tune(direct_
     log = (run / "train.log").read_text()
     assert "--controller direct" in log and "--resume" not in log
     results = [json.loads(line) for line in (root / "tune" / "direct-lee-gust-s0" / "result.json").read_text().splitlines()]
-    curve = (run / "curve.csv").read_text().splitlines()[1:]
+    curve = curve_rows(run)
     last = results[-1]
     assert last["finished"] and last["evaluations"] == len(curve) >= 2
-    assert last["step"] == int(curve[-1].split(",")[1]) >= DIRECT_STEPS
-    assert last["eval_success"] == pytest.approx(float(curve[-1].split(",")[3]) / 100)
-    assert last["train_s"] == pytest.approx(float(curve[-1].split(",")[0]))
+    assert last["step"] == int(curve[-1]["env_steps"]) >= DIRECT_STEPS
+    assert last["eval_success"] == pytest.approx(float(curve[-1]["success_pct"]) / 100)
+    assert last["train_s"] == pytest.approx(float(curve[-1]["train_s"]))
     st = sweep("status", p)
-    assert re.search(r"direct-lee-gust-s0 +finished +3,000/3,000", st.stdout), st.stdout
+    # A batch of 4 vehicles ends the run on the batch step that reaches the budget.
+    assert re.search(r"direct-lee-gust-s0 +finished +3,00\d/3,000", st.stdout), st.stdout
 
 
 def test_a_direct_sweep_resumed_redoes_finished_trials_never_and_unfinished_ones_from_scratch(direct_sweep):
@@ -598,16 +606,15 @@ def test_the_report_gives_a_direct_trials_table1_beside_the_baselines_and_its_cu
     assert all(b["scenario"] == "lee-gust" and b["table1"]["episodes"] == 6 for b in out["baselines"])
     assert out["over_seeds"][0]["group"] == "direct-lee-gust" and out["over_seeds"][0]["seeds"] == [0]
     md = (root / "report" / "seeds.md").read_text()
-    assert "| direct-lee-gust-s0 | finished | 3,000 | - |" in md
+    assert re.search(r"\| direct-lee-gust-s0 \| finished \| 3,00\d \| - \|", md), md
     assert "| pid-best-lee-gust | baseline | - | - |" in md and "| direct-lee-gust | 1 |" in md
-    curve = (run / "curve.csv").read_text().splitlines()[1:]
+    curve = curve_rows(run)
     rows = (root / "report" / "direct_curves.csv").read_text().splitlines()
     assert rows[0] == "trial,group,seed,train_min,env_steps,success_pct" and len(rows) == 1 + len(curve)
     for line, c in zip(rows[1:], curve):
         trial, group, seed, minutes, steps, pct = line.split(",")
-        train_s, env_steps, _, success_pct, _ = c.split(",")
-        assert (trial, group, seed, steps) == ("direct-lee-gust-s0", "direct-lee-gust", "0", env_steps)
-        assert float(minutes) == pytest.approx(float(train_s) / 60, abs=1e-3)
-        assert float(pct) == pytest.approx(float(success_pct))
+        assert (trial, group, seed, steps) == ("direct-lee-gust-s0", "direct-lee-gust", "0", c["env_steps"])
+        assert float(minutes) == pytest.approx(float(c["train_s"]) / 60, abs=1e-3)
+        assert float(pct) == pytest.approx(float(c["success_pct"]))
     assert (root / "report" / "trials" / "direct-lee-gust-s0.svg").read_text().startswith("<svg")
     assert {(b["group"], b["budget"]) for b in out["at_budget"]} >= {("direct-lee-gust", DIRECT_STEPS)}
