@@ -24,7 +24,7 @@
 //! Reproducible: the same config and seed give the same run bit for bit when the torch thread count
 //! is the same and no `max_minutes` cut ends it (the env batch is the same at any thread count).
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::time::Instant;
 
 use indicatif::{ProgressBar, ProgressStyle};
@@ -33,6 +33,7 @@ use rand_core::{Rng, SeedableRng};
 use serde::{Deserialize, Serialize};
 
 use super::error::{Result, TrainError, io};
+use super::write_policy;
 use crate::agent::random::uniform_index;
 use crate::agent::{Batch, Replay, Sac, SacConfig, Standardizer, Variant};
 use crate::env::InProcess;
@@ -280,14 +281,6 @@ fn export(sac: &Sac, obs_dim: usize, meta: &[(&str, String)]) -> Result<PolicyNe
     .map_err(TrainError::Export)
 }
 
-fn save(net: &PolicyNet, path: PathBuf) -> Result<()> {
-    net.save(&path).map_err(|error| TrainError::PolicyFile {
-        what: "writing",
-        path,
-        error,
-    })
-}
-
 /// Trains a `direct` policy into `out` (see the module docs).
 ///
 /// # Errors
@@ -428,10 +421,10 @@ pub fn train_direct(
             ));
             curve.push(p);
             write_curve(out, &curve, pid_best_pct, scenario_name)?;
-            save(&net, out.join("policy.safetensors"))?;
+            write_policy(&net, &out.join("policy.safetensors"))?;
             if best.is_none_or(|b| p.success_pct > b.success_pct) {
                 best = Some(p);
-                save(&net, out.join("best.safetensors"))?;
+                write_policy(&net, &out.join("best.safetensors"))?;
             }
             next_eval = steps + cfg.eval_every;
             last_eval_s = t0.elapsed().as_secs_f64();

@@ -444,14 +444,8 @@ fn save(opts: &TrainOptions, st: &mut TrainState, sac: &Sac, replay: &Replay) ->
     }
     let cfg = st.cfg.clone();
     run_dir::checkpoint(out, st, sac, replay, &cfg)?;
-    let path = out.join("policy.safetensors");
-    export_policy(sac, opts.controller, &st.norm, &run_metadata(st))?
-        .save(&path)
-        .map_err(|error| TrainError::PolicyFile {
-            what: "writing",
-            path,
-            error,
-        })?;
+    let net = export_policy(sac, opts.controller, &st.norm, &run_metadata(st))?;
+    write_policy(&net, &out.join("policy.safetensors"))?;
     if let Err(e) = plot_run(out, &run_caption(st)) {
         tracing::warn!("training curve: {e:#}");
     }
@@ -578,12 +572,17 @@ pub fn export(run: &Path, best: bool, dest: &Path) -> Result<PolicyNet> {
     if let Some(parent) = dest.parent() {
         std::fs::create_dir_all(parent).map_err(io(format!("creating {}", parent.display())))?;
     }
-    net.save(dest).map_err(|error| TrainError::PolicyFile {
-        what: "writing",
-        path: dest.to_owned(),
-        error,
-    })?;
+    write_policy(&net, dest)?;
     Ok(net)
+}
+
+/// Writes a policy file (atomically), the error naming it.
+fn write_policy(net: &PolicyNet, path: &Path) -> Result<()> {
+    net.save(path).map_err(|error| TrainError::PolicyFile {
+        what: "writing",
+        path: path.to_owned(),
+        error,
+    })
 }
 
 /// How long to wait for a lockstep vehicle to answer.

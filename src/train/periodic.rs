@@ -1,11 +1,11 @@
 //! The periodic evaluation of a run: the policy of the moment on held-out episodes (the evaluation
 //! area, the run's own evaluation seed), logged to `eval.csv`, the best kept as `best.safetensors`.
 
-use super::error::{Result, TrainError};
+use super::error::Result;
 
 use super::logs::{Csv, EvalRow};
 use super::run_dir::TrainState;
-use super::{TrainOptions, export_policy, run_metadata};
+use super::{TrainOptions, export_policy, run_metadata, write_policy};
 use crate::agent::Sac;
 use crate::env::InProcess;
 use crate::eval::{self, EpisodeResult};
@@ -66,12 +66,7 @@ impl PeriodicEval {
         let key = (row.success, row.mean_reward);
         if st.best_eval.is_none_or(|b| key > b) {
             st.best_eval = Some(key);
-            let path = opts.out.join("best.safetensors");
-            net.save(&path).map_err(|error| TrainError::PolicyFile {
-                what: "writing",
-                path,
-                error,
-            })?;
+            write_policy(&net, &opts.out.join("best.safetensors"))?;
         }
         Ok(())
     }
